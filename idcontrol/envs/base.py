@@ -1,0 +1,166 @@
+"""Shared machinery of the idcontrol plants: noise, reset from a given state, clipping info.
+
+A plant is split in two (STYLE.md: physics and rendering apart): a frozen parameter
+dataclass with pure numpy and CasADi one-step functions (the true dynamics, which the
+oracle model and nonlinear MPC reuse), and a thin :class:`gymnasium.Env` that adds
+episodes, termination, noise and rendering around them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+
+from ..errors import DataError, as_array
+
+
+class PlantEnv(gym.Env):
+    """Base class of the idcontrol plants.
+
+    Subclasses set ``params_class``, ``state_names``, ``input_names`` and implement
+    ``_step_state``, ``_reset_state``, ``_terminated`` and ``_reward``.
+
+    Parameters
+    ----------
+    params : dataclass instance
+        Physical and episode parameters (frozen).
+    process_noise : float or array-like, shape (n_x,)
+        Standard deviation of Gaussian noise added to the state after every step.
+    measurement_noise : float or array-like, shape (n_x,)
+        Standard deviation of Gaussian noise added to the observation (the true
+        state is unaffected).
+    noise_seed : int, optional
+        Seed of the noise generators.  When ``None`` they are derived from the seed
+        given to :meth:`reset`, so the same reset seed gives the same noisy rollout.
+    render_mode : {None, "rgb_array"}
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 30}
+    params_class: ClassVar[type]
+    state_names: ClassVar[tuple[str, ...]]
+    input_names: ClassVar[tuple[str, ...]]
+    plant_name: ClassVar[str]
+
+    def __init__(self, params, *, process_noise=0.0, measurement_noise=0.0,
+                 noise_seed: int | None = None, render_mode: str | None = None):
+        super().__init__()
+        self.params = params
+        n_x = len(self.state_names)
+        self.process_noise = _noise_std("process_noise", process_noise, n_x)
+        self.measurement_noise = _noise_std("measurement_noise", measurement_noise, n_x)
+        self.noise_seed = noise_seed
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode: expected None or 'rgb_array', received {render_mode!r}")
+        self.render_mode = render_mode
+        self.dt = float(params.dt)
+        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.dt))}
+        self.state = np.zeros(n_x)
+        self.n_steps_taken = 0
+        self._proc_rng = np.random.default_rng(noise_seed)
+        self._meas_rng = np.random.default_rng(None if noise_seed is None else noise_seed + 1)
+        self._renderer = None
+
+    # --- the true dynamics, with this env's parameters bound -------------------------
+    def dynamics(self, x, u):
+        """Noise-free one-step map x_{k+1} = f(x_k, u_k), batched over leading axes."""
+        return self._dynamics(np.asarray(x, dtype=float), np.asarray(u, dtype=float), self.params)[0]
+
+    @property
+    def n_x(self) -> int:
+        return len(self.state_names)
+
+    @property
+    def n_u(self) -> int:
+        return len(self.input_names)
+
+    @property
+    def u_min(self) -> np.ndarray:
+        return self.action_space.low.astype(float)
+
+    @property
+    def u_max(self) -> np.ndarray:
+        return self.action_space.high.astype(float)
+
+    def describe(self) -> dict[str, Any]:
+        """Plant name and parameters, as recorded in Trajectory metadata."""
+        return {"plant": self.plant_name, "params": dataclasses.asdict(self.params)}
+
+    # --- gymnasium API -----------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        options = dict(options or {})
+        unknown = set(options) - {"state"}
+        if unknown:
+            raise ValueError(f"reset options: unknown key(s) {sorted(unknown)}; valid: ['state']")
+        if self.noise_seed is None and seed is not None:
+            self._proc_rng = np.random.default_rng([seed, 1])
+            self._meas_rng = np.random.default_rng([seed, 2])
+        if options.get("state") is not None:
+            self.state = as_array("reset state", options["state"], shape=(self.n_x,)).copy()
+        else:
+            self.state = self._reset_state(self.np_random)
+        self.n_steps_taken = 0
+        return self._observe(), {"state": self.state.copy()}
+
+    def step(self, action):
+        u = np.asarray(action, dtype=float).reshape(self.n_u)
+        if not np.all(np.isfinite(u)):
+            raise DataError(f"action: expected finite values, received {u}")
+        x_next, flags = self._dynamics(self.state, u, self.params)
+        if np.any(self.process_noise > 0):
+            x_next = x_next + self.process_noise * self._proc_rng.standard_normal(self.n_x)
+        self.state = np.asarray(x_next, dtype=float)
+        self.n_steps_taken += 1
+        terminated = bool(self._terminated(self.state))
+        truncated = bool(self.n_steps_taken >= self.params.max_steps) and not terminated
+        clipped = {k: bool(v) for k, v in flags.items()}
+        info = {"state": self.state.copy(), "clipped": clipped, "clipped_any": any(clipped.values())}
+        return self._observe(), float(self._reward(self.state, u)), terminated, truncated, info
+
+    def _observe(self) -> np.ndarray:
+        obs = self.state.copy()
+        if np.any(self.measurement_noise > 0):
+            obs = obs + self.measurement_noise * self._meas_rng.standard_normal(self.n_x)
+        return obs
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called with render_mode=None; pass render_mode='rgb_array'")
+            return None
+        from . import rendering
+        if self._renderer is None:
+            self._renderer = rendering.Renderer(600, 400)
+        return self._draw(self._renderer)
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # Subclasses implement: ``_dynamics(x, u, params) -> (x_next, flags)`` (static, pure
+    # numpy), ``_reset_state(rng)``, ``_reward(x, u)``, ``_draw(renderer)``, and may
+    # override ``_terminated(x)``.
+    def _terminated(self, x) -> bool:
+        return False
+
+
+def _noise_std(name: str, value, n_x: int) -> np.ndarray:
+    arr = as_array(name, value)
+    if arr.ndim == 0:
+        arr = np.full(n_x, float(arr))
+    if arr.shape != (n_x,):
+        raise DataError(f"{name}: expected a scalar or shape ({n_x},), received shape {arr.shape}")
+    if np.any(arr < 0):
+        raise DataError(f"{name}: expected standard deviations >= 0, received {arr}")
+    return arr
+
+
+def make_params(params_class, where: str, options: dict):
+    """Build a frozen params dataclass from keyword options, naming unknown ones."""
+    from ..errors import check_options
+    fields = {f.name for f in dataclasses.fields(params_class)}
+    check_options(where, options, fields)
+    return params_class(**options)

@@ -1,0 +1,176 @@
+"""The cart of the course notes: a frictionless double integrator between two walls."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from gymnasium import spaces
+
+from .base import PlantEnv, make_params
+
+
+@dataclass(frozen=True)
+class CartParams:
+    """Parameters of the cart.
+
+    Attributes
+    ----------
+    dt : float
+        Sampling period, s (the input is held constant over it).
+    mass : float
+        Cart mass, kg (the notes' cart has 1, so the acceleration equals the force).
+    max_force : float
+        The force is clipped to [-max_force, max_force], N.
+    max_speed : float
+        The velocity is clipped to [-max_speed, max_speed], m/s.
+    max_position : float
+        Walls at +-max_position, m: the position is clipped there and the velocity set to 0.
+    goal_position : float
+        Target position of the cart task, m.
+    max_steps : int
+        Episode length; the episode is truncated after it.
+    """
+
+    dt: float = 1.0 / 30.0
+    mass: float = 1.0
+    max_force: float = 10.0
+    max_speed: float = 10.0
+    max_position: float = 30.0
+    goal_position: float = 29.0
+    max_steps: int = 500
+
+    def __post_init__(self):
+        for name in ("dt", "mass", "max_force", "max_speed", "max_position"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
+                raise ValueError(f"CartParams.{name}: expected a finite number > 0, received {v!r}")
+        if not abs(self.goal_position) <= self.max_position:
+            raise ValueError(f"CartParams.goal_position: expected |goal| <= max_position={self.max_position}, "
+                             f"received {self.goal_position!r}")
+        if not (isinstance(self.max_steps, int) and self.max_steps > 0):
+            raise ValueError(f"CartParams.max_steps: expected an int > 0, received {self.max_steps!r}")
+
+
+def cart_dynamics(x, u, p: CartParams):
+    """One step of the true cart, batched over leading axes.
+
+    The double integrator is discretised exactly under zero-order hold
+    (position += v dt + a dt^2 / 2, v += a dt), then the speed limit and the walls
+    are applied.
+
+    Returns
+    -------
+    x_next : ndarray, shape (..., 2)
+    flags : dict of bool arrays
+        ``force``, ``speed`` and ``wall``: which limit was active in this step.
+    """
+    x = np.asarray(x, dtype=float)
+    u = np.asarray(u, dtype=float)
+    force = np.clip(u[..., 0], -p.max_force, p.max_force)
+    a = force / p.mass
+    pos, vel = x[..., 0], x[..., 1]
+    pos_next = pos + vel * p.dt + 0.5 * a * p.dt**2
+    vel_next = vel + a * p.dt
+    speed_hit = np.abs(vel_next) > p.max_speed
+    vel_next = np.clip(vel_next, -p.max_speed, p.max_speed)
+    wall_hit = np.abs(pos_next) > p.max_position
+    pos_next = np.clip(pos_next, -p.max_position, p.max_position)
+    vel_next = np.where(wall_hit, 0.0, vel_next)
+    flags = {"force": np.abs(u[..., 0]) > p.max_force, "speed": speed_hit, "wall": wall_hit}
+    return np.stack([pos_next, vel_next], axis=-1), flags
+
+
+def cart_dynamics_casadi(x, u, p: CartParams, saturate: bool = True):
+    """The same step as a CasADi expression of symbolic ``x`` (2,) and ``u`` (1,).
+
+    With ``saturate=False`` the force clip, speed limit and walls are left out (the
+    smooth dynamics that a controller with the task's bounds sees).
+    """
+    import casadi as ca
+    force = u[0]
+    if saturate:
+        force = ca.fmin(ca.fmax(force, -p.max_force), p.max_force)
+    a = force / p.mass
+    pos_next = x[0] + x[1] * p.dt + 0.5 * a * p.dt**2
+    vel_next = x[1] + a * p.dt
+    if saturate:
+        vel_next = ca.fmin(ca.fmax(vel_next, -p.max_speed), p.max_speed)
+        wall = ca.fabs(pos_next) > p.max_position
+        pos_next = ca.fmin(ca.fmax(pos_next, -p.max_position), p.max_position)
+        vel_next = ca.if_else(wall, 0.0, vel_next)
+    return ca.vertcat(pos_next, vel_next)
+
+
+class CartEnv(PlantEnv):
+    """Cart on a frictionless track: a double integrator with force and speed limits.
+
+    ## Action Space
+    ``Box(-max_force, max_force, (1,), float64)``: the force on the cart, N.  Larger
+    values are clipped (reported in ``info["clipped"]["force"]``).
+
+    ## Observation Space
+    ``Box(-inf, inf, (2,), float64)``:
+
+    | index | observation | unit |
+    |-------|-------------|------|
+    | 0     | position    | m    |
+    | 1     | velocity    | m/s  |
+
+    The observation equals the state unless ``measurement_noise`` is set.
+
+    ## Dynamics
+    Exact zero-order-hold discretisation of x'' = F / m with dt = 1/30 s; the speed is
+    clipped to +-max_speed and at the walls (+-max_position) the position is clipped
+    and the velocity set to 0 (``info["clipped"]["speed"]``/``["wall"]``).
+
+    ## Reward
+    ``-|position - goal_position| / max_position`` per step.
+
+    ## Starting State
+    At rest at 0, or ``reset(options={"state": [p, v]})``.
+
+    ## Episode End
+    Never terminated; truncated after ``max_steps`` (500) steps.
+    """
+
+    params_class = CartParams
+    state_names = ("position", "velocity")
+    input_names = ("force",)
+    plant_name = "cart"
+
+    def __init__(self, *, process_noise=0.0, measurement_noise=0.0, noise_seed=None,
+                 render_mode=None, **params):
+        super().__init__(make_params(CartParams, "make_env('cart')", params),
+                         process_noise=process_noise, measurement_noise=measurement_noise,
+                         noise_seed=noise_seed, render_mode=render_mode)
+        p = self.params
+        self.action_space = spaces.Box(-p.max_force, p.max_force, shape=(1,), dtype=np.float64)
+        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(2,), dtype=np.float64)
+
+    _dynamics = staticmethod(cart_dynamics)
+
+    def casadi_dynamics(self, saturate: bool = True):
+        """``casadi.Function('f', [x, u], [x_next])`` of the true cart."""
+        import casadi as ca
+        x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 1)
+        return ca.Function("cart", [x, u], [cart_dynamics_casadi(x, u, self.params, saturate)], ["x", "u"], ["x_next"])
+
+    def _reset_state(self, rng):
+        return np.zeros(2)
+
+    def _reward(self, x, u):
+        return -abs(x[0] - self.params.goal_position) / self.params.max_position
+
+    def _draw(self, r):
+        p = self.params
+        scale = (r.width - 40) / (2 * p.max_position)
+        cx = r.width / 2 + self.state[0] * scale
+        r.clear()
+        r.line((20, 300), (r.width - 20, 300), (0, 0, 0))
+        for wall in (-p.max_position, p.max_position):
+            r.line((r.width / 2 + wall * scale, 240), (r.width / 2 + wall * scale, 300), (200, 0, 0), 4)
+        goal_x = r.width / 2 + p.goal_position * scale
+        r.line((goal_x, 260), (goal_x, 300), (0, 150, 0), 2)
+        r.rect(cx - 15, 280, 30, 20, (40, 40, 160))
+        return r.frame()

@@ -1,0 +1,177 @@
+"""Inverted pendulum on a cart (cart-pole) with a continuous force."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from gymnasium import spaces
+
+from .base import PlantEnv, make_params
+
+
+@dataclass(frozen=True)
+class PendulumParams:
+    """Parameters of the cart-pole.
+
+    Attributes
+    ----------
+    dt : float
+        Sampling period, s (explicit Euler step, as Gymnasium's CartPole).
+    masscart, masspole : float
+        Masses of the cart and of the pole, kg.
+    length : float
+        Distance from the pivot to the pole's centre of mass (half the pole length), m.
+    gravity : float
+        m/s^2.
+    force_max : float
+        The force is clipped to [-force_max, force_max], N.
+    x_threshold : float
+        The episode terminates when |cart position| > x_threshold, m.
+    theta_threshold : float
+        The episode terminates when |pole angle| > theta_threshold, rad (24 degrees).
+    reset_noise : float
+        Reset draws every state uniformly from [-reset_noise, reset_noise].
+    max_steps : int
+        Episode length; the episode is truncated after it.
+    """
+
+    dt: float = 0.02
+    masscart: float = 1.0
+    masspole: float = 0.1
+    length: float = 1.0
+    gravity: float = 9.81
+    force_max: float = 10.0
+    x_threshold: float = 3.0
+    theta_threshold: float = math.radians(24.0)
+    reset_noise: float = 0.05
+    max_steps: int = 500
+
+    def __post_init__(self):
+        for name in ("dt", "masscart", "masspole", "length", "gravity", "force_max", "x_threshold",
+                     "theta_threshold"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
+                raise ValueError(f"PendulumParams.{name}: expected a finite number > 0, received {v!r}")
+        if not (isinstance(self.reset_noise, (int, float)) and self.reset_noise >= 0):
+            raise ValueError(f"PendulumParams.reset_noise: expected a number >= 0, received {self.reset_noise!r}")
+        if not (isinstance(self.max_steps, int) and self.max_steps > 0):
+            raise ValueError(f"PendulumParams.max_steps: expected an int > 0, received {self.max_steps!r}")
+
+
+def _accelerations(x_dot, theta, theta_dot, force, p: PendulumParams, sin, cos):
+    # Gymnasium CartPole's equations (Florian 2007), written once for numpy and CasADi.
+    total_mass = p.masscart + p.masspole
+    polemass_length = p.masspole * p.length
+    s, c = sin(theta), cos(theta)
+    temp = (force + polemass_length * theta_dot**2 * s) / total_mass
+    theta_acc = (p.gravity * s - c * temp) / (p.length * (4.0 / 3.0 - p.masspole * c**2 / total_mass))
+    x_acc = temp - polemass_length * theta_acc * c / total_mass
+    return x_acc, theta_acc
+
+
+def pendulum_dynamics(x, u, p: PendulumParams):
+    """One explicit-Euler step of the cart-pole, batched over leading axes.
+
+    State [x, x_dot, theta, theta_dot] (m, m/s, rad, rad/s), theta = 0 upright.
+    Returns ``(x_next, flags)`` with ``flags["force"]`` true where the force was clipped.
+    """
+    x = np.asarray(x, dtype=float)
+    u = np.asarray(u, dtype=float)
+    force = np.clip(u[..., 0], -p.force_max, p.force_max)
+    pos, pos_dot, theta, theta_dot = (x[..., i] for i in range(4))
+    x_acc, theta_acc = _accelerations(pos_dot, theta, theta_dot, force, p, np.sin, np.cos)
+    x_next = np.stack([pos + p.dt * pos_dot, pos_dot + p.dt * x_acc,
+                       theta + p.dt * theta_dot, theta_dot + p.dt * theta_acc], axis=-1)
+    return x_next, {"force": np.abs(u[..., 0]) > p.force_max}
+
+
+def pendulum_dynamics_casadi(x, u, p: PendulumParams, saturate: bool = True):
+    """The same step as a CasADi expression of symbolic ``x`` (4,) and ``u`` (1,)."""
+    import casadi as ca
+    force = u[0]
+    if saturate:
+        force = ca.fmin(ca.fmax(force, -p.force_max), p.force_max)
+    x_acc, theta_acc = _accelerations(x[1], x[2], x[3], force, p, ca.sin, ca.cos)
+    return ca.vertcat(x[0] + p.dt * x[1], x[1] + p.dt * x_acc, x[2] + p.dt * x[3], x[3] + p.dt * theta_acc)
+
+
+class PendulumEnv(PlantEnv):
+    """Inverted pendulum on a cart, pushed by a continuous force.
+
+    ## Action Space
+    ``Box(-force_max, force_max, (1,), float64)``: horizontal force on the cart, N.
+
+    ## Observation Space
+    ``Box(-inf, inf, (4,), float64)``:
+
+    | index | observation          | unit  |
+    |-------|----------------------|-------|
+    | 0     | cart position        | m     |
+    | 1     | cart velocity        | m/s   |
+    | 2     | pole angle (0 = up)  | rad   |
+    | 3     | pole angular velocity| rad/s |
+
+    ## Dynamics
+    Gymnasium CartPole's equations with a continuous, clipped force, explicit Euler
+    with dt = 0.02 s; masses, length and gravity configurable (model mismatch).
+
+    ## Reward
+    +1 for every step, including the terminating one.
+
+    ## Starting State
+    Every state uniform in [-0.05, 0.05] (``reset_noise``), seeded; or
+    ``reset(options={"state": [...]})``.
+
+    ## Episode End
+    Terminated when |x| > x_threshold (3 m) or |theta| > theta_threshold (24 degrees);
+    truncated after ``max_steps`` (500) steps.
+    """
+
+    params_class = PendulumParams
+    state_names = ("x", "x_dot", "theta", "theta_dot")
+    input_names = ("force",)
+    plant_name = "pendulum"
+
+    def __init__(self, *, process_noise=0.0, measurement_noise=0.0, noise_seed=None,
+                 render_mode=None, **params):
+        super().__init__(make_params(PendulumParams, "make_env('pendulum')", params),
+                         process_noise=process_noise, measurement_noise=measurement_noise,
+                         noise_seed=noise_seed, render_mode=render_mode)
+        p = self.params
+        self.action_space = spaces.Box(-p.force_max, p.force_max, shape=(1,), dtype=np.float64)
+        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(4,), dtype=np.float64)
+
+    _dynamics = staticmethod(pendulum_dynamics)
+
+    def casadi_dynamics(self, saturate: bool = True):
+        """``casadi.Function('f', [x, u], [x_next])`` of the true cart-pole."""
+        import casadi as ca
+        x, u = ca.SX.sym("x", 4), ca.SX.sym("u", 1)
+        return ca.Function("pendulum", [x, u], [pendulum_dynamics_casadi(x, u, self.params, saturate)],
+                           ["x", "u"], ["x_next"])
+
+    def _reset_state(self, rng):
+        a = self.params.reset_noise
+        return rng.uniform(-a, a, size=4)
+
+    def _terminated(self, x):
+        p = self.params
+        return bool(abs(x[0]) > p.x_threshold or abs(x[2]) > p.theta_threshold)
+
+    def _reward(self, x, u):
+        return 1.0
+
+    def _draw(self, r):
+        p = self.params
+        scale = (r.width - 40) / (2 * (p.x_threshold + 0.5))
+        cx, cy = r.width / 2 + self.state[0] * scale, 300
+        r.clear()
+        r.line((20, cy), (r.width - 20, cy), (0, 0, 0))
+        for b in (-p.x_threshold, p.x_threshold):
+            r.line((r.width / 2 + b * scale, cy - 20), (r.width / 2 + b * scale, cy), (200, 0, 0), 3)
+        r.rect(cx - 25, cy - 15, 50, 30, (40, 40, 160))
+        tip = (cx + 2 * p.length * scale * math.sin(self.state[2]), cy - 2 * p.length * scale * math.cos(self.state[2]))
+        r.line((cx, cy), tip, (200, 130, 60), 6)
+        return r.frame()

@@ -1,0 +1,277 @@
+"""The Model interface every identification method returns.
+
+A controller only ever sees this interface, so any model can be put under any
+controller that applies to it:
+
+* ``predict(x, u)`` -- discrete-time next state, batched over leading axes;
+* ``simulate(x0, u_seq)`` -- free run, row 0 = ``x0`` (repeated ``predict``);
+* ``linearize(x_eq, u_eq)`` -- discrete ``(A, B)`` (exact CasADi Jacobians of the
+  one-step map where the model has one, else central differences);
+* ``casadi_step()`` -- ``casadi.Function("f", [x, u], [x_next])``, what NMPC calls;
+* ``equations()`` -- a readable summary; ``fit_time`` -- seconds spent fitting.
+
+Models that are linear in a lifted space (DMDc, EDMDc) are :class:`LiftedLinearModel`
+and also expose ``A, B, C`` of ``z_{k+1} = A z_k + B u_k, x_k = C z_k`` and the lifting
+``z = lift(x)`` (numpy and CasADi), so linear MPC can run in the lifted space.
+"""
+
+from __future__ import annotations
+
+import abc
+from typing import Any
+
+import numpy as np
+
+from ..errors import DataError, ModelError, ShapeError, as_array
+
+
+class Model(abc.ABC):
+    """Base class of identified (and true) models.
+
+    Subclasses set ``name``, ``dt``, ``n_x``, ``n_u`` (and optionally ``state_names``,
+    ``input_names``, ``fit_time``, ``info``) and implement ``_predict`` (batched numpy)
+    and ``_casadi_expr`` (the one-step map on CasADi symbols).
+    """
+
+    name: str = "model"
+    #: True when ``predict`` is affine in (x, u): linear MPC then needs no linearisation.
+    is_linear: bool = False
+
+    def __init__(self, *, dt: float, n_x: int, n_u: int, state_names=None, input_names=None,
+                 fit_time: float = 0.0, info: dict[str, Any] | None = None):
+        self.dt = float(dt)
+        self.n_x = int(n_x)
+        self.n_u = int(n_u)
+        self.state_names = tuple(state_names) if state_names is not None else tuple(f"x{i}" for i in range(n_x))
+        self.input_names = tuple(input_names) if input_names is not None else tuple(f"u{i}" for i in range(n_u))
+        self.fit_time = float(fit_time)
+        self.info = dict(info or {})
+        self._casadi_fn = None
+
+    # --- to implement ---------------------------------------------------------------------
+    @abc.abstractmethod
+    def _predict(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Next state for x (N, n_x), u (N, n_u) -> (N, n_x)."""
+
+    @abc.abstractmethod
+    def _casadi_expr(self, x, u):
+        """The one-step map as a CasADi expression of symbols x (n_x,), u (n_u,)."""
+
+    def equations(self) -> str:
+        """A readable description of the model."""
+        return f"{type(self).__name__}(n_x={self.n_x}, n_u={self.n_u}, dt={self.dt:g})"
+
+    # --- provided -------------------------------------------------------------------------------
+    def _check_xu(self, x, u):
+        x = as_array("x", x, finite=False)
+        u = as_array("u", u, finite=False)
+        if x.shape[-1:] != (self.n_x,):
+            raise ShapeError(f"{self.name}.predict: x: expected last axis {self.n_x}, received shape {x.shape}")
+        if u.shape[-1:] != (self.n_u,):
+            raise ShapeError(f"{self.name}.predict: u: expected last axis {self.n_u}, received shape {u.shape}")
+        return x, u
+
+    def predict(self, x, u) -> np.ndarray:
+        """Discrete-time next state.
+
+        Parameters
+        ----------
+        x : array-like, shape (..., n_x)
+        u : array-like, shape (..., n_u)
+            Leading axes broadcast against each other.
+
+        Returns
+        -------
+        ndarray, shape (..., n_x)
+        """
+        x, u = self._check_xu(x, u)
+        lead = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
+        xb = np.broadcast_to(x, lead + (self.n_x,)).reshape(-1, self.n_x)
+        ub = np.broadcast_to(u, lead + (self.n_u,)).reshape(-1, self.n_u)
+        with np.errstate(all="ignore"):
+            out = np.asarray(self._predict(xb, ub), dtype=float)
+        return out.reshape(lead + (self.n_x,))
+
+    def simulate(self, x0, u_seq) -> np.ndarray:
+        """Free-run simulation under zero-order-hold inputs.
+
+        Parameters
+        ----------
+        x0 : array-like, shape (n_x,)
+        u_seq : array-like, shape (n_steps, n_u)
+
+        Returns
+        -------
+        ndarray, shape (n_steps + 1, n_x)
+            Row 0 is ``x0``; once a prediction is non-finite the rest stays NaN.
+        """
+        x0 = as_array("x0", x0, shape=(self.n_x,))
+        u_seq = as_array("u_seq", u_seq)
+        if u_seq.ndim == 1 and self.n_u == 1:
+            u_seq = u_seq[:, None]
+        if u_seq.ndim != 2 or u_seq.shape[1] != self.n_u:
+            raise ShapeError(f"{self.name}.simulate: u_seq: expected shape (n_steps, {self.n_u}), "
+                             f"received shape {u_seq.shape}")
+        out = np.full((u_seq.shape[0] + 1, self.n_x), np.nan)
+        out[0] = x0
+        for k in range(u_seq.shape[0]):
+            nxt = self.predict(out[k], u_seq[k])
+            if not np.all(np.isfinite(nxt)):
+                break
+            out[k + 1] = nxt
+        return out
+
+    def casadi_step(self):
+        """``casadi.Function("f", [x, u], [x_next])`` of the one-step map (built once)."""
+        if self._casadi_fn is None:
+            import casadi as ca
+            x, u = ca.SX.sym("x", self.n_x), ca.SX.sym("u", self.n_u)
+            self._casadi_fn = ca.Function(f"{self.name}_step", [x, u], [self._casadi_expr(x, u)],
+                                          ["x", "u"], ["x_next"])
+        return self._casadi_fn
+
+    def linearize(self, x_eq, u_eq) -> tuple[np.ndarray, np.ndarray]:
+        """Discrete-time Jacobians ``(A, B)`` of the one-step map at ``(x_eq, u_eq)``."""
+        x_eq = as_array("x_eq", x_eq, shape=(self.n_x,))
+        u_eq = as_array("u_eq", u_eq, shape=(self.n_u,))
+        A, B = self._jacobians(x_eq, u_eq)
+        if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
+            raise ModelError(f"{self.name}.linearize: non-finite Jacobian at x_eq={x_eq}, u_eq={u_eq}")
+        return A, B
+
+    def _jacobians(self, x_eq, u_eq):
+        import casadi as ca
+        if not hasattr(self, "_jac_fn"):
+            x, u = ca.SX.sym("x", self.n_x), ca.SX.sym("u", self.n_u)
+            f = self._casadi_expr(x, u)
+            self._jac_fn = ca.Function(f"{self.name}_jacobians", [x, u], [ca.jacobian(f, x), ca.jacobian(f, u)])
+        A, B = self._jac_fn(x_eq, u_eq)
+        return np.array(A, dtype=float).reshape(self.n_x, self.n_x), np.array(B, dtype=float).reshape(self.n_x, self.n_u)
+
+    def steady_state(self, x_ref, u_ref=None, *, selector=None):
+        """Steady state ``(x_s, u_s)`` of the model that realises the reference.
+
+        Solves ``x_s = f(x_s, u_s)`` with ``S x_s = S x_ref`` for the referenced
+        components (``selector`` S: boolean mask of the state components to track;
+        default all) by Gauss-Newton on the linearisation, closest in the least
+        squares sense to ``(x_ref, u_ref)``.  Used for offset-free tracking with
+        respect to the model.
+        """
+        from .steady import steady_state
+        return steady_state(self, x_ref, u_ref, selector=selector)
+
+    def __repr__(self) -> str:
+        return f"<{type(self).__name__} {self.name!r} n_x={self.n_x} n_u={self.n_u} dt={self.dt:g}>"
+
+
+class LinearModel(Model):
+    """``x_{k+1} = A x_k + B u_k (+ c)``: a discrete linear (affine) model."""
+
+    name = "linear"
+    is_linear = True
+
+    def __init__(self, A, B, *, dt: float, c=None, **kwargs):
+        A = as_array("A", A, ndim=2)
+        n_x = A.shape[0]
+        if A.shape != (n_x, n_x):
+            raise ShapeError(f"A: expected a square matrix, received shape {A.shape}")
+        B = as_array("B", B, ndim=2)
+        if B.shape[0] != n_x:
+            raise ShapeError(f"B: expected shape ({n_x}, n_u), received shape {B.shape}")
+        super().__init__(dt=dt, n_x=n_x, n_u=B.shape[1], **kwargs)
+        self.A, self.B = A, B
+        self.c = np.zeros(n_x) if c is None else as_array("c", c, shape=(n_x,))
+
+    def _predict(self, x, u):
+        return x @ self.A.T + u @ self.B.T + self.c
+
+    def _casadi_expr(self, x, u):
+        import casadi as ca
+        return ca.mtimes(ca.DM(self.A), x) + ca.mtimes(ca.DM(self.B), u) + ca.DM(self.c)
+
+    def _jacobians(self, x_eq, u_eq):
+        return self.A.copy(), self.B.copy()
+
+    def equations(self) -> str:
+        with np.printoptions(precision=5, suppress=True):
+            return f"x[k+1] = A x[k] + B u[k]\nA =\n{self.A}\nB =\n{self.B}" + \
+                (f"\nc = {self.c}" if np.any(self.c) else "")
+
+
+class LiftedLinearModel(Model):
+    """Linear in a lifted space: ``z = lift(x)``, ``z+ = A z + B u``, ``x = C z``.
+
+    ``predict(x, u) = C (A lift(x) + B u)`` (re-lifted every step, so ``simulate`` is
+    repeated ``predict``); :meth:`simulate_lifted` runs the linear lifted recursion
+    from ``lift(x0)`` alone, which is what a Koopman MPC predicts.
+
+    Subclasses provide ``A (n_z, n_z)``, ``B (n_z, n_u)``, ``C (n_x, n_z)`` and
+    ``_lift`` / ``_casadi_lift``.
+    """
+
+    is_linear = False
+
+    def __init__(self, A, B, C, **kwargs):
+        super().__init__(**kwargs)
+        self.A = as_array("A", A, ndim=2)
+        self.B = as_array("B", B, ndim=2)
+        self.C = as_array("C", C, ndim=2)
+        n_z = self.A.shape[0]
+        if self.A.shape != (n_z, n_z) or self.B.shape != (n_z, self.n_u) or self.C.shape != (self.n_x, n_z):
+            raise ShapeError(f"lifted model: expected A ({n_z},{n_z}), B ({n_z},{self.n_u}), C ({self.n_x},{n_z}); "
+                             f"received {self.A.shape}, {self.B.shape}, {self.C.shape}")
+        self._lift_fn = None
+
+    @property
+    def n_z(self) -> int:
+        return self.A.shape[0]
+
+    @abc.abstractmethod
+    def _lift(self, x: np.ndarray) -> np.ndarray:
+        """Lifting (N, n_x) -> (N, n_z)."""
+
+    @abc.abstractmethod
+    def _casadi_lift(self, x):
+        """Lifting as a CasADi expression of x (n_x,) -> (n_z,)."""
+
+    def lift(self, x) -> np.ndarray:
+        x = as_array("x", x, finite=False)
+        if x.shape[-1:] != (self.n_x,):
+            raise ShapeError(f"{self.name}.lift: x: expected last axis {self.n_x}, received shape {x.shape}")
+        lead = x.shape[:-1]
+        return self._lift(x.reshape(-1, self.n_x)).reshape(lead + (self.n_z,))
+
+    def casadi_lift(self):
+        """``casadi.Function("lift", [x], [z])``."""
+        if self._lift_fn is None:
+            import casadi as ca
+            x = ca.SX.sym("x", self.n_x)
+            self._lift_fn = ca.Function(f"{self.name}_lift", [x], [self._casadi_lift(x)], ["x"], ["z"])
+        return self._lift_fn
+
+    def _predict(self, x, u):
+        z = self._lift(x)
+        return (z @ self.A.T + u @ self.B.T) @ self.C.T
+
+    def _casadi_expr(self, x, u):
+        import casadi as ca
+        z = self._casadi_lift(x)
+        return ca.mtimes(ca.DM(self.C), ca.mtimes(ca.DM(self.A), z) + ca.mtimes(ca.DM(self.B), u))
+
+    def simulate_lifted(self, x0, u_seq) -> np.ndarray:
+        """Linear recursion in the lifted space from ``lift(x0)``; returns states (n_steps+1, n_x)."""
+        x0 = as_array("x0", x0, shape=(self.n_x,))
+        u_seq = as_array("u_seq", u_seq, ndim=2)
+        z = self._lift(x0[None])[0]
+        out = [x0]
+        for u in u_seq:
+            z = self.A @ z + self.B @ u
+            out.append(self.C @ z)
+        return np.array(out)
+
+
+def check_data_for_model(name: str, n_transitions: int, n_params_per_state: int) -> None:
+    """Reject a data set with fewer transitions than the regression has unknowns."""
+    if n_transitions < n_params_per_state:
+        raise DataError(f"identify({name!r}): expected at least {n_params_per_state} usable transitions "
+                        f"(one per unknown coefficient of each state equation), received {n_transitions}")
