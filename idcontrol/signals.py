@@ -992,6 +992,41 @@ def stabilizing_gain(A: Any, B: Any, Q: Any = None, R: Any = None) -> np.ndarray
     return np.asarray(K, dtype=float).reshape(n_u, n_x)
 
 
+def closed_loop_excitation(env: Any, dither: Any = None, *, x_eq: Any = None, u_eq: Any = None,
+                           Q: Any = None, R: Any = None, eps: float = 1e-6) -> "ClosedLoopExcitation":
+    """Closed-loop excitation for an idcontrol plant: LQR on its nominal physics plus a dither.
+
+    The stabilising gain comes from a finite-difference linearisation of the plant's
+    own noise-free step (``env.unwrapped.dynamics``) at ``(x_eq, u_eq)`` -- the role a
+    rough first-principles model plays on a real rig.  It only has to keep the plant
+    near the operating point while the dither excites it; the identified model does
+    not inherit it.
+
+    Parameters
+    ----------
+    env : idcontrol plant (``make_env``)
+    dither : OpenLoopSignal, optional
+        Default ``PRBS(amplitude=0.3 * u_max, min_hold=3)``.
+    x_eq, u_eq : array-like, optional
+        Operating point, default zeros.
+    Q, R : array-like, optional
+        LQR weights, default identity.
+    """
+    plant = getattr(env, "unwrapped", env)
+    if not hasattr(plant, "dynamics"):
+        raise DataError(f"env: expected an idcontrol plant with a `dynamics(x, u)` method, received "
+                        f"{type(plant).__name__}; build ClosedLoopExcitation(gain=..., dither=...) yourself")
+    n_x, n_u = plant.n_x, plant.n_u
+    x0 = np.zeros(n_x) if x_eq is None else as_array("x_eq", x_eq, shape=(n_x,))
+    u0 = np.zeros(n_u) if u_eq is None else as_array("u_eq", u_eq, shape=(n_u,))
+    f0 = plant.dynamics(x0, u0)
+    A = np.column_stack([(plant.dynamics(x0 + eps * e, u0) - f0) / eps for e in np.eye(n_x)])
+    B = np.column_stack([(plant.dynamics(x0, u0 + eps * e) - f0) / eps for e in np.eye(n_u)])
+    if dither is None:
+        dither = PRBS(amplitude=float(0.3 * np.max(plant.u_max)), min_hold=3)
+    return ClosedLoopExcitation(gain=stabilizing_gain(A, B, Q, R), dither=dither, x_eq=x0, u_eq=u0)
+
+
 # --------------------------------------------------------------------------------------
 # utilities
 # --------------------------------------------------------------------------------------
