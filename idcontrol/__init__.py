@@ -27,7 +27,7 @@ _EXPORTS = {
     "learn_episodic": "learning",
 }
 _SUBMODULES = {"signals", "envs", "data", "models", "evaluation", "control", "closed_loop", "plotting",
-               "errors", "benchmark", "report", "scenarios_lib", "learning", "config"}
+               "errors", "benchmark", "report", "scenarios", "learning", "config", "experiment"}
 
 # Registering the Gymnasium ids needs only the (light) envs module.
 from . import envs as envs  # noqa: E402

@@ -256,7 +256,7 @@ def cost_ratio(result: ClosedLoopResult, oracle: ClosedLoopResult) -> float:
 
 # --- the run --------------------------------------------------------------------------------------------
 
-_RUN_OPTIONS = {"x0", "measurement_noise", "disturbance", "plant_params", "oracle", "settle_band", "labels"}
+_RUN_OPTIONS = {"x0", "reset_options", "measurement_noise", "disturbance", "plant_params", "oracle", "settle_band", "labels"}
 
 
 def run_closed_loop(env, controller, task, n_steps: int = 300, seed: int | None = 0, **options) -> ClosedLoopResult:
@@ -279,6 +279,8 @@ def run_closed_loop(env, controller, task, n_steps: int = 300, seed: int | None 
     ----------------
     x0 : array-like
         Initial state (idcontrol plants).
+    reset_options : dict
+        Passed to ``env.reset(options=...)`` (other Gymnasium envs).
     measurement_noise : float or array-like
         Standard deviation of Gaussian noise on what the controller sees (true
         states are scored).
@@ -316,8 +318,10 @@ def run_closed_loop(env, controller, task, n_steps: int = 300, seed: int | None 
     if any(d.target == "state" for d in dists) and not hasattr(unwrapped, "state"):
         raise DataError("run_closed_loop: a state disturbance needs an idcontrol plant (with a settable state)")
     x0 = options.get("x0")
-    reset_opts = {"state": as_array("x0", x0, shape=(n_x,))} if x0 is not None else None
-    obs, info = env.reset(seed=seed, options=reset_opts)
+    reset_opts = dict(options.get("reset_options") or {})
+    if x0 is not None:
+        reset_opts["state"] = as_array("x0", x0, shape=(n_x,))
+    obs, info = env.reset(seed=seed, options=reset_opts or None)
     u_low, u_high = env.action_space.low.astype(float), env.action_space.high.astype(float)
     u_ref_safe = np.clip(task.u_ref, u_low, u_high)
 

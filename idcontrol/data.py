@@ -251,7 +251,7 @@ def _as_policy(signal_or_policy, env, n_steps, dt, rng) -> Callable[[np.ndarray,
 
 
 def collect(env, signal_or_policy, n_steps: int = 500, seed: int | None = 0, *, x0=None,
-            dt: float | None = None, **options) -> Trajectory:
+            dt: float | None = None, reset_options: dict | None = None, **options) -> Trajectory:
     """Run ``signal_or_policy`` on ``env`` and record a :class:`Trajectory`.
 
     Parameters
@@ -270,6 +270,9 @@ def collect(env, signal_or_policy, n_steps: int = 500, seed: int | None = 0, *, 
         Initial state (idcontrol plants: ``reset(options={"state": x0})``).
     dt : float, optional
         Sampling period, when the environment has no ``dt`` attribute.
+    reset_options : dict, optional
+        Passed to ``env.reset(options=...)`` (for example ``{"x_init": 0.2, "y_init": 0.5}``
+        for Gymnasium's Pendulum-v1).
 
     Returns
     -------
@@ -284,8 +287,10 @@ def collect(env, signal_or_policy, n_steps: int = 500, seed: int | None = 0, *, 
     dt = _env_dt(env, dt)
     rng = np.random.default_rng(seed)
     policy = _as_policy(signal_or_policy, env, n_steps, dt, rng)
-    reset_opts = {"state": np.asarray(x0, dtype=float)} if x0 is not None else None
-    obs, _ = env.reset(seed=seed, options=reset_opts)
+    reset_opts = dict(reset_options or {})
+    if x0 is not None:
+        reset_opts["state"] = np.asarray(x0, dtype=float)
+    obs, _ = env.reset(seed=seed, options=reset_opts or None)
     low, high = env.action_space.low.astype(float), env.action_space.high.astype(float)
     n_u = int(np.prod(env.action_space.shape))
     xs, us, clipped = [np.asarray(obs, dtype=float).ravel()], [], []

@@ -114,3 +114,102 @@ def plot_psd(trajs, *, title: str | None = None):
         fig.suptitle(title)
     fig.tight_layout()
     return fig
+
+
+# --- closed loop -------------------------------------------------------------------------------------
+
+def _as_results(results):
+    from .closed_loop import ClosedLoopResult
+    if isinstance(results, ClosedLoopResult):
+        return {results.labels.get("controller", "run"): results}
+    return dict(results)
+
+
+def plot_closed_loop(results, *, title: str | None = None):
+    """States against the reference with the task's bounds, and inputs with their bounds.
+
+    ``results`` is a ClosedLoopResult or a dict name -> ClosedLoopResult (for example
+    the identified-model controller and its oracle).
+    """
+    plt = _plt()
+    results = _as_results(results)
+    first = next(iter(results.values()))
+    n_x, n_u = first.x.shape[1], first.u.shape[1]
+    fig, axes = plt.subplots(n_x + n_u, 1, figsize=(8, 1.9 * (n_x + n_u) + 0.6), sharex=True, squeeze=False)
+    axes = axes[:, 0]
+    for name, res in results.items():
+        for i in range(n_x):
+            axes[i].plot(res.t, res.x[:, i], label=name, lw=1.3)
+        for j in range(n_u):
+            axes[n_x + j].step(res.t[:-1], res.u[:, j], where="post", label=name, lw=1.1)
+        if res.terminated:
+            for ax in axes:
+                ax.axvline(res.t[-1], color="red", ls=":", lw=1)
+    t_end = max(r.t[-1] for r in results.values())
+    names = tuple(first.state_names) + tuple(first.input_names)
+    for i in range(n_x):
+        ax = axes[i]
+        ax.axhline(first.x_ref[i], color="k", ls="--", lw=1, label="reference" if i == 0 else None)
+        _bounds(ax, None if first.x_min is None else first.x_min[i], None if first.x_max is None else first.x_max[i])
+        ax.set_ylabel(label(names[i]))
+    for j in range(n_u):
+        _bounds(axes[n_x + j], None if first.u_min is None else first.u_min[j],
+                None if first.u_max is None else first.u_max[j])
+        axes[n_x + j].set_ylabel(label(names[n_x + j]))
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.set_xlim(0, t_end)
+    axes[0].legend(loc="best", fontsize="small", ncol=min(4, len(results) + 1))
+    axes[-1].set_xlabel("time [s]")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
+def _bounds(ax, lo, hi):
+    """Shade what lies outside [lo, hi] (finite bounds only), without changing the data limits much."""
+    y0, y1 = ax.get_ylim()
+    if hi is not None and np.isfinite(hi):
+        ax.axhline(hi, color="red", lw=0.8, alpha=0.7)
+        ax.axhspan(hi, max(y1, hi + 0.05 * (y1 - y0)), color="red", alpha=0.08)
+    if lo is not None and np.isfinite(lo):
+        ax.axhline(lo, color="red", lw=0.8, alpha=0.7)
+        ax.axhspan(min(y0, lo - 0.05 * (y1 - y0)), lo, color="red", alpha=0.08)
+    ax.set_ylim(y0 - 0.02 * (y1 - y0), y1 + 0.02 * (y1 - y0))
+
+
+def plot_solve_times(results, *, title: str | None = None):
+    """Per-step wall time of the controllers (ms), with the real-time budget dt."""
+    plt = _plt()
+    results = _as_results(results)
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    for name, res in results.items():
+        ax.semilogy(res.t[:-1], 1e3 * np.maximum(res.solve_times, 1e-7), lw=0.9, label=name)
+    dt = next(iter(results.values())).dt
+    ax.axhline(1e3 * dt, color="red", ls="--", lw=1, label=f"budget dt = {1e3 * dt:.1f} ms")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("act() wall time [ms]")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize="small")
+    ax.set_title(title or "solve time per step")
+    fig.tight_layout()
+    return fig
+
+
+def plot_closed_loop_phase(results, i: int = 0, j: int = 1, *, title: str | None = None):
+    """Phase portrait of closed-loop runs (state j against state i) with the reference."""
+    plt = _plt()
+    results = _as_results(results)
+    fig, ax = plt.subplots(figsize=(5, 4.5))
+    first = next(iter(results.values()))
+    for name, res in results.items():
+        ax.plot(res.x[:, i], res.x[:, j], label=name, lw=1.2)
+    ax.plot(first.x_ref[i], first.x_ref[j], "k*", ms=10, label="reference")
+    ax.set_xlabel(label(first.state_names[i]))
+    ax.set_ylabel(label(first.state_names[j]))
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize="small")
+    ax.set_title(title or "closed-loop phase portrait")
+    fig.tight_layout()
+    return fig

@@ -1,0 +1,85 @@
+"""The ``idcontrol`` command.
+
+``idcontrol list`` · ``idcontrol demo`` · ``idcontrol run SCENARIO [options]`` ·
+``idcontrol benchmark [options]`` · ``idcontrol report RESULTS [--out DIR]`` ·
+``idcontrol speed [options]``.  Bad options or configs exit with status 2 and one
+line on stderr, never a traceback.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from .errors import IdcontrolError
+
+
+def _list() -> int:
+    from .control import CONTROLLERS
+    from .envs import PLANT_DESCRIPTIONS
+    from .models import IDENTIFIERS
+    from .scenarios import SCENARIOS
+    from .signals import SIGNALS
+
+    def first_line(cls):
+        return (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
+
+    sections = [
+        ("plants", PLANT_DESCRIPTIONS),
+        ("signals", {k: first_line(v) for k, v in SIGNALS.items()}),
+        ("identifiers", {k: v[2] for k, v in IDENTIFIERS.items()}),
+        ("controllers", {k: v[2] for k, v in CONTROLLERS.items()}),
+        ("scenarios", {k: v[2] for k, v in SCENARIOS.items()}),
+    ]
+    for title, items in sections:
+        print(f"{title}:")
+        width = max(len(k) for k in items)
+        for k, desc in items.items():
+            print(f"  {k.ljust(width)}  {desc}")
+    return 0
+
+
+USAGE = """usage: idcontrol COMMAND [options]
+
+commands:
+  list                      plants, signals, identifiers, controllers and scenarios
+  demo                      a short cart run: DMDc + MPC against the oracle
+  run SCENARIO [options]    run a scenario (idcontrol run SCENARIO --help)
+  benchmark [options]       the closed-loop benchmark grid and its report
+  report RESULTS [--out D]  the report of a benchmark's results
+  speed [options]           controller speed against the peers
+"""
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help"):
+        print(USAGE)
+        return 0 if argv else 2
+    cmd, rest = argv[0], argv[1:]
+    try:
+        if cmd == "list":
+            return _list()
+        if cmd == "demo":
+            from .scenarios import run_scenario
+            run_scenario("cart", ["--smoke", *rest] if "--full" not in rest else [a for a in rest if a != "--full"])
+            return 0
+        if cmd == "run":
+            if not rest:
+                raise IdcontrolError("run: expected a scenario name (idcontrol list shows them)")
+            from .scenarios import run_scenario
+            run_scenario(rest[0], rest[1:])
+            return 0
+        if cmd in ("benchmark", "report", "speed"):
+            from . import commands
+            return getattr(commands, cmd)(rest)
+        raise IdcontrolError(f"unknown command {cmd!r}; expected one of: list, demo, run, benchmark, report, speed")
+    except IdcontrolError as exc:
+        print(f"idcontrol: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("idcontrol: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,248 @@
+"""One experiment = the whole data path for one choice of plant, signal, method, controller, seed.
+
+``collect -> identify -> make_controller -> run_closed_loop`` (and the oracle run on
+the true model) in one place, so that scenarios, the benchmark, notebooks and the
+command line agree on what "SINDYc + NMPC on the pendulum, seed 3" means.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+import traceback
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .errors import ConfigError, IdcontrolError, IncompatibleError, check_name
+
+#: default excitation per plant: open loop on the (stable) cart, closed loop on the pendulum
+DEFAULT_SIGNAL_OPTIONS = {
+    "cart": {"prbs": {"amplitude": 10.0}},
+    "pendulum": {"prbs": {"amplitude": 3.0, "min_hold": 3}},
+}
+
+#: what one unit of `train_noise` / `noise` means per plant: a scale per state
+#: (the half-range the task allows), so 0.01 is "1 % of the state range"
+STATE_SCALES = {"cart": (30.0, 10.0), "pendulum": (3.0, 2.0, 0.42, 2.0)}
+
+#: lifted-space controllers need a model that is linear in a lifted space
+_LIFTED_ONLY = {"koopman_mpc"}
+_LIFTED_IDENTIFIERS = {"dmdc", "edmdc"}
+
+#: preset closed-loop starts (x0) per task preset
+TASK_X0 = {"cart": (0.0, 0.0), "pendulum": (0.0, 0.0, 0.1, 0.0)}
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """What to run.
+
+    Attributes
+    ----------
+    plant : {"cart", "pendulum"}
+    task : str
+        Task preset name (``ic.control.TASKS``): "cart", "pendulum", "pendulum_hard".
+    signal : str
+        Excitation signal name (``ic.signals.SIGNALS``); on the pendulum it is the
+        dither of a closed-loop excitation.
+    signal_options : dict
+        Options of the signal; default per plant (:data:`DEFAULT_SIGNAL_OPTIONS`).
+    n_train : int
+        Training samples (transitions) recorded.
+    n_episodes : int
+        Episodes the training samples are split into.
+    train_noise : float
+        Measurement noise on the training data, as a fraction of each state's scale.
+    identifier, identifier_options, controller, controller_options
+        What ``ic.identify`` and ``ic.make_controller`` get.
+    n_steps : int
+        Closed-loop steps.
+    x0 : tuple or None
+        Closed-loop initial state (default: the task preset's).
+    noise : float
+        Closed-loop measurement noise, fraction of each state's scale.
+    mismatch : dict
+        Plant parameters changed for the closed loop (the data is recorded on the
+        nominal plant): ``{"masspole": 0.13}``.
+    seed : int
+    """
+
+    plant: str = "cart"
+    task: str = "cart"
+    signal: str = "prbs"
+    signal_options: dict = field(default_factory=dict)
+    n_train: int = 500
+    n_episodes: int = 1
+    train_noise: float = 0.0
+    identifier: str = "dmdc"
+    identifier_options: dict = field(default_factory=dict)
+    controller: str = "mpc"
+    controller_options: dict = field(default_factory=dict)
+    n_steps: int = 300
+    x0: tuple | None = None
+    noise: float = 0.0
+    mismatch: dict = field(default_factory=dict)
+    seed: int = 0
+
+    def __post_init__(self):
+        from .control import CONTROLLERS, TASKS
+        from .envs import PLANTS
+        from .models import IDENTIFIERS
+        from .signals import SIGNALS
+        check_name("plant", self.plant, PLANTS)
+        check_name("task", self.task, TASKS)
+        check_name("signal", self.signal, SIGNALS)
+        check_name("identifier", self.identifier, IDENTIFIERS)
+        check_name("controller", self.controller, CONTROLLERS)
+        for name in ("n_train", "n_episodes", "n_steps"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ConfigError(f"{name}: expected an int >= 1, received {v!r}")
+        for name in ("train_noise", "noise"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0:
+                raise ConfigError(f"{name}: expected a number >= 0, received {v!r}")
+        check_compatible(self.identifier, self.controller)
+
+    def key(self) -> str:
+        """A stable identifier of this experiment (used by the benchmark store)."""
+        import hashlib
+        import json
+        doc = json.dumps(dataclasses.asdict(self), sort_keys=True, default=str)
+        return hashlib.sha1(doc.encode()).hexdigest()[:16]
+
+    def oracle(self) -> "Experiment":
+        """The same experiment with the true model and the same controller kind."""
+        ctrl = "mpc" if self.controller in _LIFTED_ONLY else self.controller
+        return dataclasses.replace(self, identifier="true", identifier_options={}, controller=ctrl,
+                                   train_noise=0.0)
+
+
+def check_compatible(identifier: str, controller: str) -> None:
+    """Refuse combinations that do not make sense, saying why."""
+    if controller in _LIFTED_ONLY and identifier not in _LIFTED_IDENTIFIERS:
+        raise IncompatibleError(
+            f"{controller} needs a model that is linear in a lifted space ({', '.join(sorted(_LIFTED_IDENTIFIERS))}); "
+            f"{identifier!r} is not: use controller 'mpc' or 'nmpc' with it")
+
+
+@dataclass(frozen=True, eq=False)
+class ExperimentResult:
+    """What one experiment produced.
+
+    ``result`` and ``oracle`` are None when the run failed; ``error`` then says why.
+    """
+
+    experiment: Experiment
+    model: Any = None
+    scores: Any = None
+    result: Any = None
+    oracle: Any = None
+    cost_ratio: float | None = None
+    fit_time: float | None = None
+    wall_time: float = 0.0
+    error: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.error is None
+
+
+def make_task(exp: Experiment):
+    from .control import TASKS
+    return TASKS[exp.task]()
+
+
+def _scales(plant: str, n_x: int) -> np.ndarray:
+    return np.asarray(STATE_SCALES.get(plant, (1.0,) * n_x), dtype=float)
+
+
+def collect_training_data(exp: Experiment, env=None):
+    """The training data set of ``exp``: ``n_train`` samples in ``n_episodes`` episodes."""
+    from . import signals
+    from .data import collect
+    from .envs import make_env
+    opts = {**DEFAULT_SIGNAL_OPTIONS.get(exp.plant, {}).get(exp.signal, {}), **exp.signal_options}
+    sig = signals.make_signal(exp.signal, **opts)
+    base_env = env or make_env(exp.plant)
+    n_x = base_env.unwrapped.n_x
+    noisy = exp.train_noise > 0
+    per_episode = int(np.ceil(exp.n_train / exp.n_episodes))
+    trajs = []
+    for e in range(exp.n_episodes):
+        seed = exp.seed * 1000 + e
+        ep_env = make_env(exp.plant, max_steps=max(per_episode, 1),
+                          measurement_noise=exp.train_noise * _scales(exp.plant, n_x) if noisy else 0.0,
+                          noise_seed=seed + 17 if noisy else None)
+        policy = sig
+        if exp.plant == "pendulum":
+            policy = signals.closed_loop_excitation(ep_env, dither=sig)
+        trajs.append(collect(ep_env, policy, n_steps=per_episode, seed=seed))
+    return trajs
+
+
+def collect_validation_data(exp: Experiment):
+    """Separate data (other seeds) for the open-loop scores."""
+    return collect_training_data(dataclasses.replace(exp, seed=exp.seed + 7919, n_episodes=1,
+                                                     n_train=min(exp.n_train, 500), train_noise=0.0))
+
+
+def run_experiment(exp: Experiment, *, oracle=None, evaluate: bool = True, catch: bool = True) -> ExperimentResult:
+    """Run one experiment end to end.
+
+    Parameters
+    ----------
+    exp : Experiment
+    oracle : ClosedLoopResult, optional
+        A precomputed oracle run (same plant, task, controller kind, seed, conditions);
+        computed here when not given.
+    evaluate : bool
+        Also compute open-loop scores on validation data.
+    catch : bool
+        Turn an exception into ``ExperimentResult.error`` (the benchmark records
+        failures with their reason) instead of raising.
+    """
+    t0 = time.perf_counter()
+    try:
+        from .closed_loop import cost_ratio, run_closed_loop
+        from .control import make_controller
+        from .envs import make_env
+        from .models import identify
+        data = collect_training_data(exp) if exp.identifier != "true" else None
+        model = identify(exp.identifier, data, **exp.identifier_options) if data is not None else \
+            identify("true", plant=make_env(exp.plant, **exp.mismatch))
+        scores = None
+        if evaluate and exp.identifier != "true":
+            from .evaluation import evaluate_model
+            scores = evaluate_model(model, collect_validation_data(exp))
+        task = make_task(exp)
+        ctrl = make_controller(exp.controller, model, task, **exp.controller_options)
+        res = _closed_loop(exp, ctrl, task)
+        if oracle is None and exp.identifier != "true":
+            oracle = run_experiment(exp.oracle(), evaluate=False, catch=False).result
+        if oracle is not None:
+            res = res.with_oracle(oracle)
+        ratio = res.metrics.cost_ratio if oracle is not None else 1.0
+        return ExperimentResult(experiment=exp, model=model, scores=scores, result=res, oracle=oracle,
+                                cost_ratio=ratio, fit_time=model.fit_time,
+                                wall_time=time.perf_counter() - t0)
+    except Exception as exc:  # noqa: BLE001 - recorded with its reason, re-raised when catch=False
+        if not catch:
+            raise
+        reason = f"{type(exc).__name__}: {exc}"
+        if not isinstance(exc, IdcontrolError):
+            reason += " | " + traceback.format_exc(limit=-2).strip().splitlines()[-3].strip()
+        return ExperimentResult(experiment=exp, error=reason, wall_time=time.perf_counter() - t0)
+
+
+def _closed_loop(exp: Experiment, ctrl, task):
+    from .closed_loop import run_closed_loop
+    from .envs import make_env
+    env = make_env(exp.plant, **exp.mismatch, max_steps=max(exp.n_steps, 1))
+    x0 = exp.x0 if exp.x0 is not None else TASK_X0.get(exp.task, None)
+    n_x = env.unwrapped.n_x
+    return run_closed_loop(env, ctrl, task, n_steps=exp.n_steps, seed=exp.seed, x0=x0,
+                           measurement_noise=exp.noise * _scales(exp.plant, n_x),
+                           labels={"identifier": exp.identifier, "signal": exp.signal, "task": exp.task})

@@ -1,0 +1,25 @@
+"""Runnable scenarios: ``idcontrol run NAME [options]`` or ``python scenarios/NAME.py``.
+
+Every scenario takes ``--identifier``, ``--controller``, ``--signal``, ``--seed``,
+``--out DIR``, ``--smoke`` and ``--config FILE`` (TOML, validated strictly), prints a
+short table and writes its results and figures to the output folder.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+from ..errors import check_name
+
+#: name -> (module, function, one-line description)
+SCENARIOS: dict[str, tuple[str, str, str]] = {
+    "cart": ("single", "run_cart", "cart: collect, identify, control, compare with the oracle"),
+    "pendulum": ("single", "run_pendulum", "inverted pendulum (closed-loop excitation): the same"),
+}
+
+
+def run_scenario(name: str, argv=None):
+    """Run scenario ``name`` with command-line arguments ``argv``."""
+    check_name("scenario", name, SCENARIOS)
+    module, func, _ = SCENARIOS[name]
+    return getattr(importlib.import_module(f"{__name__}.{module}"), func)(argv)
