@@ -316,7 +316,10 @@ def collect(env, signal_or_policy, n_steps: int = 500, seed: int | None = 0, *, 
     else:
         spec = getattr(env, "spec", None)
         meta["plant"] = spec.id if spec is not None else type(unwrapped).__name__
-    meta.update({"signal": _describe_policy(signal_or_policy), "seed": seed, "n_requested": int(n_steps),
+    from .signals import OpenLoopSignal
+    closed_loop = not isinstance(signal_or_policy, OpenLoopSignal)  # the input depended on the state
+    meta.update({"signal": _describe_policy(signal_or_policy), "closed_loop": bool(closed_loop), "seed": seed,
+                 "n_requested": int(n_steps),
                  "terminated": bool(terminated), "truncated": bool(truncated), "stop_reason": stop})
     return Trajectory(x=np.array(xs), u=np.array(us), dt=dt,
                       state_names=getattr(unwrapped, "state_names", None),
