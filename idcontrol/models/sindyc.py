@@ -1,0 +1,779 @@
+"""SINDYc: sparse identification of nonlinear dynamics with control.
+
+The continuous-time model is ``dx/dt = Xi @ theta(x, u)``: a sparse combination of
+candidate features ``theta`` (a *library*) found by sequentially thresholded least
+squares (the algorithm of pysindy's ``STLSQ``) on derivatives estimated by pysindy's
+``FiniteDifference`` / ``SmoothedFiniteDifference``.  Prediction holds ``u`` over
+one sampling period (zero-order hold) and integrates with fixed-step RK4.
+``discrete=True`` fits the one-step map ``x_{k+1} = x_k + Xi @ theta(x_k, u_k)``
+instead (the increment is regressed, see :func:`fit_sindyc`).
+
+Every library term is a symbolic description (a product of factors such as
+``theta^2`` or ``force cos(theta)``) that one evaluator turns into numpy arrays *and*
+CasADi expressions, so the CasADi step of a fitted model is rebuilt from the
+coefficients and the terms alone, never by calling pysindy, and equals ``predict`` to
+rounding.  Custom terms ``(name, numpy_fn, casadi_fn)`` are checked against each other
+on the data.
+
+Choices that matter (and why):
+
+* **Derivatives over the hold interval.**  The default ``finite_difference`` with
+  ``fd_order=1`` is the forward difference ``(x_{k+1} - x_k) / dt``: under a
+  zero-order hold this is *exactly* the mean derivative over ``[t_k, t_{k+1})``,
+  during which only ``u_k`` acts.  The library is evaluated at the interval midpoint
+  ``(x_k + x_{k+1}) / 2`` with ``u_k`` (the midpoint rule), so the identified vector
+  field integrated by RK4 reproduces every recorded transition to ``O(dt^3)``,
+  whatever discretisation produced the data: exact for the double-integrator cart,
+  and the explicit-Euler cart-pole is matched too (the true cart-pole vector field
+  integrated by RK4 misses the Euler plant by 9 % NRMSE on theta after 25 steps).
+  Other stencils get the matching state and input the same way (see
+  :func:`_continuous_rows`): central differences see ``(u_{k-1} + u_k) / 2``, not
+  ``u_k``, and pairing them with ``u_k`` halves the cart's input gain.
+* **Scaling before thresholding.**  Columns of the feature matrix and the targets
+  are divided by their root-mean-square before STLSQ, so ``threshold`` is a fraction
+  of each equation's scale and terms such as ``x^3`` on a cart at 30 m are not
+  crushed; coefficients are mapped back afterwards.
+* **Threshold chosen by cross-validation** (``threshold="auto"``, the default): small
+  but decisive terms exist (the pole angle's effect on the cart's acceleration is
+  0.7 % of its RMS under closed-loop excitation, yet dropping it triples the 25-step
+  error), so any fixed threshold either keeps spurious terms or drops real ones on
+  some data set.  The sparsest model whose blocked, multi-step validation error is
+  within 10 % of the best is kept.
+* **Control-affine default library of degree 2.**  Under a binary PRBS, ``u^2`` is
+  constant and collinear with the bias, so the default library has no powers of
+  ``u``; degree 2 keeps it small enough for a few hundred samples.
+"""
+
+from __future__ import annotations
+
+import inspect
+import itertools
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from ..errors import DataError, IncompatibleError, check_name, check_options
+from .base import Model
+
+# --- library terms -------------------------------------------------------------------------------
+
+#: Built-in library names accepted by ``library=``.
+LIBRARIES = ("identity", "polynomial", "control_affine", "fourier", "trig")
+DIFFERENTIATIONS = ("finite_difference", "smoothed")
+
+
+@dataclass(frozen=True)
+class Term:
+    """One candidate feature of a SINDy library.
+
+    A built-in term is a product of ``factors``, each ``(kind, index, power)`` with
+    ``kind`` one of ``"x"`` (state ``index`` to the integer ``power``), ``"u"``
+    (input ``index`` to ``power``), ``"sin"``/``"cos"`` (of ``power`` times state
+    ``index``).  No factors is the constant 1.  A custom term instead carries
+    ``np_fn(x (N, n_x), u (N, n_u)) -> (N,)`` and ``ca_fn(x, u) -> scalar`` (CasADi).
+    """
+
+    name: str
+    factors: tuple[tuple[str, int, int], ...] = ()
+    np_fn: Callable | None = None
+    ca_fn: Callable | None = None
+
+    @property
+    def key(self):
+        """Identity used to drop duplicates when libraries are combined."""
+        return self.factors if self.np_fn is None else ("custom", self.name)
+
+
+def _eval_factors(factors, x_cols, u_cols, sin, cos):
+    # One evaluator for numpy columns and CasADi scalars: the two backends run the same
+    # sequence of operations, so the CasADi step equals predict to rounding.
+    out = None
+    for kind, i, p in factors:
+        if kind == "x":
+            f = x_cols[i]
+            for _ in range(p - 1):
+                f = f * x_cols[i]
+        elif kind == "u":
+            f = u_cols[i]
+            for _ in range(p - 1):
+                f = f * u_cols[i]
+        elif kind == "sin":
+            f = sin(p * x_cols[i]) if p != 1 else sin(x_cols[i])
+        else:  # "cos"
+            f = cos(p * x_cols[i]) if p != 1 else cos(x_cols[i])
+        out = f if out is None else out * f
+    return out
+
+
+def features_numpy(terms, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Feature matrix ``theta(x, u)``, shape ``(N, n_features)``, for x (N, n_x), u (N, n_u)."""
+    n = x.shape[0]
+    x_cols = [x[:, i] for i in range(x.shape[1])]
+    u_cols = [u[:, j] for j in range(u.shape[1])]
+    cols = []
+    for term in terms:
+        if term.np_fn is not None:
+            col = np.asarray(term.np_fn(x, u), dtype=float).reshape(-1)
+            if col.shape != (n,):
+                raise DataError(f"custom library term {term.name!r}: numpy function returned shape "
+                                f"{np.shape(term.np_fn(x, u))}, expected ({n},)")
+        elif not term.factors:
+            col = np.ones(n)
+        else:
+            col = _eval_factors(term.factors, x_cols, u_cols, np.sin, np.cos)
+        cols.append(col)
+    return np.column_stack(cols) if cols else np.zeros((n, 0))
+
+
+def features_casadi(terms, x, u):
+    """The same features as a CasADi column ``(n_features, 1)`` of symbols ``x``, ``u``."""
+    import casadi as ca
+    x_cols = [x[i] for i in range(x.shape[0])]
+    u_cols = [u[j] for j in range(u.shape[0])]
+    out = []
+    for term in terms:
+        if term.ca_fn is not None:
+            out.append(term.ca_fn(x, u))
+        elif not term.factors:
+            out.append(ca.DM(1.0))
+        else:
+            out.append(_eval_factors(term.factors, x_cols, u_cols, ca.sin, ca.cos))
+    return ca.vertcat(*out)
+
+
+def _monomials(variables, degree, min_degree=0):
+    """Products of ``variables`` (list of (kind, index, name)) of total degree in [min, max]."""
+    terms = []
+    for d in range(min_degree, degree + 1):
+        for combo in itertools.combinations_with_replacement(range(len(variables)), d):
+            counts = {}
+            for v in combo:
+                counts[v] = counts.get(v, 0) + 1
+            factors = tuple((variables[v][0], variables[v][1], p) for v, p in sorted(counts.items()))
+            name = " ".join(variables[v][2] + (f"^{p}" if p > 1 else "") for v, p in sorted(counts.items()))
+            terms.append(Term(name or "1", factors))
+    return terms
+
+
+def _builtin_library(name, state_names, input_names, degree, include_bias, n_frequencies):
+    xs = [("x", i, s) for i, s in enumerate(state_names)]
+    us = [("u", j, s) for j, s in enumerate(input_names)]
+    low = 0 if include_bias else 1
+    if name == "identity":
+        return _monomials(xs + us, 1, 1)
+    if name == "polynomial":
+        return _monomials(xs + us, degree, low)
+    if name == "control_affine":
+        # Terms in x up to `degree`, plus u times terms in x up to degree - 1: no powers of u,
+        # which a binary PRBS makes exactly collinear with the bias.
+        terms = _monomials(xs, degree, low)
+        for j, (_, _, uname) in enumerate(us):
+            for t in _monomials(xs, degree - 1, 0):
+                terms.append(Term(uname if t.name == "1" else f"{uname} {t.name}", (("u", j, 1),) + t.factors))
+        return terms
+    # fourier / trig: sin and cos of k times each state, k = 1..n_frequencies
+    terms = []
+    for k in range(1, n_frequencies + 1):
+        for i, s in enumerate(state_names):
+            arg = s if k == 1 else f"{k} {s}"
+            terms.append(Term(f"sin({arg})", (("sin", i, k),)))
+            terms.append(Term(f"cos({arg})", (("cos", i, k),)))
+    return terms
+
+
+def _is_custom_term(obj) -> bool:
+    return (isinstance(obj, (tuple, list)) and len(obj) == 3 and isinstance(obj[0], str)
+            and callable(obj[1]) and callable(obj[2]))
+
+
+def build_library(library, state_names, input_names, *, degree=2, include_bias=True,
+                  n_frequencies=1) -> list[Term]:
+    """Resolve ``library=`` into a list of :class:`Term` (duplicates dropped, order kept).
+
+    ``library`` is a built-in name (see :data:`LIBRARIES`), a custom term
+    ``(name, numpy_fn, casadi_fn)``, or a list mixing both.
+    """
+    if isinstance(library, str) or _is_custom_term(library):
+        parts = [library]
+    elif isinstance(library, (list, tuple)) and library:
+        parts = list(library)
+    else:
+        raise DataError(f"identify('sindyc'): library: expected one of {', '.join(LIBRARIES)}, a custom term "
+                        f"(name, numpy_fn, casadi_fn) or a list of these, received {library!r}")
+    terms, seen = [], set()
+    for part in parts:
+        if isinstance(part, str):
+            check_name("SINDYc library", part, LIBRARIES)
+            new = _builtin_library(part, state_names, input_names, degree, include_bias, n_frequencies)
+        elif _is_custom_term(part):
+            new = [Term(part[0], (), part[1], part[2])]
+        else:
+            raise DataError(f"identify('sindyc'): library entry: expected a name ({', '.join(LIBRARIES)}) or a custom term "
+                            f"(name, numpy_fn, casadi_fn), received {part!r}")
+        for t in new:
+            if t.key not in seen:
+                seen.add(t.key)
+                terms.append(t)
+    return terms
+
+
+def _check_custom_terms(terms, x, u, n_check=8):
+    """Custom terms: the numpy and CasADi functions must agree on recorded points."""
+    custom = [t for t in terms if t.np_fn is not None]
+    if not custom:
+        return
+    import casadi as ca
+    xs, us = ca.SX.sym("x", x.shape[1]), ca.SX.sym("u", u.shape[1])
+    idx = np.linspace(0, x.shape[0] - 1, min(n_check, x.shape[0])).astype(int)
+    for t in custom:
+        try:
+            fn = ca.Function("term", [xs, us], [t.ca_fn(xs, us)])
+        except Exception as exc:  # noqa: BLE001 -- any failure means the term is not CasADi-compatible
+            raise IncompatibleError(f"custom library term {t.name!r}: the CasADi function failed on symbols "
+                                    f"({type(exc).__name__}: {exc})") from None
+        got_np = features_numpy([t], x[idx], u[idx])[:, 0]
+        got_ca = np.array([float(fn(x[i], u[i])) for i in idx])
+        if not np.allclose(got_np, got_ca, rtol=1e-9, atol=1e-12):
+            raise IncompatibleError(f"custom library term {t.name!r}: the numpy and CasADi functions disagree, "
+                                    f"e.g. {got_np[0]!r} vs {got_ca[0]!r} at x={x[idx[0]].tolist()}, "
+                                    f"u={u[idx[0]].tolist()}")
+
+
+# --- the model ---------------------------------------------------------------------------------------
+
+class SINDyCModel(Model):
+    """A fitted SINDYc model.
+
+    Attributes
+    ----------
+    coefficients_ : ndarray, shape (n_x, n_features)
+        ``Xi``: row ``i`` is the equation of state ``i`` -- its time derivative, or its
+        increment ``x_{k+1} - x_k`` when ``discrete`` -- in the units of the data.
+    feature_names_ : list of str
+        Names of the library terms, in the columns' order.
+    discrete : bool
+        True for ``x_{k+1} = x_k + Xi theta(x_k, u_k)``, False for ``dx/dt = Xi theta(x, u)``.
+    substeps : int
+        RK4 steps per sampling period (continuous models).
+    """
+
+    name = "sindyc"
+
+    def __init__(self, terms, coefficients, *, discrete: bool, substeps: int, **kwargs):
+        super().__init__(**kwargs)
+        self.terms = list(terms)
+        self.coefficients_ = np.asarray(coefficients, dtype=float)
+        self.feature_names_ = [t.name for t in self.terms]
+        self.discrete = bool(discrete)
+        self.substeps = int(substeps)
+        # Only the active terms are evaluated when predicting (and exported to CasADi).
+        self._active = np.flatnonzero(np.any(self.coefficients_ != 0, axis=0))
+        self._active_terms = [self.terms[i] for i in self._active]
+        self._xi = self.coefficients_[:, self._active]
+        # Only the bias and degree-1 terms of x and u active: the field (and its RK4 step) is affine.
+        self.is_linear = all(len(t.factors) <= 1 and t.np_fn is None and
+                             all(k in ("x", "u") and p == 1 for k, _, p in t.factors)
+                             for t in self._active_terms)
+
+    # numpy -------------------------------------------------------------------------------------
+    def _rhs(self, x, u):
+        return features_numpy(self._active_terms, x, u) @ self._xi.T
+
+    def _predict(self, x, u):
+        if self.discrete:
+            return x + self._rhs(x, u)
+        h = self.dt / self.substeps
+        for _ in range(self.substeps):
+            k1 = self._rhs(x, u)
+            k2 = self._rhs(x + 0.5 * h * k1, u)
+            k3 = self._rhs(x + 0.5 * h * k2, u)
+            k4 = self._rhs(x + h * k3, u)
+            x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        return x
+
+    # CasADi ------------------------------------------------------------------------------------
+    def _casadi_rhs(self, x, u):
+        import casadi as ca
+        if not self._active_terms:
+            return ca.DM.zeros(self.n_x, 1)
+        return ca.mtimes(ca.DM(self._xi), features_casadi(self._active_terms, x, u))
+
+    def _casadi_expr(self, x, u):
+        if self.discrete:
+            return x + self._casadi_rhs(x, u)
+        h = self.dt / self.substeps
+        for _ in range(self.substeps):
+            k1 = self._casadi_rhs(x, u)
+            k2 = self._casadi_rhs(x + 0.5 * h * k1, u)
+            k3 = self._casadi_rhs(x + 0.5 * h * k2, u)
+            k4 = self._casadi_rhs(x + h * k3, u)
+            x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        return x
+
+    def rhs(self, x, u) -> np.ndarray:
+        """``theta(x, u) @ Xi.T``: the vector field (continuous) or the increment (discrete).
+
+        x (..., n_x), u (..., n_u) -> (..., n_x).
+        """
+        x, u = self._check_xu(x, u)
+        lead = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
+        xb = np.broadcast_to(x, lead + (self.n_x,)).reshape(-1, self.n_x)
+        ub = np.broadcast_to(u, lead + (self.n_u,)).reshape(-1, self.n_u)
+        return self._rhs(xb, ub).reshape(lead + (self.n_x,))
+
+    def equations(self, precision: int = 3) -> str:
+        """One line per state, e.g. ``(position)' = 1.000 velocity``.
+
+        Continuous models print ``(x)'``, discrete ones ``(x)[k+1] = x + ...``; terms
+        with a zero coefficient are left out.
+        """
+        lines = []
+        lhs_fmt = "({})[k+1]" if self.discrete else "({})'"
+        for i, state in enumerate(self.state_names):
+            parts = [state] if self.discrete else []
+            for c, fname in zip(self.coefficients_[i], self.feature_names_):
+                if c == 0:
+                    continue
+                mag = f"{abs(c):.{precision}f}" + ("" if fname == "1" else f" {fname}")
+                if not parts:
+                    parts.append(("-" if c < 0 else "") + mag)
+                else:
+                    parts.append(("- " if c < 0 else "+ ") + mag)
+            lines.append(f"{lhs_fmt.format(state)} = {' '.join(parts) if parts else '0'}")
+        return "\n".join(lines)
+
+
+# --- fitting ------------------------------------------------------------------------------------------
+
+_OWN_OPTIONS = ("library", "degree", "include_bias", "n_frequencies", "threshold", "alpha", "max_iter",
+                "differentiation", "fd_order", "smoother_window", "discrete", "substeps", "keep_clipped",
+                "optimizer", "unbias")
+# STLSQ parameters idcontrol sets itself and does not pass through.
+_STLSQ_OWNED = {"self", "threshold", "alpha", "max_iter", "copy_X", "unbias"}
+
+
+@dataclass(frozen=True)
+class _Rows:
+    theta_x: np.ndarray  # states at which the library is evaluated, (N, n_x)
+    u: np.ndarray        # inputs, (N, n_u)
+    target: np.ndarray   # derivative (continuous) or increment x_{k+1} - x_k (discrete), (N, n_x)
+    k: np.ndarray        # sample index of each row in its trajectory, (N,)
+
+
+def _contaminated(diff_fn, n_samples, clipped, tol=1e-9):
+    """Rows of a linear time operator that use data across a clipped transition.
+
+    A step at the clipped transition ``j`` (1 up to sample ``j``, 0 after) is invisible
+    to a derivative stencil (smoothed or not) lying on one side of ``j`` -- its weights
+    sum to zero -- and seen by any stencil straddling it.
+    """
+    idx = np.flatnonzero(clipped)
+    if idx.size == 0:
+        return np.zeros(n_samples, dtype=bool)
+    steps = (np.arange(n_samples)[:, None] <= idx[None, :]).astype(float)
+    return np.any(np.abs(np.nan_to_num(diff_fn(steps))) > tol, axis=1)
+
+
+def _continuous_rows(tr, differentiation, fd_order, smoother_window, keep_clipped) -> _Rows:
+    """Derivative rows of one trajectory: target ``D x`` and the library's ``(x, u)``.
+
+    ``D`` is a linear stencil (optionally after a Savitzky-Golay smoother).  Applied to
+    the running integral of the zero-order-hold input, ``U(t_k) = sum_{j<k} u_j dt``, it
+    gives exactly the input that ``D x`` responds to (``u_k`` for the forward difference,
+    ``(u_{k-1} + u_k) / 2`` for the central one, a smoothed ``u`` for ``smoothed``); the
+    same applied to the trapezoidal integral of ``x`` gives the matching state (the
+    interval midpoint for the forward difference).  For a linear plant ``D x = A (D X) +
+    B (D U)`` then holds whatever the stencil; mixing a smoothed ``D x`` with the raw
+    ``u`` instead biases input gains toward zero (0.29 instead of 1 on the PRBS cart).
+    """
+    import pysindy as ps
+    x, n, dt = tr.x, tr.n_steps, tr.dt
+    if differentiation == "finite_difference":
+        fd = ps.FiniteDifference(order=fd_order, drop_endpoints=True)
+    else:
+        if smoother_window > n + 1:
+            raise DataError(f"identify('sindyc'): smoother_window={smoother_window} is longer than a "
+                            f"trajectory ({n + 1} samples); pass a smaller smoother_window=")
+        # A fresh dict each time: pysindy stores and mutates smoother_kws (a mutable default).
+        kws = {"window_length": smoother_window, "polyorder": min(3, smoother_window - 1)}
+        fd = ps.SmoothedFiniteDifference(smoother_kws=kws, order=fd_order, drop_endpoints=True)
+    if n + 1 < fd.n_stencil:
+        raise DataError(f"identify('sindyc'): a trajectory has {n + 1} samples, fewer than the "
+                        f"{fd.n_stencil}-point finite-difference stencil (fd_order={fd_order})")
+    x_int = np.concatenate([np.zeros((1, tr.n_x)), np.cumsum(0.5 * dt * (x[:-1] + x[1:]), axis=0)])
+    u_int = np.concatenate([np.zeros((1, tr.n_u)), np.cumsum(dt * tr.u, axis=0)])
+    # One call on all columns, so that every column sees the same stencil.
+    d = np.asarray(fd(np.hstack([x, x_int, u_int]), dt), dtype=float)
+    xdot, x_feat, u_feat = d[:, :tr.n_x], d[:, tr.n_x:2 * tr.n_x], d[:, 2 * tr.n_x:]
+    keep = np.all(np.isfinite(d), axis=1)  # ends where the stencil does not fit
+    if not keep_clipped:
+        keep &= ~_contaminated(lambda z: fd(z, dt), n + 1, tr.clipped)
+    return _Rows(x_feat[keep], u_feat[keep], xdot[keep], np.flatnonzero(keep))
+
+
+def _rms(a):
+    s = np.sqrt(np.mean(a * a, axis=0))
+    return np.where(s > 0, s, 1.0)
+
+
+def fit_sindyc(data, **options) -> SINDyCModel:
+    """Identify a SINDYc model (``identify("sindyc", data, **options)``).
+
+    Parameters
+    ----------
+    data : Trajectory or list of Trajectory
+        Derivatives are computed per trajectory; transitions flagged ``clipped`` (and
+        derivative rows whose stencil crosses one) are left out unless ``keep_clipped``.
+    library : str, custom term or list, default "control_affine"
+        ``"identity"`` (states and inputs), ``"polynomial"`` (all monomials of (x, u) up
+        to ``degree``), ``"control_affine"`` (monomials in x up to ``degree`` plus u times
+        monomials in x up to ``degree - 1``), ``"fourier"``/``"trig"`` (sin and cos of
+        ``1..n_frequencies`` times each state), a custom term ``(name, numpy_fn,
+        casadi_fn)`` with ``numpy_fn(x (N, n_x), u (N, n_u)) -> (N,)`` and
+        ``casadi_fn(x, u) -> scalar``, or a list combining these.
+    degree : int, default 2
+        Polynomial degree of ``"polynomial"`` and ``"control_affine"``.
+    include_bias : bool, default True
+        Constant term in the polynomial libraries.
+    n_frequencies : int, default 1
+        Frequencies of the ``"fourier"`` library.
+    threshold : "auto", float or sequence of float, default "auto"
+        STLSQ threshold on the *scaled* problem (features and targets divided by their
+        RMS): a term is dropped when its scaled coefficient is below it.  ``"auto"``
+        picks one of (0, 5e-4, 1e-3, 2e-3, 5e-3, 0.01, 0.02, 0.05, 0.1) by blocked
+        cross-validation of 10-step predictions (each trajectory cut in 3 blocks; the
+        sparsest model within 10 % of the best error wins); a sequence is searched the
+        same way.  The choice and the scores are in ``model.info``.
+    alpha : float, default 0.05
+        Ridge penalty of STLSQ on the scaled problem (before the unbiasing refit).
+    max_iter : int, default 20
+        STLSQ iterations.
+    unbias : bool, default True
+        Refit the selected terms by ordinary least squares.
+    differentiation : {"finite_difference", "smoothed"}, default "finite_difference"
+        pysindy ``FiniteDifference`` or ``SmoothedFiniteDifference`` (Savitzky-Golay,
+        for noisy measurements).
+    fd_order : int, default 1
+        Accuracy order of the stencil; 1 is the forward difference over each hold
+        interval with the library at the interval midpoint (see the module docstring).
+    smoother_window : int, default 9
+        Savitzky-Golay window (samples, odd) of ``"smoothed"``.
+    discrete : bool, default False
+        Fit the one-step map ``x_{k+1} = x_k + Xi theta(x_k, u_k)`` instead of a vector
+        field.  The increment ``x_{k+1} - x_k`` is regressed: thresholded against
+        ``x_{k+1}`` itself (dominated by ``x_k``) every dynamic term looks negligible.
+    substeps : int, default 1
+        RK4 steps per sampling period for prediction (continuous models).
+    keep_clipped : bool, default False
+        Also use transitions where the plant hit a limit.
+    optimizer : object, optional
+        A pysindy optimizer (``fit(theta, y)`` then ``coef_`` of shape (n_x,
+        n_features)) applied to the scaled problem instead of STLSQ; it is copied, not
+        fitted in place.  Cannot be combined with ``threshold``, ``alpha``, ``max_iter``.
+    **stlsq_options
+        Any other ``pysindy.STLSQ`` parameter (``ridge_kw``, ``sparse_ind``,
+        ``initial_guess``, ``normalize_columns``, ``verbose``): the regression then runs
+        pysindy's STLSQ with them passed through.  Other keys raise
+        :class:`~idcontrol.errors.OptionError`.
+
+    Returns
+    -------
+    SINDyCModel
+        ``fit_time`` excludes the one-off import of pysindy.
+    """
+    import pysindy as ps  # noqa: F401 -- heavy import, kept out of the timed fit
+
+    stlsq_params = set(inspect.signature(ps.STLSQ.__init__).parameters) - _STLSQ_OWNED
+    check_options("identify('sindyc')", options, set(_OWN_OPTIONS) | stlsq_params)
+    t0 = time.perf_counter()
+    from ..data import as_trajectories, require_informative
+
+    trajs = as_trajectories(data)
+    require_informative(trajs, "identify('sindyc')")
+    opts = dict(_DEFAULTS)
+    passthrough = {k: v for k, v in options.items() if k in stlsq_params}
+    opts.update({k: v for k, v in options.items() if k in _OWN_OPTIONS})
+    _validate(opts, options, passthrough)
+
+    first = trajs[0]
+    terms = build_library(opts["library"], first.state_names, first.input_names, degree=opts["degree"],
+                          include_bias=opts["include_bias"], n_frequencies=opts["n_frequencies"])
+    parts = [_regression_rows(tr, opts) for tr in trajs]
+    X, U, Y = (np.concatenate([getattr(p, f) for p in parts]) for f in ("theta_x", "u", "target"))
+    n_rows, n_feat = X.shape[0], len(terms)
+    if n_rows < n_feat:
+        raise DataError(f"identify('sindyc'): the library has {n_feat} features but only {n_rows} usable "
+                        f"transitions remain (of {sum(tr.n_steps for tr in trajs)} recorded; clipped ones and "
+                        f"trajectory ends are left out); record more data or use a smaller library "
+                        f"(library='identity', or a lower degree)")
+    _check_custom_terms(terms, X, U)
+    theta = features_numpy(terms, X, U)
+    if not np.all(np.isfinite(theta)):
+        bad = sorted({terms[j].name for j in np.flatnonzero(~np.all(np.isfinite(theta), axis=0))})
+        raise DataError(f"identify('sindyc'): library terms {bad} are not finite on the data")
+
+    def make_model(coef, info=None):
+        return SINDyCModel(terms, coef, discrete=opts["discrete"], substeps=opts["substeps"], dt=first.dt,
+                           n_x=first.n_x, n_u=first.n_u, state_names=first.state_names,
+                           input_names=first.input_names, info=info)
+
+    info = {}
+    threshold = opts["threshold"]
+    if not isinstance(threshold, float):
+        grid = _AUTO_THRESHOLDS if isinstance(threshold, str) else tuple(threshold)
+        threshold, info["threshold_scores"] = _select_threshold(grid, trajs, parts, theta, Y, opts,
+                                                                passthrough, make_model)
+    coef = _sparse_fit(theta, Y, threshold, opts, passthrough)
+
+    resid = Y - theta @ coef.T
+    ss_tot = np.maximum(np.sum((Y - Y.mean(0)) ** 2, axis=0), 1e-300)
+    info.update({"threshold": threshold, "n_rows": int(n_rows), "n_features": n_feat,
+                 "n_terms": int(np.count_nonzero(coef)), "r2": (1.0 - np.sum(resid ** 2, axis=0) / ss_tot).tolist(),
+                 "options": {k: (v if isinstance(v, (int, float, str, bool, type(None))) else repr(v))
+                             for k, v in opts.items()}})
+    empty = [first.state_names[i] for i in np.flatnonzero(~np.any(coef != 0, axis=1))]
+    if empty and not opts["discrete"]:
+        info["empty_equations"] = empty
+    model = make_model(coef, info)
+    model.fit_time = time.perf_counter() - t0
+    return model
+
+
+_DEFAULTS = {"library": "control_affine", "degree": 2, "include_bias": True, "n_frequencies": 1,
+             "threshold": "auto", "alpha": 0.05, "max_iter": 20, "differentiation": "finite_difference",
+             "fd_order": 1, "smoother_window": 9, "discrete": False, "substeps": 1, "keep_clipped": False,
+             "optimizer": None, "unbias": True}
+#: Candidate thresholds of ``threshold="auto"`` (scaled problem), from dense to sparse.
+_AUTO_THRESHOLDS = (0.0, 0.0005, 0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1)
+_CV_FOLDS = 3
+_CV_HORIZON = 10
+# A sparser model is preferred while its validation error is within this factor of the best.
+_CV_TOLERANCE = 1.1
+
+
+def _regression_rows(tr, opts) -> _Rows:
+    if opts["discrete"]:
+        # Regress the increment x_{k+1} - x_k: thresholding then compares each term with the
+        # change per step; against x_{k+1} itself (dominated by x_k) every dynamic term looks
+        # negligible (on the cart the dt * velocity term of the position is dropped).
+        keep = np.ones(tr.n_steps, bool) if opts["keep_clipped"] else ~tr.clipped
+        return _Rows(tr.x[:-1][keep], tr.u[keep], (tr.x[1:] - tr.x[:-1])[keep], np.flatnonzero(keep))
+    return _continuous_rows(tr, opts["differentiation"], opts["fd_order"], opts["smoother_window"],
+                            opts["keep_clipped"])
+
+
+def stlsq(theta, Y, threshold, alpha=0.05, max_iter=20, unbias=True) -> np.ndarray:
+    """Sequentially thresholded ridge regression, the algorithm of ``pysindy.STLSQ``.
+
+    Each iteration solves, per equation, the ridge problem ``min |y - theta_S w|^2 +
+    alpha |w|^2`` on the current support ``S`` and drops coefficients with
+    ``|w| < threshold``; it stops when the support no longer changes.  With ``unbias``
+    the surviving terms are refitted by ordinary least squares.  Written on the Gram
+    matrix, so that the many fits of ``threshold="auto"`` stay cheap (pysindy's
+    implementation spends most of its time in scikit-learn's input validation); a test
+    checks it against ``pysindy.STLSQ``.
+
+    Parameters
+    ----------
+    theta : ndarray, shape (N, n_features)
+    Y : ndarray, shape (N, n_targets)
+    threshold, alpha : float
+    max_iter : int
+    unbias : bool
+
+    Returns
+    -------
+    ndarray, shape (n_targets, n_features)
+    """
+    n_t, n_f = Y.shape[1], theta.shape[1]
+    gram, rhs = theta.T @ theta, theta.T @ Y
+    # pysindy compares the first support with that of its least-squares initial guess,
+    # which has no exact zeros: all features.
+    prev = ind = np.ones((n_t, n_f), dtype=bool)
+    coef = np.zeros((n_t, n_f))
+    for _ in range(max_iter):
+        coef = np.zeros((n_t, n_f))
+        for i in range(n_t):
+            S = np.flatnonzero(ind[i])
+            if S.size == 0:
+                continue
+            w = _solve(gram[np.ix_(S, S)] + alpha * np.eye(S.size), rhs[S, i])
+            w[np.abs(w) < threshold] = 0.0
+            coef[i, S] = w
+        ind = coef != 0
+        if ind.all() or np.array_equal(ind, prev):
+            break
+        prev = ind
+    if unbias:
+        for i in range(n_t):
+            S = np.flatnonzero(np.abs(coef[i]) > 1e-14)
+            coef[i] = 0.0
+            if S.size:
+                coef[i, S] = _solve(gram[np.ix_(S, S)], rhs[S, i])
+    return coef
+
+
+def _solve(G, b):
+    # Normal equations of the (RMS-scaled, hence well balanced) problem: a small dense
+    # solve, far cheaper than an SVD least squares of the tall matrix; the minimum-norm
+    # least-squares solution when the Gram matrix is singular (exactly collinear terms).
+    try:
+        if np.linalg.cond(G) < 1e12:
+            return np.linalg.solve(G, b)
+    except np.linalg.LinAlgError:
+        pass
+    return np.linalg.lstsq(G, b, rcond=None)[0]
+
+
+def _sparse_fit(theta, Y, threshold, opts, passthrough) -> np.ndarray:
+    """Sparse regression on the RMS-scaled problem; coefficients (n_x, n_features) in data units."""
+    col_scale, tgt_scale = _rms(theta), _rms(Y)
+    theta_s, Y_s = theta / col_scale, Y / tgt_scale
+    opt = opts["optimizer"]
+    if opt is None and not passthrough:
+        coef_scaled = stlsq(theta_s, Y_s, threshold, opts["alpha"], opts["max_iter"], opts["unbias"])
+    else:
+        import copy
+        import warnings
+        import pysindy as ps
+        if opt is None:
+            opt = ps.STLSQ(threshold=threshold, alpha=opts["alpha"], max_iter=opts["max_iter"],
+                           unbias=opts["unbias"], **passthrough)
+        else:
+            opt = copy.deepcopy(opt)  # leave the caller's optimizer unfitted
+        with warnings.catch_warnings():
+            # STLSQ warns when a threshold removes every term of an equation; the zero
+            # equation is reported in the model's info instead.
+            warnings.filterwarnings("ignore", message="Sparsity parameter is too big")
+            opt.fit(theta_s, Y_s)
+        coef_scaled = np.asarray(opt.coef_, dtype=float).reshape(Y.shape[1], theta.shape[1])
+    return coef_scaled * tgt_scale[:, None] / col_scale[None, :]
+
+
+def _select_threshold(grid, trajs, parts, theta, Y, opts, passthrough, make_model):
+    """Pick the STLSQ threshold by blocked cross-validation of multi-step predictions.
+
+    Each trajectory is cut into ``_CV_FOLDS`` contiguous blocks; for each fold the
+    model is fitted without the rows of that block (and a margin for the stencil) and
+    predicts ``_CV_HORIZON`` steps ahead from every state of the block, replaying the
+    recorded inputs.  The score is the RMS error normalised by each state's standard
+    deviation.  The largest threshold (the sparsest model) within ``_CV_TOLERANCE`` of
+    the best score wins: a fixed threshold either keeps spurious terms or drops small
+    terms that decide multi-step predictions (the theta coupling of the cart-pole's
+    cart acceleration is 0.7 % of its RMS under closed-loop excitation).
+    """
+    grid = tuple(sorted(float(t) for t in grid))
+    if not grid or any(not np.isfinite(t) or t < 0 for t in grid):
+        raise DataError(f"identify('sindyc'): threshold: expected 'auto', a number >= 0 or a list of them, "
+                        f"received {grid!r}")
+    if len(grid) == 1:
+        return grid[0], {}
+    x_std = np.concatenate([tr.x for tr in trajs]).std(axis=0)
+    x_std = np.where(x_std > 0, x_std, 1.0)
+    shortest = min(tr.n_steps for tr in trajs)
+    horizon = max(1, min(_CV_HORIZON, shortest // (2 * _CV_FOLDS)))
+    margin = 2 + (opts["fd_order"] + opts["smoother_window"] if not opts["discrete"] else 0)
+    row_traj = np.concatenate([np.full(len(p.k), i) for i, p in enumerate(parts)])
+    row_k = np.concatenate([p.k for p in parts])
+    sq_err = np.zeros(len(grid))
+    n_err = 0
+    for fold in range(_CV_FOLDS):
+        blocks = []
+        test_rows = np.zeros(len(row_k), dtype=bool)
+        for i, tr in enumerate(trajs):
+            a = fold * tr.n_steps // _CV_FOLDS
+            b = (fold + 1) * tr.n_steps // _CV_FOLDS
+            blocks.append((tr, a, b))
+            test_rows |= (row_traj == i) & (row_k >= a - margin) & (row_k < b + margin)
+        if np.count_nonzero(~test_rows) < theta.shape[1]:
+            return _DEFAULT_FIXED_THRESHOLD, {"skipped": "too few rows to cross-validate"}
+        # Every validation window of the fold, batched: start states, input sequences, targets.
+        x0, u_win, x_win = [], [], []
+        for tr, a, b in blocks:
+            st = np.array([s for s in range(a, b - horizon + 1)
+                           if opts["keep_clipped"] or not tr.clipped[s:s + horizon].any()], dtype=int)
+            if st.size:
+                win = st[:, None] + np.arange(horizon)[None, :]
+                x0.append(tr.x[st])
+                u_win.append(tr.u[win])
+                x_win.append(tr.x[win + 1])
+        if not x0:
+            continue
+        x0, u_win, x_win = np.concatenate(x0), np.concatenate(u_win), np.concatenate(x_win)
+        n_err += x_win.size
+        for j, thr in enumerate(grid):
+            model = make_model(_sparse_fit(theta[~test_rows], Y[~test_rows], thr, opts, passthrough))
+            x = x0
+            with np.errstate(all="ignore"):  # a diverging candidate scores inf
+                for h in range(horizon):
+                    x = model.predict(x, u_win[:, h])
+                    e = (x - x_win[:, h]) / x_std
+                    sq = np.sum(e * e)
+                    sq_err[j] += sq if np.isfinite(sq) else np.inf
+    if n_err == 0:
+        return _DEFAULT_FIXED_THRESHOLD, {"skipped": "no validation windows"}
+    scores = np.sqrt(sq_err / n_err)
+    best = np.min(scores)
+    ok = np.flatnonzero(scores <= _CV_TOLERANCE * best + 1e-9)
+    chosen = grid[int(ok.max())]
+    return chosen, {f"{t:g}": float(sc) for t, sc in zip(grid, scores)}
+
+
+_DEFAULT_FIXED_THRESHOLD = 0.002
+
+
+def _validate(opts, given, passthrough):
+    def _int(name, minimum):
+        v = opts[name]
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < minimum:
+            raise DataError(f"identify('sindyc'): {name}: expected an int >= {minimum}, received {v!r}")
+        opts[name] = int(v)
+
+    def _float(name):
+        v = opts[name]
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not np.isfinite(v) or v < 0:
+            raise DataError(f"identify('sindyc'): {name}: expected a finite number >= 0, received {v!r}")
+        opts[name] = float(v)
+
+    _int("degree", 1)
+    _int("n_frequencies", 1)
+    _int("max_iter", 1)
+    _int("fd_order", 1)
+    _int("smoother_window", 3)
+    _int("substeps", 1)
+    thr = opts["threshold"]
+    if isinstance(thr, str):
+        if thr != "auto":
+            raise DataError(f"identify('sindyc'): threshold: expected 'auto', a number >= 0 or a list of them, "
+                            f"received {thr!r}")
+    elif isinstance(thr, (list, tuple, np.ndarray)):
+        opts["threshold"] = tuple(thr)
+    else:
+        _float("threshold")
+    _float("alpha")
+    check_name("differentiation", opts["differentiation"], DIFFERENTIATIONS)
+    if opts["differentiation"] == "smoothed" and opts["smoother_window"] % 2 == 0:
+        raise DataError(f"identify('sindyc'): smoother_window: expected an odd window, "
+                        f"received {opts['smoother_window']}")
+    for name in ("include_bias", "discrete", "keep_clipped", "unbias"):
+        if not isinstance(opts[name], (bool, np.bool_)):
+            raise DataError(f"identify('sindyc'): {name}: expected True or False, received {opts[name]!r}")
+    if opts["discrete"] and ({"differentiation", "fd_order", "smoother_window", "substeps"} & set(given)):
+        raise IncompatibleError("identify('sindyc'): discrete=True regresses x[k+1] directly; "
+                                "differentiation, fd_order, smoother_window and substeps do not apply")
+    opt = opts["optimizer"]
+    if opt is not None:
+        if not hasattr(opt, "fit"):
+            raise DataError(f"identify('sindyc'): optimizer: expected a pysindy optimizer (with fit and coef_), "
+                            f"received {type(opt).__name__}")
+        clash = sorted(({"threshold", "alpha", "max_iter", "unbias"} & set(given)) | set(passthrough))
+        if clash:
+            raise IncompatibleError(f"identify('sindyc'): {', '.join(clash)} configure the default STLSQ; "
+                                    "set them on the optimizer= you pass instead")
+        opts["threshold"] = float("nan")  # the optimizer brings its own; no threshold search
+
+
+__all__ = ["fit_sindyc", "SINDyCModel", "Term", "build_library", "features_numpy", "features_casadi",
+           "LIBRARIES"]
