@@ -19,8 +19,8 @@ import numpy as np
 
 from ..errors import as_array
 
-_W_EQUILIBRIUM = 1e6
-_W_TRACK = 1e3
+_W_EQUILIBRIUM = 1e9
+_W_TRACK = 1e6
 
 
 def steady_state(model, x_ref, u_ref=None, *, selector=None, max_iter: int = 30, tol: float = 1e-10):

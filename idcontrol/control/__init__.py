@@ -1,0 +1,61 @@
+"""Controllers built on identified models: LQR, linear MPC, nonlinear MPC, Koopman MPC.
+
+>>> task = ic.control.cart_task()
+>>> ctrl = ic.make_controller("mpc", model, task)
+>>> ctrl.reset(); u = ctrl.act(x); ctrl.last_info.status
+
+A new controller is one new module with a :class:`~idcontrol.control.base.Controller`
+subclass plus one line in :data:`CONTROLLERS`.  Controller modules (and the solvers
+they import: OSQP, CasADi, python-control) are loaded only when a controller of that
+kind is made.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+from ..errors import check_name
+from .base import Controller, ControllerWarning, StepInfo
+from .task import TASKS, Task, cart_task, pendulum_hard_task, pendulum_task
+
+#: name -> ("module", "class", one-line description)
+CONTROLLERS: dict[str, tuple[str, str, str]] = {
+    "lqr": ("lqr", "LQR", "saturated discrete LQR about the model's steady state (python-control)"),
+    "mpc": ("linear_mpc", "LinearMPC", "linear MPC on the model's linearisation, sparse QP (OSQP)"),
+    "nmpc": ("nonlinear_mpc", "NonlinearMPC", "nonlinear MPC, multiple shooting on the model (CasADi/IPOPT)"),
+    "koopman_mpc": ("koopman_mpc", "KoopmanMPC",
+                    "linear MPC in the lifted space of a DMDc/EDMDc model, condensed QP (OSQP)"),
+}
+
+
+def controller_class(name: str) -> type[Controller]:
+    """The class registered under ``name`` (imports its module)."""
+    check_name("controller", name, CONTROLLERS)
+    module, cls, _ = CONTROLLERS[name]
+    return getattr(importlib.import_module(f"{__name__}.{module}"), cls)
+
+
+def make_controller(name: str, model, task: Task, **options) -> Controller:
+    """Build a controller on ``model`` for ``task``.
+
+    Parameters
+    ----------
+    name : {"lqr", "mpc", "nmpc", "koopman_mpc"}
+    model : Model
+        Any idcontrol model (``"koopman_mpc"`` needs a lifted linear one: DMDc/EDMDc).
+    task : Task
+        Reference, weights, bounds, horizon (see :func:`cart_task`, :func:`pendulum_task`).
+    **options
+        Options of the controller (the fields of its ``Options`` dataclass); an
+        unknown one raises :class:`~idcontrol.errors.OptionError`.
+
+    Returns
+    -------
+    Controller
+        Call ``reset()`` at the start of an episode and ``act(x)`` every step.
+    """
+    return controller_class(name)(model, task, **options)
+
+
+__all__ = ["Task", "cart_task", "pendulum_task", "pendulum_hard_task", "TASKS", "make_controller", "CONTROLLERS", "Controller",
+           "StepInfo", "ControllerWarning", "controller_class"]

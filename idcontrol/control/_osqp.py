@@ -1,0 +1,182 @@
+"""OSQP plumbing shared by the linear MPC formulations (sparse and condensed).
+
+* :class:`OSQPOptions` -- the solver settings exposed as controller options.
+* :class:`PatternedMatrix` -- a CSC matrix whose sparsity pattern is fixed at setup
+  and whose values are later refreshed through ``OSQP.update(Ax=...)`` (OSQP needs the
+  values in its own CSC order, and scipy drops explicit zeros: the pattern is built
+  from entry ids, so an entry whose value happens to be 0 keeps its slot).
+* :func:`shift_blocks` -- shift per-step blocks of a primal or dual vector one step
+  forward (the warm start of the next sampling period).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..errors import OptionError
+from .base import check_bool, check_int, check_positive
+
+__all__ = ["OSQPOptions", "PatternedMatrix", "shift_blocks", "osqp_settings", "run_osqp"]
+
+
+@dataclass(frozen=True)
+class OSQPOptions:
+    """OSQP settings of the linear MPC controllers.
+
+    Attributes
+    ----------
+    eps_abs, eps_rel : float
+        Absolute and relative tolerances (OSQP's defaults).  On the cart task 1e-4
+        changes the closed-loop cost by less than 1e-5 (relative) but needs up to ten
+        times the iterations in the saturated phase of the manoeuvre.
+    max_iter : int
+        Iteration cap; reaching it is a failed solve (the fallback is used).
+    adaptive_rho_interval : int
+        Iterations between step-size updates.  Fixed (not OSQP's time-based 0) so that
+        iteration counts, and so the closed loop, are repeatable run to run.
+    polishing : bool
+        Polish the solution (an extra linear solve on the active set; off for speed).
+    warm_start : bool
+        Start each solve from the previous solution shifted one step.
+    slack_l1, slack_l2 : float
+        Exact penalty of the soft state bounds: ``slack_l1 * s + slack_l2 * s^2`` per
+        unit of violation ``s`` (state units).  ``slack_l1`` must exceed the Lagrange
+        multipliers of the hard-constrained problem for the bounds to be met whenever
+        they can be.
+    osqp_settings : dict
+        Any further OSQP setting by its OSQP name (for example ``{"sigma": 1e-6}``).
+    """
+
+    eps_abs: float = 1e-3
+    eps_rel: float = 1e-3
+    max_iter: int = 4000
+    adaptive_rho_interval: int = 25
+    polishing: bool = False
+    warm_start: bool = True
+    slack_l1: float = 1e4
+    slack_l2: float = 1e2
+    osqp_settings: dict[str, Any] = field(default_factory=dict)
+
+    def _validate(self, where: str) -> None:
+        check_positive(where, "eps_abs", self.eps_abs, allow_zero=True)
+        check_positive(where, "eps_rel", self.eps_rel, allow_zero=True)
+        check_int(where, "max_iter", self.max_iter, 1)
+        check_int(where, "adaptive_rho_interval", self.adaptive_rho_interval, 0)
+        check_bool(where, "polishing", self.polishing)
+        check_bool(where, "warm_start", self.warm_start)
+        check_positive(where, "slack_l1", self.slack_l1, allow_zero=True)
+        check_positive(where, "slack_l2", self.slack_l2, allow_zero=True)
+        if not isinstance(self.osqp_settings, dict):
+            raise OptionError(f"{where}: osqp_settings: expected a dict, received {type(self.osqp_settings).__name__}")
+
+
+_OWN = {"verbose", "eps_abs", "eps_rel", "max_iter", "adaptive_rho_interval", "polishing", "warm_starting"}
+
+
+def osqp_settings(opts: OSQPOptions, where: str) -> dict[str, Any]:
+    """The keyword settings for ``OSQP.setup`` (unknown ``osqp_settings`` keys raise OptionError)."""
+    import osqp
+    probe = osqp.OSQP()
+    valid = {k for k in probe.ext.OSQPSettings.__dict__ if not k.startswith("_")} | {"solver_type"}
+    unknown = sorted(set(opts.osqp_settings) - valid)
+    if unknown:
+        raise OptionError(f"{where}: osqp_settings: unknown OSQP setting(s) {unknown}; valid: {sorted(valid)}")
+    clash = sorted(set(opts.osqp_settings) & _OWN)
+    if clash:
+        raise OptionError(f"{where}: osqp_settings: {clash} are controller options; pass them directly")
+    settings = dict(verbose=False, eps_abs=opts.eps_abs, eps_rel=opts.eps_rel, max_iter=opts.max_iter,
+                    adaptive_rho_interval=opts.adaptive_rho_interval, polishing=opts.polishing,
+                    warm_starting=opts.warm_start,
+                    # residuals every 10 iterations (default 25): small QPs often converge in < 25
+                    check_termination=10)
+    settings.update(opts.osqp_settings)
+    return settings
+
+
+class PatternedMatrix:
+    """Build a sparse matrix entry block by entry block, keeping every entry's slot.
+
+    ``add(r0, c0, M)`` places the dense block ``M`` (all of its entries, zeros
+    included) and returns the slice of those entries in :attr:`values`; after
+    changing ``values[slice]`` call :meth:`csc_data` for OSQP's ``update(Ax=...)``.
+    """
+
+    def __init__(self, shape):
+        self.shape = tuple(shape)
+        self._rows, self._cols, self._vals = [], [], []
+        self._n = 0
+        self._perm = None
+
+    def add(self, r0: int, c0: int, M, *, upper: bool = False) -> slice:
+        M = np.atleast_2d(np.asarray(M, dtype=float))
+        r, c = np.indices(M.shape)
+        keep = (r <= c) if upper else np.ones(M.shape, dtype=bool)
+        self._rows.append((r0 + r)[keep])
+        self._cols.append((c0 + c)[keep])
+        self._vals.append(M[keep])
+        start = self._n
+        self._n += int(keep.sum())
+        return slice(start, self._n)
+
+    def add_diag(self, r0: int, c0: int, d) -> slice:
+        d = np.atleast_1d(np.asarray(d, dtype=float))
+        idx = np.arange(d.size)
+        self._rows.append(r0 + idx)
+        self._cols.append(c0 + idx)
+        self._vals.append(d)
+        start = self._n
+        self._n += d.size
+        return slice(start, self._n)
+
+    def build(self):
+        """The scipy CSC matrix (``csc_matrix``, as OSQP checks for it)."""
+        import scipy.sparse as sp
+        rows = np.concatenate(self._rows) if self._rows else np.zeros(0, int)
+        cols = np.concatenate(self._cols) if self._cols else np.zeros(0, int)
+        self.values = np.concatenate(self._vals) if self._vals else np.zeros(0)
+        ids = np.arange(1, self._n + 1, dtype=float)
+        M = sp.csc_matrix((ids, (rows, cols)), shape=self.shape)
+        M.sort_indices()
+        if M.nnz != self._n:
+            raise RuntimeError("PatternedMatrix: two blocks overlap")  # a bug in the formulation
+        self._perm = M.data.astype(np.int64) - 1
+        M.data = self.values[self._perm]
+        return M
+
+    def csc_data(self) -> np.ndarray:
+        """Current :attr:`values` in CSC order."""
+        return self.values[self._perm]
+
+
+def shift_blocks(v: np.ndarray, blocks, steps: int = 1) -> np.ndarray:
+    """Shift per-step blocks of ``v`` ``steps`` steps forward, repeating the last step.
+
+    ``blocks`` is a list of ``(offset, n_steps, width)``: ``v[offset:offset + n_steps*width]``
+    holds ``n_steps`` consecutive per-step vectors of size ``width``.
+    """
+    out = np.array(v, dtype=float, copy=True)
+    for off, n, w in blocks:
+        if n < 2 or w == 0:
+            continue
+        seg = out[off:off + n * w].reshape(n, w)
+        idx = np.minimum(np.arange(n) + steps, n - 1)
+        out[off:off + n * w] = seg[idx].ravel()
+    return out
+
+
+def run_osqp(solver):
+    """Solve and return ``(result, success, status, iterations, solver_time)``.
+
+    ``success`` is strict: ``"solved inaccurate"`` and ``"maximum iterations reached"``
+    are failures.  ``solver_time`` is OSQP's own time for this step: the data update
+    (a refactorisation when matrix values changed), the solve and the polish.
+    """
+    import osqp
+    res = solver.solve(raise_error=False)
+    info = res.info
+    success = info.status_val == osqp.SolverStatus.OSQP_SOLVED
+    t = float(info.update_time + info.solve_time + info.polish_time)
+    return res, bool(success), str(info.status), int(info.iter), t

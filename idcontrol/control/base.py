@@ -1,0 +1,403 @@
+"""What every controller shares: the steady-state target, the step record and the fallbacks.
+
+A controller is built once from a model and a task (``__init__`` sets up its solver)
+and then called once per sampling period with ``act(x) -> u``.  This module holds the
+parts that do not depend on the solver:
+
+* the **target**: the model's own steady state ``(x_s, u_s)`` that realises the
+  reference (``model.steady_state``); controllers regulate the deviation from it,
+  which removes the steady offset a model with a slightly wrong equilibrium or gain
+  would otherwise leave (offset-free with respect to the model);
+* the **step record** :class:`StepInfo` of every ``act`` (status, iterations, wall
+  and solver time, fallback, predictions) kept in ``history``;
+* the **fallbacks**: a failed, inaccurate or non-finite solve is never silent and
+  never reaches the plant.  ``act`` then applies the next input of the previous
+  accepted plan (``"shifted_plan"``) while it lasts, then the saturated LQR about the
+  target (``"lqr"``).  Whatever happens, the returned input is finite and inside
+  ``[u_min, u_max]``.
+
+A new controller subclasses :class:`Controller`, sets ``name`` and ``Options`` (a
+frozen dataclass: its fields are the valid keyword options) and implements
+``_setup()`` (build the solver once) and ``_solve(x) -> Plan``.
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+import time
+import warnings
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from ..errors import DataError, IncompatibleError, ModelError, OptionError, ShapeError, as_array, check_options
+from .riccati import riccati
+from .task import Task
+
+__all__ = ["Controller", "StepInfo", "Plan", "ControllerWarning", "FALLBACKS"]
+
+#: values of StepInfo.fallback besides None
+FALLBACKS = ("shifted_plan", "lqr")
+
+# Numerical failures that a solve may raise and that act() turns into a fallback.
+# Programming errors (TypeError, AttributeError, ...) are not caught.
+_NUMERICAL_ERRORS: tuple[type[BaseException], ...] = (ArithmeticError, ValueError, RuntimeError, np.linalg.LinAlgError)
+
+# Relative residual ||x_s - f(x_s, u_s)|| above which the target is reported as inexact.
+_STEADY_TOL = 1e-6
+
+
+class ControllerWarning(UserWarning):
+    """A controller used a fallback or could not reach its target exactly."""
+
+
+def _readonly(a):
+    if a is None:
+        return None
+    a = np.array(a, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True)
+class StepInfo:
+    """What happened in one ``act`` call.
+
+    Attributes
+    ----------
+    status : str
+        The solver's own status string (``"solved"``, ``"Solve_Succeeded"``,
+        ``"maximum iterations reached"``, ...), or ``"error: ..."`` when it raised.
+    success : bool
+        True when the solver's answer was accepted and its first input applied.
+    iterations : int
+        Solver iterations (0 for LQR).
+    solve_time : float
+        Wall time of the whole ``act`` call, s.
+    solver_time : float
+        Time the solver itself reported, s (OSQP ``info.solve_time``, IPOPT
+        ``t_wall_total``); 0 where there is no iterative solver.
+    fallback : {None, "shifted_plan", "lqr"}
+        Which fallback produced the applied input, if any.
+    predicted_x : ndarray, shape (N + 1, n_x) or None
+        The plan's predicted states (row 0 = the measured state), when there is one.
+    predicted_u : ndarray, shape (N, n_u) or None
+        The plan's inputs; ``predicted_u[0]`` is the applied input unless a fallback
+        was used.
+    message : str
+        Details of a failure (exception text), empty otherwise.
+    """
+
+    status: str
+    success: bool
+    iterations: int
+    solve_time: float
+    solver_time: float
+    fallback: str | None
+    predicted_x: np.ndarray | None = None
+    predicted_u: np.ndarray | None = None
+    message: str = ""
+
+    def __post_init__(self):
+        object.__setattr__(self, "predicted_x", _readonly(self.predicted_x))
+        object.__setattr__(self, "predicted_u", _readonly(self.predicted_u))
+
+
+@dataclass
+class Plan:
+    """A solver's answer, as ``_solve`` returns it to :meth:`Controller.act`.
+
+    ``u`` (N, n_u) and ``x`` (N + 1, n_x) are absolute inputs and states (not
+    deviations); ``success`` is the solver's strict success (an inaccurate solution
+    is not a success).
+    """
+
+    u: np.ndarray
+    x: np.ndarray | None
+    status: str
+    success: bool
+    iterations: int = 0
+    solver_time: float = 0.0
+
+
+# --- option checks shared by the Options dataclasses ---------------------------------------
+
+def check_bool(where: str, name: str, value) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise OptionError(f"{where}: {name}: expected True or False, received {value!r}")
+    return bool(value)
+
+
+def check_positive(where: str, name: str, value, *, allow_zero: bool = False) -> float:
+    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool) \
+        and np.isfinite(value) and (value >= 0 if allow_zero else value > 0)
+    if not ok:
+        raise OptionError(f"{where}: {name}: expected a finite number {'>=' if allow_zero else '>'} 0, "
+                          f"received {value!r}")
+    return float(value)
+
+
+def check_int(where: str, name: str, value, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise OptionError(f"{where}: {name}: expected an int >= {minimum}, received {value!r}")
+    return int(value)
+
+
+def check_choice(where: str, name: str, value, choices) -> str:
+    if value not in choices:
+        raise OptionError(f"{where}: {name}: expected one of {list(choices)}, received {value!r}")
+    return value
+
+
+@dataclass(frozen=True)
+class NoOptions:
+    """This controller takes no options."""
+
+
+class Controller(abc.ABC):
+    """Base class of the controllers built by :func:`idcontrol.make_controller`.
+
+    Parameters
+    ----------
+    model : Model
+        The (identified) model the controller is designed on.
+    task : Task
+        Reference, weights, bounds, horizon.
+    **options
+        The fields of the subclass's ``Options`` dataclass; an unknown one raises
+        :class:`~idcontrol.errors.OptionError`.
+
+    Attributes
+    ----------
+    name : str
+        Registry name (``"lqr"``, ``"mpc"``, ...).
+    model, task, options
+        As given (``options`` as the frozen Options dataclass).
+    x_s, u_s : ndarray
+        The model's steady state realising the reference (the regulation target).
+    z_s : ndarray
+        The regulated state at the target: ``x_s``, or ``lift(x_s)`` for a controller
+        working in the lifted space of a DMDc/EDMDc model (``lifted`` is then True).
+    steady_residual : float
+        ``||x_s - f(x_s, u_s)||`` of that target (0 for an exact equilibrium).
+    history : list of StepInfo
+        One record per ``act`` call since the last :meth:`reset`.
+    """
+
+    name: ClassVar[str] = "controller"
+    Options: ClassVar[type] = NoOptions
+
+    def __init__(self, model, task: Task, **options):
+        self._where = f"make_controller({self.name!r})"
+        check_options(self._where, options, [f.name for f in dataclasses.fields(self.Options)])
+        self.options = self.Options(**options)
+        if hasattr(self.options, "_validate"):
+            self.options._validate(self._where)
+        if not isinstance(task, Task):
+            raise DataError(f"{self._where}: task: expected an idcontrol Task, received {type(task).__name__}")
+        for attr in ("n_x", "n_u", "predict", "linearize", "steady_state"):
+            if not hasattr(model, attr):
+                raise IncompatibleError(f"{self._where}: model: expected an idcontrol Model (with {attr}), "
+                                        f"received {type(model).__name__}")
+        if (model.n_x, model.n_u) != (task.n_x, task.n_u):
+            raise IncompatibleError(f"{self._where}: the task is for n_x={task.n_x}, n_u={task.n_u} but the model "
+                                    f"{getattr(model, 'name', type(model).__name__)!r} has n_x={model.n_x}, "
+                                    f"n_u={model.n_u}")
+        self.model, self.task = model, task
+        self.history: list[StepInfo] = []
+        self._warned = False
+        self._set_target()
+        self._setup()
+        self.reset()
+
+    # --- to implement ----------------------------------------------------------------------
+    @abc.abstractmethod
+    def _setup(self) -> None:
+        """Build the solver once (called at the end of ``__init__``)."""
+
+    @abc.abstractmethod
+    def _solve(self, x: np.ndarray) -> Plan:
+        """Solve for the measured state ``x`` (n_x,) and return the plan."""
+
+    def _reset(self) -> None:
+        """Forget warm starts (called by :meth:`reset`)."""
+
+    def _accepted(self, plan: Plan) -> None:
+        """Hook: the plan was accepted (store warm starts)."""
+
+    # --- target and backup LQR -----------------------------------------------------------------
+    def _lifted_space(self) -> bool:
+        """True when the controller regulates the lifted state of a LiftedLinearModel."""
+        return False
+
+    def _set_target(self) -> None:
+        """Steady state ``(x_s, u_s)`` of the model and the backup LQR gain about it.
+
+        In the lifted space (``_lifted_space()``) the target is ``z_s = lift(x_s)``
+        and the gain is for the lifted state with the state weight ``C' Q C``.  The
+        lifted linear recursion need not have ``z_s`` as an equilibrium (the lifting is
+        not exactly invariant); the controllers regulate ``dz = z - z_s`` with
+        ``dz+ = A dz + B du`` all the same, so that at ``x = x_s`` they apply ``u_s``,
+        which the model's one-step map (re-lifted every step, as the plant is
+        measured every step) holds at rest: offset-free with respect to the model.
+        """
+        task, model = self.task, self.model
+        self.lifted = bool(self._lifted_space())
+        try:
+            x_s, u_s, res = model.steady_state(task.x_ref, task.u_ref, selector=task.tracked)
+        except _NUMERICAL_ERRORS as exc:
+            raise ModelError(f"{self._where}: the model's steady state at x_ref = {task.x_ref.tolist()} could "
+                             f"not be computed ({type(exc).__name__}: {exc})") from exc
+        x_s, u_s = np.asarray(x_s, dtype=float), np.asarray(u_s, dtype=float)
+        if not (np.all(np.isfinite(x_s)) and np.all(np.isfinite(u_s)) and np.isfinite(res)):
+            raise ModelError(f"{self._where}: the model has no finite steady state near x_ref = "
+                             f"{task.x_ref.tolist()} (its prediction is not finite there)")
+        scale = 1.0 + float(np.linalg.norm(x_s))
+        if res > _STEADY_TOL * scale:
+            warnings.warn(f"{self._where}: the model has no exact equilibrium realising x_ref = {task.x_ref.tolist()} "
+                          f"(residual ||x_s - f(x_s, u_s)|| = {res:.3g}); regulating to the closest point "
+                          f"x_s = {np.round(x_s, 6).tolist()}, u_s = {np.round(u_s, 6).tolist()}",
+                          ControllerWarning, stacklevel=4)
+        if np.any(u_s < task.u_min - 1e-9) or np.any(u_s > task.u_max + 1e-9):
+            warnings.warn(f"{self._where}: the model needs u_s = {u_s.tolist()} to hold the reference, outside the "
+                          f"input bounds [{task.u_min.tolist()}, {task.u_max.tolist()}]; the reference is not "
+                          f"reachable for this model", ControllerWarning, stacklevel=4)
+        if self.lifted:
+            z_s = np.asarray(model.lift(x_s), dtype=float).reshape(-1)
+            if not np.all(np.isfinite(z_s)):
+                raise ModelError(f"{self._where}: the model's lift of x_s = {x_s.tolist()} is not finite")
+            C = np.asarray(model.C, dtype=float)
+            self.A_s, self.B_s = np.asarray(model.A, dtype=float), np.asarray(model.B, dtype=float)
+            Q_reg = C.T @ task.Q @ C
+        else:
+            z_s = x_s
+            try:
+                self.A_s, self.B_s = model.linearize(x_s, u_s)
+            except _NUMERICAL_ERRORS as exc:
+                raise ModelError(f"{self._where}: the model cannot be linearised at its steady state "
+                                 f"({type(exc).__name__}: {exc})") from exc
+            Q_reg = task.Q
+        self.x_s, self.u_s, self.z_s, self.steady_residual = _readonly(x_s), _readonly(u_s), _readonly(z_s), float(res)
+        self._backup = riccati(self.A_s, self.B_s, Q_reg, task.R, where=self._where)
+
+    def _regulated_state(self, x: np.ndarray) -> np.ndarray:
+        """The state the controller regulates: ``x`` itself, or ``lift(x)`` in the lifted space."""
+        if self.lifted:
+            return np.asarray(self.model.lift(x), dtype=float).reshape(-1)
+        return x
+
+    def _lqr_input(self, x: np.ndarray) -> np.ndarray:
+        """LQR about the target (saturated by the caller): the last fallback."""
+        return self.u_s - self._backup.K @ (self._regulated_state(x) - self.z_s)
+
+    def _clip(self, u: np.ndarray) -> np.ndarray:
+        return np.clip(u, self.task.u_min, self.task.u_max)
+
+    # --- the loop --------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Start a new episode: clear the history, the previous plan and the warm starts."""
+        self.history = []
+        self._plan: Plan | None = None
+        self._age = 0
+        self._warned = False
+        self._reset()
+
+    @property
+    def last_info(self) -> StepInfo | None:
+        """The :class:`StepInfo` of the last ``act`` call (None before the first)."""
+        return self.history[-1] if self.history else None
+
+    def _check_state(self, x) -> np.ndarray:
+        x = as_array(f"{self.name}.act: x", x, finite=False).reshape(-1)
+        if x.shape != (self.task.n_x,):
+            raise ShapeError(f"{self.name}.act: x: expected shape ({self.task.n_x},), received shape {x.shape}")
+        if not np.all(np.isfinite(x)):
+            raise DataError(f"{self.name}.act: x: expected a finite measured state, received {x.tolist()}")
+        return x
+
+    def act(self, x) -> np.ndarray:
+        """The input to apply at measured state ``x``.
+
+        Parameters
+        ----------
+        x : array-like, shape (n_x,)
+            Measured state (finite).
+
+        Returns
+        -------
+        ndarray, shape (n_u,)
+            Finite and inside ``[task.u_min, task.u_max]``, always; how it was obtained
+            is in :attr:`last_info`.
+        """
+        t0 = time.perf_counter()
+        x = self._check_state(x)
+        plan, message = None, ""
+        try:
+            with np.errstate(all="ignore"):
+                plan = self._solve(x)
+        except self._solver_errors() as exc:
+            message = f"{type(exc).__name__}: {exc}"
+        if plan is not None:
+            # Solvers meet the bounds and x_0 = x only to their tolerance: the record (and a
+            # later shifted-plan fallback) uses inputs inside the bounds and the measured x_0.
+            plan.u = self._clip(np.asarray(plan.u, dtype=float))
+            if plan.x is not None:
+                plan.x = np.array(plan.x, dtype=float)
+                plan.x[0] = x
+        ok = plan is not None and plan.success and np.all(np.isfinite(plan.u)) \
+            and (plan.x is None or np.all(np.isfinite(plan.x)))
+        if plan is not None and not ok and not message:
+            message = "non-finite plan" if plan.success else f"solver status {plan.status!r}"
+        fallback, pred_x, pred_u = None, None, None
+        if ok:
+            u = plan.u[0]
+            self._plan, self._age = plan, 0
+            pred_x, pred_u = plan.x, plan.u
+            self._accepted(plan)
+        elif self._plan is not None and self._age + 1 < self._plan.u.shape[0]:
+            self._age += 1
+            u = self._plan.u[self._age]
+            fallback = "shifted_plan"
+            pred_u = self._plan.u[self._age:]
+            pred_x = None if self._plan.x is None else self._plan.x[self._age:]
+        else:
+            self._plan = None
+            u = self._lqr_input(x)
+            fallback = "lqr"
+        if not np.all(np.isfinite(u)):
+            u = self.u_s.copy()
+        u = self._clip(np.asarray(u, dtype=float).reshape(self.task.n_u))
+        if fallback is not None and not self._warned:
+            self._warned = True
+            warnings.warn(f"{self.name}: solve failed at step {len(self.history)} ({message}); using fallback "
+                          f"{fallback!r} (recorded in history; warned once per episode)", ControllerWarning,
+                          stacklevel=2)
+        status = plan.status if plan is not None else f"error: {message}"
+        self.history.append(StepInfo(
+            status=status, success=bool(ok), iterations=int(plan.iterations) if plan is not None else 0,
+            solve_time=time.perf_counter() - t0, solver_time=float(plan.solver_time) if plan is not None else 0.0,
+            fallback=fallback, predicted_x=pred_x, predicted_u=pred_u, message=message))
+        return u.copy()
+
+    def _solver_errors(self) -> tuple[type[BaseException], ...]:
+        """Exceptions of ``_solve`` that mean "this solve failed" (subclasses add solver-specific ones)."""
+        return _NUMERICAL_ERRORS
+
+    def __repr__(self) -> str:
+        return f"<{type(self).__name__} {self.name!r} model={getattr(self.model, 'name', '?')!r} task={self.task.name!r}>"
+
+
+# --- shared by the MPC formulations -------------------------------------------------------------
+
+def soft_bounded(task: Task) -> np.ndarray:
+    """Indices of the state components with at least one finite bound (they get slacks)."""
+    return np.flatnonzero(np.isfinite(task.x_min) | np.isfinite(task.x_max))
+
+
+def terminal_weight(ctrl: Controller) -> np.ndarray:
+    """``task.P`` if given, else the Riccati solution behind the backup LQR (with its fallback)."""
+    if ctrl.task.P is not None:
+        return np.array(ctrl.task.P)
+    return np.array(ctrl._backup.P)

@@ -1,0 +1,235 @@
+"""Nonlinear MPC with CasADi: multiple shooting over the model's one-step map.
+
+The optimal control problem (the model's own steady state ``(x_s, u_s)`` as target)::
+
+    min   sum_{k<N} (x_k - x_s)' Q (x_k - x_s) + (u_k - u_s)' R (u_k - u_s)
+          + (x_N - x_s)' P (x_N - x_s) + sum_k l1 s_k + l2 s_k^2
+    s.t.  x_0 = x,   x_{k+1} = f(x_k, u_k)            (model.casadi_step(), multiple shooting)
+          u_min <= u_k <= u_max                       (hard)
+          x_min - s_k <= x_k <= x_max + s_k, s_k >= 0, k = 1..N   (soft)
+
+The NLP is built once (``__init__``) with the measured state and the target as
+parameters, so ``act`` only sets parameter values and the initial guess: the
+previous solution shifted one step, primal and dual (IPOPT ``warm_start_init_point``).
+The first guess is the backup LQR's rollout on the model.  ``P`` is the Riccati
+solution of the linearisation at the target (or ``task.P``).
+"""
+
+from __future__ import annotations
+
+import shutil
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..errors import OptionError
+from ._osqp import shift_blocks
+from .base import Controller, Plan, check_bool, check_choice, check_int, check_positive, soft_bounded, terminal_weight
+
+__all__ = ["NonlinearMPC", "NMPCOptions"]
+
+
+@dataclass(frozen=True)
+class NMPCOptions:
+    """Options of ``"nmpc"``.
+
+    Attributes
+    ----------
+    solver : {"ipopt", "sqpmethod"}
+        Interior point (IPOPT, default) or CasADi's SQP method.
+    qpsol : {"qrqp", "osqp"}
+        QP solver of ``sqpmethod`` (active-set qrqp, or OSQP).
+    max_iter : int
+        Iteration cap of the NLP solver; reaching it is a failed solve (fallback).
+    tol : float
+        Convergence tolerance (IPOPT ``tol``; sqpmethod ``tol_pr`` and ``tol_du``).
+    warm_start : bool
+        Start from the shifted previous solution (primal and dual).
+    jit : bool
+        Generate and compile C code for the NLP functions (needs a C compiler; the
+        build takes seconds, then every iteration is cheaper).
+    verbose : bool
+        Let the solver print.
+    slack_l1, slack_l2 : float
+        Exact penalty ``l1 * s + l2 * s^2`` of the soft state bounds (as in ``"mpc"``).
+    solver_options : dict
+        Extra options for ``casadi.nlpsol`` (for example ``{"ipopt.linear_solver": "ma27"}``);
+        they override the defaults above.
+    """
+
+    solver: str = "ipopt"
+    qpsol: str = "qrqp"
+    max_iter: int = 100
+    tol: float = 1e-6
+    warm_start: bool = True
+    jit: bool = False
+    verbose: bool = False
+    slack_l1: float = 1e4
+    slack_l2: float = 1e2
+    solver_options: dict[str, Any] = field(default_factory=dict)
+
+    def _validate(self, where: str) -> None:
+        check_choice(where, "solver", self.solver, ("ipopt", "sqpmethod"))
+        check_choice(where, "qpsol", self.qpsol, ("qrqp", "osqp"))
+        check_int(where, "max_iter", self.max_iter, 1)
+        check_positive(where, "tol", self.tol)
+        for name in ("warm_start", "jit", "verbose"):
+            check_bool(where, name, getattr(self, name))
+        check_positive(where, "slack_l1", self.slack_l1, allow_zero=True)
+        check_positive(where, "slack_l2", self.slack_l2, allow_zero=True)
+        if not isinstance(self.solver_options, dict):
+            raise OptionError(f"{where}: solver_options: expected a dict, received "
+                              f"{type(self.solver_options).__name__}")
+        if self.jit and shutil.which("gcc") is None and shutil.which("cc") is None:
+            raise OptionError(f"{where}: jit=True needs a C compiler (gcc or cc) on the PATH; none was found")
+
+
+class NonlinearMPC(Controller):
+    """Nonlinear MPC (CasADi, multiple shooting).  See the module docstring.
+
+    Attributes
+    ----------
+    P : ndarray, shape (n_x, n_x)
+        Terminal weight used.
+    solver : casadi.Function
+        The NLP solver, built once.
+    """
+
+    name = "nmpc"
+    Options = NMPCOptions
+
+    def _setup(self) -> None:
+        import casadi as ca
+        task, opts = self.task, self.options
+        N, n_x, n_u = task.horizon, task.n_x, task.n_u
+        bidx = soft_bounded(task)
+        n_b = bidx.size
+        self.P = terminal_weight(self)
+        f = self.model.casadi_step()
+
+        # --- decision variables (per-step blocks, so the warm start can shift them)
+        X = ca.SX.sym("X", n_x, N + 1)      # states x_0..x_N
+        U = ca.SX.sym("U", n_u, N)          # inputs u_0..u_{N-1}
+        S = ca.SX.sym("S", n_b, N)          # slacks of the soft bounds on x_1..x_N
+        w = ca.vertcat(ca.vec(X), ca.vec(U), ca.vec(S))
+        # --- parameters: measured state, target state, target input
+        p = ca.SX.sym("p", 2 * n_x + n_u)
+        x_meas, x_s, u_s = p[:n_x], p[n_x:2 * n_x], p[2 * n_x:]
+
+        # --- objective
+        Q, R, P = ca.DM(task.Q), ca.DM(task.R), ca.DM(self.P)
+        J = 0
+        for k in range(N):
+            dx, du = X[:, k] - x_s, U[:, k] - u_s
+            J += ca.bilin(Q, dx, dx) + ca.bilin(R, du, du)
+        dxN = X[:, N] - x_s
+        J += ca.bilin(P, dxN, dxN)
+        if n_b:
+            J += opts.slack_l1 * ca.sum1(ca.vec(S)) + opts.slack_l2 * ca.sumsqr(S)
+
+        # --- constraints: initial state, dynamics (multiple shooting), soft state bounds
+        g = [X[:, 0] - x_meas]
+        for k in range(N):
+            g.append(X[:, k + 1] - f(X[:, k], U[:, k]))
+        lbg = [np.zeros(n_x * (N + 1))]
+        ubg = [np.zeros(n_x * (N + 1))]
+        if n_b:
+            Xb = X[bidx.tolist(), 1:]
+            g.append(ca.vec(Xb - S))        # <= x_max
+            g.append(ca.vec(Xb + S))        # >= x_min
+            lbg += [np.full(N * n_b, -np.inf), np.tile(task.x_min[bidx], N)]
+            ubg += [np.tile(task.x_max[bidx], N), np.full(N * n_b, np.inf)]
+        g = ca.vertcat(*g)
+        self._lbg, self._ubg = np.concatenate(lbg), np.concatenate(ubg)
+        self._lbx = np.concatenate([np.full(n_x * (N + 1), -np.inf), np.tile(task.u_min, N), np.zeros(N * n_b)])
+        self._ubx = np.concatenate([np.full(n_x * (N + 1), np.inf), np.tile(task.u_max, N), np.full(N * n_b, np.inf)])
+
+        # --- solver
+        nlp = {"x": w, "p": p, "f": J, "g": g}
+        o: dict[str, Any] = {"print_time": False, "record_time": True, "error_on_fail": False,
+                             "show_eval_warnings": opts.verbose}
+        if opts.jit:
+            o.update({"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O1"], "verbose": False}})
+        if opts.solver == "ipopt":
+            o.update({"ipopt.print_level": 5 if opts.verbose else 0, "ipopt.sb": "yes",
+                      "ipopt.max_iter": opts.max_iter, "ipopt.tol": opts.tol})
+            if opts.warm_start:
+                # Trust the shifted guess: small barrier parameter, no push off the bounds.
+                o.update({"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-3,
+                          "ipopt.warm_start_bound_push": 1e-6, "ipopt.warm_start_mult_bound_push": 1e-6})
+        else:
+            quiet = not opts.verbose
+            o.update({"qpsol": opts.qpsol, "max_iter": opts.max_iter, "tol_pr": opts.tol, "tol_du": opts.tol,
+                      "print_header": not quiet, "print_iteration": not quiet, "print_status": not quiet,
+                      # "regularize" stalls (inf_du stuck at 5e-2 on the cart-pole); clipping the
+                      # eigenvalues of the Lagrangian Hessian blocks converges in 2-3 iterations
+                      "convexify_strategy": "eigen-clip",
+                      # A cold start that is already optimal (the LQR rollout, when no bound
+                      # is active) gives a zero first step; with the default min_step_size
+                      # sqpmethod then stops ("Search_Direction_Becomes_Too_Small") before it
+                      # takes the QP's multipliers, every step.
+                      "min_step_size": 0.0})
+            if opts.qpsol == "qrqp":
+                o["qpsol_options"] = {"print_iter": not quiet, "print_header": not quiet, "print_info": not quiet,
+                                      "error_on_fail": False}
+            else:
+                o["qpsol_options"] = {"osqp": {"verbose": not quiet, "eps_abs": 1e-6, "eps_rel": 1e-6,
+                                               "polishing": True, "max_iter": 10000}, "error_on_fail": False}
+        o.update(opts.solver_options)
+        try:
+            self.solver = ca.nlpsol(f"nmpc_{self.model.name}", opts.solver, nlp, o)
+        except RuntimeError as exc:
+            raise OptionError(f"{self._where}: casadi.nlpsol rejected the options ({exc})") from None
+        self._n_w, self._n_g = w.shape[0], g.shape[0]
+        self._wblocks = [(0, N + 1, n_x), (n_x * (N + 1), N, n_u), (n_x * (N + 1) + n_u * N, N, n_b)]
+        rows_b = n_x * (N + 1)
+        self._gblocks = [(n_x, N, n_x), (rows_b, N, n_b), (rows_b + N * n_b, N, n_b)]
+        self._dims = (N, n_x, n_u, n_b)
+        self._p_target = np.concatenate([self.x_s, self.u_s])
+
+    def _reset(self) -> None:
+        self._warm = None  # (w, lam_x, lam_g) of the last accepted solution
+
+    def _initial_guess(self, x: np.ndarray):
+        """Backup LQR rollout on the model (cold start), finite or else constant."""
+        N, n_x, n_u, n_b = self._dims
+        xs, us = [x], []
+        for _ in range(N):
+            u = self._clip(self._lqr_input(xs[-1]))
+            nxt = np.asarray(self.model.predict(xs[-1], u), dtype=float)
+            if not np.all(np.isfinite(nxt)) or np.max(np.abs(nxt)) > 1e6:
+                xs, us = [x] * (N + 1), [self._clip(self.u_s)] * N
+                break
+            us.append(u)
+            xs.append(nxt)
+        return np.concatenate([np.ravel(xs), np.ravel(us), np.zeros(N * n_b)])
+
+    def _solve(self, x: np.ndarray) -> Plan:
+        N, n_x, n_u, _ = self._dims
+        args = dict(p=np.concatenate([x, self._p_target]), lbx=self._lbx, ubx=self._ubx,
+                    lbg=self._lbg, ubg=self._ubg)
+        if self.options.warm_start and self._warm is not None:
+            steps = self._age + 1
+            w0 = shift_blocks(self._warm[0], self._wblocks, steps)
+            args.update(lam_x0=shift_blocks(self._warm[1], self._wblocks, steps),
+                        lam_g0=shift_blocks(self._warm[2], self._gblocks, steps))
+        else:
+            w0 = self._initial_guess(x)
+        w0[:n_x] = x
+        args["x0"] = w0
+        sol = self.solver(**args)
+        st = self.solver.stats()
+        status = str(st.get("return_status", "unknown"))
+        # Strict success: an "acceptable" IPOPT point is inaccurate, hence a fallback.
+        success = bool(st.get("success", False)) and status in ("Solve_Succeeded", "SUCCESS")
+        w = np.asarray(sol["x"], dtype=float).ravel()
+        self._last = (w, np.asarray(sol["lam_x"], dtype=float).ravel(), np.asarray(sol["lam_g"], dtype=float).ravel())
+        X = w[:n_x * (N + 1)].reshape(N + 1, n_x)
+        U = w[n_x * (N + 1):n_x * (N + 1) + n_u * N].reshape(N, n_u)
+        t = st.get("t_wall_total", st.get("t_wall_solver", 0.0))
+        return Plan(u=U, x=X, status=status, success=success, iterations=int(st.get("iter_count", 0)),
+                    solver_time=float(t))
+
+    def _accepted(self, plan: Plan) -> None:
+        self._warm = self._last
