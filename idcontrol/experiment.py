@@ -32,7 +32,7 @@ _LIFTED_ONLY = {"koopman_mpc"}
 _LIFTED_IDENTIFIERS = {"dmdc", "edmdc"}
 
 #: preset closed-loop starts (x0) per task preset
-TASK_X0 = {"cart": (0.0, 0.0), "pendulum": (0.0, 0.0, 0.1, 0.0), "pendulum_hard": (0.0, 0.0, 0.1, 0.0)}
+TASK_X0 = {"cart": (0.0, 0.0), "pendulum": (0.0, 0.0, 0.1, 0.0), "pendulum_hard": (0.0, 0.0, 0.3, 0.0)}
 
 
 @dataclass(frozen=True)

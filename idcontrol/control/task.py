@@ -307,16 +307,22 @@ def pendulum_task(x_target: float = 1.0, *, x_limit: float = 3.0, theta_limit_de
     )
 
 
-def pendulum_hard_task(x_target: float = 2.0, **options) -> Task:
+def pendulum_hard_task(x_target: float = 2.5, **options) -> Task:
     """The pendulum task where the constraints and the nonlinearity matter.
 
-    The cart moves 2 m with a heavy position weight, ``Q = diag(50, 1, 10, 1)``,
-    ``R = 0.01``, horizon 40 (0.8 s); the other settings are those of
-    :func:`pendulum_task`.  From rest (or theta0 = 0.1 rad) the optimal manoeuvre
-    leans the pole to 18-20 degrees, close to the 21.6-degree bound and well outside
-    the few degrees of typical closed-loop identification data.  Measured on the true
-    model: NMPC and linear MPC keep the pole up (NMPC about 1 % cheaper), the saturated
-    LQR does not (the pole passes 24 degrees and the episode terminates).
+    Start (``experiment.TASK_X0``): the pole at 0.3 rad (17 degrees, 70 % of the
+    termination angle), the cart at rest at 0; target ``x = 2.5`` m, 0.2 m inside the
+    2.7 m position bound; ``Q = diag(50, 1, 10, 1)``, ``R = 0.01``, horizon 40 (0.8 s);
+    the other settings are those of :func:`pendulum_task`.  The optimal manoeuvre
+    saturates the force and leans the pole to 20-21 degrees, against the 21.6-degree
+    bound and far outside the few degrees of closed-loop identification data.
+
+    Measured (NMPC, 250 steps, models from 2 x 500 closed-loop-excited samples, cost
+    ratio to NMPC on the true model): linear models (DMDc 1.014) and SINDYc with its
+    default degree-2 library (1.014) plan through the angle bound (5 violating
+    steps); EDMDc with its sin/cos observables (1.001) and SINDYc with a
+    trigonometric library (1.001) keep inside it; the naive MLP costs 1.034.  Near
+    upright (the ``pendulum`` preset) every one of them is within 1e-4 of the oracle.
     """
     options.setdefault("Q", np.diag([50.0, 1.0, 10.0, 1.0]))
     options.setdefault("R", np.array([[0.01]]))
