@@ -48,3 +48,35 @@ def test_scenario_config_file(tmp_path):
     assert cli.main(["run", "cart", "--config", str(cfg), "--out", str(out)]) == 0
     rows = _rows(out)
     assert [r["controller"] for r in rows] == ["mpc"] and rows[0]["identifier"] == "sindyc"
+
+
+@pytest.mark.parametrize("name", ["signals", "data_efficiency", "robustness"])
+def test_sweep_scenarios_smoke(name, tmp_path, capsys):
+    out = tmp_path / name
+    assert cli.main(["run", name, "--smoke", "--out", str(out), "--workers", "2"]) == 0
+    rows = _rows(out)
+    assert rows and all(r["n"] >= 2 and r["median_ratio"] is not None for r in rows)
+    assert all(r["failed"] == 0 for r in rows)
+    assert (out / f"{name}.png").stat().st_size > 10_000
+    assert "median cost ratio" in capsys.readouterr().out or name == "robustness"
+
+
+def test_sweep_flags_pick_one_value(tmp_path):
+    out = tmp_path / "one"
+    assert cli.main(["run", "data_efficiency", "--smoke", "--identifier", "edmdc", "--seed", "3",
+                     "--out", str(out)]) == 0
+    rows = _rows(out)
+    assert {r["identifier"] for r in rows} == {"edmdc"} and all(r["n"] == 1 for r in rows)
+
+
+def test_scenario_toml_files_are_valid():
+    from pathlib import Path
+
+    from idcontrol.config import from_mapping
+    from idcontrol.scenarios import single, sweeps
+    import tomllib
+    root = Path(__file__).resolve().parents[1] / "scenarios"
+    classes = {"cart": single.SingleConfig, "pendulum": single.SingleConfig, "signals": sweeps.SignalsConfig,
+               "data_efficiency": sweeps.DataEfficiencyConfig, "robustness": sweeps.RobustnessConfig}
+    for name, cls in classes.items():
+        from_mapping(cls, tomllib.loads((root / f"{name}.toml").read_text()), where=name)

@@ -15,6 +15,9 @@ from ..errors import check_name
 SCENARIOS: dict[str, tuple[str, str, str]] = {
     "cart": ("single", "run_cart", "cart: collect, identify, control, compare with the oracle"),
     "pendulum": ("single", "run_pendulum", "inverted pendulum (closed-loop excitation): the same"),
+    "signals": ("sweeps", "run_signals", "which excitation signal gives the best closed loop for a data budget"),
+    "data_efficiency": ("sweeps", "run_data_efficiency", "closed-loop cost ratio against training length"),
+    "robustness": ("sweeps", "run_robustness", "success rate under measurement noise and parameter mismatch"),
 }
 
 
