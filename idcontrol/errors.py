@@ -55,6 +55,10 @@ class ModelError(IdcontrolError, RuntimeError):
     """An identified model cannot be used as asked (for example its prediction blew up)."""
 
 
+class ControllerWarning(UserWarning):
+    """A controller used a fallback, a substitute terminal cost, or could not reach its target exactly."""
+
+
 def check_name(kind: str, name: Any, valid: Iterable[str]) -> str:
     """Return ``name`` if it is one of ``valid``, else raise :class:`UnknownNameError`."""
     valid = sorted(valid)
@@ -70,7 +74,8 @@ def check_options(where: str, options: Mapping[str, Any], valid: Iterable[str]) 
     if unknown:
         names = ", ".join(repr(k) for k in unknown)
         allowed = ", ".join(sorted(valid)) or "(none)"
-        raise OptionError(f"{where}() got unknown option(s) {names}; valid options: {allowed}")
+        call = where if where.endswith(")") else f"{where}()"
+        raise OptionError(f"{call} got unknown option(s) {names}; valid options: {allowed}")
 
 
 def as_array(name: str, value: Any, *, ndim: int | None = None, shape: tuple | None = None,

@@ -316,8 +316,14 @@ def _one_step(model, trajs, keep_clipped, std, warns):
         warns.append(f"one-step prediction is non-finite at {int((~finite).sum())} of {X.shape[0]} transitions")
     d = Y - X
     ss_tot = ((d - d.mean(axis=0)) ** 2).sum(axis=0)
+    # A (nearly) constant increment -- e.g. a velocity under a step input -- has no variance
+    # to explain: R^2 is undefined there, not huge or hugely negative from rounding.
+    degenerate = ss_tot <= 1e-12 * np.maximum((d**2).sum(axis=0), 1e-300)
+    if np.any(degenerate):
+        names = ", ".join(str(model.state_names[i]) for i in np.flatnonzero(degenerate))
+        warns.append(f"R2 undefined for {names}: its one-step increment is constant in the validation data")
     with np.errstate(all="ignore"):
-        r2 = np.where(ss_tot > 0, 1.0 - (err**2).sum(axis=0) / ss_tot, np.nan)
+        r2 = np.where(degenerate, np.nan, 1.0 - (err**2).sum(axis=0) / np.where(degenerate, 1.0, ss_tot))
     return {"n": int(X.shape[0]), "mse": mse, "nrmse": np.sqrt(mse) / std, "r2": r2}
 
 

@@ -222,3 +222,14 @@ def test_plot_simulation(cart_val, cart_true):
     with pytest.raises(ShapeError):
         plot_simulation(models, cart_val, ax=[axes[0]])
     plt.close("all")
+
+
+def test_r2_is_undefined_not_garbage_for_a_constant_increment():
+    import idcontrol as ic
+    env = ic.make_env("cart")
+    train = ic.collect(env, ic.signals.PRBS(amplitude=10.0), n_steps=300, seed=0)
+    step = ic.collect(env, ic.signals.Step(amplitude=5.0), n_steps=40, seed=0)  # constant velocity increment
+    scores = ic.evaluate_model(ic.identify("dmdc", train), step)
+    r2 = dict(zip(scores.state_names, scores.r2_per_state))
+    assert any("R2 undefined for velocity" in w for w in scores.warnings)
+    assert np.isnan(r2["velocity"]) and r2["position"] > 0.99

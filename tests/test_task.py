@@ -199,7 +199,7 @@ def test_every_controller_rejects_unknown_options(name):
     assert ctrl.name == name and ctrl.model is model and ctrl.task is task
     u = ctrl.act([0.0, 0.0])
     assert u.shape == (1,) and ctrl.last_info is ctrl.history[-1]
-    with pytest.raises(OptionError, match=r"make_controller\('%s'\)\(\) got unknown option\(s\) 'horizonn'" % name):
+    with pytest.raises(OptionError, match=r"make_controller\('%s'\) got unknown option\(s\) 'horizonn'" % name):
         make_controller(name, model, task, horizonn=3)
 
 

@@ -16,6 +16,7 @@ import importlib
 
 from ..errors import check_name
 from .base import Controller, ControllerWarning, StepInfo
+from .riccati import RiccatiWarning
 from .task import TASKS, Task, cart_task, pendulum_hard_task, pendulum_task
 
 #: name -> ("module", "class", one-line description)
@@ -58,4 +59,4 @@ def make_controller(name: str, model, task: Task, **options) -> Controller:
 
 
 __all__ = ["Task", "cart_task", "pendulum_task", "pendulum_hard_task", "TASKS", "make_controller", "CONTROLLERS", "Controller",
-           "StepInfo", "ControllerWarning", "controller_class"]
+           "StepInfo", "ControllerWarning", "RiccatiWarning", "controller_class"]

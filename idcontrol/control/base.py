@@ -32,7 +32,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from ..errors import DataError, IncompatibleError, ModelError, OptionError, ShapeError, as_array, check_options
+from ..errors import ControllerWarning, DataError, IncompatibleError, ModelError, OptionError, ShapeError, as_array, check_options
 from .riccati import riccati
 from .task import Task
 
@@ -47,10 +47,6 @@ _NUMERICAL_ERRORS: tuple[type[BaseException], ...] = (ArithmeticError, ValueErro
 
 # Relative residual ||x_s - f(x_s, u_s)|| above which the target is reported as inexact.
 _STEADY_TOL = 1e-6
-
-
-class ControllerWarning(UserWarning):
-    """A controller used a fallback or could not reach its target exactly."""
 
 
 def _readonly(a):

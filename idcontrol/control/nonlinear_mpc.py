@@ -17,7 +17,9 @@ solution of the linearisation at the target (or ``task.P``).
 
 from __future__ import annotations
 
+import os
 import shutil
+import tempfile
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -150,7 +152,8 @@ class NonlinearMPC(Controller):
         o: dict[str, Any] = {"print_time": False, "record_time": True, "error_on_fail": False,
                              "show_eval_warnings": opts.verbose}
         if opts.jit:
-            o.update({"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O1"], "verbose": False}})
+            o.update({"jit": True, "compiler": "shell", "jit_name": "idcontrol_nmpc",
+                      "jit_options": {"flags": ["-O1"], "verbose": False}})
         if opts.solver == "ipopt":
             o.update({"ipopt.print_level": 5 if opts.verbose else 0, "ipopt.sb": "yes",
                       "ipopt.max_iter": opts.max_iter, "ipopt.tol": opts.tol})
@@ -177,10 +180,17 @@ class NonlinearMPC(Controller):
                 o["qpsol_options"] = {"osqp": {"verbose": not quiet, "eps_abs": 1e-6, "eps_rel": 1e-6,
                                                "polishing": True, "max_iter": 10000}, "error_on_fail": False}
         o.update(opts.solver_options)
+        # With jit, CasADi writes its generated C and object files into the working directory:
+        # build in a temporary one so the user's folder stays clean (once, at construction).
+        cwd = os.getcwd()
         try:
+            if opts.jit:
+                os.chdir(tempfile.mkdtemp(prefix="idcontrol_jit_"))
             self.solver = ca.nlpsol(f"nmpc_{self.model.name}", opts.solver, nlp, o)
         except RuntimeError as exc:
             raise OptionError(f"{self._where}: casadi.nlpsol rejected the options ({exc})") from None
+        finally:
+            os.chdir(cwd)
         self._n_w, self._n_g = w.shape[0], g.shape[0]
         self._wblocks = [(0, N + 1, n_x), (n_x * (N + 1), N, n_u), (n_x * (N + 1) + n_u * N, N, n_b)]
         rows_b = n_x * (N + 1)

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import ControllerWarning
+
 __all__ = ["RiccatiSolution", "riccati", "RiccatiWarning"]
 
 _DISCOUNTS = (0.999, 0.99, 0.95, 0.9)
@@ -23,7 +25,7 @@ _DISCOUNTS = (0.999, 0.99, 0.95, 0.9)
 _Q_SCALE = 10.0
 
 
-class RiccatiWarning(UserWarning):
+class RiccatiWarning(ControllerWarning):
     """The model's linearisation has no stabilising Riccati solution; a fallback is used."""
 
 
