@@ -18,6 +18,7 @@ SCENARIOS: dict[str, tuple[str, str, str]] = {
     "signals": ("sweeps", "run_signals", "which excitation signal gives the best closed loop for a data budget"),
     "data_efficiency": ("sweeps", "run_data_efficiency", "closed-loop cost ratio against training length"),
     "robustness": ("sweeps", "run_robustness", "success rate under measurement noise and parameter mismatch"),
+    "stress": ("..stress", "run", "randomised closed-loop stress test: no NaN, no input outside its bounds"),
 }
 
 
@@ -25,4 +26,5 @@ def run_scenario(name: str, argv=None):
     """Run scenario ``name`` with command-line arguments ``argv``."""
     check_name("scenario", name, SCENARIOS)
     module, func, _ = SCENARIOS[name]
-    return getattr(importlib.import_module(f"{__name__}.{module}"), func)(argv)
+    target = f"{__package__.rsplit('.', 1)[0]}.{module[2:]}" if module.startswith("..") else f"{__name__}.{module}"
+    return getattr(importlib.import_module(target), func)(argv)

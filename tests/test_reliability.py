@@ -1,0 +1,163 @@
+"""Bad input gets a clear error at the entry point; every row of the README's table is a case here."""
+
+import dataclasses
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import idcontrol as ic
+from idcontrol import errors
+
+_ENV = ic.make_env("cart")
+_GOOD = ic.collect(_ENV, ic.signals.PRBS(amplitude=10.0), n_steps=200, seed=0)
+_CONST = ic.collect(_ENV, ic.signals.Step(amplitude=3.0), n_steps=200, seed=0)
+_TINY = ic.collect(_ENV, ic.signals.PRBS(amplitude=10.0), n_steps=2, seed=0)
+_TASK = ic.control.cart_task()
+_X = np.zeros((11, 2))
+_U = np.zeros((10, 1))
+
+
+def _model():
+    return ic.identify("dmdc", _GOOD)
+
+
+#: (README row: what is wrong, entry point, call, expected error class, message fragment)
+BAD_INPUTS = [
+    ("NaN in the states", "Trajectory", lambda: ic.Trajectory(x=np.full((11, 2), np.nan), u=_U, dt=0.1),
+     errors.DataError, "Trajectory.x: expected finite values, received nan"),
+    ("inf in the inputs", "Trajectory", lambda: ic.Trajectory(x=_X, u=np.full((10, 1), np.inf), dt=0.1),
+     errors.DataError, "Trajectory.u: expected finite values, received inf"),
+    ("x and u of inconsistent lengths", "Trajectory", lambda: ic.Trajectory(x=_X, u=np.zeros((11, 1)), dt=0.1),
+     errors.ShapeError, "expected len(x) == len(u) + 1"),
+    ("x with 3 dimensions", "Trajectory", lambda: ic.Trajectory(x=np.zeros((11, 2, 1)), u=_U, dt=0.1),
+     errors.ShapeError, "Trajectory.x: expected shape (n_steps + 1, n_x)"),
+    ("dt <= 0", "Trajectory", lambda: ic.Trajectory(x=_X, u=_U, dt=0.0),
+     errors.DataError, "Trajectory.dt: expected a finite sampling period > 0"),
+    ("dt missing", "Trajectory", lambda: ic.Trajectory(x=_X, u=_U, dt=None),
+     errors.DataError, "Trajectory.dt: expected a finite sampling period > 0 in seconds, received None"),
+    ("trajectories of different sizes in one data set", "identify",
+     lambda: ic.identify("dmdc", [_GOOD, ic.Trajectory(x=np.zeros((11, 3)), u=_U, dt=_GOOD.dt)]),
+     errors.ShapeError, "data[1]: expected n_x=2"),
+    ("data that is not a Trajectory", "identify", lambda: ic.identify("sindyc", np.zeros((10, 2))),
+     errors.DataError, "data: expected a Trajectory or a non-empty list of Trajectory, received ndarray"),
+    ("fewer samples than the model needs (SINDYc)", "identify", lambda: ic.identify("sindyc", _TINY),
+     errors.DataError, "features but only 2 usable transitions"),
+    ("fewer samples than the model needs (DMDc)", "identify", lambda: ic.identify("dmdc", _TINY),
+     errors.DataError, "expected at least 3 usable transitions"),
+    ("an input that never changes", "identify", lambda: ic.identify("dmdc", _CONST),
+     errors.DataError, "the input never changes"),
+    ("n_steps < 1", "collect", lambda: ic.collect(_ENV, ic.signals.PRBS(), n_steps=0),
+     errors.DataError, "n_steps: expected an int >= 1, received 0"),
+    ("a policy returning NaN", "collect", lambda: ic.collect(_ENV, lambda x, k: np.array([np.nan]), n_steps=5),
+     errors.DataError, "the policy returned a non-finite input"),
+    ("an env without Box spaces", "collect",
+     lambda: ic.collect(__import__("gymnasium").make("CartPole-v1"), ic.signals.PRBS(), n_steps=5),
+     errors.DataError, "expected Box observation and action spaces"),
+    ("unknown plant", "make_env", lambda: ic.make_env("cartpole"),
+     errors.UnknownNameError, "unknown plant 'cartpole'; expected one of: cart, pendulum"),
+    ("unknown signal", "make_signal", lambda: ic.signals.make_signal("prbss"),
+     errors.UnknownNameError, "unknown signal 'prbss'; expected one of:"),
+    ("unknown identifier", "identify", lambda: ic.identify("sindy", _GOOD),
+     errors.UnknownNameError, "unknown identifier 'sindy'; expected one of: dmdc, edmdc, mlp, residual, sindyc, true"),
+    ("unknown controller", "make_controller", lambda: ic.make_controller("pid", _model(), _TASK),
+     errors.UnknownNameError, "unknown controller 'pid'; expected one of: koopman_mpc, lqr, mpc, nmpc"),
+    ("unknown option", "identify", lambda: ic.identify("dmdc", _GOOD, svd_rnk=2),
+     errors.OptionError, "got unknown option(s) 'svd_rnk'"),
+    ("a plant parameter out of range", "make_env", lambda: ic.make_env("pendulum", masspole=-1.0),
+     ValueError, "PendulumParams.masspole: expected a finite number > 0, received -1.0"),
+    ("a negative signal amplitude", "signals", lambda: ic.signals.PRBS(amplitude=-1.0),
+     errors.DataError, "amplitude"),
+    ("Q of the wrong shape", "Task", lambda: ic.Task(x_ref=[0, 0], Q=np.eye(3), R=[[1.0]]),
+     errors.DataError, "Q"),
+    ("Q not positive semidefinite", "Task", lambda: ic.Task(x_ref=[0, 0], Q=np.diag([1.0, -1.0]), R=[[1.0]]),
+     errors.DataError, "Q"),
+    ("R not positive definite", "Task", lambda: ic.Task(x_ref=[0, 0], Q=np.eye(2), R=[[0.0]]),
+     errors.DataError, "R"),
+    ("bounds with u_min > u_max", "Task", lambda: ic.Task(x_ref=[0, 0], Q=np.eye(2), R=[[1.0]], u_min=[1], u_max=[-1]),
+     errors.DataError, "u_min[0] = 1.0 > u_max[0] = -1.0"),
+    ("a task for another plant", "make_controller",
+     lambda: ic.make_controller("mpc", _model(), ic.control.pendulum_task()),
+     ValueError, "n_x"),
+    ("koopman_mpc on a model that is not lifted-linear", "make_controller",
+     lambda: ic.make_controller("koopman_mpc", ic.identify("sindyc", _GOOD), _TASK),
+     errors.IncompatibleError, "koopman_mpc needs a model that is linear in a lifted space"),
+    ("the oracle for data without plant metadata", "identify",
+     lambda: ic.identify("true", ic.Trajectory(x=_X, u=_U, dt=0.1)),
+     errors.DataError, "the true model exists only for"),
+    ("an unknown disturbance kind", "Disturbance",
+     lambda: ic.closed_loop.Disturbance("ramp"), errors.DataError, "Disturbance.kind"),
+    ("a state disturbance on a foreign gymnasium plant", "run_closed_loop",
+     lambda: ic.run_closed_loop(__import__("gymnasium").make("Pendulum-v1"), ic.make_controller("lqr", _model(), _TASK),
+                                ic.Task(x_ref=[1.0, 0.0, 0.0], Q=np.eye(3), R=[[1.0]]), n_steps=3,
+                                disturbance=ic.closed_loop.Disturbance("step", target="state")),
+     errors.DataError, "a state disturbance needs an idcontrol plant"),
+]
+
+
+@pytest.mark.parametrize("what, where, call, exc, fragment", BAD_INPUTS, ids=[b[0] for b in BAD_INPUTS])
+def test_bad_input_gets_a_clear_error(what, where, call, exc, fragment):
+    with pytest.raises(exc) as info:
+        call()
+    assert fragment in str(info.value)
+    # raised on purpose by idcontrol (or a plant's params), not from deep inside a library
+    assert isinstance(info.value, errors.IdcontrolError) or where == "make_env"
+
+
+def test_readme_lists_every_bad_input():
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    for what, where, *_ in BAD_INPUTS:
+        assert re.search(rf"\|\s*{re.escape(what)}\s*\|\s*`?{re.escape(where)}", readme), what
+
+
+# --- every public **kwargs entry point rejects unknown keys ----------------------------------------------
+
+def _kwargs_entry_points():
+    from idcontrol.control import CONTROLLERS
+    from idcontrol.envs import PLANTS
+    from idcontrol.models import IDENTIFIERS
+    from idcontrol.signals import SIGNALS
+    pend = [ic.collect(ic.make_env("pendulum"), ic.signals.closed_loop_excitation(ic.make_env("pendulum")),
+                       n_steps=120, seed=0)]
+    model = _model()
+    points = [(f"make_env({p!r})", lambda p=p: ic.make_env(p, bogus_kw=1)) for p in PLANTS]
+    points += [(f"make_signal({s!r})", lambda s=s: ic.signals.make_signal(s, bogus_kw=1)) for s in SIGNALS]
+    points += [(f"identify({m!r})", lambda m=m: ic.identify(m, _GOOD if m != "residual" else pend, bogus_kw=1))
+               for m in IDENTIFIERS]
+    lifted = ic.identify("edmdc", _GOOD)
+    points += [(f"make_controller({c!r})", lambda c=c: ic.make_controller(c, lifted if c == "koopman_mpc" else model,
+                                                                       _TASK, bogus_kw=1)) for c in CONTROLLERS]
+    points += [
+        ("collect", lambda: ic.collect(_ENV, ic.signals.PRBS(), n_steps=3, bogus_kw=1)),
+        ("run_closed_loop", lambda: ic.run_closed_loop(_ENV, ic.make_controller("lqr", model, _TASK), _TASK,
+                                                       n_steps=3, bogus_kw=1)),
+        ("evaluate_model", lambda: ic.evaluate_model(model, _GOOD, bogus_kw=1)),
+        ("Task.with_", lambda: _TASK.with_(bogus_kw=1)),
+        ("cart_task", lambda: ic.control.cart_task(bogus_kw=1)),
+        ("pendulum_task", lambda: ic.control.pendulum_task(bogus_kw=1)),
+    ]
+    try:
+        from idcontrol.learning import learn_episodic
+        points.append(("learn_episodic", lambda: learn_episodic(ic.make_env("pendulum"), "dmdc", "lqr",
+                                                                ic.control.pendulum_task(), 1, bogus_kw=1)))
+    except ImportError:
+        pass
+    return points
+
+
+def test_every_public_kwargs_entry_point_rejects_unknown_keys():
+    for name, call in _kwargs_entry_points():
+        with pytest.raises(TypeError, match="bogus_kw") as info:
+            call()
+        assert "bogus_kw" in str(info.value), name
+
+
+# --- failures in the loop -------------------------------------------------------------------------------
+
+def test_stress_reduced_no_nan_no_out_of_bounds():
+    from idcontrol.stress import StressConfig, run_stress
+    res = run_stress(StressConfig(total_steps=600, episode_steps=30, seed=1))
+    assert res.steps == 600 and res.ok, res
+    # the broken models were really exercised: some combinations were refused or fell back
+    assert res.fallback_steps > 0 or any("refused" in v for v in res.per_combination.values())
