@@ -73,13 +73,17 @@ def from_mapping(cls, data: dict, where: str = "config"):
         raise ConfigError(f"{where}: {exc}") from None
 
 
-def load_config(path, cls):
-    """Read a TOML file into the dataclass ``cls`` (see :func:`from_mapping`)."""
+def read_toml(path) -> dict:
+    """The table in a TOML file; a missing file or bad TOML is a :class:`ConfigError`."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"config file {str(path)!r} does not exist")
     try:
-        data = tomllib.loads(path.read_text())
+        return tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML ({exc})") from None
-    return from_mapping(cls, data, where=str(path))
+
+
+def load_config(path, cls):
+    """Read a TOML file into the dataclass ``cls`` (see :func:`from_mapping`)."""
+    return from_mapping(cls, read_toml(path), where=str(path))

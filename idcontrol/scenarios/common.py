@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 from typing import Any, Sequence
 
-from ..config import from_mapping
+from ..config import from_mapping, read_toml
 from ..errors import ConfigError, IdcontrolError
 from ..storage import atomic_write_text, json_default
 
@@ -43,18 +43,11 @@ def parser(prog: str, description: str) -> argparse.ArgumentParser:
 def resolve_config(base, args, smoke_overrides: dict | None = None):
     """The scenario's config: ``base`` defaults, then the ``--config`` file, then the
     ``--smoke`` reductions, then command-line flags; validated strictly at every layer."""
-    import tomllib
     cls = type(base)
     doc = dataclasses.asdict(base)
     if args.config is not None:
-        path = Path(args.config)
-        if not path.is_file():
-            raise ConfigError(f"config file {str(path)!r} does not exist")
-        try:
-            file_doc = tomllib.loads(path.read_text())
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"{path}: not valid TOML ({exc})") from None
-        from_mapping(cls, {**doc, **file_doc}, where=str(path))  # names the file in any error
+        file_doc = read_toml(args.config)
+        from_mapping(cls, {**doc, **file_doc}, where=str(args.config))  # names the file in any error
         doc.update(file_doc)
     if args.smoke and smoke_overrides:
         doc.update(smoke_overrides)
