@@ -18,6 +18,12 @@ SCENARIOS: dict[str, tuple[str, str, str]] = {
     "signals": ("sweeps", "run_signals", "which excitation signal gives the best closed loop for a data budget"),
     "data_efficiency": ("sweeps", "run_data_efficiency", "closed-loop cost ratio against training length"),
     "robustness": ("sweeps", "run_robustness", "success rate under measurement noise and parameter mismatch"),
+    "episodic": ("learning", "run_episodic",
+                 "learning between episodes: refit on all data so far, rebuild, run again (poor data; mismatch)"),
+    "online": ("learning", "run_online", "model updated inside the loop (RLS DMDc + MPC in place; "
+               "sliding-window SINDYc + NMPC parameters) across a plant change"),
+    "experiment_design": ("learning", "run_experiment_design",
+                          "excitation chosen by informativity for a fixed budget and bound, judged in closed loop"),
     "stress": ("..stress", "run", "randomised closed-loop stress test: no NaN, no input outside its bounds"),
 }
 
