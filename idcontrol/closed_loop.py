@@ -106,7 +106,10 @@ class ClosedLoopMetrics:
         Steps where the controller used a fallback, reported a failed solve, or
         returned a non-finite input (replaced by the clipped reference input).
     success : bool
-        Not terminated, finite cost, and no action had to be replaced.
+        Not terminated, finite cost, no action had to be replaced, and no state bound
+        of the task violated by more than ``VIOLATION_TOL`` (a cart that reaches its
+        goal by hitting the wall -- which stops it for free -- has not succeeded, even
+        if its quadratic cost is low).
     n_steps : int
         Steps run.
     """
@@ -255,6 +258,10 @@ def cost_ratio(result: ClosedLoopResult, oracle: ClosedLoopResult) -> float:
 
 
 # --- the run --------------------------------------------------------------------------------------------
+
+#: a state-bound violation up to this size (state units) still counts as success: soft-constrained
+#: QPs are solved to ~1e-4 and the bounds themselves carry margins
+VIOLATION_TOL = 1e-3
 
 _RUN_OPTIONS = {"x0", "reset_options", "measurement_noise", "disturbance", "plant_params", "oracle", "settle_band", "labels"}
 
@@ -431,7 +438,8 @@ def compute_metrics(X, U, dt, task, solve_times, infos=(), terminated=False, inv
         solve_time_max=float(st.max(initial=0.0)),
         realtime_share=float(np.mean(st < dt)) if st.size else 1.0,
         n_fallbacks=int(fallbacks), n_solver_failures=int(failures), n_invalid_actions=int(invalid),
-        success=bool(not terminated and np.isfinite(cost) and invalid == 0), n_steps=int(n))
+        success=bool(not terminated and np.isfinite(cost) and invalid == 0 and viol.max(initial=0.0) <= VIOLATION_TOL),
+        n_steps=int(n))
 
 
 __all__ = ["run_closed_loop", "ClosedLoopResult", "ClosedLoopMetrics", "Disturbance", "cost_ratio",

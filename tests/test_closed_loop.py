@@ -127,3 +127,11 @@ def test_compute_metrics_never_settles_when_it_leaves_the_band():
     X = np.column_stack([np.r_[np.linspace(0, 5, 50), np.full(50, 6.0)], np.zeros(100)])
     m = compute_metrics(X, np.zeros((99, 1)), 0.1, task, np.zeros(99))
     assert m.settling_time is None and m.overshoot == pytest.approx(20.0)
+
+
+def test_success_requires_the_state_bounds():
+    task = cart_task()
+    ok = ic.run_closed_loop(ic.make_env("cart"), Gain([3.0, 3.0], task), task, n_steps=300, seed=0)
+    crash = ic.run_closed_loop(ic.make_env("cart"), Gain([30.0, 1.0], task), task, n_steps=300, seed=0)
+    assert ok.metrics.success and ok.metrics.max_violation == 0
+    assert crash.metrics.max_violation > 1e-3 and not crash.metrics.success and not crash.terminated

@@ -1,0 +1,321 @@
+"""Benchmark grids: configuration, expansion, the store, resuming, executors."""
+
+import dataclasses
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+
+from idcontrol.benchmark import (RESULTS_FILE, BenchmarkConfig, ResultStore, default_config, expand_grid,
+                                 load_results, run_benchmark)
+from idcontrol.config import from_mapping, load_config
+from idcontrol.errors import ConfigError, OptionError
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# A grid small enough to run in a couple of seconds in this process.
+TINY = dict(plants=["cart"], identifiers=["dmdc"], controllers=["lqr", "mpc"], seeds=2,
+            conditions=[{"name": "nominal"}, {"name": "low-data", "n_train": 40}],
+            plant_options={"cart": {"n_steps": 60}}, evaluate=False)
+
+
+def tiny(**changes) -> BenchmarkConfig:
+    return from_mapping(BenchmarkConfig, {**TINY, **changes})
+
+
+def lines(path: Path) -> list[str]:
+    return path.read_text().splitlines()
+
+
+# --- configuration --------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("smoke, name", [(False, "benchmark_default.toml"), (True, "benchmark_smoke.toml")])
+def test_scenario_files_are_the_built_in_grids(smoke, name):
+    assert load_config(ROOT / "scenarios" / name, BenchmarkConfig) == default_config(smoke=smoke)
+
+
+def test_default_grid_covers_what_the_issue_asks():
+    cfg = default_config()
+    grid = expand_grid(cfg)
+    assert set(cfg.plants) == {"cart", "pendulum"}
+    assert {"sindyc", "dmdc", "edmdc", "mlp", "residual"} <= set(cfg.identifiers)
+    assert {"lqr", "mpc", "nmpc", "koopman_mpc"} <= set(cfg.controllers)
+    assert len(cfg.seed_list) >= 5
+    names = [c["name"] for c in cfg.conditions]
+    assert "low-data" in names and "noisy" in names
+    pendulum_tasks = {c.experiment.task for c in grid.cells if c.experiment.plant == "pendulum"}
+    from idcontrol.control import TASKS
+    assert pendulum_tasks == ({"pendulum_hard"} if "pendulum_hard" in TASKS else {"pendulum"})
+    # every applicable identifier x controller pair is a cell on both plants
+    pairs = {(c.experiment.plant, c.experiment.identifier, c.experiment.controller) for c in grid.cells}
+    for plant in cfg.plants:
+        for ident in cfg.identifiers:
+            for ctrl in cfg.controllers:
+                applicable = ctrl != "koopman_mpc" or ident in ("dmdc", "edmdc")
+                assert ((plant, ident, ctrl) in pairs) == applicable, (plant, ident, ctrl)
+
+
+def test_smoke_config_is_a_fixpoint_and_to_toml_round_trips(tmp_path):
+    s = default_config(smoke=True)
+    assert s.smoke() == s
+    big = dataclasses.replace(default_config(), seeds=7, n_train=(50, 100, 200))
+    assert big.smoke().seed_list == (0, 1) and big.smoke().n_train == (50, 100)
+    path = tmp_path / "c.toml"
+    cfg = tiny(exclude=[{"controller": "lqr", "condition": ["low-data"]}], mismatch=[{}, {"mass": 1.2}],
+               controller_options={"mpc": {"horizon": 20}}, noise=[0.0, 0.01], seeds=[3, 5])
+    path.write_text(cfg.to_toml())
+    assert load_config(path, BenchmarkConfig) == cfg
+
+
+@pytest.mark.parametrize("changes, message", [
+    ({"plantz": ["cart"]}, "unknown key 'plantz'"),
+    ({"plants": ["kart"]}, "kart"),
+    ({"identifiers": ["dmdc", "dmdc"]}, "appears twice"),
+    ({"seeds": 0}, "seeds"),
+    ({"seeds": [0, -1]}, "seeds"),
+    ({"conditions": []}, "at least one condition"),
+    ({"conditions": [{"n_train": 10}]}, "'name'"),
+    ({"conditions": [{"name": "a"}, {"name": "a"}]}, "appears twice"),
+    ({"conditions": [{"name": "a", "n_trian": 10}]}, "unknown key 'n_trian'"),
+    ({"conditions": [{"name": "a", "n_train": 0}]}, "n_train"),
+    ({"conditions": [{"name": "a", "task": "nope"}]}, "nope"),
+    ({"conditions": [{"name": "a", "controller_options": {"mpcc": {}}}]}, "mpcc"),
+    ({"plant_options": {"cart": {"horizon": 5}}}, "unknown key 'horizon'"),
+    ({"plant_options": {"pendel": {}}}, "pendel"),
+    ({"exclude": [{"colour": "red"}]}, "unknown key 'colour'"),
+    ({"noise": [-0.1]}, "noise"),
+    ({"mismatch": [{"mass": "heavy"}]}, "mismatch"),
+    ({"evaluate": "yes"}, "evaluate"),
+])
+def test_bad_configurations_name_the_offending_key(changes, message):
+    with pytest.raises(ConfigError, match=message):
+        tiny(**changes)
+
+
+def test_a_config_file_with_an_unknown_key_is_refused(tmp_path):
+    path = tmp_path / "grid.toml"
+    path.write_text('plants = ["cart"]\nsedes = 3\n')
+    with pytest.raises(ConfigError, match="sedes"):
+        load_config(path, BenchmarkConfig)
+
+
+# --- the grid ---------------------------------------------------------------------------------------
+
+def test_grid_expansion_counts_skips_and_shares_oracles():
+    cfg = tiny(identifiers=["dmdc", "sindyc"], controllers=["lqr", "mpc", "koopman_mpc"], seeds=3)
+    grid = expand_grid(cfg)
+    # sindyc + koopman_mpc is refused: recorded once as skipped, not as cells or failures
+    assert [(s["identifier"], s["controller"]) for s in grid.skipped] == [("sindyc", "koopman_mpc")]
+    assert "lifted" in grid.skipped[0]["reason"]
+    assert len(grid.cells) == (2 * 2 + 1) * 2 * 3  # (identifier, controller) pairs x conditions x seeds
+    # the oracle depends on the closed loop only: one per controller kind (koopman_mpc -> mpc) and seed,
+    # shared by both conditions (which change the training data only)
+    assert len(grid.oracles) == 2 * 3
+    by_key = {c.key: c for c in grid.oracles}
+    for cell in grid.cells:
+        ora = by_key[cell.oracle_key].experiment
+        exp = cell.experiment
+        assert ora.identifier == "true" and ora.seed == exp.seed and ora.n_steps == exp.n_steps
+        assert ora.controller == ("mpc" if exp.controller == "koopman_mpc" else exp.controller)
+    assert len({c.key for c in grid.all}) == len(grid)
+
+
+def test_conditions_axes_and_exclusions():
+    cfg = tiny(n_train=[30, 80], noise=[0, 0.01], conditions=[{"name": "nominal"}, {"name": "big", "n_train": 200}],
+               exclude=[{"controller": "lqr", "noise": 0.01}])
+    grid = expand_grid(cfg)
+    exps = [c.experiment for c in grid.cells]
+    # the condition wins over the axis: "big" collapses both n_train values into one cell
+    assert {e.n_train for e, c in zip(exps, grid.cells) if c.condition == "big"} == {200}
+    assert {e.n_train for e, c in zip(exps, grid.cells) if c.condition == "nominal"} == {30, 80}
+    assert not any(e.controller == "lqr" and e.noise == 0.01 for e in exps)
+    assert grid.n_excluded > 0
+    # closed-loop noise changes the oracle, so there is one oracle per noise level
+    assert {c.experiment.noise for c in grid.oracles} == {0.0, 0.01}
+    # 0 and 0.0 name the same cell
+    assert expand_grid(tiny(noise=[0])).cells[0].key == expand_grid(tiny(noise=[0.0])).cells[0].key
+
+
+def test_per_name_options_reach_the_experiments():
+    cfg = tiny(controller_options={"mpc": {"horizon": 20}},
+               conditions=[{"name": "nominal"}, {"name": "short", "controller_options": {"mpc": {"horizon": 10}}}])
+    grid = expand_grid(cfg)
+    got = {(c.condition, c.experiment.controller): c.experiment.controller_options for c in grid.cells}
+    assert got[("nominal", "mpc")] == {"horizon": 20}
+    assert got[("short", "mpc")] == {"horizon": 10}
+    assert got[("nominal", "lqr")] == {}
+
+
+# --- the store ----------------------------------------------------------------------------------------
+
+def test_store_round_trips_inf_ignores_a_torn_line_and_dedupes(tmp_path):
+    store = ResultStore(tmp_path / RESULTS_FILE)
+    store.append({"key": "a", "status": "ok", "cost_ratio": math.inf, "error": "inf", "metrics": {"x": -math.inf}})
+    store.append({"key": "b", "status": "failed", "cost_ratio": None})
+    store.append({"key": "b", "status": "ok", "cost_ratio": 1.5})
+    text = store.path.read_text()
+    assert "Infinity" not in text and "NaN" not in text  # strict JSON, readable by any tool
+    json.loads(text.splitlines()[0])
+    with open(store.path, "a") as f:
+        f.write('{"key": "c", "status": "o')  # a kill in the middle of a write
+    rows = store.load()
+    assert set(rows) == {"a", "b"}
+    assert rows["a"]["cost_ratio"] == math.inf and rows["a"]["metrics"]["x"] == -math.inf
+    assert rows["a"]["error"] == "inf"  # a text field is not turned into a number
+    assert rows["b"]["cost_ratio"] == 1.5  # the last row of a key wins
+    assert store.repair() > 0
+    store.append({"key": "d", "status": "ok"})
+    assert set(store.load()) == {"a", "b", "d"}
+    assert store.path.read_text().endswith("\n")
+
+
+# --- runs -----------------------------------------------------------------------------------------------
+
+def test_serial_run_records_every_cell_then_resumes_and_grows(tmp_path):
+    cfg = tiny()
+    run = run_benchmark(cfg, tmp_path, executor="serial", progress=False, report=False)
+    grid = expand_grid(cfg)
+    assert run.complete and run.n_cells == len(grid) and run.n_computed == len(grid) and run.n_failed == 0
+    rows = {r["key"]: r for r in load_results(tmp_path)}
+    assert set(rows) == {c.key for c in grid.all}
+    for c in grid.cells:
+        r, o = rows[c.key], rows[c.oracle_key]
+        assert r["status"] == "ok" and r["fit_time"] > 0 and r["wall_time"] > 0
+        assert r["oracle_cost"] == o["cost"]  # the stored oracle was used, not a recomputed one
+        assert r["cost_ratio"] == pytest.approx(r["cost"] / o["cost"], rel=1e-12)
+        assert r["metrics"]["n_steps"] == 60 and r["solve_time"]["p95"] >= r["solve_time"]["p50"] > 0
+        assert (tmp_path / r["trajectory"]).exists()
+    assert json.loads((tmp_path / "run.json").read_text())["status"] == "complete"
+    before = lines(tmp_path / RESULTS_FILE)
+    again = run_benchmark(cfg, tmp_path, executor="serial", progress=False, report=False)
+    assert again.n_computed == 0 and again.n_reused == len(grid)
+    assert lines(tmp_path / RESULTS_FILE) == before
+    # a grown grid computes only its new cells (one more seed: its oracles and cells)
+    grown = dataclasses.replace(cfg, seeds=3)
+    more = run_benchmark(grown, tmp_path, executor="serial", progress=False, report=False)
+    n_new = len(expand_grid(grown)) - len(grid)
+    assert more.n_computed == n_new and more.n_reused == len(grid)
+    assert lines(tmp_path / RESULTS_FILE)[:len(before)] == before
+
+
+def test_a_failing_cell_is_recorded_with_its_reason_and_the_rest_runs(tmp_path):
+    cfg = tiny(identifier_options={"dmdc": {"svd_rnak": 2}}, seeds=1)
+    run = run_benchmark(cfg, tmp_path, executor="serial", progress=False, report=False)
+    rows = load_results(tmp_path)
+    cells = [r for r in rows if r["role"] == "cell"]
+    assert run.complete and cells and all(r["status"] == "failed" for r in cells)
+    assert all("svd_rnak" in r["error"] for r in cells)
+    assert all(r["status"] == "ok" for r in rows if r["role"] == "oracle")
+    assert run.n_failed == len(cells)
+    # a failure is a result: not computed again, unless asked for
+    assert run_benchmark(cfg, tmp_path, executor="serial", progress=False, report=False).n_computed == 0
+    fixed = dataclasses.replace(cfg, identifier_options={}, retry_failed=True)
+    retried = run_benchmark(fixed, tmp_path, executor="serial", progress=False, report=False)
+    assert retried.n_failed == 0 and retried.n_computed == len(expand_grid(fixed).cells)
+
+
+def test_max_cells_stops_and_a_second_run_completes_without_recomputing(tmp_path, capsys):
+    cfg = tiny()
+    first = run_benchmark(cfg, tmp_path, executor="serial", progress=True, report=False, max_cells=3)
+    assert not first.complete and first.n_computed == 3
+    assert "3/12 cells" in capsys.readouterr().err  # the progress line
+    assert "INCOMPLETE" in first.summary()
+    kept = lines(tmp_path / RESULTS_FILE)
+    second = run_benchmark(cfg, tmp_path, executor="serial", progress=False, report=False)
+    assert second.complete and second.n_reused == 3 and second.n_computed == len(expand_grid(cfg)) - 3
+    after = lines(tmp_path / RESULTS_FILE)
+    assert after[:3] == kept
+    keys = [json.loads(line)["key"] for line in after]
+    assert len(keys) == len(set(keys)) == len(expand_grid(cfg))
+
+
+_KILL_SCRIPT = textwrap.dedent("""
+    import sys
+    from idcontrol.benchmark import run_benchmark
+    from idcontrol.config import from_mapping
+    from idcontrol.benchmark import BenchmarkConfig
+    import json
+    cfg = from_mapping(BenchmarkConfig, json.loads(sys.argv[2]))
+    run_benchmark(cfg, sys.argv[1], workers=2, progress=False, report=False)
+""")
+
+
+@pytest.mark.slow
+def test_sigkill_midway_then_rerun_completes_every_cell_exactly_once(tmp_path):
+    cfg_doc = {**TINY, "seeds": 4, "plant_options": {"cart": {"n_steps": 150}}}
+    cfg = from_mapping(BenchmarkConfig, cfg_doc)
+    n_total = len(expand_grid(cfg))
+    store = tmp_path / RESULTS_FILE
+    proc = subprocess.Popen([sys.executable, "-c", _KILL_SCRIPT, str(tmp_path), json.dumps(cfg_doc)],
+                            start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            if store.exists() and len(lines(store)) >= 4:
+                break
+            if proc.poll() is not None:
+                break
+            time.sleep(0.02)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)  # the benchmark and its worker processes, all at once
+        proc.wait(timeout=10)
+    assert proc.returncode == -signal.SIGKILL, "the benchmark finished before it could be killed"
+    before = [line for line in lines(store) if line.endswith("}")]
+    assert 4 <= len(before) < n_total
+    run = run_benchmark(cfg, tmp_path, workers=2, progress=False, report=False)
+    assert run.complete
+    stored_keys = list(ResultStore(store).load())
+    assert len(stored_keys) == n_total
+    complete_lines = [json.loads(line) for line in lines(store) if line.strip()]
+    keys = [r["key"] for r in complete_lines]
+    assert len(keys) == len(set(keys)) == n_total  # none lost, none duplicated
+    # rows finished before the kill are kept as they were, not recomputed
+    assert run.n_computed == n_total - len(before)
+    assert lines(store)[:len(before)] == before
+
+
+def test_process_pool_gives_the_same_numbers_as_serial(tmp_path):
+    cfg = tiny(seeds=1)
+    run_benchmark(cfg, tmp_path / "serial", executor="serial", progress=False, report=False)
+    run_benchmark(cfg, tmp_path / "pool", workers=2, progress=False, report=False)
+    a = {r["key"]: r for r in load_results(tmp_path / "serial")}
+    b = {r["key"]: r for r in load_results(tmp_path / "pool")}
+    assert set(a) == set(b)
+    for key in a:
+        assert a[key]["cost"] == b[key]["cost"] and a[key]["cost_ratio"] == b[key]["cost_ratio"]
+        assert a[key]["worker"] != b[key]["worker"]  # it really ran elsewhere
+
+
+def test_dask_local_cluster_gives_the_same_numbers(tmp_path):
+    distributed = pytest.importorskip("distributed", reason='the "distributed" extra is not installed')
+    cfg = tiny(seeds=1)
+    run_benchmark(cfg, tmp_path / "serial", executor="serial", progress=False, report=False)
+    run = run_benchmark(cfg, tmp_path / "dask", executor="dask", workers=2, progress=False, report=False)
+    assert run.complete and run.n_computed == len(expand_grid(cfg))
+    a = {r["key"]: r for r in load_results(tmp_path / "serial")}
+    b = {r["key"]: r for r in load_results(tmp_path / "dask")}
+    assert set(a) == set(b)
+    assert all(a[k]["cost"] == b[k]["cost"] for k in a)
+    # an existing cluster, by its scheduler's address (how a grid larger than one machine runs)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cl:
+        grown = dataclasses.replace(cfg, seeds=2)
+        more = run_benchmark(grown, tmp_path / "dask", executor="dask", scheduler_address=cl.scheduler_address,
+                             progress=False, report=False)
+    assert more.complete and more.n_reused == len(a) and more.n_computed == len(expand_grid(grown)) - len(a)
+
+
+def test_run_options_are_checked(tmp_path):
+    with pytest.raises(Exception, match="executor"):
+        run_benchmark(tiny(), tmp_path, executor="slurm", report=False)
+    with pytest.raises(OptionError, match="workers"):
+        run_benchmark(tiny(), tmp_path, workers=0, report=False)
+    with pytest.raises(OptionError, match="scheduler_address"):
+        run_benchmark(tiny(), tmp_path, scheduler_address="tcp://x:1", report=False)

@@ -1,0 +1,152 @@
+"""Benchmark reports: numbers from the store, figures, a self-contained HTML page."""
+
+import base64
+import json
+import math
+import re
+import shutil
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from idcontrol.benchmark import RESULTS_FILE, RUN_FILE, load_results
+from idcontrol.report import _fmt_ratio, fit_score, leaderboard, write_report
+
+
+def _md_tables(text: str) -> list[list[list[str]]]:
+    """The Markdown tables of a document, as rows of cells (header included, separator dropped)."""
+    tables, current = [], []
+    for line in text.splitlines():
+        if line.startswith("|"):
+            cells = [c.strip() for c in line.strip().strip("|").split("|")]
+            if not all(set(c) <= set("-:") for c in cells):
+                current.append(cells)
+        elif current:
+            tables.append(current)
+            current = []
+    if current:
+        tables.append(current)
+    return tables
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory):
+    """``idcontrol benchmark --smoke``, as a user runs it."""
+    from idcontrol.cli import main
+    out = tmp_path_factory.mktemp("smoke")
+    assert main(["benchmark", "--smoke", "--out", str(out), "--workers", "2", "--no-progress"]) == 0
+    return out
+
+
+def test_smoke_benchmark_writes_a_report_with_the_numbers_of_that_run(smoke_run):
+    out = smoke_run
+    md = (out / "report.md").read_text()
+    rows = load_results(out)
+    cells = [r for r in rows if r["role"] == "cell"]
+    assert cells and all(r["status"] == "ok" for r in rows)
+    # recompute each leaderboard entry from the raw rows, independently of the report code
+    groups = defaultdict(list)
+    for r in cells:
+        oracle = next(o for o in rows if o["key"] == r["oracle_key"])
+        # no ratio to an oracle that fell (LQR on the hard pendulum): its cost covers fewer steps
+        ratio = math.nan if oracle["terminated"] else math.inf if r["terminated"] else r["cost"] / oracle["cost"]
+        groups[(r["plant"], r["condition"], r["identifier"], r["controller"])].append(ratio)
+    tables = [t for t in _md_tables(md) if t[0][:4] == ["identifier", "controller", "cells", "median cost ratio"]]
+    assert sum(1 for v in groups.values() if not math.isnan(v[0])) >= len(groups) / 2  # mostly real numbers
+    seen = 0
+    plants_in_order = [p for p in ("cart", "pendulum") if any(r["plant"] == p for r in cells)]
+    conditions = ["nominal", "low-data"]
+    assert len(tables) == len(plants_in_order) * len(conditions)
+    for table, (plant, cond) in zip(tables, [(p, c) for p in plants_in_order for c in conditions]):
+        for ident, ctrl, n, med, *_ in table[1:]:
+            ratios = groups[(plant, cond, ident, ctrl)]
+            assert int(n) == len(ratios) == 2
+            known = [v for v in ratios if not math.isnan(v)]
+            assert med == (_fmt_ratio(float(np.median(known))) if known else "–")
+            seen += 1
+    assert seen == len(groups)
+    # the solve times in the table are this run's
+    lb = leaderboard(rows, "cart", "nominal")
+    dmdc_mpc = next(b for b in lb if (b.identifier, b.controller) == ("dmdc", "mpc"))
+    p50 = np.median([r["solve_time"]["p50"] for r in cells if r["plant"] == "cart" and r["condition"] == "nominal"
+                     and (r["identifier"], r["controller"]) == ("dmdc", "mpc")])
+    assert dmdc_mpc.solve_p50_ms == pytest.approx(1e3 * p50)
+    # versions, machine and the command that reproduces it
+    run = json.loads((out / RUN_FILE).read_text())
+    assert "idcontrol benchmark --smoke" in md and run["command"] in md
+    assert f"| numpy | {np.__version__} |" in md
+    assert "usable_cpus" in md
+
+
+def test_report_figures_exist_and_the_html_is_self_contained(smoke_run):
+    out = smoke_run
+    html = (out / "report.html").read_text()
+    figures = sorted((out / "figures").glob("*.png"))
+    names = {f.stem for f in figures}
+    assert {"heatmap_cart", "heatmap_pendulum", "data_efficiency", "fit_vs_cost", "signal_vs_cost", "solve_times",
+            "best_worst_cart", "best_worst_pendulum"} <= names
+    srcs = re.findall(r'<img [^>]*src="([^"]+)"', html)
+    assert len(srcs) == len(figures)
+    for src in srcs:
+        assert src.startswith("data:image/png;base64,")
+        assert base64.b64decode(src.split(",", 1)[1])[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not re.search(r'(src|href)="(https?:|//)', html)  # nothing fetched from elsewhere
+    for f in figures:
+        assert f.stat().st_size > 10_000  # a drawn figure, not an empty canvas
+    md = (out / "report.md").read_text()
+    for f in figures:
+        assert f"](figures/{f.name})" in md
+
+
+def test_report_of_a_store_alone_and_into_another_folder(smoke_run, tmp_path):
+    # a copy of the results without run.json: every row is reported, labelled by its own condition
+    src = tmp_path / "copy"
+    src.mkdir()
+    shutil.copy(smoke_run / RESULTS_FILE, src / RESULTS_FILE)
+    shutil.copytree(smoke_run / "trajectories", src / "trajectories")
+    paths = write_report(src / RESULTS_FILE, tmp_path / "elsewhere")
+    assert paths.markdown.parent == tmp_path / "elsewhere" and paths.html.exists()
+    assert paths.n_rows == len(load_results(smoke_run))
+    assert "| machine |" in paths.markdown.read_text()
+
+
+def _row(key, ratio, *, ident="dmdc", ctrl="mpc", status="ok", success=True, cond="nominal", n_viol=0):
+    return {"key": key, "role": "cell", "plant": "cart", "condition": cond, "identifier": ident, "controller": ctrl,
+            "status": status, "cost_ratio": ratio, "fit_time": 0.01, "error": None if status == "ok" else "boom",
+            "metrics": {"success": success, "n_violations": n_viol} if status == "ok" else None,
+            "solve_time": {"p50": 1e-3, "p95": 2e-3} if status == "ok" else None}
+
+
+def test_leaderboard_counts_failures_and_falls_as_infinitely_expensive():
+    rows = [_row("a", 1.01), _row("b", 1.03), _row("c", math.inf, success=False), _row("d", None, status="failed"),
+            _row("e", 1.02, n_viol=4),
+            _row("f", 1.5, ident="sindyc"), _row("g", 1.6, ident="sindyc")]
+    board = leaderboard(rows, "cart")
+    assert [b.identifier for b in board] == ["dmdc", "sindyc"]  # 2 of 5 dmdc cells are inf: median 1.03
+    d = board[0]
+    assert d.n == 5 and d.n_failed == 1 and d.median_ratio == pytest.approx(1.03)
+    assert d.ratio_p25 == pytest.approx(1.02) and math.isinf(d.ratio_p75)
+    assert d.success_rate == pytest.approx(3 / 5)
+    assert d.violations == pytest.approx(4 / 4)  # mean over the cells that ran
+    worse = leaderboard(rows + [_row("h", math.inf, success=False)], "cart")
+    assert math.isinf(next(b for b in worse if b.identifier == "dmdc").median_ratio)
+    assert _fmt_ratio(math.inf) == "∞" and _fmt_ratio(float("nan")) == "–" and _fmt_ratio(1.00049) == "1.0005"
+    assert leaderboard(rows, "pendulum") == []
+
+
+def test_fit_score_uses_the_k_step_error_nearest_the_mpc_horizon():
+    row = {"scores": {"k_step_nrmse": {"1": {"x": 0.1, "v": 0.3}, "25": {"x": 0.2, "v": None},
+                                       "50": {"x": 9.0, "v": 9.0}}}}
+    value, name = fit_score(row)
+    assert value == pytest.approx(0.2) and name.startswith("25-step")
+    assert math.isnan(fit_score({"scores": None})[0])
+
+
+def test_report_of_an_empty_store_says_so(tmp_path):
+    (tmp_path / RESULTS_FILE).write_text("")
+    with pytest.raises(Exception, match="no result rows"):
+        write_report(tmp_path / RESULTS_FILE)
+    with pytest.raises(FileNotFoundError, match="results"):
+        write_report(tmp_path / "nowhere")
