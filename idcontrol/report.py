@@ -980,8 +980,9 @@ def write_report(results_path, out_dir=None) -> ReportPaths:
                                 + (f" ({100 * st.success_rate:.0f} % ok)" if st.success_rate < 1 else ""))
                 body.append(line)
             doc.h(3, f"{plant} · median cost ratio by condition{sig_note}")
-            doc.table(head, body, note="In brackets: the share of seeds that ran without failure or termination "
-                                       "when not all did. The full leaderboards per condition follow the heat map.")
+            doc.table(head, body, note="In brackets, when not all seeds succeeded: the share that did (no failure, no "
+                                       "termination, every state bound of the task kept). The full leaderboards per "
+                                       "condition follow the heat map.")
         figures[f"heatmap_{plant}"] = _fig_heatmap(on_main, plant, conditions, identifiers, controllers, skipped,
                                                    fig_dir / f"heatmap_{plant}.png")
         doc.figure(f"heat map {plant}", figures[f"heatmap_{plant}"],
