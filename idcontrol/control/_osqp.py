@@ -6,7 +6,10 @@
   values in its own CSC order, and scipy drops explicit zeros: the pattern is built
   from entry ids, so an entry whose value happens to be 0 keeps its slot).
 * :func:`shift_blocks` -- shift per-step blocks of a primal or dual vector one step
-  forward (the warm start of the next sampling period).
+  forward (the warm start of the next sampling period); :func:`shift_index` -- the
+  same shift as one precomputed gather index (``v[idx]``), for the hot loop.
+* :class:`OSQPLoop` -- the per-step calls (``update``, ``warm_start``, ``solve``) of a
+  problem set up once; ``solve`` calls OSQP's compiled solver object directly.
 """
 
 from __future__ import annotations
@@ -19,7 +22,8 @@ import numpy as np
 from ..errors import OptionError
 from .base import check_bool, check_int, check_positive
 
-__all__ = ["OSQPOptions", "PatternedMatrix", "shift_blocks", "osqp_settings", "run_osqp"]
+__all__ = ["OSQPOptions", "PatternedMatrix", "shift_blocks", "shift_index", "osqp_settings", "run_osqp",
+           "OSQPLoop"]
 
 
 @dataclass(frozen=True)
@@ -165,6 +169,73 @@ def shift_blocks(v: np.ndarray, blocks, steps: int = 1) -> np.ndarray:
         idx = np.minimum(np.arange(n) + steps, n - 1)
         out[off:off + n * w] = seg[idx].ravel()
     return out
+
+
+def shift_index(blocks, size: int, steps: int = 1) -> np.ndarray:
+    """Gather index ``idx`` such that ``v[idx]`` equals ``shift_blocks(v, blocks, steps)``.
+
+    ``size`` is the length of the vectors to shift.  Computed once per ``steps``, it
+    replaces a Python loop over the blocks by one fancy-indexing call per step
+    (0.3 us instead of about 20 us for the MPC vectors).
+    """
+    return shift_blocks(np.arange(size, dtype=float), blocks, steps).astype(np.intp)
+
+
+class OSQPLoop:
+    """The per-step calls of an OSQP problem that was set up once.
+
+    ``osqp.OSQP.solve`` (osqp 1.x) does Python work on every call on top of the
+    compiled solver: it copies every field of the solver info into a new namespace
+    and caches the results for OSQP's adjoint derivatives.  Measured on the MPC
+    problems here that is 20-35 us a step, as much as a warm-started solve near steady
+    state.  :meth:`solve` calls the compiled solver object (``solver._solver``)
+    directly and reads only the fields it needs; if that object is missing or lacks
+    a method (another osqp version), it uses the public ``solve`` instead, with the
+    same results.  Updates and warm starts go through the public methods
+    (``OSQP.update`` clips infinite bounds to +-``OSQP_INFTY``, which the compiled
+    solver expects).  OSQP's adjoint derivatives (``adjoint_derivative_compute``)
+    are not available on a solver solved through this class.
+
+    Parameters
+    ----------
+    solver : osqp.OSQP
+        A solver on which ``setup`` has been called.
+    """
+
+    _METHODS = ("solve", "info", "solution")
+
+    def __init__(self, solver):
+        import osqp
+        self.solver = solver
+        ext = getattr(solver, "_solver", None)
+        self._ext = ext if ext is not None and all(hasattr(ext, a) for a in self._METHODS) else None
+        self._solved = int(osqp.SolverStatus.OSQP_SOLVED)
+
+    def update(self, **kwargs) -> None:
+        """``OSQP.update`` (new bounds ``l``, ``u``, vector ``q``, matrix values ``Px``, ``Ax``)."""
+        self.solver.update(**kwargs)
+
+    def warm_start(self, x, y) -> None:
+        """Primal and dual starting point of the next solve."""
+        self.solver.warm_start(x=x, y=y)
+
+    def solve(self):
+        """Solve; returns ``(x, y, success, status, iterations, solver_time)``.
+
+        As :func:`run_osqp`: ``success`` is strict (only ``"solved"``) and
+        ``solver_time`` is OSQP's own update + solve + polish time of this step, s.
+        ``x`` and ``y`` are new arrays (the solver's own buffers are not exposed).
+        """
+        if self._ext is None:
+            res, success, status, iters, t = run_osqp(self.solver)
+            return np.array(res.x, dtype=float), np.array(res.y, dtype=float), success, status, iters, t
+        ext = self._ext
+        ext.solve()
+        info = ext.info
+        sol = ext.solution
+        t = float(info.update_time + info.solve_time + info.polish_time)
+        return (np.asarray(sol.x, dtype=float), np.asarray(sol.y, dtype=float), info.status_val == self._solved,
+                str(info.status), int(info.iter), t)
 
 
 def run_osqp(solver):

@@ -25,15 +25,35 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ModelError
-from ._osqp import OSQPOptions, PatternedMatrix, osqp_settings, run_osqp, shift_blocks
+from ._osqp import OSQPLoop, OSQPOptions, PatternedMatrix, osqp_settings, shift_index
 from .base import Controller, Plan, check_bool, soft_bounded, terminal_weight
 
 __all__ = ["LinearMPC", "MPCOptions"]
+
+# The slack columns are scaled: the QP's variable is s / _SLACK_SCALE, so its linear cost
+# is slack_l1 * _SLACK_SCALE (1e3, not 1e4).  Same problem, same solution; but OSQP's
+# relative dual tolerance is eps_rel * max(||Px||, ||A'y||, ||q||), and with the exact
+# penalty's 1e4 in q it was 1e4 * eps_rel even with every state bound inactive.  A much
+# smaller scale makes the cost scaling of OSQP no longer normalise the penalty: when a
+# soft bound is active (a start outside it) ADMM then needs thousands of iterations.
+# Measured (with the MPCOptions defaults, on 6 closed loops each of the cart and the
+# pendulum, first input against the exact QP solution from active-set DAQP, and the
+# cart started 0.2 m outside its bound): 1e-1 is accurate to 6.5e-3 of the input range
+# and never hits max_iter; 1e-2 and 1 each hit it once from the start outside.
+_SLACK_SCALE = 1e-1
 
 
 @dataclass(frozen=True)
 class MPCOptions(OSQPOptions):
     """Options of ``"mpc"`` (the OSQP settings of :class:`~idcontrol.control._osqp.OSQPOptions`, plus:)
+
+    The defaults differ from OSQP's where the answer needs it: ``eps_abs = eps_rel =
+    1e-4`` and ``polishing = True``.  Along closed loops of the cart and pendulum tasks
+    the first input is then within 6.5e-3 of the input range of the exact QP solution
+    (active-set DAQP; ``idcontrol speed`` checks it every run); with OSQP's 1e-3 and no
+    polishing it was up to 0.35 of the range off on the cart (near the braking point,
+    where the optimal input swings from +10 to -10 N within three steps) and 0.08 on
+    the pendulum.  Polishing costs about 0.05-0.1 ms a step.
 
     Attributes
     ----------
@@ -43,6 +63,9 @@ class MPCOptions(OSQPOptions):
         model that is linear (``model.is_linear``).
     """
 
+    eps_abs: float = 1e-4
+    eps_rel: float = 1e-4
+    polishing: bool = True
     relinearize: bool = False
 
     def _validate(self, where: str) -> None:
@@ -91,9 +114,9 @@ class LinearMPC(Controller):
             H.add(iu + k * n_u, iu + k * n_u, 2.0 * task.R, upper=True)
         H.add(ix + N * n_x, ix + N * n_x, 2.0 * self.P, upper=True)
         if n_b:
-            H.add_diag(is_, is_, np.full(N * n_b, 2.0 * opts.slack_l2))
+            H.add_diag(is_, is_, np.full(N * n_b, 2.0 * opts.slack_l2 * _SLACK_SCALE ** 2))
         q = np.zeros(n_w)
-        q[is_:] = opts.slack_l1
+        q[is_:] = opts.slack_l1 * _SLACK_SCALE
 
         # --- constraints: rows [initial | dynamics | inputs | soft upper | soft lower | slack >= 0]
         r_dyn = n_x
@@ -115,9 +138,9 @@ class LinearMPC(Controller):
             for b, i in enumerate(bidx):
                 col_x, col_s = ix + (j + 1) * n_x + i, is_ + j * n_b + b
                 Acon.add(r_up + j * n_b + b, col_x, 1.0)
-                Acon.add(r_up + j * n_b + b, col_s, -1.0)
+                Acon.add(r_up + j * n_b + b, col_s, -_SLACK_SCALE)
                 Acon.add(r_lo + j * n_b + b, col_x, 1.0)
-                Acon.add(r_lo + j * n_b + b, col_s, 1.0)
+                Acon.add(r_lo + j * n_b + b, col_s, _SLACK_SCALE)
         if n_b:
             Acon.add_diag(r_s, is_, np.ones(N * n_b))
         self._Acon = Acon
@@ -141,16 +164,18 @@ class LinearMPC(Controller):
 
         self.solver = osqp.OSQP()
         self.solver.setup(H.build(), q, Acon.build(), lo, hi, **osqp_settings(opts, self._where))
+        self._loop = OSQPLoop(self.solver)
         self._steady_values = Acon.values.copy()
         # per-step blocks of the primal and dual vectors, for the shifted warm start
         self._xblocks = [(ix, N + 1, n_x), (iu, N, n_u), (is_, N, n_b)]
         self._yblocks = [(r_dyn, N, n_x), (r_u, N, n_u), (r_up, N, n_b), (r_lo, N, n_b), (r_s, N, n_b)]
+        self._shift_idx: dict[int, tuple[np.ndarray, np.ndarray]] = {}   # steps -> (primal, dual) gather index
 
     def _reset(self) -> None:
         self._warm = None
         if self._relin_active:
             self._set_linearisation(None)
-            self.solver.update(Ax=self._Acon.csc_data(), l=self._l, u=self._u)
+            self._loop.update(l=self._l, u=self._u, Ax=self._Acon.csc_data())
 
     # --- relinearisation ---------------------------------------------------------------------
     def _set_linearisation(self, points):
@@ -216,16 +241,18 @@ class LinearMPC(Controller):
             elif self._relin_active:
                 self._set_linearisation(None)
                 update["Ax"] = self._Acon.csc_data()
-        self.solver.update(**update)
+        self._loop.update(**update)
         if self.options.warm_start and self._warm is not None:
             steps = self._age + 1     # the last accepted solution is this many steps old
-            self.solver.warm_start(x=shift_blocks(self._warm[0], self._xblocks, steps),
-                                   y=shift_blocks(self._warm[1], self._yblocks, steps))
-        res, success, status, iters, t_solver = run_osqp(self.solver)
-        w = np.asarray(res.x, dtype=float)
+            idx = self._shift_idx.get(steps)
+            if idx is None:
+                idx = self._shift_idx[steps] = (shift_index(self._xblocks, self._warm[0].size, steps),
+                                                shift_index(self._yblocks, self._warm[1].size, steps))
+            self._loop.warm_start(self._warm[0][idx[0]], self._warm[1][idx[1]])
+        w, y, success, status, iters, t_solver = self._loop.solve()
         dX = w[L["ix"]:L["iu"]].reshape(N + 1, n_x)
         dU = w[L["iu"]:L["is_"]].reshape(N, n_u)
-        self._last = (w, np.asarray(res.y, dtype=float))
+        self._last = (w, y)
         return Plan(u=self.u_s + dU, x=self.x_s + dX, status=status, success=success, iterations=iters,
                     solver_time=t_solver)
 

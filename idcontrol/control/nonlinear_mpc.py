@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import OptionError
-from ._osqp import shift_blocks
+from ._osqp import shift_index
 from .base import Controller, Plan, check_bool, check_choice, check_int, check_positive, soft_bounded, terminal_weight
 
 __all__ = ["NonlinearMPC", "NMPCOptions"]
@@ -159,7 +159,13 @@ class NonlinearMPC(Controller):
                       "ipopt.max_iter": opts.max_iter, "ipopt.tol": opts.tol})
             if opts.warm_start:
                 # Trust the shifted guess: small barrier parameter, no push off the bounds.
-                o.update({"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-3,
+                # mu_init 1e-7 (was 1e-3): 1 IPOPT iteration a step instead of 3 on the pendulum,
+                # median 1 instead of 5 on the cart (with the warm start kept in CasADi, see
+                # _shift: 1.6 / 1.4 ms a step instead of 2.9 / 3.2 ms, of which IPOPT's own time
+                # is 1.25 / 1.0 ms); first inputs within 2e-4 of the input range of a tol=1e-10
+                # solve, no fallbacks.  (1e-8 is no faster and leaves the state 1e-7 outside a
+                # bound it touches.)
+                o.update({"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-7,
                           "ipopt.warm_start_bound_push": 1e-6, "ipopt.warm_start_mult_bound_push": 1e-6})
         else:
             quiet = not opts.verbose
@@ -196,10 +202,14 @@ class NonlinearMPC(Controller):
         rows_b = n_x * (N + 1)
         self._gblocks = [(n_x, N, n_x), (rows_b, N, n_b), (rows_b + N * n_b, N, n_b)]
         self._dims = (N, n_x, n_u, n_b)
+        self._shift_fn: dict = {}   # steps -> casadi.Function shifting the warm start (see _shift)
         self._p_target = np.concatenate([self.x_s, self.u_s])
+        # The bounds never change: converted to CasADi once (a numpy argument costs ~30 us a call).
+        self._bounds_dm = {k: ca.DM(v) for k, v in (("lbx", self._lbx), ("ubx", self._ubx), ("lbg", self._lbg),
+                                                     ("ubg", self._ubg))}
 
     def _reset(self) -> None:
-        self._warm = None  # (w, lam_x, lam_g) of the last accepted solution
+        self._warm = None  # (w, lam_x, lam_g) of the last accepted solution, casadi.DM
 
     def _initial_guess(self, x: np.ndarray):
         """Backup LQR rollout on the model (cold start), finite or else constant."""
@@ -217,29 +227,44 @@ class NonlinearMPC(Controller):
 
     def _solve(self, x: np.ndarray) -> Plan:
         N, n_x, n_u, _ = self._dims
-        args = dict(p=np.concatenate([x, self._p_target]), lbx=self._lbx, ubx=self._ubx,
-                    lbg=self._lbg, ubg=self._ubg)
+        args = dict(p=np.concatenate([x, self._p_target]), **self._bounds_dm)
         if self.options.warm_start and self._warm is not None:
-            steps = self._age + 1
-            w0 = shift_blocks(self._warm[0], self._wblocks, steps)
-            args.update(lam_x0=shift_blocks(self._warm[1], self._wblocks, steps),
-                        lam_g0=shift_blocks(self._warm[2], self._gblocks, steps))
+            w0, lam_x0, lam_g0 = self._shift(self._age + 1)(*self._warm, x)
+            args.update(x0=w0, lam_x0=lam_x0, lam_g0=lam_g0)
         else:
             w0 = self._initial_guess(x)
-        w0[:n_x] = x
-        args["x0"] = w0
+            w0[:n_x] = x
+            args["x0"] = w0
         sol = self.solver(**args)
         st = self.solver.stats()
         status = str(st.get("return_status", "unknown"))
         # Strict success: an "acceptable" IPOPT point is inaccurate, hence a fallback.
         success = bool(st.get("success", False)) and status in ("Solve_Succeeded", "SUCCESS")
         w = np.asarray(sol["x"], dtype=float).ravel()
-        self._last = (w, np.asarray(sol["lam_x"], dtype=float).ravel(), np.asarray(sol["lam_g"], dtype=float).ravel())
+        # kept as casadi.DM: the next warm start is shifted in CasADi and passed back without
+        # converting three vectors to numpy and back (about 0.1 ms a step)
+        self._last = (sol["x"], sol["lam_x"], sol["lam_g"])
         X = w[:n_x * (N + 1)].reshape(N + 1, n_x)
         U = w[n_x * (N + 1):n_x * (N + 1) + n_u * N].reshape(N, n_u)
         t = st.get("t_wall_total", st.get("t_wall_solver", 0.0))
         return Plan(u=U, x=X, status=status, success=success, iterations=int(st.get("iter_count", 0)),
                     solver_time=float(t))
+
+    def _shift(self, steps: int):
+        """``casadi.Function`` ``(w, lam_x, lam_g, x) -> (w0, lam_x0, lam_g0)``: the solution of
+        ``steps`` steps ago shifted forward (:func:`~idcontrol.control._osqp.shift_index`), with
+        the measured state as ``x_0``."""
+        fn = self._shift_fn.get(steps)
+        if fn is None:
+            import casadi as ca
+            n_x = self._dims[1]
+            w, lx, lg = (ca.SX.sym(k, n) for k, n in (("w", self._n_w), ("lam_x", self._n_w), ("lam_g", self._n_g)))
+            x = ca.SX.sym("x", n_x)
+            iw = shift_index(self._wblocks, self._n_w, steps).tolist()
+            ig = shift_index(self._gblocks, self._n_g, steps).tolist()
+            fn = self._shift_fn[steps] = ca.Function(f"shift{steps}", [w, lx, lg, x],
+                                                     [ca.vertcat(x, w[iw[n_x:]]), lx[iw], lg[ig]])
+        return fn
 
     def _accepted(self, plan: Plan) -> None:
         self._warm = self._last
