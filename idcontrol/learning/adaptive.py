@@ -1,7 +1,9 @@
 """Controllers whose model changes in the loop without rebuilding their solver.
 
 :class:`AdaptiveMPC` is the sparse linear MPC of :class:`idcontrol.control.linear_mpc.LinearMPC`
-(same problem, same OSQP settings) set up so that a new model is *written into* the
+(the same problem; unlike LinearMPC it does not yet scale its slack columns and keeps
+OSQP's eps 1e-3 without polishing, so its first input is less exact near active
+bounds) set up so that a new model is *written into* the
 existing OSQP problem: the sparsity pattern is fixed at setup (every entry of the
 dynamics blocks ``A``, ``B`` and of the terminal block ``P`` keeps its slot, zeros
 included), and :meth:`AdaptiveMPC.update_model` only changes values, through
