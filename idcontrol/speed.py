@@ -879,26 +879,17 @@ def _goals(extras: dict, grids) -> list[Goal]:
 def machine_description() -> dict:
     """CPU model, cores, OS, Python and library versions of this machine."""
     from importlib import metadata
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    try:
-        usable = len(os.sched_getaffinity(0))
-    except AttributeError:
-        usable = os.cpu_count()
+
+    from .benchmark import machine_info
+    info = machine_info()
     versions = {}
     for pkg in _VERSIONED:
         try:
             versions[pkg] = metadata.version(pkg)
         except metadata.PackageNotFoundError:
             versions[pkg] = None
-    return {"cpu": cpu, "cpu_count": os.cpu_count(), "usable_cpus": usable, "platform": platform.platform(),
-            "python": platform.python_version(), "versions": versions}
+    return {"cpu": info["cpu"], "cpu_count": info["cpu_count"], "usable_cpus": info["usable_cpus"],
+            "platform": info["platform"], "python": platform.python_version(), "versions": versions}
 
 
 def _loadavg():

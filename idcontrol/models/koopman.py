@@ -30,6 +30,7 @@ of ``A`` as a side effect (fails for defective ``A``) and costs a torch import.
 
 from __future__ import annotations
 
+import abc
 import itertools
 import time
 import warnings
@@ -152,7 +153,7 @@ class EDMDcModel(LiftedLinearModel):
 # --------------------------------------------------------------------------------------
 
 
-class FeatureGroup:
+class FeatureGroup(abc.ABC):
     """A block of observables with a numpy and an identical CasADi implementation.
 
     Subclasses set ``names`` (one per observable) and implement ``numpy(x)`` (x of
@@ -165,11 +166,13 @@ class FeatureGroup:
     #: What the group was built from (RBF centres, width), for inspection.
     info: dict | None = None
 
+    @abc.abstractmethod
     def numpy(self, x: np.ndarray) -> np.ndarray:
-        raise NotImplementedError
+        """Observables of x (N, n_x) -> (N, len(names))."""
 
+    @abc.abstractmethod
     def casadi(self, x) -> list:
-        raise NotImplementedError
+        """The same observables as CasADi expressions of x (n_x,)."""
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({', '.join(self.names)})"
