@@ -212,18 +212,7 @@ class NonlinearMPC(Controller):
         self._warm = None  # (w, lam_x, lam_g) of the last accepted solution, casadi.DM
 
     def _initial_guess(self, x: np.ndarray):
-        """Backup LQR rollout on the model (cold start), finite or else constant."""
-        N, n_x, n_u, n_b = self._dims
-        xs, us = [x], []
-        for _ in range(N):
-            u = self._clip(self._lqr_input(xs[-1]))
-            nxt = np.asarray(self.model.predict(xs[-1], u), dtype=float)
-            if not np.all(np.isfinite(nxt)) or np.max(np.abs(nxt)) > 1e6:
-                xs, us = [x] * (N + 1), [self._clip(self.u_s)] * N
-                break
-            us.append(u)
-            xs.append(nxt)
-        return np.concatenate([np.ravel(xs), np.ravel(us), np.zeros(N * n_b)])
+        return lqr_rollout_guess(self, x)
 
     def _solve(self, x: np.ndarray) -> Plan:
         N, n_x, n_u, _ = self._dims
@@ -268,3 +257,23 @@ class NonlinearMPC(Controller):
 
     def _accepted(self, plan: Plan) -> None:
         self._warm = self._last
+
+
+def lqr_rollout_guess(ctrl, x: np.ndarray) -> np.ndarray:
+    """Cold-start guess of a multiple-shooting NMPC: the backup LQR rolled out on the model.
+
+    ``ctrl`` provides ``_dims = (N, n_x, n_u, n_b)``, ``_lqr_input``, ``_clip``,
+    ``model`` and ``u_s``; a rollout that turns non-finite or huge is replaced by
+    holding ``x`` and ``u_s``.  Returns ``w0 = [x_0..x_N, u_0..u_{N-1}, slacks = 0]``.
+    """
+    N, n_x, n_u, n_b = ctrl._dims
+    xs, us = [x], []
+    for _ in range(N):
+        u = ctrl._clip(ctrl._lqr_input(xs[-1]))
+        nxt = np.asarray(ctrl.model.predict(xs[-1], u), dtype=float)
+        if not np.all(np.isfinite(nxt)) or np.max(np.abs(nxt)) > 1e6:
+            xs, us = [x] * (N + 1), [ctrl._clip(ctrl.u_s)] * N
+            break
+        us.append(u)
+        xs.append(nxt)
+    return np.concatenate([np.ravel(xs), np.ravel(us), np.zeros(N * n_b)])

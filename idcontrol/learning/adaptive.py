@@ -476,18 +476,8 @@ class ParametricNMPC(_Adaptive, Controller):
         self._warm = None
 
     def _initial_guess(self, x: np.ndarray) -> np.ndarray:
-        """Backup LQR rollout on the model (cold start), finite or else constant."""
-        N, n_x, n_u, n_b = self._dims
-        xs, us = [x], []
-        for _ in range(N):
-            u = self._clip(self._lqr_input(xs[-1]))
-            nxt = np.asarray(self.model.predict(xs[-1], u), dtype=float)
-            if not np.all(np.isfinite(nxt)) or np.max(np.abs(nxt)) > 1e6:
-                xs, us = [x] * (N + 1), [self._clip(self.u_s)] * N
-                break
-            us.append(u)
-            xs.append(nxt)
-        return np.concatenate([np.ravel(xs), np.ravel(us), np.zeros(N * n_b)])
+        from ..control.nonlinear_mpc import lqr_rollout_guess
+        return lqr_rollout_guess(self, x)
 
     def _solve(self, x: np.ndarray) -> Plan:
         N, n_x, n_u, _ = self._dims
