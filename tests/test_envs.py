@@ -149,3 +149,18 @@ def test_import_is_light():
             "if m in sys.modules]; print(','.join(heavy))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == ""
+
+
+@pytest.mark.parametrize("name", ["cart", "pendulum"])
+def test_rgb_array_rendering_where_pygame_is_installed(name):
+    pytest.importorskip("pygame")
+    env = ic.make_env(name, render_mode="rgb_array")
+    env.reset(seed=0)
+    a = env.render()
+    env.step(np.array([10.0]))
+    for _ in range(10):
+        env.step(np.array([10.0]))
+    b = env.render()
+    assert a.shape == (400, 600, 3) and a.dtype == np.uint8 and a.std() > 0
+    assert np.any(a != b)  # the cart moved on the picture
+    env.close()

@@ -24,8 +24,7 @@ class Renderer:
             raise RenderingUnavailable(
                 "rendering needs pygame, which is not installed; install it with "
                 "`pip install 'idcontrol[render]'` (or `pip install pygame`)") from None
-        self._pg = pygame
-        pygame.init()
+        self._pg = pygame  # drawing on a Surface needs no pygame.init() (which would also open audio)
         self.width, self.height = width, height
         self.surface = pygame.Surface((width, height))
 
@@ -43,4 +42,4 @@ class Renderer:
         return np.transpose(np.array(self._pg.surfarray.pixels3d(self.surface)), (1, 0, 2)).copy()
 
     def close(self):
-        self._pg.quit()
+        self.surface = None

@@ -8,6 +8,7 @@ controller kind built on the true model.
 from __future__ import annotations
 
 import dataclasses
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -87,6 +88,8 @@ def run(argv=None, *, name: str = "cart"):
                          identifier_options=cfg.identifier_options, controller=ctrl,
                          controller_options=cfg.controller_options if ctrl == cfg.controller else {},
                          n_steps=cfg.n_steps, seed=cfg.seed)
+        print(f"[{len(rows) + 1}/{len(controllers)}] {cfg.identifier} + {ctrl}: identify, control, oracle ...",
+              file=sys.stderr, flush=True)
         er = run_experiment(exp, evaluate=model is None)
         rows.append(_row(er))
         if er.ok:
