@@ -120,15 +120,8 @@ class NonlinearMPC(Controller):
         x_meas, x_s, u_s = p[:n_x], p[n_x:2 * n_x], p[2 * n_x:]
 
         # --- objective
-        Q, R, P = ca.DM(task.Q), ca.DM(task.R), ca.DM(self.P)
-        J = 0
-        for k in range(N):
-            dx, du = X[:, k] - x_s, U[:, k] - u_s
-            J += ca.bilin(Q, dx, dx) + ca.bilin(R, du, du)
-        dxN = X[:, N] - x_s
-        J += ca.bilin(P, dxN, dxN)
-        if n_b:
-            J += opts.slack_l1 * ca.sum1(ca.vec(S)) + opts.slack_l2 * ca.sumsqr(S)
+        J = tracking_objective(X, U, S if n_b else None, x_s, u_s, task.Q, task.R, ca.DM(self.P),
+                               opts.slack_l1, opts.slack_l2)
 
         # --- constraints: initial state, dynamics (multiple shooting), soft state bounds
         g = [X[:, 0] - x_meas]
@@ -277,3 +270,24 @@ def lqr_rollout_guess(ctrl, x: np.ndarray) -> np.ndarray:
         us.append(u)
         xs.append(nxt)
     return np.concatenate([np.ravel(xs), np.ravel(us), np.zeros(N * n_b)])
+
+
+def tracking_objective(X, U, S, x_s, u_s, Q, R, P, slack_l1: float, slack_l2: float):
+    """Multiple-shooting MPC cost: stage costs about (x_s, u_s), terminal ``P``, slack penalty.
+
+    ``X`` (n_x, N+1) and ``U`` (n_u, N) are CasADi decision variables, ``S`` the slacks
+    of the soft state bounds (or None), ``P`` a numeric matrix or a CasADi expression
+    (a solver parameter, when the terminal cost is updated online).
+    """
+    import casadi as ca
+    Q, R = ca.DM(Q), ca.DM(R)
+    N = U.shape[1]
+    J = 0
+    for k in range(N):
+        dx, du = X[:, k] - x_s, U[:, k] - u_s
+        J += ca.bilin(Q, dx, dx) + ca.bilin(R, du, du)
+    dxN = X[:, N] - x_s
+    J += ca.bilin(P, dxN, dxN)
+    if S is not None:
+        J += slack_l1 * ca.sum1(ca.vec(S)) + slack_l2 * ca.sumsqr(S)
+    return J

@@ -415,15 +415,8 @@ class ParametricNMPC(_Adaptive, Controller):
         theta = p[2 * n_x + n_u + n_x * n_x:]
 
         # --- objective
-        Q, R = ca.DM(task.Q), ca.DM(task.R)
-        J = 0
-        for k in range(N):
-            dx, du = X[:, k] - x_s, U[:, k] - u_s
-            J += ca.bilin(Q, dx, dx) + ca.bilin(R, du, du)
-        dxN = X[:, N] - x_s
-        J += ca.bilin(P, dxN, dxN)
-        if n_b:
-            J += opts.slack_l1 * ca.sum1(ca.vec(S)) + opts.slack_l2 * ca.sumsqr(S)
+        from ..control.nonlinear_mpc import tracking_objective
+        J = tracking_objective(X, U, S if n_b else None, x_s, u_s, task.Q, task.R, P, opts.slack_l1, opts.slack_l2)
 
         # --- constraints: initial state, dynamics f(x, u; theta), soft state bounds
         g = [X[:, 0] - x_meas]
