@@ -1,4 +1,8 @@
-"""Exceptions raised by idcontrol, and small helpers that raise them at the entry points.
+"""Exceptions raised by idcontrol, and the validators that raise them at the entry points.
+
+This module is the one home of input validation: an option dataclass, a config, a
+plant parameter or an estimator checks its inputs with the ``check_*`` functions
+below, so every message has the same "expected ..., received ..." form.
 
 The hierarchy is small on purpose and every class subclasses a builtin, so that code
 written against ``ValueError``/``TypeError`` keeps working:
@@ -99,3 +103,53 @@ def as_array(name: str, value: Any, *, ndim: int | None = None, shape: tuple | N
         bad = np.argwhere(~np.isfinite(arr))[0]
         raise DataError(f"{name}: expected finite values, received {arr[tuple(bad)]} at index {tuple(int(i) for i in bad)}")
     return arr
+
+
+# --- scalar validators: one home for every option dataclass and entry point -----------------
+# Each returns the normalised value or raises ``error`` (OptionError for keyword options, the
+# default; DataError for values inside data or configs) naming ``where`` and ``name``.
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+
+
+def check_bool(where: str, name: str, value, *, error: type[Exception] = OptionError) -> bool:
+    """Return ``value`` as a bool; reject anything but True/False (1 and "yes" included)."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise error(f"{where}: {name}: expected True or False, received {value!r}")
+    return bool(value)
+
+
+def check_positive(where: str, name: str, value, *, allow_zero: bool = False,
+                   error: type[Exception] = OptionError) -> float:
+    """Return ``value`` as a finite float > 0 (>= 0 with ``allow_zero``)."""
+    ok = _is_number(value) and np.isfinite(value) and (value >= 0 if allow_zero else value > 0)
+    if not ok:
+        raise error(f"{where}: {name}: expected a finite number {'>=' if allow_zero else '>'} 0, "
+                    f"received {value!r}")
+    return float(value)
+
+
+def check_int(where: str, name: str, value, minimum: int, *, error: type[Exception] = OptionError) -> int:
+    """Return ``value`` as an int >= ``minimum`` (bools are not ints here)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise error(f"{where}: {name}: expected an int >= {minimum}, received {value!r}")
+    return int(value)
+
+
+def check_choice(where: str, name: str, value, choices, *, error: type[Exception] = OptionError):
+    """Return ``value`` if it is one of ``choices``."""
+    if value not in choices:
+        raise error(f"{where}: {name}: expected one of {list(choices)}, received {value!r}")
+    return value
+
+
+def check_fraction(where: str, name: str, value, low: float, high: float, *, low_open: bool = True,
+                   error: type[Exception] = OptionError) -> float:
+    """Return ``value`` as a float in (low, high] (or [low, high] when ``low_open`` is False)."""
+    ok = _is_number(value) and np.isfinite(value) and (value > low if low_open else value >= low) \
+        and value <= high
+    if not ok:
+        raise error(f"{where}: {name}: expected a number in {'(' if low_open else '['}{low}, {high}], "
+                    f"received {value!r}")
+    return float(value)

@@ -32,7 +32,8 @@ from typing import ClassVar
 
 import numpy as np
 
-from ..errors import ControllerWarning, DataError, IncompatibleError, ModelError, OptionError, ShapeError, as_array, check_options
+from ..errors import (ControllerWarning, DataError, IncompatibleError, ModelError, OptionError, ShapeError, as_array,
+                      check_bool, check_choice, check_int, check_options, check_positive)  # noqa: F401 (re-exported)
 from .riccati import riccati
 from .task import Task
 
@@ -116,35 +117,6 @@ class Plan:
     success: bool
     iterations: int = 0
     solver_time: float = 0.0
-
-
-# --- option checks shared by the Options dataclasses ---------------------------------------
-
-def check_bool(where: str, name: str, value) -> bool:
-    if not isinstance(value, (bool, np.bool_)):
-        raise OptionError(f"{where}: {name}: expected True or False, received {value!r}")
-    return bool(value)
-
-
-def check_positive(where: str, name: str, value, *, allow_zero: bool = False) -> float:
-    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool) \
-        and np.isfinite(value) and (value >= 0 if allow_zero else value > 0)
-    if not ok:
-        raise OptionError(f"{where}: {name}: expected a finite number {'>=' if allow_zero else '>'} 0, "
-                          f"received {value!r}")
-    return float(value)
-
-
-def check_int(where: str, name: str, value, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise OptionError(f"{where}: {name}: expected an int >= {minimum}, received {value!r}")
-    return int(value)
-
-
-def check_choice(where: str, name: str, value, choices) -> str:
-    if value not in choices:
-        raise OptionError(f"{where}: {name}: expected one of {list(choices)}, received {value!r}")
-    return value
 
 
 @dataclass(frozen=True)

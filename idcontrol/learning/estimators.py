@@ -19,25 +19,18 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import DataError, IncompatibleError, as_array
+from ..errors import DataError, IncompatibleError, as_array, check_fraction, check_int
 from .parametric import LinearFamily, ParametricModel, SINDyCFamily, as_parametric
 
 __all__ = ["RecursiveDMDc", "SlidingWindowSINDYc", "KnownModels"]
 
 
 def _check_fraction(where, name, value, low, high, *, low_open=True):
-    ok = isinstance(value, (int, float, np.floating)) and not isinstance(value, bool) and np.isfinite(value) \
-        and (value > low if low_open else value >= low) and value <= high
-    if not ok:
-        raise DataError(f"{where}: {name}: expected a number in {'(' if low_open else '['}{low}, {high}], "
-                        f"received {value!r}")
-    return float(value)
+    return check_fraction(where, name, value, low, high, low_open=low_open, error=DataError)
 
 
 def _check_int(where, name, value, minimum):
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise DataError(f"{where}: {name}: expected an int >= {minimum}, received {value!r}")
-    return int(value)
+    return check_int(where, name, value, minimum, error=DataError)
 
 
 class RecursiveDMDc:
