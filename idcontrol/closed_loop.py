@@ -3,6 +3,14 @@
 The verdict on an identified model is given here: its controller runs on the true
 plant, and every controller is scored the same way from the true states and the
 inputs actually applied (``ClosedLoopResult.cost``), never from its own predictions.
+
+There is one step loop in the package, :func:`run_closed_loop`.  What the other
+runners need goes in through its keyword-only hooks: a ``model_update`` (an online
+learner fed every measured transition, whose new model goes to
+``controller.update_model``), a ``reference`` schedule (handed to
+``controller.set_reference`` when it changes; the cost is taken about the reference in
+force at each step) and an ``on_step`` callback (for per-step records).
+:func:`idcontrol.learning.run_online` is this loop with those hooks.
 """
 
 from __future__ import annotations
@@ -14,9 +22,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
-from .errors import DataError, IdcontrolError, as_array, check_options
+from .data import _check_box_env, _env_dt
+from .envs import make_env
+from .errors import DataError, IdcontrolError, ShapeError, as_array, check_options
+from .storage import atomic_write_text, json_default
 
 
 # --- conditions a real system has ---------------------------------------------------------------
@@ -68,6 +80,98 @@ class Disturbance:
         if self.kind == "impulse":
             return mag if abs(t - self.start) < dt / 2 else np.zeros(n)
         return mag if t >= self.start - 1e-12 else np.zeros(n)
+
+
+class ParameterChange(gym.Wrapper):
+    """An idcontrol plant whose parameters change at step ``at_step`` of every episode.
+
+    The transition from step ``at_step`` to ``at_step + 1`` is the first made with the
+    new parameters; :meth:`reset` restores the original ones.
+
+    Parameters
+    ----------
+    env : idcontrol plant (``make_env``)
+    at_step : int
+        Step index of the change (``t = at_step * dt``).
+    changes : dict
+        Parameter name -> new value, e.g. ``{"masspole": 0.2, "length": 1.5}``.
+    """
+
+    def __init__(self, env, at_step: int, changes: dict):
+        super().__init__(env)
+        plant = env.unwrapped
+        if not hasattr(plant, "params") or not dataclasses.is_dataclass(plant.params):
+            raise DataError(f"ParameterChange: expected an idcontrol plant (make_env) with a params dataclass, "
+                            f"received {type(plant).__name__}")
+        if isinstance(at_step, bool) or not isinstance(at_step, (int, np.integer)) or at_step < 0:
+            raise DataError(f"ParameterChange: at_step: expected an int >= 0, received {at_step!r}")
+        check_options("ParameterChange", changes, [f.name for f in dataclasses.fields(plant.params)])
+        self.at_step = int(at_step)
+        self.before = plant.params
+        self.after = dataclasses.replace(plant.params, **changes)   # validated by the params class
+        self.changes = dict(changes)
+        self._k = 0
+
+    @property
+    def dt(self) -> float:
+        return float(self.env.unwrapped.dt)
+
+    def reset(self, **kwargs):
+        self.env.unwrapped.params = self.before
+        self._k = 0
+        return self.env.reset(**kwargs)
+
+    def step(self, action):
+        if self._k == self.at_step:
+            self.env.unwrapped.params = self.after
+        self._k += 1
+        return self.env.step(action)
+
+
+@dataclass(frozen=True)
+class ReferenceSchedule:
+    """A piecewise-constant reference: ``refs[i]`` from ``times[i]`` (s) on.
+
+    Passed to :func:`run_closed_loop` as ``reference=``: the controller is given the new
+    reference (``set_reference``) at each switch, and the cost is taken about the
+    reference in force at each step.
+
+    Attributes
+    ----------
+    times : tuple of float
+        Switching times, s, increasing, ``times[0] == 0``.
+    refs : tuple of tuple
+        One reference state per switching time.
+    """
+
+    times: tuple
+    refs: tuple
+
+    def __post_init__(self):
+        times = tuple(float(t) for t in self.times)
+        refs = tuple(tuple(float(v) for v in r) for r in self.refs)
+        if not times or times[0] != 0.0 or any(b <= a for a, b in zip(times, times[1:])):
+            raise DataError(f"ReferenceSchedule.times: expected increasing times starting at 0, received {times}")
+        if len(refs) != len(times) or len({len(r) for r in refs}) != 1:
+            raise ShapeError(f"ReferenceSchedule.refs: expected {len(times)} references of one length, "
+                             f"received {len(refs)} of lengths {sorted({len(r) for r in refs})}")
+        object.__setattr__(self, "times", times)
+        object.__setattr__(self, "refs", refs)
+
+    @classmethod
+    def shuttle(cls, x_a, x_b, period: float, t_end: float) -> "ReferenceSchedule":
+        """Alternate between ``x_a`` and ``x_b`` every ``period`` seconds until ``t_end``."""
+        n = max(1, int(np.ceil(t_end / period)))
+        return cls(times=tuple(i * period for i in range(n)), refs=tuple(x_a if i % 2 == 0 else x_b for i in range(n)))
+
+    @property
+    def n_x(self) -> int:
+        return len(self.refs[0])
+
+    def at(self, t: float) -> np.ndarray:
+        """The reference in force at time ``t`` (s), shape (n_x,)."""
+        i = int(np.searchsorted(self.times, t + 1e-9, side="right")) - 1
+        return np.array(self.refs[max(i, 0)])
 
 
 # --- results -----------------------------------------------------------------------------------------
@@ -166,6 +270,17 @@ class ClosedLoopResult:
         The task's bounds (for figures).
     labels : dict
         Controller, model, plant names and run options.
+    references : ndarray, shape (n + 1, n_x), or None
+        With a ``reference`` schedule: the reference in force at every step (the last
+        row repeats the last step's); the cost and metrics are taken about it.  None
+        for a run about the task's constant ``x_ref``.
+    update_times : ndarray, shape (n,), or None
+        With a ``model_update``: wall time of each step's model update (the learner's
+        ``update`` plus the controller's ``update_model``), s, apart from
+        ``solve_times``.  None without one.
+    updated : ndarray of bool, shape (n,), or None
+        With a ``model_update``: the steps after which the controller was given (and
+        accepted) a new model.  None without one.
     """
 
     x: np.ndarray
@@ -187,6 +302,9 @@ class ClosedLoopResult:
     state_names: tuple = ()
     input_names: tuple = ()
     labels: dict = field(default_factory=dict)
+    references: np.ndarray | None = None
+    update_times: np.ndarray | None = None
+    updated: np.ndarray | None = None
 
     @property
     def t(self) -> np.ndarray:
@@ -212,11 +330,10 @@ class ClosedLoopResult:
     # --- files --------------------------------------------------------------------------------------
     def save(self, path) -> tuple[Path, Path]:
         """Write ``<path>.json`` (metrics, labels) and ``<path>.npz`` (trajectories)."""
-        from .storage import atomic_write_text, json_default
         path = Path(path)
         stem = path.with_suffix("") if path.suffix in (".json", ".npz") else path
         arrays = {k: getattr(self, k) for k in ("x", "y", "u", "x_ref", "u_ref", "solve_times")}
-        for k in ("x_min", "x_max", "u_min", "u_max"):
+        for k in _OPTIONAL_ARRAYS:
             if getattr(self, k) is not None:
                 arrays[k] = getattr(self, k)
         npz = stem.with_suffix(".npz")
@@ -244,8 +361,11 @@ class ClosedLoopResult:
                    constraint_violations=doc["constraint_violations"], metrics=ClosedLoopMetrics(**m),
                    state_names=tuple(doc["state_names"]), input_names=tuple(doc["input_names"]),
                    labels=doc["labels"], **{k: arrays.get(k) for k in
-                                            ("x", "y", "u", "x_ref", "u_ref", "solve_times", "x_min", "x_max",
-                                             "u_min", "u_max")})
+                                            ("x", "y", "u", "x_ref", "u_ref", "solve_times", *_OPTIONAL_ARRAYS)})
+
+
+#: arrays of a ClosedLoopResult that may be None (not written then; None when read back from a file without them)
+_OPTIONAL_ARRAYS = ("x_min", "x_max", "u_min", "u_max", "references", "update_times", "updated")
 
 
 def cost_ratio(result: ClosedLoopResult, oracle: ClosedLoopResult) -> float:
@@ -266,8 +386,15 @@ VIOLATION_TOL = 1e-3
 _RUN_OPTIONS = {"x0", "reset_options", "measurement_noise", "disturbance", "plant_params", "oracle", "settle_band", "labels"}
 
 
-def run_closed_loop(env, controller, task, n_steps: int = 300, seed: int | None = 0, **options) -> ClosedLoopResult:
+def run_closed_loop(env, controller, task, n_steps: int = 300, seed: int | None = 0, *, model_update=None,
+                    reference=None, on_step=None, **options) -> ClosedLoopResult:
     """Run ``controller`` on the true plant ``env`` and score it with ``task``.
+
+    Each step: the measurement ``y_k`` (the plant's observation plus any measurement
+    noise) goes to ``controller.act``, whose input ``u_k`` is applied (plus any input
+    disturbance) for one sampling period; the plant's true state is recorded and
+    scored.  With a ``model_update``, the transition ``(y_k, u_k, y_{k+1})`` then goes
+    to the learner and, when its model changed, the new model to the controller.
 
     Parameters
     ----------
@@ -281,6 +408,23 @@ def run_closed_loop(env, controller, task, n_steps: int = 300, seed: int | None 
         Inputs to apply; fewer if the plant terminates.
     seed : int or None
         Seeds the plant's reset, measurement noise and disturbances.
+    model_update : object with ``update(x, u, x_next) -> bool`` and ``model``, optional
+        An online learner (:class:`~idcontrol.learning.RecursiveDMDc`,
+        :class:`~idcontrol.learning.SlidingWindowSINDYc`,
+        :class:`~idcontrol.learning.KnownModels`): fed every measured transition after
+        the plant's step; when ``update`` returns True, ``controller.update_model(
+        model_update.model)`` is called (the controller must have it).  The wall time of
+        both together is ``update_times``, apart from ``solve_times``.
+    reference : ReferenceSchedule, optional
+        A piecewise-constant reference (anything with ``at(t) -> x_ref``):
+        ``controller.set_reference(x_ref)`` is called at step 0 and whenever it changes
+        (the controller must have it), and the cost, RMSE, settling time and overshoot
+        are taken about the reference in force at each step (``references``) instead
+        of ``task.x_ref``.  ``u_ref`` stays the task's.
+    on_step : callable, optional
+        ``on_step(k, controller)``, called after ``controller.reset()`` with ``k = 0``
+        and after each step (model update included) with the number of steps done,
+        for per-step records such as the controller's current model; not timed.
 
     Other Parameters
     ----------------
@@ -307,9 +451,9 @@ def run_closed_loop(env, controller, task, n_steps: int = 300, seed: int | None 
     ClosedLoopResult
     """
     check_options("run_closed_loop", options, _RUN_OPTIONS)
-    if not isinstance(n_steps, (int, np.integer)) or n_steps < 1:
+    if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 1:
         raise DataError(f"run_closed_loop: n_steps: expected an int >= 1, received {n_steps!r}")
-    from .data import _check_box_env, _env_dt
+    _check_hooks(controller, task, model_update, reference, on_step)
     _check_box_env(env)
     env = _with_params(env, options.get("plant_params"))
     dt = _env_dt(env, None)
@@ -320,6 +464,7 @@ def run_closed_loop(env, controller, task, n_steps: int = 300, seed: int | None 
         raise DataError(f"run_closed_loop: task has n_x={task.n_x}, n_u={task.n_u}; the plant has n_x={n_x}, n_u={n_u}")
     rng = np.random.default_rng([0 if seed is None else seed, 7])
     noise = np.broadcast_to(as_array("measurement_noise", options.get("measurement_noise", 0.0)), (n_x,))
+    noisy = bool(np.any(noise > 0))
     dists = options.get("disturbance") or []
     dists = [dists] if isinstance(dists, Disturbance) else list(dists)
     if any(d.target == "state" for d in dists) and not hasattr(unwrapped, "state"):
@@ -337,12 +482,26 @@ def run_closed_loop(env, controller, task, n_steps: int = 300, seed: int | None 
             return np.asarray(info["state"], dtype=float).ravel()
         return np.asarray(obs, dtype=float).ravel()
 
+    def measure(obs):
+        y = np.asarray(obs, dtype=float).ravel()
+        return y + noise * rng.standard_normal(n_x) if noisy else y
+
     xs, ys, us, times, infos = [true_state(obs, info)], [], [], [], []
+    refs, update_times, updated = [], [], []
     invalid = 0
     terminated = False
     controller.reset()
+    if on_step is not None:
+        on_step(0, controller)
+    y = measure(obs)
+    x_ref = None
     for k in range(n_steps):
-        y = np.asarray(obs, dtype=float).ravel() + (noise * rng.standard_normal(n_x) if np.any(noise > 0) else 0.0)
+        if reference is not None:
+            r = np.asarray(reference.at(k * dt), dtype=float)
+            if x_ref is None or not np.array_equal(r, x_ref):
+                controller.set_reference(r)
+            x_ref = r
+            refs.append(r)
         ys.append(y)
         t0 = time.perf_counter()
         u = controller.act(y)
@@ -364,16 +523,28 @@ def run_closed_loop(env, controller, task, n_steps: int = 300, seed: int | None 
             obs = unwrapped._observe()
             info = {**info, "state": unwrapped.state.copy()}
         xs.append(true_state(obs, info))
+        done = terminated or truncated or k + 1 == n_steps
+        # the last measurement is recorded without noise: the controller never sees it
+        y_next = np.asarray(obs, dtype=float).ravel() if done else measure(obs)
+        if model_update is not None:
+            t0 = time.perf_counter()
+            changed = bool(model_update.update(y, u, y_next)) and bool(controller.update_model(model_update.model))
+            update_times.append(time.perf_counter() - t0)
+            updated.append(changed)
+        if on_step is not None:
+            on_step(k + 1, controller)
+        y = y_next
         if terminated or truncated:
             break
-    ys.append(np.asarray(obs, dtype=float).ravel())
+    ys.append(y)
     X, Y, U = np.array(xs), np.array(ys), np.array(us)
+    R = None if reference is None else np.array(refs + refs[-1:])
     labels = {"controller": getattr(controller, "name", type(controller).__name__),
               "model": getattr(getattr(controller, "model", None), "name", "?"),
               "plant": getattr(unwrapped, "plant_name", getattr(getattr(env, "spec", None), "id", "?")),
               "seed": seed, **dict(options.get("labels") or {})}
     metrics = compute_metrics(X, U, dt, task, np.array(times), infos, terminated, invalid,
-                              settle_band=float(options.get("settle_band", 0.02)))
+                              settle_band=float(options.get("settle_band", 0.02)), x_ref=R)
     result = ClosedLoopResult(x=X, y=Y, u=U, dt=dt, x_ref=task.x_ref, u_ref=task.u_ref, cost=metrics.cost,
                               terminated=bool(terminated), constraint_violations=metrics.n_violations,
                               solve_times=np.array(times), metrics=metrics, step_info=tuple(infos),
@@ -382,10 +553,39 @@ def run_closed_loop(env, controller, task, n_steps: int = 300, seed: int | None 
                                   f"x{i}" for i in range(n_x)),
                               input_names=tuple(getattr(unwrapped, "input_names", ())) or tuple(
                                   f"u{i}" for i in range(n_u)),
-                              labels=labels)
+                              labels=labels, references=R,
+                              update_times=None if model_update is None else np.array(update_times),
+                              updated=None if model_update is None else np.array(updated, dtype=bool))
     if options.get("oracle") is not None:
         result = result.with_oracle(options["oracle"])
     return result
+
+
+def _check_hooks(controller, task, model_update, reference, on_step):
+    """The hooks of :func:`run_closed_loop` and what each needs of the controller."""
+    name = type(controller).__name__
+    if model_update is not None:
+        if not (callable(getattr(model_update, "update", None)) and hasattr(model_update, "model")):
+            raise DataError(f"run_closed_loop: model_update: expected an object with update(x, u, x_next) -> bool "
+                            f"and .model (e.g. idcontrol.learning.RecursiveDMDc), received "
+                            f"{type(model_update).__name__}")
+        if not callable(getattr(controller, "update_model", None)):
+            raise DataError(f"run_closed_loop: model_update needs a controller with update_model(model), received "
+                            f"{name} (use idcontrol.learning.AdaptiveMPC or ParametricNMPC)")
+    if reference is not None:
+        if not callable(getattr(reference, "at", None)):
+            raise DataError(f"run_closed_loop: reference: expected a ReferenceSchedule (an object with "
+                            f"at(t) -> x_ref), received {type(reference).__name__}")
+        shape = np.shape(reference.at(0.0))
+        if shape != (task.n_x,):
+            raise ShapeError(f"run_closed_loop: reference: expected references of shape ({task.n_x},), "
+                             f"received {shape}")
+        if not callable(getattr(controller, "set_reference", None)):
+            raise DataError(f"run_closed_loop: a reference schedule needs a controller with set_reference(x_ref), "
+                            f"received {name}")
+    if on_step is not None and not callable(on_step):
+        raise DataError(f"run_closed_loop: on_step: expected a callable on_step(k, controller), received "
+                        f"{type(on_step).__name__}")
 
 
 def _with_params(env, plant_params):
@@ -395,31 +595,67 @@ def _with_params(env, plant_params):
     if not hasattr(unwrapped, "params"):
         raise DataError("run_closed_loop: plant_params needs an idcontrol plant (make_env); for another "
                         "gymnasium env, build it with the parameters you want")
-    from .envs import make_env
     params = {**dataclasses.asdict(unwrapped.params), **dict(plant_params)}
     return make_env(unwrapped.plant_name, process_noise=unwrapped.process_noise,
                     measurement_noise=unwrapped.measurement_noise, noise_seed=unwrapped.noise_seed, **params)
 
 
+def stage_costs(task, x, u, x_ref=None) -> np.ndarray:
+    """Per-step cost ``(x_k - r_k)' Q (x_k - r_k) + (u_k - u_ref)' R (u_k - u_ref)``.
+
+    Parameters
+    ----------
+    task : Task
+    x : ndarray, shape (n, n_x)
+        True states at the steps an input was applied.
+    u : ndarray, shape (n, n_u)
+        Applied inputs.
+    x_ref : ndarray, shape (n, n_x), or None
+        Reference in force at each step; None: the task's constant ``x_ref``.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+    """
+    if x_ref is None:
+        return np.asarray(task.stage_cost(x, u), dtype=float).reshape(len(x))
+    dx, du = np.asarray(x, dtype=float) - x_ref, np.asarray(u, dtype=float) - task.u_ref
+    return np.einsum("ki,ij,kj->k", dx, task.Q, dx) + np.einsum("ki,ij,kj->k", du, task.R, du)
+
+
 def compute_metrics(X, U, dt, task, solve_times, infos=(), terminated=False, invalid=0,
-                    settle_band: float = 0.02) -> ClosedLoopMetrics:
-    """Metrics of a run from true states ``X`` (n+1, n_x) and applied inputs ``U`` (n, n_u)."""
+                    settle_band: float = 0.02, x_ref=None) -> ClosedLoopMetrics:
+    """Metrics of a run from true states ``X`` (n+1, n_x) and applied inputs ``U`` (n, n_u).
+
+    ``x_ref`` (n+1, n_x) is the reference in force at each step (a reference schedule);
+    None: the task's ``x_ref`` throughout.  The settling time and the overshoot are
+    those of the last reference step: from the initial state to ``x_ref`` without a
+    schedule; with one, the last change of the reference, judged from its switching
+    time on (the settling time still counted from t = 0).
+    """
     n = U.shape[0]
-    cost = float(np.sum(task.stage_cost(X[:n], U))) if n else 0.0
-    err = X - task.x_ref
+    refs = np.broadcast_to(task.x_ref, X.shape) if x_ref is None else np.asarray(x_ref, dtype=float)
+    if refs.shape != X.shape:
+        raise ShapeError(f"compute_metrics: x_ref: expected shape {X.shape}, received {refs.shape}")
+    cost = float(np.sum(stage_costs(task, X[:n], U, None if x_ref is None else refs[:n]))) if n else 0.0
+    err = X - refs
     rmse = tuple(float(v) for v in np.sqrt(np.mean(err**2, axis=0)))
-    # settling and overshoot on the tracked components whose reference is a real step
+    # settling and overshoot on the tracked components whose (last) reference is a real step
+    changes = np.flatnonzero(np.any(refs[1:] != refs[:-1], axis=1)) + 1
+    s = int(changes[-1]) if changes.size else 0
     tracked = np.ones(task.n_x, bool) if task.tracked is None else np.asarray(task.tracked, bool)
-    step = task.x_ref - X[0]
+    step = refs[s] - (X[0] if s == 0 else refs[s - 1])
     comps = [i for i in range(task.n_x) if tracked[i] and abs(step[i]) > 1e-9]
     settling, overshoot = None, 0.0
     if comps:
+        seg = err[s:]
         band = np.array([settle_band * abs(step[i]) for i in comps])
-        inside = np.all(np.abs(err[:, comps]) <= band, axis=1)
+        inside = np.all(np.abs(seg[:, comps]) <= band, axis=1)
         outside = np.flatnonzero(~inside)
         if not terminated:
-            settling = 0.0 if outside.size == 0 else (float((outside[-1] + 1) * dt) if outside[-1] + 1 < len(X) else None)
-        over = [np.max(err[:, i] * np.sign(step[i])) / abs(step[i]) for i in comps]
+            settling = float(s * dt) if outside.size == 0 else (
+                float((s + outside[-1] + 1) * dt) if outside[-1] + 1 < len(seg) else None)
+        over = [np.max(seg[:, i] * np.sign(step[i])) / abs(step[i]) for i in comps]
         overshoot = float(max(0.0, 100.0 * max(over)))
     lo = np.full(task.n_x, -np.inf) if task.x_min is None else task.x_min
     hi = np.full(task.n_x, np.inf) if task.x_max is None else task.x_max
@@ -442,5 +678,5 @@ def compute_metrics(X, U, dt, task, solve_times, infos=(), terminated=False, inv
         n_steps=int(n))
 
 
-__all__ = ["run_closed_loop", "ClosedLoopResult", "ClosedLoopMetrics", "Disturbance", "cost_ratio",
-           "compute_metrics", "IdcontrolError"]
+__all__ = ["run_closed_loop", "ClosedLoopResult", "ClosedLoopMetrics", "Disturbance", "ParameterChange",
+           "ReferenceSchedule", "cost_ratio", "compute_metrics", "stage_costs", "IdcontrolError"]

@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 
 import idcontrol as ic
-from idcontrol.closed_loop import ClosedLoopResult, Disturbance, compute_metrics, cost_ratio
+from idcontrol.closed_loop import (ClosedLoopResult, Disturbance, ReferenceSchedule, compute_metrics, cost_ratio,
+                                   stage_costs)
 from idcontrol.control.task import Task
 
 
@@ -23,6 +24,51 @@ class Gain:
             return np.array([np.nan])
         u = self.task.u_ref - self.K @ (x - self.task.x_ref)
         return np.clip(u, self.task.u_min, self.task.u_max)
+
+
+class Tracker(Gain):
+    """A Gain that follows ``set_reference`` and takes new models (a gain) through ``update_model``."""
+
+    def __init__(self, K, task, refuse=()):
+        super().__init__(K, task)
+        self.x_ref, self.refuse = np.asarray(task.x_ref, dtype=float), set(refuse)
+        self.reference_calls, self.model_calls, self.model = [], [], "initial"
+
+    def act(self, x):
+        self.k += 1
+        return np.clip(self.task.u_ref - self.K @ (x - self.x_ref), self.task.u_min, self.task.u_max)
+
+    def set_reference(self, x_ref, u_ref=None):
+        self.reference_calls.append((self.k, np.array(x_ref)))
+        self.x_ref = np.array(x_ref, dtype=float)
+        return True
+
+    def update_model(self, model):
+        self.model_calls.append((self.k, model))
+        if model in self.refuse:
+            return False
+        self.model, self.K = model, np.atleast_2d(model.K)
+        return True
+
+
+class Learner:
+    """A model update that records the transitions it is fed and offers a new gain at given steps."""
+
+    def __init__(self, at_steps):
+        self.at_steps, self.seen, self.model = dict(at_steps), [], None
+
+    def update(self, x, u, x_next):
+        self.seen.append((np.array(x), np.array(u), np.array(x_next)))
+        k = len(self.seen) - 1
+        if k in self.at_steps:
+            self.model = self.at_steps[k]
+            return True
+        return False
+
+
+class GainModel:
+    def __init__(self, K):
+        self.K, self.name = K, f"gain {K}"
 
 
 def cart_task(**kw):
@@ -135,3 +181,125 @@ def test_success_requires_the_state_bounds():
     crash = ic.run_closed_loop(ic.make_env("cart"), Gain([30.0, 1.0], task), task, n_steps=300, seed=0)
     assert ok.metrics.success and ok.metrics.max_violation == 0
     assert crash.metrics.max_violation > 1e-3 and not crash.metrics.success and not crash.terminated
+
+
+# --- the hooks: a reference schedule, a model update, a per-step callback ------------------------------------
+
+def test_reference_schedule_is_handed_over_when_it_changes_and_scores_each_step():
+    task = cart_task()
+    env = ic.make_env("cart")
+    dt = env.unwrapped.dt
+    ref = ReferenceSchedule.shuttle([5.0, 0.0], [2.0, 0.0], 5.0, 15.0)      # 5 m, 2 m from 5 s, 5 m from 10 s
+    ctrl = Tracker([3.0, 3.0], task)
+    res = ic.run_closed_loop(env, ctrl, task, n_steps=450, seed=0, reference=ref)
+    # handed over before the first act and at each switch (5 s = step 150, 10 s = step 300), never in between
+    assert [k for k, _ in ctrl.reference_calls] == [0, 150, 300]
+    assert [r[0] for _, r in ctrl.reference_calls] == [5.0, 2.0, 5.0]
+    assert res.references.shape == (451, 2)
+    np.testing.assert_array_equal(res.references[:450], [ref.at(k * dt) for k in range(450)])
+    # the cost is the stage cost about the reference in force at each step, not about task.x_ref
+    expected = sum(task.with_(x_ref=res.references[k]).stage_cost(res.x[k], res.u[k]) for k in range(450))
+    assert res.cost == pytest.approx(expected, rel=1e-12)
+    assert res.cost < float(np.sum(task.stage_cost(res.x[:450], res.u)))
+    assert res.metrics.rmse[0] == pytest.approx(np.sqrt(np.mean((res.x[:, 0] - res.references[:, 0]) ** 2)))
+    # settling and overshoot: those of the last step (2 m -> 5 m at 10 s), the same as the first (0 -> 5 m)
+    first = ic.run_closed_loop(env, Tracker([3.0, 3.0], task), task, n_steps=150, seed=0)
+    assert first.references is None and 0 < first.metrics.settling_time < 5.0
+    assert res.metrics.settling_time > 10.0
+    assert res.metrics.overshoot == pytest.approx(first.metrics.overshoot, abs=1.0)
+    # the schedule is what moved the cart down to 2 m and back
+    assert np.min(first.x[60:, 0]) > 4.5 and abs(res.x[299, 0] - 2.0) < 0.1 and abs(res.x[-1, 0] - 5.0) < 0.1
+
+
+def test_model_update_feeds_measured_transitions_and_hands_new_models_over():
+    task = cart_task()
+    env = ic.make_env("cart")
+    slow, fast, refused = GainModel([1.0, 1.0]), GainModel([6.0, 4.0]), GainModel([0.0, 0.0])
+    learner = Learner({10: slow, 30: refused, 50: fast})
+    ctrl = Tracker([3.0, 3.0], task, refuse=[refused])
+    res = ic.run_closed_loop(env, ctrl, task, n_steps=80, seed=2, measurement_noise=0.01, model_update=learner)
+    # one transition per step: what the controller saw, what was applied, the next measurement
+    assert len(learner.seen) == 80
+    for k, (y, u, y_next) in enumerate(learner.seen):
+        np.testing.assert_array_equal(y, res.y[k])
+        np.testing.assert_array_equal(u, res.u[k])
+        np.testing.assert_array_equal(y_next, res.y[k + 1])
+    # the controller is offered a model only when the learner's changed, after that step's act
+    assert [(k, m) for k, m in ctrl.model_calls] == [(11, slow), (31, refused), (51, fast)]
+    assert np.flatnonzero(res.updated).tolist() == [10, 50]          # the refused one is not an update
+    assert res.update_times.shape == (80,) and np.all(res.update_times >= 0)
+    assert res.labels["model"] == fast.name
+    # the new gain is what acted from step 51 on
+    k = 60
+    np.testing.assert_allclose(res.u[k], np.clip(-np.atleast_2d(fast.K) @ (res.y[k] - task.x_ref), -10, 10))
+    plain = ic.run_closed_loop(env, Tracker([3.0, 3.0], task), task, n_steps=80, seed=2, measurement_noise=0.01)
+    assert plain.update_times is None and plain.updated is None
+    np.testing.assert_array_equal(plain.x[:12], res.x[:12])          # same seed, same run until the update
+    assert not np.allclose(plain.x[12:], res.x[12:])
+
+
+def test_on_step_sees_every_step_after_the_update():
+    task = cart_task()
+    ctrl = Tracker([3.0, 3.0], task)
+    seen = []
+    learner = Learner({4: GainModel([2.0, 2.0])})
+    res = ic.run_closed_loop(ic.make_env("cart"), ctrl, task, n_steps=8, seed=0, model_update=learner,
+                             on_step=lambda k, c: seen.append((k, c.k, c.model)))
+    assert [k for k, _, _ in seen] == list(range(9)) and res.n_steps == 8
+    assert [acts for _, acts, _ in seen] == list(range(9))           # called after each act, reset first
+    assert seen[4][2] == "initial" and seen[5][2] is learner.model   # step 4's update is seen at k = 5
+
+
+def test_hooks_check_the_controller_and_their_own_shape():
+    task = cart_task()
+    env = ic.make_env("cart")
+    with pytest.raises(ic.DataError, match="update_model"):
+        ic.run_closed_loop(env, Gain([1, 1], task), task, n_steps=5, model_update=Learner({}))
+    with pytest.raises(ic.DataError, match=r"update\(x, u, x_next\)"):
+        ic.run_closed_loop(env, Tracker([1, 1], task), task, n_steps=5, model_update=object())
+    with pytest.raises(ic.DataError, match="set_reference"):
+        ic.run_closed_loop(env, Gain([1, 1], task), task, n_steps=5,
+                           reference=ReferenceSchedule((0.0,), ((1.0, 0.0),)))
+    with pytest.raises(ic.ShapeError, match=r"\(2,\)"):
+        ic.run_closed_loop(env, Tracker([1, 1], task), task, n_steps=5,
+                           reference=ReferenceSchedule((0.0,), ((1.0, 0.0, 0.0),)))
+    with pytest.raises(ic.DataError, match="at\\(t\\)"):
+        ic.run_closed_loop(env, Tracker([1, 1], task), task, n_steps=5, reference=[1.0, 0.0])
+    with pytest.raises(ic.DataError, match="on_step"):
+        ic.run_closed_loop(env, Gain([1, 1], task), task, n_steps=5, on_step="print")
+    with pytest.raises(TypeError):
+        ic.run_closed_loop(env, Tracker([1, 1], task), task, 5, 0, Learner({}))   # the hooks are keyword-only
+
+
+def test_hook_results_roundtrip(tmp_path):
+    task = cart_task()
+    res = ic.run_closed_loop(ic.make_env("cart"), Tracker([3.0, 3.0], task), task, n_steps=40, seed=0,
+                             reference=ReferenceSchedule.shuttle([5.0, 0.0], [2.0, 0.0], 0.5, 2.0),
+                             model_update=Learner({5: GainModel([2.0, 2.0])}))
+    res.save(tmp_path / "run")
+    back = ClosedLoopResult.load(tmp_path / "run")
+    for name in ("references", "update_times", "updated"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(res, name))
+    assert back.updated.dtype == bool and back.metrics == res.metrics
+
+
+def test_compute_metrics_with_a_schedule_settles_on_the_last_step():
+    task = cart_task()
+    dt = 0.1
+    # at 5 m by step 40; the reference drops to 2 m at step 50, reached (undershooting to 1.7 m) by step 70
+    x = np.r_[np.linspace(0, 5, 41), np.full(9, 5.0), np.linspace(5, 1.7, 16), np.linspace(1.7, 2.0, 5),
+              np.full(30, 2.0)]
+    X = np.column_stack([x, np.zeros_like(x)])
+    refs = np.column_stack([np.where(np.arange(len(x)) < 50, 5.0, 2.0), np.zeros_like(x)])
+    m = compute_metrics(X, np.zeros((len(x) - 1, 1)), dt, task, np.zeros(len(x) - 1), x_ref=refs)
+    inside = np.abs(x - 2.0) <= 0.02 * 3.0
+    last_out = np.flatnonzero(~inside[50:])[-1] + 50
+    assert m.settling_time == pytest.approx((last_out + 1) * dt) and m.settling_time > 5.0
+    assert m.overshoot == pytest.approx(100 * 0.3 / 3.0)
+    costs = stage_costs(task, X[:-1], np.zeros((len(x) - 1, 1)), refs[:-1])
+    assert m.cost == pytest.approx(costs.sum()) and costs[60] == pytest.approx((x[60] - 2.0) ** 2)
+    # the same states about the constant task reference: the cost of being at 2 m instead of 5 m
+    const = compute_metrics(X, np.zeros((len(x) - 1, 1)), dt, task, np.zeros(len(x) - 1))
+    assert const.cost > m.cost and const.settling_time is None
+    with pytest.raises(ic.ShapeError, match="x_ref"):
+        compute_metrics(X, np.zeros((len(x) - 1, 1)), dt, task, np.zeros(len(x) - 1), x_ref=refs[:-1])

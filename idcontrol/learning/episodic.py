@@ -36,14 +36,27 @@ class Dithered:
 
     ``name``, ``model`` and ``last_info`` are the wrapped controller's, so a closed-loop
     result records it as that controller; ``u`` in the result is what the plant got.
+    ``update_model`` and ``set_reference`` go to the wrapped controller where it has
+    them (so the closed loop's ``model_update`` and ``reference`` hooks reach it).
     """
+
+    _FORWARDED = ("update_model", "set_reference")
 
     def __init__(self, controller, dither: np.ndarray, u_min, u_max):
         self.controller, self.dither = controller, np.asarray(dither, dtype=float)
         self.u_min, self.u_max = np.asarray(u_min, dtype=float), np.asarray(u_max, dtype=float)
         self.name = getattr(controller, "name", type(controller).__name__)
-        self.model = getattr(controller, "model", None)
         self._k = 0
+
+    def __getattr__(self, name):
+        # only reached for names not set on the instance: forward the optional controller methods
+        if name in Dithered._FORWARDED:
+            return getattr(self.controller, name)
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
+    @property
+    def model(self):
+        return getattr(self.controller, "model", None)
 
     def reset(self):
         self._k = 0

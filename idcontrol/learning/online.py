@@ -1,15 +1,18 @@
 """Online learning: the model is updated during closed-loop operation.
 
-:func:`run_online` is a closed loop like :func:`idcontrol.run_closed_loop` with three
-additions, each optional:
+:func:`run_online` is :func:`idcontrol.run_closed_loop` (the package's one step
+loop) with its hooks set, each optional:
 
-* an **estimator** (:mod:`idcontrol.learning.estimators`) takes every measured
-  transition and, when its parameters change, hands the new model to the controller
-  (``controller.update_model``: new values in the same solver);
-* a **reference schedule** (:class:`ReferenceSchedule`): a repetitive task, whose
-  moves after a change of the plant are what shows whether the model has followed;
-* a **dither** added to the controller's input, the same sequence for every
-  controller compared, so that the closed-loop data stays informative.
+* an **estimator** (:mod:`idcontrol.learning.estimators`, the loop's
+  ``model_update``) takes every measured transition and, when its parameters change,
+  hands the new model to the controller (``controller.update_model``: new values in
+  the same solver);
+* a **reference schedule** (:class:`ReferenceSchedule`, the loop's ``reference``): a
+  repetitive task, whose moves after a change of the plant are what shows whether the
+  model has followed;
+* a **dither** added to the controller's input (:class:`~idcontrol.learning.Dithered`),
+  the same sequence for every controller compared, so that the closed-loop data stays
+  informative.
 
 The plant may change during the run: :class:`ParameterChange` wraps an idcontrol plant
 and replaces some of its parameters at a given step (the plant reads its parameters
@@ -20,98 +23,15 @@ every step).  Every step's controller time (``solve_times``) and model-update ti
 
 from __future__ import annotations
 
-import dataclasses
-import time
 from dataclasses import dataclass, field
-import gymnasium as gym
+
 import numpy as np
 
-from ..errors import DataError, ShapeError, as_array, check_options
+from ..closed_loop import ParameterChange, ReferenceSchedule, run_closed_loop, stage_costs
+from ..errors import DataError, as_array, check_options
+from .episodic import Dithered
 
 __all__ = ["ParameterChange", "ReferenceSchedule", "run_online", "OnlineResult", "Switched"]
-
-
-class ParameterChange(gym.Wrapper):
-    """An idcontrol plant whose parameters change at step ``at_step`` of every episode.
-
-    The transition from step ``at_step`` to ``at_step + 1`` is the first made with the
-    new parameters; :meth:`reset` restores the original ones.
-
-    Parameters
-    ----------
-    env : idcontrol plant (``make_env``)
-    at_step : int
-        Step index of the change (``t = at_step * dt``).
-    changes : dict
-        Parameter name -> new value, e.g. ``{"masspole": 0.2, "length": 1.5}``.
-    """
-
-    def __init__(self, env, at_step: int, changes: dict):
-        super().__init__(env)
-        plant = env.unwrapped
-        if not hasattr(plant, "params") or not dataclasses.is_dataclass(plant.params):
-            raise DataError(f"ParameterChange: expected an idcontrol plant (make_env) with a params dataclass, "
-                            f"received {type(plant).__name__}")
-        if isinstance(at_step, bool) or not isinstance(at_step, (int, np.integer)) or at_step < 0:
-            raise DataError(f"ParameterChange: at_step: expected an int >= 0, received {at_step!r}")
-        check_options("ParameterChange", changes, [f.name for f in dataclasses.fields(plant.params)])
-        self.at_step = int(at_step)
-        self.before = plant.params
-        self.after = dataclasses.replace(plant.params, **changes)   # validated by the params class
-        self.changes = dict(changes)
-        self._k = 0
-
-    @property
-    def dt(self) -> float:
-        return float(self.env.unwrapped.dt)
-
-    def reset(self, **kwargs):
-        self.env.unwrapped.params = self.before
-        self._k = 0
-        return self.env.reset(**kwargs)
-
-    def step(self, action):
-        if self._k == self.at_step:
-            self.env.unwrapped.params = self.after
-        self._k += 1
-        return self.env.step(action)
-
-
-@dataclass(frozen=True)
-class ReferenceSchedule:
-    """A piecewise-constant reference: ``refs[i]`` from ``times[i]`` (s) on.
-
-    Attributes
-    ----------
-    times : tuple of float
-        Switching times, s, increasing, ``times[0] == 0``.
-    refs : tuple of tuple
-        One reference state per switching time.
-    """
-
-    times: tuple
-    refs: tuple
-
-    def __post_init__(self):
-        times = tuple(float(t) for t in self.times)
-        refs = tuple(tuple(float(v) for v in r) for r in self.refs)
-        if not times or times[0] != 0.0 or any(b <= a for a, b in zip(times, times[1:])):
-            raise DataError(f"ReferenceSchedule.times: expected increasing times starting at 0, received {times}")
-        if len(refs) != len(times) or len({len(r) for r in refs}) != 1:
-            raise ShapeError(f"ReferenceSchedule.refs: expected {len(times)} references of one length, "
-                             f"received {len(refs)} of lengths {sorted({len(r) for r in refs})}")
-        object.__setattr__(self, "times", times)
-        object.__setattr__(self, "refs", refs)
-
-    @classmethod
-    def shuttle(cls, x_a, x_b, period: float, t_end: float) -> "ReferenceSchedule":
-        """Alternate between ``x_a`` and ``x_b`` every ``period`` seconds until ``t_end``."""
-        n = max(1, int(np.ceil(t_end / period)))
-        return cls(times=tuple(i * period for i in range(n)), refs=tuple(x_a if i % 2 == 0 else x_b for i in range(n)))
-
-    def at(self, t: float) -> np.ndarray:
-        i = int(np.searchsorted(self.times, t + 1e-9, side="right")) - 1
-        return np.array(self.refs[max(i, 0)])
 
 
 class Switched:
@@ -236,6 +156,11 @@ _OPTIONS = {"estimator", "reference", "dither", "x0", "labels", "linearize_at"}
 def run_online(env, controller, task, n_steps: int, seed: int | None = 0, **options) -> OnlineResult:
     """Run ``controller`` on ``env`` with online model updates and a reference schedule.
 
+    The loop is :func:`idcontrol.run_closed_loop` with ``model_update=estimator``,
+    ``reference=reference`` and the controller wrapped in a :class:`Dithered` (its
+    input plus the dither, clipped to the plant's action bounds); this function adds
+    the per-step record of the controller's model (``theta``, ``linearization``).
+
     Parameters
     ----------
     env : gymnasium.Env
@@ -278,9 +203,6 @@ def run_online(env, controller, task, n_steps: int, seed: int | None = 0, **opti
     if reference is not None and not hasattr(controller, "set_reference"):
         raise DataError(f"run_online: a reference schedule needs a controller with set_reference(x_ref), received "
                         f"{type(controller).__name__}")
-    from ..data import _check_box_env, _env_dt
-    _check_box_env(env)
-    dt = _env_dt(env, None)
     n_x, n_u = task.n_x, task.n_u
     dither = options.get("dither")
     dither = np.zeros((n_steps, n_u)) if dither is None else as_array("run_online: dither", dither,
@@ -288,59 +210,27 @@ def run_online(env, controller, task, n_steps: int, seed: int | None = 0, **opti
     low, high = env.action_space.low.astype(float), env.action_space.high.astype(float)
     x_lin, u_lin = options.get("linearize_at") or (np.zeros(n_x), np.zeros(n_u))
     x_lin, u_lin = np.asarray(x_lin, dtype=float), np.asarray(u_lin, dtype=float)
-    reset_opts = {} if options.get("x0") is None else {"state": as_array("x0", options["x0"], shape=(n_x,))}
-    obs, _ = env.reset(seed=seed, options=reset_opts or None)
-    controller.reset()
-    x_true = [np.asarray(env.unwrapped.state if hasattr(env.unwrapped, "state") else obs, dtype=float).copy()]
-    y = np.asarray(obs, dtype=float).ravel()
-    refs, us, costs, solve, upd, updated, thetas, lins = [], [], [], [], [], [], [], []
+    thetas, lins = [], []
 
-    def readout():
-        model = controller.model
-        A, B = model.linearize(x_lin, u_lin)
+    def readout(k, ctrl):
+        A, B = controller.model.linearize(x_lin, u_lin)
         lins.append(np.hstack([A, B]))
         thetas.append(np.array(estimator.theta, dtype=float) if estimator is not None else np.zeros(0))
 
-    current_ref = None
-    readout()
-    terminated = False
-    for k in range(n_steps):
-        r = task.x_ref if reference is None else reference.at(k * dt)
-        if reference is not None and (current_ref is None or not np.array_equal(r, current_ref)):
-            controller.set_reference(r)
-        current_ref = r
-        refs.append(np.array(r, dtype=float))
-        t0 = time.perf_counter()
-        u = np.asarray(controller.act(y), dtype=float).reshape(n_u)
-        solve.append(time.perf_counter() - t0)
-        u = np.clip(u + dither[k], low, high)
-        obs, _, terminated, truncated, info = env.step(u)
-        y_next = np.asarray(obs, dtype=float).ravel()
-        x_true.append(np.asarray(info.get("state", y_next), dtype=float).ravel())
-        us.append(u)
-        dx = x_true[k] - r
-        du = u - task.u_ref
-        costs.append(float(dx @ task.Q @ dx + du @ task.R @ du))
-        t0 = time.perf_counter()
-        changed = False
-        if estimator is not None and estimator.update(y, u, y_next):
-            changed = bool(controller.update_model(estimator.model))
-        upd.append(time.perf_counter() - t0 if estimator is not None else 0.0)
-        updated.append(changed)
-        readout()
-        y = y_next
-        if terminated or truncated:
-            break
-    refs.append(refs[-1])
-    unwrapped = env.unwrapped
+    res = run_closed_loop(env, Dithered(controller, dither, low, high), task, n_steps, seed,
+                          model_update=estimator, reference=reference, on_step=readout,
+                          x0=options.get("x0"))
+    n = res.n_steps
+    refs = res.references if reference is not None else np.tile(np.asarray(task.x_ref, dtype=float), (n + 1, 1))
+    stage = stage_costs(task, res.x[:n], res.u, refs[:n])
     labels = {"controller": getattr(controller, "name", type(controller).__name__),
               "model": getattr(getattr(controller, "model", None), "name", "?"),
               "estimator": type(estimator).__name__ if estimator is not None else None,
               **dict(options.get("labels") or {})}
-    stage = np.array(costs)
-    return OnlineResult(x=np.array(x_true), u=np.array(us), x_ref=np.array(refs), stage_cost=stage,
-                        cost=float(stage.sum()), terminated=bool(terminated), solve_times=np.array(solve),
-                        update_times=np.array(upd), updated=np.array(updated, dtype=bool), theta=np.array(thetas),
-                        linearization=np.array(lins), dt=dt,
-                        state_names=tuple(getattr(unwrapped, "state_names", ())),
-                        input_names=tuple(getattr(unwrapped, "input_names", ())), labels=labels)
+    return OnlineResult(x=res.x, u=res.u, x_ref=refs, stage_cost=stage, cost=float(stage.sum()),
+                        terminated=res.terminated, solve_times=res.solve_times,
+                        update_times=res.update_times if estimator is not None else np.zeros(n),
+                        updated=res.updated if estimator is not None else np.zeros(n, dtype=bool),
+                        theta=np.array(thetas), linearization=np.array(lins), dt=res.dt,
+                        state_names=tuple(getattr(env.unwrapped, "state_names", ())),
+                        input_names=tuple(getattr(env.unwrapped, "input_names", ())), labels=labels)
