@@ -17,7 +17,7 @@ import pytest
 import idcontrol as ic
 from idcontrol import signals
 from idcontrol.errors import DataError, IncompatibleError, OptionError
-from idcontrol.learning import (AdaptiveMPC, Candidate, KnownModels, LinearFamily, ParameterChange,
+from idcontrol.learning import (AdaptiveMPC, Candidate, Dithered, KnownModels, LinearFamily, ParameterChange,
                                 ParametricModel, ParametricNMPC, RecursiveDMDc, ReferenceSchedule, SINDyCFamily,
                                 SlidingWindowSINDYc, as_parametric, candidate_grid, design_excitation, family_of,
                                 informativity_score, run_online)
@@ -247,6 +247,53 @@ def test_run_online_records_updates_and_checks_the_controller(dmdc_model, pendul
         run_online(env, ic.make_controller("lqr", dmdc_model, task), task, 5, estimator=est)
     with pytest.raises(OptionError, match="estimater"):
         run_online(env, AdaptiveMPC(as_parametric(dmdc_model), task), task, 5, estimater=est)
+
+
+def test_run_online_hands_a_known_change_over_at_its_step():
+    task = ic.control.pendulum_task()
+    k_change, n = 20, 40
+    before = ic.identify("true", plant=ic.make_env("pendulum"))
+    after = ic.identify("true", plant=ic.make_env("pendulum", length=1.5))
+    ref = ReferenceSchedule.shuttle([0.3, 0, 0, 0], [0, 0, 0, 0], 0.6, 2.0)
+
+    def run(estimator=None):
+        env = ParameterChange(ic.make_env("pendulum"), k_change, {"length": 1.5})
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return run_online(env, AdaptiveMPC(before, task), task, n, estimator=estimator, reference=ref,
+                              x0=[0, 0, 0.05, 0])
+
+    known, fixed = run(KnownModels({0: before, k_change: after})), run()
+    # the model arrives after step k_change - 1, so step k_change is the first to act on it
+    assert np.flatnonzero(known.updated).tolist() == [k_change - 1] and not fixed.updated.any()
+    lin = {m: np.hstack(m.linearize(np.zeros(4), np.zeros(1))) for m in (before, after)}
+    np.testing.assert_array_equal(known.linearization[:k_change], [lin[before]] * k_change)
+    np.testing.assert_array_equal(known.linearization[k_change:], [lin[after]] * (n + 1 - k_change))
+    np.testing.assert_array_equal(known.u[:k_change], fixed.u[:k_change])
+    assert not np.allclose(known.u[k_change:], fixed.u[k_change:])
+    # the reference schedule reached the controller through the dither wrapper: the cart goes to 0.3 m and back
+    assert known.x_ref[0, 0] == 0.3 and known.x_ref[30, 0] == 0.0 and np.max(known.x[:30, 0]) > 0.1
+
+
+def test_online_names_and_the_dither_wrapper():
+    from idcontrol import closed_loop
+    assert ParameterChange is closed_loop.ParameterChange and ReferenceSchedule is closed_loop.ReferenceSchedule
+    task = ic.control.pendulum_task()
+    calls = []
+
+    class Inner:
+        name, model = "inner", "m0"
+
+        def update_model(self, model):
+            calls.append(model)
+            self.model = model
+            return True
+
+    wrapped = Dithered(Inner(), np.zeros((3, 1)), task.u_min, task.u_max)
+    assert wrapped.update_model("m1") and calls == ["m1"] and wrapped.model == "m1"
+    assert not hasattr(wrapped, "set_reference")       # what the wrapped controller lacks, the wrapper lacks
+    with pytest.raises(AttributeError, match="nonsense"):
+        wrapped.nonsense
 
 
 # --- episodic learning and experiment design (library level) ----------------------------------------------

@@ -1,9 +1,11 @@
-"""A minimal closed loop for the controller tests and benchmarks.
+"""A minimal closed loop for the controller tests (test helper, not part of the package).
 
-The full runner, with metrics, disturbances and noise, is
+The package's one runner, with metrics, disturbances, noise and hooks, is
 :func:`idcontrol.closed_loop.run_closed_loop`; this one only does what the controller
-tests need and keeps them independent of it: reset the plant at ``x0``, then
-``u = ctrl.act(x); env.step(u)`` until ``n_steps`` or termination.
+tests need and keeps them independent of it (a controller test should not fail
+because the runner changed): reset the plant at ``x0``, then
+``u = ctrl.act(x); env.step(u)`` until ``n_steps`` or termination.  Import it in a
+test as ``from _rollout import rollout`` (pytest puts ``tests/`` on the path).
 """
 
 from __future__ import annotations
