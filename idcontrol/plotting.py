@@ -7,6 +7,8 @@ have them, references are dashed, bounds are shaded.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 
 _UNITS = {"position": "m", "velocity": "m/s", "x": "m", "x_dot": "m/s", "theta": "rad",
@@ -119,17 +121,19 @@ def plot_psd(trajs, *, title: str | None = None):
 # --- closed loop -------------------------------------------------------------------------------------
 
 def _as_results(results):
-    from .closed_loop import ClosedLoopResult
-    if isinstance(results, ClosedLoopResult):
-        return {results.labels.get("controller", "run"): results}
-    return dict(results)
+    # a mapping name -> result, or one result (anything with the ClosedLoopResult fields: plotting sits
+    # below the closed loop in the layers and does not import it)
+    if isinstance(results, Mapping):
+        return dict(results)
+    return {results.labels.get("controller", "run"): results}
 
 
 def plot_closed_loop(results, *, title: str | None = None):
     """States against the reference with the task's bounds, and inputs with their bounds.
 
     ``results`` is a ClosedLoopResult or a dict name -> ClosedLoopResult (for example
-    the identified-model controller and its oracle).
+    the identified-model controller and its oracle).  The reference drawn is the first
+    result's: its schedule (``references``) where it has one, else the task's ``x_ref``.
     """
     plt = _plt()
     results = _as_results(results)
@@ -149,7 +153,11 @@ def plot_closed_loop(results, *, title: str | None = None):
     names = tuple(first.state_names) + tuple(first.input_names)
     for i in range(n_x):
         ax = axes[i]
-        ax.axhline(first.x_ref[i], color="k", ls="--", lw=1, label="reference" if i == 0 else None)
+        refs = getattr(first, "references", None)           # a reference schedule, where the run had one
+        if refs is None:
+            ax.axhline(first.x_ref[i], color="k", ls="--", lw=1, label="reference" if i == 0 else None)
+        else:
+            ax.step(first.t, refs[:, i], where="post", color="k", ls="--", lw=1, label="reference" if i == 0 else None)
         _bounds(ax, None if first.x_min is None else first.x_min[i], None if first.x_max is None else first.x_max[i])
         ax.set_ylabel(label(names[i]))
     for j in range(n_u):

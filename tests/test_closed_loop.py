@@ -303,3 +303,21 @@ def test_compute_metrics_with_a_schedule_settles_on_the_last_step():
     assert const.cost > m.cost and const.settling_time is None
     with pytest.raises(ic.ShapeError, match="x_ref"):
         compute_metrics(X, np.zeros((len(x) - 1, 1)), dt, task, np.zeros(len(x) - 1), x_ref=refs[:-1])
+
+
+def test_plot_closed_loop_draws_the_reference_in_force():
+    pytest.importorskip("matplotlib")
+    from idcontrol.plotting import plot_closed_loop
+    task = cart_task()
+    env = ic.make_env("cart")
+    ref = ReferenceSchedule.shuttle([5.0, 0.0], [2.0, 0.0], 1.0, 3.0)
+    tracked = ic.run_closed_loop(env, Tracker([3.0, 3.0], task), task, n_steps=90, seed=0, reference=ref)
+    plain = ic.run_closed_loop(env, Gain([3.0, 3.0], task), task, n_steps=90, seed=0)
+
+    def drawn_reference(fig):
+        line, = [ln for ln in fig.axes[0].get_lines() if ln.get_label() == "reference"]
+        return np.asarray(line.get_ydata(), dtype=float)
+
+    np.testing.assert_array_equal(drawn_reference(plot_closed_loop({"tracker": tracked, "gain": plain})),
+                                  tracked.references[:, 0])
+    assert set(drawn_reference(plot_closed_loop(plain))) == {5.0}
