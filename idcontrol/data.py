@@ -17,8 +17,10 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 import numpy as np
+from gymnasium import spaces
 
 from .errors import DataError, IdcontrolError, ShapeError, as_array, check_options
+from .signals import OpenLoopSignal
 
 
 @dataclass(frozen=True, eq=False)
@@ -225,7 +227,6 @@ def _env_dt(env, dt):
 
 
 def _check_box_env(env):
-    from gymnasium import spaces
     if not isinstance(env.observation_space, spaces.Box) or not isinstance(env.action_space, spaces.Box):
         raise DataError(f"env: expected Box observation and action spaces, received "
                         f"{type(env.observation_space).__name__} and {type(env.action_space).__name__}")
@@ -316,7 +317,6 @@ def collect(env, signal_or_policy, n_steps: int = 500, seed: int | None = 0, *, 
     else:
         spec = getattr(env, "spec", None)
         meta["plant"] = spec.id if spec is not None else type(unwrapped).__name__
-    from .signals import OpenLoopSignal
     closed_loop = not isinstance(signal_or_policy, OpenLoopSignal)  # the input depended on the state
     meta.update({"signal": _describe_policy(signal_or_policy), "closed_loop": bool(closed_loop), "seed": seed,
                  "n_requested": int(n_steps),

@@ -29,7 +29,9 @@ from typing import Any
 
 import numpy as np
 
+from .data import Trajectory, as_trajectories, stack_transitions
 from .errors import DataError, IncompatibleError, ShapeError, check_options
+from .signals import SIGNALS, OpenLoopSignal
 
 # --------------------------------------------------------------------------------------
 # result
@@ -216,7 +218,6 @@ def evaluate_model(model, validation_data, *, horizons=(1, 5, 10, 25, 50), toler
     -------
     ModelScores
     """
-    from .data import as_trajectories
     check_options("evaluate_model", options, _OPTIONS)
     keep_clipped = bool(options.get("keep_clipped", False))
     stability_tol = float(options.get("stability_tol", 1e-3))
@@ -301,7 +302,6 @@ def _safe_predict(model, x, u, warns, what):
 
 
 def _one_step(model, trajs, keep_clipped, std, warns):
-    from .data import stack_transitions
     X, U, Y = stack_transitions(trajs, keep_clipped=keep_clipped)
     n_x = trajs[0].n_x
     if X.shape[0] == 0:
@@ -421,7 +421,6 @@ def recorded_in_closed_loop(traj) -> bool | None:
     head = signal.split("(")[0].strip()
     if head.startswith(_CLOSED_LOOP_PREFIXES):
         return True
-    from .signals import SIGNALS, OpenLoopSignal
     open_loop = {cls.__name__ for cls in SIGNALS.values() if issubclass(cls, OpenLoopSignal)}
     if head in open_loop:
         return False
@@ -486,7 +485,6 @@ def plot_simulation(models, traj, ax=None):
     ndarray of matplotlib Axes, shape (n_x,)
     """
     import matplotlib.pyplot as plt
-    from .data import Trajectory
     if not isinstance(traj, Trajectory):
         raise DataError(f"plot_simulation: traj: expected a Trajectory, received {type(traj).__name__}")
     if not isinstance(models, dict) or not models:

@@ -8,6 +8,8 @@ command line agree on what "SINDYc + NMPC on the pendulum, seed 3" means.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -15,7 +17,15 @@ from typing import Any
 
 import numpy as np
 
+from . import signals
+from .closed_loop import run_closed_loop
+from .control import CONTROLLERS, TASKS, make_controller
+from .data import collect
+from .envs import PLANTS, make_env
 from .errors import ConfigError, IdcontrolError, IncompatibleError, check_name
+from .evaluation import evaluate_model
+from .models import IDENTIFIERS, identify
+from .signals import SIGNALS
 
 #: default excitation per plant: open loop on the (stable) cart, closed loop on the pendulum
 DEFAULT_SIGNAL_OPTIONS = {
@@ -87,10 +97,6 @@ class Experiment:
     seed: int = 0
 
     def __post_init__(self):
-        from .control import CONTROLLERS, TASKS
-        from .envs import PLANTS
-        from .models import IDENTIFIERS
-        from .signals import SIGNALS
         check_name("plant", self.plant, PLANTS)
         check_name("task", self.task, TASKS)
         check_name("signal", self.signal, SIGNALS)
@@ -108,8 +114,6 @@ class Experiment:
 
     def key(self) -> str:
         """A stable identifier of this experiment (used by the benchmark store)."""
-        import hashlib
-        import json
         doc = json.dumps(dataclasses.asdict(self), sort_keys=True, default=str)
         return hashlib.sha1(doc.encode()).hexdigest()[:16]
 
@@ -151,7 +155,6 @@ class ExperimentResult:
 
 
 def make_task(exp: Experiment):
-    from .control import TASKS
     return TASKS[exp.task]()
 
 
@@ -161,9 +164,6 @@ def _scales(plant: str, n_x: int) -> np.ndarray:
 
 def collect_training_data(exp: Experiment, env=None):
     """The training data set of ``exp``: ``n_train`` samples in ``n_episodes`` episodes."""
-    from . import signals
-    from .data import collect
-    from .envs import make_env
     opts = {**DEFAULT_SIGNAL_OPTIONS.get(exp.plant, {}).get(exp.signal, {}), **exp.signal_options}
     sig = signals.make_signal(exp.signal, **opts)
     base_env = env or make_env(exp.plant)
@@ -206,16 +206,11 @@ def run_experiment(exp: Experiment, *, oracle=None, evaluate: bool = True, catch
     """
     t0 = time.perf_counter()
     try:
-        from .closed_loop import cost_ratio, run_closed_loop
-        from .control import make_controller
-        from .envs import make_env
-        from .models import identify
         data = collect_training_data(exp) if exp.identifier != "true" else None
         model = identify(exp.identifier, data, **exp.identifier_options) if data is not None else \
             identify("true", plant=make_env(exp.plant, **exp.mismatch))
         scores = None
         if evaluate and exp.identifier != "true":
-            from .evaluation import evaluate_model
             scores = evaluate_model(model, collect_validation_data(exp))
         task = make_task(exp)
         ctrl = make_controller(exp.controller, model, task, **exp.controller_options)
@@ -238,8 +233,6 @@ def run_experiment(exp: Experiment, *, oracle=None, evaluate: bool = True, catch
 
 
 def _closed_loop(exp: Experiment, ctrl, task):
-    from .closed_loop import run_closed_loop
-    from .envs import make_env
     env = make_env(exp.plant, **exp.mismatch, max_steps=max(exp.n_steps, 1))
     x0 = exp.x0 if exp.x0 is not None else TASK_X0.get(exp.task, None)
     n_x = env.unwrapped.n_x

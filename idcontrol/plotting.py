@@ -11,6 +11,8 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from .data import Trajectory, informativity
+
 _UNITS = {"position": "m", "velocity": "m/s", "x": "m", "x_dot": "m/s", "theta": "rad",
           "theta_dot": "rad/s", "force": "N"}
 
@@ -33,7 +35,6 @@ def label(name: str) -> str:
 
 
 def _as_list(trajs):
-    from .data import Trajectory
     if isinstance(trajs, Trajectory):
         return {"": trajs}
     if isinstance(trajs, dict):
@@ -90,7 +91,6 @@ def plot_phase_portrait(trajs, i: int = 0, j: int = 1, *, title: str | None = No
 
 def plot_psd(trajs, *, title: str | None = None):
     """Welch power spectral densities of the input and of the states."""
-    from .data import informativity
     plt = _plt()
     trajs = _as_list(trajs)
     first = next(iter(trajs.values()))

@@ -29,12 +29,19 @@ SINDYc library evaluated on the data (``features="sindyc"``), or a callable.
 from __future__ import annotations
 
 import itertools
+import warnings
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
 import numpy as np
 
-from ..errors import DataError, check_name, check_options
+from ..closed_loop import run_closed_loop
+from ..control import make_controller
+from ..data import as_trajectories, collect, persistent_excitation_order, stack_transitions
+from ..errors import DataError, IdcontrolError, check_name, check_options
+from ..models import identify
+from ..models.sindyc import build_library, features_numpy
+from ..signals import SIGNALS, closed_loop_excitation, make_signal
 
 __all__ = ["regression_matrix", "informativity_score", "Candidate", "candidate_grid", "design_excitation",
            "DesignResult", "excitation", "evaluate_excitation", "CRITERIA", "FEATURES"]
@@ -55,7 +62,6 @@ def regression_matrix(data, features: str | Callable = "dmdc", *, keep_clipped: 
         ``"sindyc"``: the SINDYc library (``library``, ``degree``) at ``(x_k, u_k)``;
         a callable ``f(X (N, n_x), U (N, n_u)) -> (N, p)``.
     """
-    from ..data import as_trajectories, stack_transitions
     trajs = as_trajectories(data)
     X, U, _ = stack_transitions(trajs, keep_clipped)
     if callable(features):
@@ -67,7 +73,6 @@ def regression_matrix(data, features: str | Callable = "dmdc", *, keep_clipped: 
     check_name("features", features, FEATURES)
     if features == "dmdc":
         return np.hstack([X, U])
-    from ..models.sindyc import build_library, features_numpy
     terms = build_library(library, trajs[0].state_names, trajs[0].input_names, degree=degree)
     return features_numpy(terms, X, U)
 
@@ -79,7 +84,6 @@ def informativity_score(data, criterion: str = "logdet", features: str | Callabl
     """
     check_name("criterion", criterion, CRITERIA)
     if criterion == "pe_order":
-        from ..data import as_trajectories, persistent_excitation_order
         return float(min(persistent_excitation_order(tr.u) for tr in as_trajectories(data)))
     Phi = regression_matrix(data, features, **feature_options)
     if Phi.shape[0] < Phi.shape[1]:
@@ -100,7 +104,6 @@ class Candidate:
     options: dict = field(default_factory=dict)
 
     def __post_init__(self):
-        from ..signals import SIGNALS
         check_name("signal", self.signal, SIGNALS)
 
     @property
@@ -110,7 +113,6 @@ class Candidate:
 
     def build(self, u_bound=None):
         """The signal, saturated to ``|u| <= u_bound`` when a bound is given."""
-        from ..signals import make_signal
         sig = make_signal(self.signal, **self.options)
         return sig if u_bound is None else sig.with_bounds(-float(u_bound), float(u_bound))
 
@@ -130,7 +132,6 @@ def excitation(env, candidate: Candidate, *, u_bound=None, closed_loop: bool = T
     sig = candidate.build(u_bound)
     if not closed_loop:
         return sig
-    from ..signals import closed_loop_excitation
     return closed_loop_excitation(env, dither=sig)
 
 
@@ -218,7 +219,6 @@ def design_excitation(env, candidates, n_steps: int, **options) -> DesignResult:
     """
     check_options("design_excitation", options, ("criterion", "features", "feature_options", "seeds", "u_bound",
                                                  "closed_loop"))
-    from ..data import collect
     candidates = list(candidates)
     if not candidates or not all(isinstance(c, Candidate) for c in candidates):
         raise DataError("design_excitation: candidates: expected a non-empty list of Candidate")
@@ -255,12 +255,6 @@ def evaluate_excitation(env, candidate: Candidate, n_steps: int, identifier: str
     -------
     ndarray, shape (len(seeds),)
     """
-    import warnings
-    from ..closed_loop import run_closed_loop
-    from ..control import make_controller
-    from ..data import collect
-    from ..errors import IdcontrolError
-    from ..models import identify
     plant = plant if plant is not None else env
     exc = excitation(env, candidate, u_bound=u_bound, closed_loop=closed_loop)
     ratios = []

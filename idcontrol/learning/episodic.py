@@ -26,7 +26,12 @@ from typing import Any
 
 import numpy as np
 
+from .. import signals
+from ..closed_loop import run_closed_loop
+from ..control import make_controller
+from ..data import Trajectory, as_trajectories, collect
 from ..errors import DataError, IdcontrolError, check_options
+from ..models import identify
 
 __all__ = ["learn_episodic", "EpisodicResult", "EpisodeRecord", "Dithered"]
 
@@ -206,10 +211,6 @@ def learn_episodic(env, identifier: str, controller: str, task, n_episodes: int,
         Per-episode models, closed-loop results and cost ratios.
     """
     check_options("learn_episodic", options, _OPTIONS)
-    from ..closed_loop import run_closed_loop
-    from ..control import make_controller
-    from ..data import as_trajectories, collect
-    from ..models import identify
     if isinstance(n_episodes, bool) or not isinstance(n_episodes, (int, np.integer)) or n_episodes < 1:
         raise DataError(f"learn_episodic: n_episodes: expected an int >= 1, received {n_episodes!r}")
     n_steps = int(options.get("n_steps", 250))
@@ -228,7 +229,6 @@ def learn_episodic(env, identifier: str, controller: str, task, n_episodes: int,
     # --- episode 0's data
     data = options.get("initial_data")
     if data is None:
-        from .. import signals
         init_env = options.get("initial_env") or env
         n_init = int(options.get("n_initial", 100))
         exc = options.get("excitation") or signals.closed_loop_excitation(init_env)
@@ -293,7 +293,6 @@ def learn_episodic(env, identifier: str, controller: str, task, n_episodes: int,
 
 def _trajectory(res, template, ep, plant):
     """The episode's measured states and applied inputs as a Trajectory."""
-    from ..data import Trajectory
     described = plant.describe() if hasattr(plant, "describe") else {}
     meta = {**template.metadata, **described, "signal": "closed loop (episode)", "episode": ep,
             "closed_loop": True, "terminated": bool(res.terminated)}

@@ -19,7 +19,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..data import as_trajectories, stack_transitions
 from ..errors import DataError, IncompatibleError, as_array, check_fraction, check_int
+from ..models.sindyc import stlsq
 from .parametric import LinearFamily, ParametricModel, SINDyCFamily, as_parametric
 
 __all__ = ["RecursiveDMDc", "SlidingWindowSINDYc", "KnownModels"]
@@ -80,7 +82,6 @@ class RecursiveDMDc:
         n_phi = fam.n_x + fam.n_u
         self._Theta = np.hstack([self._model.A, self._model.B]).T.copy()       # (n_phi, n_x)
         if P0 is None and data is not None:
-            from ..data import stack_transitions
             X, U, _ = stack_transitions(data)
             Phi = np.hstack([X, U])
             info = Phi.T @ Phi
@@ -172,7 +173,6 @@ class SlidingWindowSINDYc:
         self._since = 0
         self.n_refits = 0
         if data is not None:
-            from ..data import as_trajectories
             rows = [self._rows(tr.x[:-1][~tr.clipped], tr.u[~tr.clipped], tr.x[1:][~tr.clipped])
                     for tr in as_trajectories(data)]
             F = np.concatenate([r[0] for r in rows])[-self.window:]
@@ -211,7 +211,6 @@ class SlidingWindowSINDYc:
         return self._refit()
 
     def _refit(self) -> bool:
-        from ..models.sindyc import stlsq
         F, Y = self._F[:self._n], self._Y[:self._n]
         cs = np.sqrt(np.mean(F * F, axis=0))
         cs = np.where(cs > 0, cs, 1.0)
