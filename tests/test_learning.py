@@ -249,6 +249,28 @@ def test_run_online_records_updates_and_checks_the_controller(dmdc_model, pendul
         run_online(env, AdaptiveMPC(as_parametric(dmdc_model), task), task, 5, estimater=est)
 
 
+def test_an_estimator_goes_to_run_closed_loop_directly(dmdc_model, pendulum_data):
+    task = ic.control.pendulum_task()
+    ref = ReferenceSchedule.shuttle([0.2, 0, 0, 0], [0, 0, 0, 0], 0.3, 1.0)
+
+    def plant():
+        return ParameterChange(ic.make_env("pendulum"), 10, {"length": 1.5})
+
+    def ctrl():
+        return AdaptiveMPC(as_parametric(dmdc_model), task)
+
+    res = ic.run_closed_loop(plant(), ctrl(), task, 30, 0, model_update=RecursiveDMDc(dmdc_model, data=pendulum_data),
+                             reference=ref, x0=[0, 0, 0.05, 0])
+    assert res.updated.all() and res.update_times.shape == (30,)
+    assert res.references[14, 0] == 0.2 and res.references[15, 0] == 0.0      # 0.3 s = step 15
+    # run_online is this loop: without a dither its wrapper changes nothing
+    online = run_online(plant(), ctrl(), task, 30, estimator=RecursiveDMDc(dmdc_model, data=pendulum_data),
+                        reference=ref, x0=[0, 0, 0.05, 0])
+    np.testing.assert_array_equal(online.x, res.x)
+    np.testing.assert_array_equal(online.u, res.u)
+    assert online.cost == pytest.approx(res.cost, rel=1e-12)
+
+
 def test_run_online_hands_a_known_change_over_at_its_step():
     task = ic.control.pendulum_task()
     k_change, n = 20, 40

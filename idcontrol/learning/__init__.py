@@ -14,7 +14,10 @@ informative.  This package does all three:
   updated in place (:mod:`.adaptive`: :class:`AdaptiveMPC` writes new matrices into
   the existing OSQP problem; :class:`ParametricNMPC` has the model's coefficients as
   parameters of its CasADi NLP); :class:`ParameterChange` makes a plant whose
-  parameters change mid-run.
+  parameters change mid-run.  The loop itself is :func:`idcontrol.run_closed_loop`
+  with its ``model_update=`` and ``reference=`` hooks (``run_online`` sets them and
+  records the controller's model at every step); an estimator can be handed to
+  ``run_closed_loop`` directly.
 * :func:`design_excitation` (:mod:`.design`): score candidate excitations for a fixed
   data budget and input bound by an informativity criterion (log-determinant of the
   information matrix of the identifier's regression, ...), then

@@ -1,7 +1,8 @@
 """Online model updates inside the closed loop.
 
-Every estimator has the same small protocol, which :func:`~idcontrol.learning.online.run_online`
-calls once per sampling period:
+Every estimator has the same small protocol, which the closed loop
+(:func:`idcontrol.run_closed_loop` with ``model_update=estimator``, or
+:func:`~idcontrol.learning.online.run_online`) calls once per sampling period:
 
 * ``update(x, u, x_next) -> bool`` -- take one measured transition; True when the
   parameters changed (the controller is then given the new model);
