@@ -164,10 +164,6 @@ class ReferenceSchedule:
         n = max(1, int(np.ceil(t_end / period)))
         return cls(times=tuple(i * period for i in range(n)), refs=tuple(x_a if i % 2 == 0 else x_b for i in range(n)))
 
-    @property
-    def n_x(self) -> int:
-        return len(self.refs[0])
-
     def at(self, t: float) -> np.ndarray:
         """The reference in force at time ``t`` (s), shape (n_x,)."""
         i = int(np.searchsorted(self.times, t + 1e-9, side="right")) - 1
