@@ -18,11 +18,14 @@ and also expose ``A, B, C`` of ``z_{k+1} = A z_k + B u_k, x_k = C z_k`` and the 
 from __future__ import annotations
 
 import abc
+import dataclasses
 from typing import Any
 
 import numpy as np
 
-from ..errors import DataError, ModelError, ShapeError, as_array
+from ..data import as_trajectories, require_informative, stack_transitions
+from ..errors import DataError, ModelError, ShapeError, as_array, check_options
+from .steady import steady_state
 
 
 class Model(abc.ABC):
@@ -157,7 +160,6 @@ class Model(abc.ABC):
         squares sense to ``(x_ref, u_ref)``.  Used for offset-free tracking with
         respect to the model.
         """
-        from .steady import steady_state
         return steady_state(self, x_ref, u_ref, selector=selector)
 
     def __repr__(self) -> str:
@@ -275,3 +277,27 @@ def check_data_for_model(name: str, n_transitions: int, n_params_per_state: int)
     if n_transitions < n_params_per_state:
         raise DataError(f"identify({name!r}): expected at least {n_params_per_state} usable transitions "
                         f"(one per unknown coefficient of each state equation), received {n_transitions}")
+
+
+def training_snapshots(where: str, data, keep_clipped: bool):
+    """The snapshot pairs of ``data``: ``(trajectories, X, U, Y)`` with ``Y[k]`` the successor of ``X[k]``.
+
+    Checks that the data is informative (raises naming ``where``) and leaves out the
+    transitions where the plant reported an active limit unless ``keep_clipped``.
+    """
+    trajs = as_trajectories(data)
+    require_informative(trajs, where)
+    X, U, Y = stack_transitions(trajs, keep_clipped=bool(keep_clipped))
+    return trajs, X, U, Y
+
+
+def options_from(cls: type, options: dict[str, Any]):
+    """Build an identifier's frozen options dataclass from keyword ``options``.
+
+    An unknown key raises :class:`~idcontrol.errors.OptionError` as
+    ``"identify('dmdc') got unknown option(s) 'svd_rnk'; valid options: ..."`` (the
+    caller's name is the class's ``where``); the values are validated by the class's
+    ``__post_init__``.
+    """
+    check_options(cls.where, options, [f.name for f in dataclasses.fields(cls)])
+    return cls(**options)

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..data import as_trajectories, require_informative, stack_transitions
 from ..errors import DataError, check_name, check_options
 from .base import Model
 
@@ -219,7 +220,6 @@ def fit_mlp(data, **options) -> MLPModel:
     """
     check_options("identify('mlp')", options, set(MLP_OPTIONS) | {"keep_clipped"})
     t0 = time.perf_counter()
-    from ..data import as_trajectories, require_informative, stack_transitions
 
     keep_clipped = options.pop("keep_clipped", False)
     if not isinstance(keep_clipped, (bool, np.bool_)):

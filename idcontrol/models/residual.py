@@ -14,8 +14,13 @@ import time
 
 import numpy as np
 
+from ..data import as_trajectories, require_informative, stack_transitions
 from ..errors import DataError, IncompatibleError, OptionError, check_name, check_options
 from .base import LinearModel, Model
+from .neural import MLP_DEFAULTS, MLP_OPTIONS, fit_standardized_mlp, validate_mlp_options
+from .sindy_library import build_library, check_custom_terms, features_casadi, features_numpy
+from .sindyc import _rms, stlsq
+from .true import TrueModel, fit_true
 
 RESIDUALS = ("sparse", "mlp")
 _SPARSE_OPTIONS = ("library", "degree", "threshold", "alpha", "max_iter")
@@ -61,7 +66,6 @@ class ResidualModel(Model):
             if self.outputs.size:
                 out[:, self.outputs] = self.net(np.hstack([x, u]))
             return out
-        from .sindyc import features_numpy
         return features_numpy(self._active_terms, x, u) @ self._xi.T
 
     def _predict(self, x, u):
@@ -78,7 +82,6 @@ class ResidualModel(Model):
             return f_n + ca.vertcat(*[g[pos[i]] if i in pos else 0.0 for i in range(self.n_x)])
         if not self._active_terms:
             return f_n
-        from .sindyc import features_casadi
         return f_n + ca.mtimes(ca.DM(self._xi), features_casadi(self._active_terms, x, u))
 
     def equations(self) -> str:
@@ -96,7 +99,6 @@ class ResidualModel(Model):
 
 def _plant_params(trajs, nominal_params):
     """The plant parameters from the data's metadata, with ``nominal_params`` overrides."""
-    from .true import fit_true
     meta = trajs[0].metadata
     try:
         true = fit_true(trajs)
@@ -123,7 +125,6 @@ def _plant_params(trajs, nominal_params):
 
 
 def _nominal_model(trajs, nominal, nominal_params) -> tuple[Model, str]:
-    from .true import TrueModel
     if isinstance(nominal, Model):
         if nominal_params:
             raise IncompatibleError("identify('residual'): nominal_params overrides the plant's physics "
@@ -178,11 +179,9 @@ def fit_residual(data, *, nominal=None, nominal_params=None, residual: str = "sp
         nominal and of the corrected model on the training transitions.
     """
     check_name("residual", residual, RESIDUALS)
-    from .neural import MLP_DEFAULTS, MLP_OPTIONS, fit_standardized_mlp, validate_mlp_options
     valid = _SPARSE_OPTIONS if residual == "sparse" else MLP_OPTIONS
     check_options(f"identify('residual', residual={residual!r})", options, valid)
     t0 = time.perf_counter()
-    from ..data import as_trajectories, require_informative, stack_transitions
 
     if not isinstance(keep_clipped, (bool, np.bool_)):
         raise DataError(f"identify('residual'): keep_clipped: expected True or False, received {keep_clipped!r}")
@@ -206,7 +205,6 @@ def fit_residual(data, *, nominal=None, nominal_params=None, residual: str = "sp
     kw = dict(dt=first.dt, n_x=first.n_x, n_u=first.n_u, state_names=first.state_names,
               input_names=first.input_names, outputs=outputs)
     if residual == "sparse":
-        from .sindyc import _check_custom_terms, _rms, build_library, features_numpy, stlsq
         opts = {**_SPARSE_DEFAULTS, **options}
         for name in ("threshold", "alpha"):
             v = opts[name]
@@ -220,7 +218,7 @@ def fit_residual(data, *, nominal=None, nominal_params=None, residual: str = "sp
         if X.shape[0] < len(terms):
             raise DataError(f"identify('residual'): the residual library has {len(terms)} features but only "
                             f"{X.shape[0]} usable transitions remain; record more data or lower degree=")
-        _check_custom_terms(terms, X, U)
+        check_custom_terms(terms, X, U)
         theta = features_numpy(terms, X, U)
         col, tgt = _rms(theta), _rms(R[:, outputs])
         coef = np.zeros((first.n_x, len(terms)))

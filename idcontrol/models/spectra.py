@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import DataError, IncompatibleError, as_array
+from .base import LiftedLinearModel, LinearModel
 
 
 @dataclass(frozen=True, eq=False)
@@ -105,7 +106,6 @@ def spectrum(model, x_eq=None, u_eq=None) -> Spectrum:
     -------
     Spectrum
     """
-    from .base import LiftedLinearModel, LinearModel
     name = getattr(model, "name", type(model).__name__)
     if x_eq is None and u_eq is None:
         if isinstance(model, LiftedLinearModel):

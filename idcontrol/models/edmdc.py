@@ -1,0 +1,219 @@
+"""EDMDc (Koopman with control): a model linear in lifted observables, fitted by least squares.
+
+EDMDc (:func:`fit_edmdc`) regresses snapshot pairs ``(x_k, u_k) -> x_{k+1}`` on a
+lifting ``z = [x; g(x)]`` of observables (:mod:`idcontrol.models.observables`), so that
+
+    z_{k+1} = A z_k + B u_k,    x_k = C z_k.
+
+The lifting is built here (numpy and an identical CasADi expression, so the lifted
+model can go into an optimal control problem; pykoopman's ``Polynomial`` observable is
+broken with scikit-learn >= 1.2 and its observables have no CasADi form) and the lifted
+least-squares problem is solved here too, with ``scipy.linalg.lstsq`` on column-scaled
+regressors and an optional ridge penalty.  pykoopman's ``EDMDc`` regressor gives the
+same ``[A B]`` on these liftings (the tests check it), but it solves the normal
+equations (squared condition number: agreement drops to ~1e-5 with 50 RBFs), has no
+regularisation, inverts the eigenvector matrix of ``A`` as a side effect (fails for
+defective ``A``) and costs a torch import.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+import scipy.linalg
+
+from ..errors import DataError, check_bool, check_int, check_name, check_positive
+from .base import LiftedLinearModel, check_data_for_model, options_from, training_snapshots
+from .observables import Lifting, build_lifting
+
+__all__ = ["EDMDcModel", "EDMDcOptions", "fit_edmdc"]
+
+
+class EDMDcModel(LiftedLinearModel):
+    """EDMDc: ``z = lift(x) = [x; g(x)]``, ``z+ = A z + B u``, ``x = C z``.
+
+    The state comes first in ``z``, so ``C = [I 0]`` selects it.  ``predict`` re-lifts
+    every step (``C (A lift(x) + B u)``); :meth:`simulate_lifted` runs the linear
+    recursion in ``z`` (what a Koopman MPC predicts).
+
+    Attributes
+    ----------
+    A : ndarray, shape (n_z, n_z)
+    B : ndarray, shape (n_z, n_u)
+    C : ndarray, shape (n_x, n_z)
+    lifting : Lifting
+        The observables (names, numpy and CasADi functions).
+    observable_names : tuple of str
+        Names of the ``n_z`` lifted coordinates.
+    """
+
+    name = "edmdc"
+
+    def __init__(self, A, B, lifting: Lifting, *, dt: float, **kwargs):
+        n_x = lifting.n_x
+        n_z = lifting.n_z
+        C = np.hstack([np.eye(n_x), np.zeros((n_x, n_z - n_x))])
+        super().__init__(A, B, C, dt=dt, n_x=n_x, n_u=np.shape(B)[1], **kwargs)
+        self.lifting = lifting
+
+    @property
+    def observable_names(self) -> tuple[str, ...]:
+        return self.lifting.names
+
+    def _lift(self, x):
+        return self.lifting(x)
+
+    def _casadi_lift(self, x):
+        return self.lifting.casadi(x)
+
+    def equations(self) -> str:
+        lines = [f"EDMDc: z = lift(x) with {self.n_z} observables, z[k+1] = A z[k] + B u[k], x = C z",
+                 "observables: " + ", ".join(self.observable_names)]
+        names = self.observable_names
+        for i, state in enumerate(self.state_names):
+            terms = [f"{self.A[i, j]:+.4g} {names[j]}" for j in range(self.n_z) if abs(self.A[i, j]) > 1e-10]
+            terms += [f"{self.B[i, j]:+.4g} {u}" for j, u in enumerate(self.input_names) if abs(self.B[i, j]) > 1e-10]
+            lines.append(f"{state}[k+1] = " + " ".join(terms))
+        return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class EDMDcOptions:
+    """Options of ``identify("edmdc")`` (see :func:`fit_edmdc`).
+
+    Attributes
+    ----------
+    observables : str, tuple or list
+        ``"auto"`` (default): for each angle state q (name containing theta, angle,
+        phi or psi) with rate w (``<q>_dot``): sin q, cos q and the centripetal term
+        w^2 sin q; the state alone when there is no angle.  Measured on closed-loop
+        cart-pole data (angles up to 16 deg, 3 splits): 18 % lower one-step and 17 %
+        lower 25-step error than DMDc, as good as "trig" re-lifted and the best of
+        "trig", "trig_products", degree-2 polynomials and RBFs for the lifted
+        recursion (Koopman MPC).  The remaining error is mostly the input term
+        ``u cos(theta)``, which EDMDc's ``B u`` cannot represent.
+        ``"trig_products"``: sin q cos q, w^2 sin q, w^2 sin q cos q (the terms of
+        rigid-body dynamics with a revolute joint).
+        ``"rbf"``: ``n_centers`` radial basis functions of the standardised state.
+        ``"polynomial"``: all monomials of degree 2..``degree`` of ``poly_states``.
+        ``"trig"``: sin and cos of ``trig_states``.  ``"state"``: nothing extra.
+        A custom ``(name, numpy_fn, casadi_fn)`` with ``numpy_fn(x (N, n_x)) -> (N,)``
+        and ``casadi_fn(x (n_x,)) -> scalar`` (checked to agree on the data).
+        A list combines any of these, e.g. ``["trig", "rbf"]``.
+    n_centers : int
+        Number of RBF centres (default 20).
+    rbf_width : float, optional
+        Kernel width in standardised units (states divided by their std); default the
+        median distance between centres.
+    rbf_kernel : {"gauss", "thinplate"}
+        ``exp(-r^2 / (2 w^2))`` or ``(r/w)^2 log(r/w)``.
+    centers : {"kmeans", "random"}
+        Centres by seeded k-means++ on the training states, or a random subset of them.
+    seed : int or None
+        Seeds the choice of the centres.
+    degree : int
+        Highest total degree of ``"polynomial"`` (>= 2).
+    poly_states, trig_states : sequence of str or int, optional
+        States the polynomial / trigonometric observables use (default: all states /
+        the angle states).
+    ridge : float
+        Tikhonov weight (>= 0) per sample on the scaled regression coefficients.
+    keep_clipped : bool
+        Keep transitions where the plant hit a limit (default False).
+
+    """
+
+    where: ClassVar[str] = "identify('edmdc')"
+
+    observables: Any = "auto"
+    n_centers: int = 20
+    rbf_width: float | None = None
+    rbf_kernel: str = "gauss"
+    centers: str = "kmeans"
+    seed: int | None = 0
+    degree: int = 2
+    poly_states: Any = None
+    trig_states: Any = None
+    ridge: float = 0.0
+    keep_clipped: bool = False
+
+    def __post_init__(self):
+        where = self.where
+        check_name("rbf_kernel", self.rbf_kernel, ("gauss", "thinplate"))
+        check_name("centers", self.centers, ("kmeans", "random"))
+        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731  (frozen dataclass)
+        set_("n_centers", check_int(where, "n_centers", self.n_centers, 1, error=DataError))
+        set_("degree", check_int(where, "degree", self.degree, 2, error=DataError))
+        if self.rbf_width is not None:
+            set_("rbf_width", check_positive(where, "rbf_width (standardised units)", self.rbf_width, error=DataError))
+        set_("ridge", check_positive(where, "ridge", self.ridge, allow_zero=True, error=DataError))
+        check_bool(where, "keep_clipped", self.keep_clipped, error=DataError)
+
+
+def fit_edmdc(data, **options) -> EDMDcModel:
+    """Fit an EDMDc (Koopman with control) model ``z+ = A z + B u`` on lifted snapshots.
+
+    The lifting is ``z = [x; g(x)]`` (state first, so ``C = [I 0]``), built here in
+    numpy with an identical CasADi expression.  ``[A B]`` minimises
+    ``||Z+ - Z A' - U B'||_F^2 + ridge * N * ||[A B] S||^2`` over the N snapshot pairs
+    (S scales each regressor to unit RMS), solved here by ``scipy.linalg.lstsq``
+    rather than by pykoopman's EDMDc regressor (same result without ridge, see the
+    module docstring for why).
+
+    Parameters
+    ----------
+    data : Trajectory or list of Trajectory
+    **options
+        The fields of :class:`EDMDcOptions` (``observables``, ``n_centers``,
+        ``rbf_width``, ``rbf_kernel``, ``centers``, ``seed``, ``degree``,
+        ``poly_states``, ``trig_states``, ``ridge``, ``keep_clipped``); an unknown one
+        raises :class:`~idcontrol.errors.OptionError`.
+
+    Returns
+    -------
+    EDMDcModel
+    """
+    opts = options_from(EDMDcOptions, options)
+    trajs, X, U, Y = training_snapshots(EDMDcOptions.where, data, opts.keep_clipped)
+    t0 = time.perf_counter()
+    lifting = build_lifting(X, trajs[0].state_names, opts.observables, n_centers=opts.n_centers,
+                            rbf_width=opts.rbf_width, rbf_kernel=opts.rbf_kernel, centers=opts.centers,
+                            seed=opts.seed, degree=opts.degree, poly_states=opts.poly_states,
+                            trig_states=opts.trig_states)
+    check_data_for_model("edmdc", X.shape[0], lifting.n_z + U.shape[1])
+    Z, Zp = lifting(X), lifting(Y)
+    if not (np.all(np.isfinite(Z)) and np.all(np.isfinite(Zp))):
+        raise DataError("identify('edmdc'): the observables are not finite on the training data "
+                        f"({lifting.names}); choose observables defined on the data")
+    A, B = _ridge_AB(Z, U, Zp, opts.ridge)
+    fit_time = time.perf_counter() - t0
+    residual = Zp[:, :X.shape[1]] - (Z @ A.T + U @ B.T)[:, :X.shape[1]]
+    info = {"observables": lifting.names, "ridge": opts.ridge, "n_transitions": int(X.shape[0]),
+            "n_left_out": int(sum(tr.n_steps for tr in trajs) - X.shape[0]),
+            "train_one_step_rmse": np.sqrt((residual**2).mean(axis=0)).tolist(),
+            "spectral_radius": float(np.max(np.abs(np.linalg.eigvals(A))))}
+    for g in lifting.groups:
+        if g.info:
+            info["rbf"] = g.info
+    return EDMDcModel(A, B, lifting, dt=trajs[0].dt, state_names=trajs[0].state_names,
+                      input_names=trajs[0].input_names, fit_time=fit_time, info=info)
+
+
+def _ridge_AB(Z, U, Zp, ridge):
+    """[A B] of ``Zp ~ Z A' + U B'`` with an optional ridge penalty on scaled regressors."""
+    Phi = np.hstack([Z, U])
+    s = np.sqrt((Phi**2).mean(axis=0))
+    s = np.where(s > 0, s, 1.0)
+    P, T = Phi / s, Zp
+    if ridge > 0:
+        P = np.vstack([P, np.sqrt(ridge * Phi.shape[0]) * np.eye(Phi.shape[1])])
+        T = np.vstack([T, np.zeros((Phi.shape[1], Zp.shape[1]))])
+    theta = scipy.linalg.lstsq(P, T)[0] / s[:, None]
+    n_z = Z.shape[1]
+    return theta[:n_z].T, theta[n_z:].T
