@@ -1,27 +1,34 @@
-"""The true plants, as Gymnasium environments, and :func:`make_env`."""
+"""The true plants, as Gymnasium environments, :func:`make_env` and the plant registry.
+
+A plant is one file (the :class:`~idcontrol.envs.base.PlantEnv` subclass, its task
+presets and a :class:`~idcontrol.envs.registry.PlantSpec`) plus one
+:func:`~idcontrol.envs.registry.register_plant` line below.
+"""
 
 from __future__ import annotations
 
 import gymnasium as gym
 
 from ..errors import check_name
+from . import cart, pendulum
+from .base import PlantEnv
 from .cart import CartEnv, CartParams, cart_dynamics, cart_dynamics_casadi
 from .pendulum import PendulumEnv, PendulumParams, pendulum_dynamics, pendulum_dynamics_casadi
+from .registry import (GYM_IDS, PLANT_DESCRIPTIONS, PLANT_SPECS, PLANTS, TASKS, PlantSpec, default_task,
+                       plant_spec, register_plant, unregister_plant)
 
-PLANTS = {"cart": CartEnv, "pendulum": PendulumEnv}
-PLANT_DESCRIPTIONS = {
-    "cart": "frictionless double integrator between walls, dt = 1/30 s (idcontrol/Cart-v0)",
-    "pendulum": "inverted pendulum on a cart, continuous force, dt = 0.02 s (idcontrol/InvertedPendulum-v0)",
-}
-GYM_IDS = {"cart": "idcontrol/Cart-v0", "pendulum": "idcontrol/InvertedPendulum-v0"}
+register_plant(cart.PLANT)
+register_plant(pendulum.PLANT)
 
 
 def make_env(name: str, **options) -> gym.Env:
-    """Make one of the idcontrol plants.
+    """Make one of the registered plants.
 
     Parameters
     ----------
-    name : {"cart", "pendulum"}
+    name : str
+        A registered plant: ``"cart"``, ``"pendulum"`` or one added with
+        :func:`register_plant`.
     **options
         The plant's parameters (see :class:`CartParams`, :class:`PendulumParams`) and
         ``process_noise``, ``measurement_noise``, ``noise_seed``, ``render_mode``.
@@ -31,14 +38,7 @@ def make_env(name: str, **options) -> gym.Env:
     return PLANTS[name](**options)
 
 
-def _register():
-    for name, gym_id in GYM_IDS.items():
-        if gym_id not in gym.registry:
-            cls = PLANTS[name]
-            gym.register(id=gym_id, entry_point=f"{cls.__module__}:{cls.__name__}")
-
-
-_register()
-
-__all__ = ["make_env", "CartEnv", "CartParams", "PendulumEnv", "PendulumParams", "PLANTS",
-           "cart_dynamics", "cart_dynamics_casadi", "pendulum_dynamics", "pendulum_dynamics_casadi"]
+__all__ = ["make_env", "CartEnv", "CartParams", "PendulumEnv", "PendulumParams", "PlantEnv", "PLANTS",
+           "PLANT_DESCRIPTIONS", "GYM_IDS", "PLANT_SPECS", "TASKS", "PlantSpec", "register_plant",
+           "unregister_plant", "plant_spec", "default_task", "cart_dynamics", "cart_dynamics_casadi",
+           "pendulum_dynamics", "pendulum_dynamics_casadi"]

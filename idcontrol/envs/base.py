@@ -14,14 +14,21 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 
-from ..errors import DataError, as_array
+from ..errors import DataError, IncompatibleError, as_array, check_options
+from . import rendering
 
 
 class PlantEnv(gym.Env):
     """Base class of the idcontrol plants.
 
-    Subclasses set ``params_class``, ``state_names``, ``input_names`` and implement
-    ``_step_state``, ``_reset_state``, ``_terminated`` and ``_reward``.
+    Subclasses set ``params_class``, ``state_names``, ``input_names``, ``plant_name``
+    and implement ``_dynamics`` (static, numpy), ``_reset_state``, ``_reward`` and
+    ``_draw``, and may override ``_terminated``.  ``_casadi_dynamics`` (static, CasADi)
+    gives :meth:`casadi_dynamics` and the oracle's CasADi form (NMPC on the true model);
+    ``limit_fields`` names the parameters that are limits (left out of the oracle's
+    smooth dynamics); ``linear_without_limits`` says the dynamics are linear once they
+    are.  With these the plant needs nothing else to have an oracle
+    (``identify("true")``), see :mod:`idcontrol.envs.registry`.
 
     Parameters
     ----------
@@ -43,6 +50,10 @@ class PlantEnv(gym.Env):
     state_names: ClassVar[tuple[str, ...]]
     input_names: ClassVar[tuple[str, ...]]
     plant_name: ClassVar[str]
+    #: parameters that are limits (clips, walls): set to +inf in the oracle's smooth dynamics
+    limit_fields: ClassVar[tuple[str, ...]] = ()
+    #: True when ``_dynamics`` is affine in (x, u) once the ``limit_fields`` are out of the way
+    linear_without_limits: ClassVar[bool] = False
 
     def __init__(self, params, *, process_noise=0.0, measurement_noise=0.0,
                  noise_seed: int | None = None, render_mode: str | None = None):
@@ -67,6 +78,20 @@ class PlantEnv(gym.Env):
     def dynamics(self, x, u):
         """Noise-free one-step map x_{k+1} = f(x_k, u_k), batched over leading axes."""
         return self._dynamics(np.asarray(x, dtype=float), np.asarray(u, dtype=float), self.params)[0]
+
+    def casadi_dynamics(self, saturate: bool = True):
+        """``casadi.Function(plant_name, [x, u], [x_next])`` of the true dynamics.
+
+        With ``saturate=False`` the limits (``limit_fields``) are left out: the smooth
+        dynamics a controller with the task's bounds sees.
+        """
+        import casadi as ca
+        if not hasattr(type(self), "_casadi_dynamics"):
+            raise IncompatibleError(f"plant {self.plant_name!r}: expected a CasADi form of its dynamics "
+                                    f"(a static _casadi_dynamics(x, u, params, saturate)), received a class without one")
+        x, u = ca.SX.sym("x", self.n_x), ca.SX.sym("u", self.n_u)
+        return ca.Function(self.plant_name, [x, u], [self._casadi_dynamics(x, u, self.params, saturate)],
+                           ["x", "u"], ["x_next"])
 
     @property
     def n_x(self) -> int:
@@ -130,7 +155,6 @@ class PlantEnv(gym.Env):
         if self.render_mode is None:
             gym.logger.warn("render() called with render_mode=None; pass render_mode='rgb_array'")
             return None
-        from . import rendering
         if self._renderer is None:
             self._renderer = rendering.Renderer(600, 400)
         return self._draw(self._renderer)
@@ -160,7 +184,6 @@ def _noise_std(name: str, value, n_x: int) -> np.ndarray:
 
 def make_params(params_class, where: str, options: dict):
     """Build a frozen params dataclass from keyword options, naming unknown ones."""
-    from ..errors import check_options
     fields = {f.name for f in dataclasses.fields(params_class)}
     check_options(where, options, fields)
     return params_class(**options)

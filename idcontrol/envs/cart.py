@@ -7,7 +7,10 @@ from dataclasses import dataclass
 import numpy as np
 from gymnasium import spaces
 
+from ..errors import DataError
+from ..task import Task
 from .base import PlantEnv, make_params
+from .registry import PlantSpec
 
 
 @dataclass(frozen=True)
@@ -149,12 +152,10 @@ class CartEnv(PlantEnv):
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(2,), dtype=np.float64)
 
     _dynamics = staticmethod(cart_dynamics)
-
-    def casadi_dynamics(self, saturate: bool = True):
-        """``casadi.Function('f', [x, u], [x_next])`` of the true cart."""
-        import casadi as ca
-        x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 1)
-        return ca.Function("cart", [x, u], [cart_dynamics_casadi(x, u, self.params, saturate)], ["x", "u"], ["x_next"])
+    _casadi_dynamics = staticmethod(cart_dynamics_casadi)
+    limit_fields = ("max_force", "max_speed", "max_position")
+    # The exact ZOH step of the double integrator is linear: linear controllers skip linearising.
+    linear_without_limits = True
 
     def _reset_state(self, rng):
         return np.zeros(2)
@@ -174,3 +175,58 @@ class CartEnv(PlantEnv):
         r.line((goal_x, 260), (goal_x, 300), (0, 150, 0), 2)
         r.rect(cx - 15, 280, 30, 20, (40, 40, 160))
         return r.frame()
+
+
+# --- task presets ------------------------------------------------------------------------------
+
+def cart_task(goal_position: float = 29.0, max_position: float = 30.0, *, wall_margin: float = 0.25,
+              max_force: float = 10.0, max_speed: float | None = None, horizon: int = 45, Q=None, R=None) -> Task:
+    """The cart from rest at 0 to ``goal_position`` without touching the wall.
+
+    * Bounds: ``|force| <= max_force`` (the plant's clip, N).  The position must stay
+      strictly below the wall: ``x_max[0] = max_position - wall_margin`` (29.75 m by
+      default; the same on the other side), so that touching the wall (where the plant
+      clips the position and zeroes the velocity) is a violation with room to spare for
+      the tolerance of a QP solver and a small model error.  The speed is not bounded
+      unless ``max_speed`` is given: the plant clips it at 10 m/s itself, a controller
+      that plans through the clip only over-estimates its braking distance (the safe
+      side), and a speed bound that is active over a long cruise makes the QP
+      degenerate (OSQP needs 10x the iterations, Koopman MPC hits its cap).
+    * Weights: ``Q = diag(1, 0.01)``, ``R = 0.001``: position error dominates and the
+      force is cheap (10 N cost as much as 0.3 m of error), so the manoeuvre is nearly
+      time-optimal and limited by the input bound, not by the weights.  That is the
+      regime where constraints matter: the saturated LQR with these weights brakes too
+      late and hits the wall, MPC does not.
+    * Horizon: 45 steps = 1.5 s at dt = 1/30 s.  Braking from the speed limit at full
+      force takes 1 s (30 steps, 5 m); the horizon must see the whole braking manoeuvre
+      with some margin or the controller discovers the wall too late.
+    """
+    if not (np.isfinite(max_position) and max_position > 0):
+        raise DataError(f"cart_task: max_position: expected a finite number > 0, received {max_position!r}")
+    if not (0 < wall_margin < max_position):
+        raise DataError(f"cart_task: wall_margin: expected 0 < wall_margin < max_position, received {wall_margin!r}")
+    x_hi = max_position - wall_margin
+    if not abs(goal_position) <= x_hi:
+        raise DataError(f"cart_task: goal_position: expected |goal| <= max_position - wall_margin = {x_hi}, "
+                        f"received {goal_position!r}")
+    v_hi = np.inf if max_speed is None else float(max_speed)
+    return Task(
+        x_ref=[goal_position, 0.0],
+        Q=np.diag([1.0, 0.01]) if Q is None else Q,
+        R=np.array([[0.001]]) if R is None else R,
+        u_min=[-max_force], u_max=[max_force],
+        x_min=[-x_hi, -v_hi], x_max=[x_hi, v_hi],
+        horizon=horizon, name="cart",
+    )
+
+
+#: the cart's registry entry (registered in :mod:`idcontrol.envs`)
+PLANT = PlantSpec(
+    name="cart", env_class=CartEnv, gym_id="idcontrol/Cart-v0",
+    description="frictionless double integrator between walls, dt = 1/30 s",
+    tasks={"cart": cart_task}, default_task="cart", task_x0={"cart": (0.0, 0.0)},
+    # the half-range a task allows, per state
+    state_scales=(30.0, 10.0),
+    # open loop on the (stable) cart
+    signal_options={"prbs": {"amplitude": 10.0}},
+)

@@ -8,7 +8,10 @@ from dataclasses import dataclass
 import numpy as np
 from gymnasium import spaces
 
+from ..errors import DataError
+from ..task import Task
 from .base import PlantEnv, make_params
+from .registry import PlantSpec
 
 
 @dataclass(frozen=True)
@@ -144,13 +147,8 @@ class PendulumEnv(PlantEnv):
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(4,), dtype=np.float64)
 
     _dynamics = staticmethod(pendulum_dynamics)
-
-    def casadi_dynamics(self, saturate: bool = True):
-        """``casadi.Function('f', [x, u], [x_next])`` of the true cart-pole."""
-        import casadi as ca
-        x, u = ca.SX.sym("x", 4), ca.SX.sym("u", 1)
-        return ca.Function("pendulum", [x, u], [pendulum_dynamics_casadi(x, u, self.params, saturate)],
-                           ["x", "u"], ["x_next"])
+    _casadi_dynamics = staticmethod(pendulum_dynamics_casadi)
+    limit_fields = ("force_max",)
 
     def _reset_state(self, rng):
         a = self.params.reset_noise
@@ -175,3 +173,70 @@ class PendulumEnv(PlantEnv):
         tip = (cx + 2 * p.length * scale * math.sin(self.state[2]), cy - 2 * p.length * scale * math.cos(self.state[2]))
         r.line((cx, cy), tip, (200, 130, 60), 6)
         return r.frame()
+
+
+# --- task presets ------------------------------------------------------------------------------
+
+def pendulum_task(x_target: float = 1.0, *, x_limit: float = 3.0, theta_limit_deg: float = 24.0,
+                  margin: float = 0.9, max_force: float = 10.0, horizon: int = 40, Q=None, R=None) -> Task:
+    """Keep the pole upright while the cart moves to ``x_target``.
+
+    * Bounds: ``|force| <= max_force`` (N); the cart position and the pole angle are
+      bounded at ``margin`` (90 %) of the plant's termination thresholds (3 m, 24
+      degrees), so a soft-constraint violation is visible before the episode ends.
+    * Weights: ``Q = diag(10, 1, 10, 1)`` (cart position in m, angle in rad),
+      ``R = 0.1``: fast enough to reach 1 m well within 5 s while the pole leans
+      only a few degrees.
+    * Horizon: 40 steps = 0.8 s at dt = 0.02 s, longer than the unstable pole's time
+      constant (about 0.3 s); the Riccati terminal cost covers the rest.
+    """
+    if not (0 < margin <= 1):
+        raise DataError(f"pendulum_task: margin: expected 0 < margin <= 1, received {margin!r}")
+    x_hi = margin * x_limit
+    th_hi = margin * math.radians(theta_limit_deg)
+    if not abs(x_target) <= x_hi:
+        raise DataError(f"pendulum_task: x_target: expected |x_target| <= {x_hi:g} m, received {x_target!r}")
+    return Task(
+        x_ref=[x_target, 0.0, 0.0, 0.0],
+        Q=np.diag([10.0, 1.0, 10.0, 1.0]) if Q is None else Q,
+        R=np.array([[0.1]]) if R is None else R,
+        u_min=[-max_force], u_max=[max_force],
+        x_min=[-x_hi, -np.inf, -th_hi, -np.inf], x_max=[x_hi, np.inf, th_hi, np.inf],
+        horizon=horizon, name="pendulum",
+    )
+
+
+def pendulum_hard_task(x_target: float = 2.5, **options) -> Task:
+    """The pendulum task where the constraints and the nonlinearity matter.
+
+    Start (``experiment.TASK_X0``): the pole at 0.3 rad (17 degrees, 70 % of the
+    termination angle), the cart at rest at 0; target ``x = 2.5`` m, 0.2 m inside the
+    2.7 m position bound; ``Q = diag(50, 1, 10, 1)``, ``R = 0.01``, horizon 40 (0.8 s);
+    the other settings are those of :func:`pendulum_task`.  The optimal manoeuvre
+    saturates the force and leans the pole to 20-21 degrees, against the 21.6-degree
+    bound and far outside the few degrees of closed-loop identification data.
+
+    Measured (NMPC, 250 steps, models from 2 x 500 closed-loop-excited samples, cost
+    ratio to NMPC on the true model): linear models (DMDc 1.014) and SINDYc with its
+    default degree-2 library (1.014) plan through the angle bound (5 violating
+    steps); EDMDc with its sin/cos observables (1.001) and SINDYc with a
+    trigonometric library (1.001) keep inside it; the naive MLP costs 1.034.  Near
+    upright (the ``pendulum`` preset) every one of them is within 1e-4 of the oracle.
+    """
+    options.setdefault("Q", np.diag([50.0, 1.0, 10.0, 1.0]))
+    options.setdefault("R", np.array([[0.01]]))
+    task = pendulum_task(x_target, **options)
+    return task.with_(name="pendulum_hard")
+
+
+#: the cart-pole's registry entry (registered in :mod:`idcontrol.envs`)
+PLANT = PlantSpec(
+    name="pendulum", env_class=PendulumEnv, gym_id="idcontrol/InvertedPendulum-v0",
+    description="inverted pendulum on a cart, continuous force, dt = 0.02 s",
+    tasks={"pendulum": pendulum_task, "pendulum_hard": pendulum_hard_task}, default_task="pendulum_hard",
+    task_x0={"pendulum": (0.0, 0.0, 0.1, 0.0), "pendulum_hard": (0.0, 0.0, 0.3, 0.0)},
+    # the half-range a task allows, per state
+    state_scales=(3.0, 2.0, 0.42, 2.0),
+    # closed loop on the (unstable) pendulum: the signal is a dither on a stabilising feedback
+    signal_options={"prbs": {"amplitude": 3.0, "min_hold": 3}}, closed_loop_excitation=True,
+)

@@ -3,52 +3,67 @@
 Every cost ratio in idcontrol is measured against a controller built on this model.
 It finds the plant and its parameters in a Trajectory's metadata (:func:`collect`
 records them) or takes ``plant=`` (a name, an idcontrol env, or a params dataclass).
+It is generic over the plant registry (:mod:`idcontrol.envs.registry`): any registered
+plant class's static ``_dynamics`` (numpy) and ``_casadi_dynamics`` (CasADi) are its
+true model, with the parameters its ``limit_fields`` names moved out of the way for
+the smooth dynamics.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import time
+from dataclasses import dataclass
+from typing import Any, ClassVar
 
 import numpy as np
 
-from ..errors import DataError, check_options
-from .base import Model
+from ..data import as_trajectories
+from ..envs.registry import PLANTS, spec_of_params
+from ..errors import DataError, IncompatibleError, check_bool
+from .base import Model, options_from
 
 
 class TrueModel(Model):
-    """The noise-free, smooth dynamics of an idcontrol plant.
+    """The noise-free, smooth dynamics of a registered plant.
 
-    The plant's limits (force clip, speed limit, walls) are left out by default
-    (``saturate=False``): a controller with the task's bounds keeps away from them, and
-    they would make the NMPC problem non-smooth.
+    The plant's limits (its ``limit_fields``: force clip, speed limit, walls) are left
+    out by default (``saturate=False``): a controller with the task's bounds keeps away
+    from them, and they would make the NMPC problem non-smooth.
+
+    Parameters
+    ----------
+    plant : str
+        A registered plant name.
+    params : dataclass instance
+        The plant's parameters (its ``params_class``).
+    saturate : bool
+        Keep the limits.
     """
 
     name = "true"
 
     def __init__(self, plant: str, params, *, saturate: bool = False):
-        from ..envs import PLANTS
         env_cls = PLANTS[plant]
         super().__init__(dt=params.dt, n_x=len(env_cls.state_names), n_u=len(env_cls.input_names),
                          state_names=env_cls.state_names, input_names=env_cls.input_names)
         self.plant, self.params, self.saturate = plant, params, saturate
-        from ..envs import cart, pendulum
-        self._np_fn, self._ca_fn = {
-            "cart": (cart.cart_dynamics, cart.cart_dynamics_casadi),
-            "pendulum": (pendulum.pendulum_dynamics, pendulum.pendulum_dynamics_casadi),
-        }[plant]
-        if plant == "cart":
-            # The cart's exact ZOH step is linear: record it so linear controllers skip linearising.
-            self.is_linear = not saturate
+        self.env_class = env_cls
+        self._smooth_params = params if saturate else _unbounded(params, getattr(env_cls, "limit_fields", ()))
+        if getattr(env_cls, "linear_without_limits", False) and not saturate:
+            self.is_linear = True
 
     def _predict(self, x, u):
-        if self.saturate:
-            return self._np_fn(x, u, self.params)[0]
-        # Smooth dynamics: the same equations with every limit moved out of the way.
-        return self._np_fn(x, u, _unbounded(self.params))[0]
+        # Smooth dynamics (saturate=False): the same equations with every limit moved out of the way.
+        return self.env_class._dynamics(x, u, self._smooth_params)[0]
 
     def _casadi_expr(self, x, u):
-        return self._ca_fn(x, u, self.params, self.saturate)
+        fn = getattr(self.env_class, "_casadi_dynamics", None)
+        if fn is None:
+            raise IncompatibleError(f"identify('true'): plant {self.plant!r}: expected a CasADi form of its dynamics "
+                                    "(a static _casadi_dynamics(x, u, params, saturate)) for this use (NMPC, "
+                                    "linearize), received a plant class without one")
+        return fn(x, u, self.params, self.saturate)
 
     def equations(self) -> str:
         fields = ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}"
@@ -56,11 +71,10 @@ class TrueModel(Model):
         return f"true {self.plant} dynamics ({fields})"
 
 
-def _unbounded(params):
-    changes = {}
-    for name in ("max_force", "max_speed", "max_position", "force_max"):
-        if hasattr(params, name):
-            changes[name] = np.inf
+def _unbounded(params, limit_fields):
+    changes = {name: np.inf for name in limit_fields if hasattr(params, name)}
+    if not changes:
+        return params
     # dataclass validation rejects inf for some fields, so bypass __post_init__.
     new = object.__new__(type(params))
     for f in dataclasses.fields(params):
@@ -68,20 +82,40 @@ def _unbounded(params):
     return new
 
 
-def fit_true(data=None, *, plant=None, saturate: bool = False, **options) -> TrueModel:
+@dataclass(frozen=True)
+class TrueOptions:
+    """Options of ``identify("true")``.
+
+    Attributes
+    ----------
+    plant : str, env or params dataclass, optional
+        Overrides the data's metadata: a registered plant name (default parameters),
+        an idcontrol env, or a plant's params dataclass (``CartParams``, ...).
+    saturate : bool
+        Keep the plant's limits in the model (default False: the smooth dynamics).
+    """
+
+    where: ClassVar[str] = "identify('true')"
+
+    plant: Any = None
+    saturate: bool = False
+
+    def __post_init__(self):
+        check_bool(self.where, "saturate", self.saturate, error=DataError)
+
+
+def fit_true(data=None, **options) -> TrueModel:
     """The oracle model for the plant behind ``data`` (or ``plant=``).
 
     Parameters
     ----------
     data : Trajectory or list, optional
         Its ``metadata["plant"]`` and ``["params"]`` name the plant.
-    plant : str, env or params dataclass, optional
-        Overrides the metadata: ``"cart"``/``"pendulum"`` (default parameters), an
-        idcontrol env, or a ``CartParams``/``PendulumParams``.
+    **options
+        The fields of :class:`TrueOptions` (``plant``, ``saturate``).
     """
-    check_options("identify('true')", options, ())
-    from ..data import as_trajectories
-    from ..envs import PLANTS, CartParams, PendulumParams
+    opts = options_from(TrueOptions, options)
+    plant = opts.plant
     t0 = time.perf_counter()
     name, params = None, None
     if plant is not None:
@@ -89,14 +123,14 @@ def fit_true(data=None, *, plant=None, saturate: bool = False, **options) -> Tru
             if plant not in PLANTS:
                 raise DataError(f"identify('true'): plant: expected one of {sorted(PLANTS)}, received {plant!r}")
             name, params = plant, PLANTS[plant]().params
-        elif isinstance(plant, (CartParams, PendulumParams)):
-            name, params = ("cart" if isinstance(plant, CartParams) else "pendulum"), plant
-        elif hasattr(getattr(plant, "unwrapped", plant), "plant_name"):
+        elif spec_of_params(plant) is not None:
+            name, params = spec_of_params(plant).name, plant
+        elif getattr(getattr(plant, "unwrapped", plant), "plant_name", None) in PLANTS:
             env = plant.unwrapped
             name, params = env.plant_name, env.params
         else:
-            raise DataError(f"identify('true'): plant: expected 'cart', 'pendulum', an idcontrol env or its params, "
-                            f"received {type(plant).__name__}")
+            raise DataError(f"identify('true'): plant: expected a registered plant name ({', '.join(sorted(PLANTS))}), "
+                            f"an idcontrol env or its params, received {type(plant).__name__}")
     elif data is not None:
         meta = as_trajectories(data)[0].metadata
         name = meta.get("plant")
@@ -109,6 +143,6 @@ def fit_true(data=None, *, plant=None, saturate: bool = False, **options) -> Tru
         params = cls(**{k: v for k, v in meta["params"].items() if k in fields})
     else:
         raise DataError("identify('true'): expected data recorded by idcontrol.collect or plant=, received neither")
-    model = TrueModel(name, params, saturate=saturate)
+    model = TrueModel(name, params, saturate=opts.saturate)
     model.fit_time = time.perf_counter() - t0
     return model
