@@ -15,6 +15,7 @@ from __future__ import annotations
 import importlib
 
 from ..errors import check_name
+from ..models.interop import as_model
 from .base import Controller, ControllerWarning, StepInfo
 from .riccati import RiccatiWarning
 from .task import TASKS, Task, cart_task, pendulum_hard_task, pendulum_task
@@ -42,8 +43,12 @@ def make_controller(name: str, model, task: Task, **options) -> Controller:
     Parameters
     ----------
     name : {"lqr", "mpc", "nmpc", "koopman_mpc"}
-    model : Model
-        Any idcontrol model (``"koopman_mpc"`` needs a lifted linear one: DMDc/EDMDc).
+    model : Model, control.StateSpace or casadi.Function
+        Any idcontrol model (``"koopman_mpc"`` needs a lifted linear one: DMDc/EDMDc),
+        e.g. ``ic.LinearModel(A, B, dt=...)``, or a discrete python-control
+        ``StateSpace``; other forms (a continuous ``StateSpace``, a CasADi one-step
+        ``Function``) need a ``dt``: convert them with
+        :func:`idcontrol.models.as_model` ``(obj, dt=...)`` first.
     task : Task
         Reference, weights, bounds, horizon (see :func:`cart_task`, :func:`pendulum_task`).
     **options
@@ -55,7 +60,8 @@ def make_controller(name: str, model, task: Task, **options) -> Controller:
     Controller
         Call ``reset()`` at the start of an episode and ``act(x)`` every step.
     """
-    return controller_class(name)(model, task, **options)
+    cls = controller_class(name)
+    return cls(as_model(model), task, **options)
 
 
 __all__ = ["Task", "cart_task", "pendulum_task", "pendulum_hard_task", "TASKS", "make_controller", "CONTROLLERS", "Controller",

@@ -13,6 +13,7 @@ from ..errors import check_name
 from . import cart, pendulum
 from .base import PlantEnv
 from .cart import CartEnv, CartParams, cart_dynamics, cart_dynamics_casadi
+from .linear import LinearEnv, LinearParams
 from .pendulum import PendulumEnv, PendulumParams, pendulum_dynamics, pendulum_dynamics_casadi
 from .registry import (GYM_IDS, PLANT_DESCRIPTIONS, PLANT_SPECS, PLANTS, TASKS, PlantSpec, default_task,
                        plant_spec, register_plant, unregister_plant)
@@ -38,7 +39,7 @@ def make_env(name: str, **options) -> gym.Env:
     return PLANTS[name](**options)
 
 
-__all__ = ["make_env", "CartEnv", "CartParams", "PendulumEnv", "PendulumParams", "PlantEnv", "PLANTS",
+__all__ = ["make_env", "CartEnv", "CartParams", "PendulumEnv", "PendulumParams", "PlantEnv", "LinearEnv", "LinearParams", "PLANTS",
            "PLANT_DESCRIPTIONS", "GYM_IDS", "PLANT_SPECS", "TASKS", "PlantSpec", "register_plant",
            "unregister_plant", "plant_spec", "default_task", "cart_dynamics", "cart_dynamics_casadi",
            "pendulum_dynamics", "pendulum_dynamics_casadi"]

@@ -11,6 +11,7 @@ import importlib
 
 from ..errors import check_name
 from .base import LiftedLinearModel, LinearModel, Model
+from .interop import CasadiModel, as_model, to_statespace
 
 #: name -> ("module", "function", one-line description)
 IDENTIFIERS: dict[str, tuple[str, str, str]] = {
@@ -46,4 +47,5 @@ def identify(name: str, data=None, **options) -> Model:
     return fit(data, **options)
 
 
-__all__ = ["identify", "IDENTIFIERS", "Model", "LinearModel", "LiftedLinearModel"]
+__all__ = ["identify", "IDENTIFIERS", "Model", "LinearModel", "LiftedLinearModel", "as_model", "to_statespace",
+           "CasadiModel"]

@@ -162,6 +162,38 @@ class Model(abc.ABC):
         """
         return steady_state(self, x_ref, u_ref, selector=selector)
 
+    def to_statespace(self, x_eq=None, u_eq=None):
+        """The model as a discrete python-control ``StateSpace`` (linearised if it is not linear).
+
+        Parameters
+        ----------
+        x_eq : array-like, shape (n_x,), optional
+            Linearisation point of a nonlinear model (default the origin); a linear
+            model's matrices are the same everywhere and it is ignored.
+        u_eq : array-like, shape (n_u,), optional
+            Default zeros.
+
+        Returns
+        -------
+        control.StateSpace
+            ``(A, B, I, 0)`` with ``dt = self.dt``, states and outputs named after the
+            model's states, inputs after its inputs.  For a linearised model the system
+            is in the deviations ``x - x_eq``, ``u - u_eq``; an affine offset (a linear
+            model's ``c``, or ``f(x_eq, u_eq) - x_eq``) has no place in a ``StateSpace``
+            and is left out.  :func:`idcontrol.models.as_model` converts it back.
+        """
+        import control as ct
+        A = getattr(self, "A", None)
+        if self.is_linear and A is not None and np.shape(A) == (self.n_x, self.n_x):
+            A, B = np.array(A, dtype=float), np.array(self.B, dtype=float)
+        else:
+            x_eq = np.zeros(self.n_x) if x_eq is None else x_eq
+            u_eq = np.zeros(self.n_u) if u_eq is None else u_eq
+            A, B = self.linearize(x_eq, u_eq)
+        names = list(self.state_names)
+        return ct.ss(A, B, np.eye(self.n_x), np.zeros((self.n_x, self.n_u)), self.dt, states=names,
+                     inputs=list(self.input_names), outputs=names, name=self.name)
+
     def __repr__(self) -> str:
         return f"<{type(self).__name__} {self.name!r} n_x={self.n_x} n_u={self.n_u} dt={self.dt:g}>"
 
