@@ -136,7 +136,16 @@ def _kwargs_entry_points():
         ("Task.with_", lambda: _TASK.with_(bogus_kw=1)),
         ("cart_task", lambda: ic.control.cart_task(bogus_kw=1)),
         ("pendulum_task", lambda: ic.control.pendulum_task(bogus_kw=1)),
+        ("pendulum_hard_task", lambda: ic.control.pendulum_hard_task(bogus_kw=1)),
+        ("LinearEnv", lambda: ic.envs.LinearEnv(np.eye(2), np.ones((2, 1)), dt=0.1, bogus_kw=1)),
+        ("PlantSpec", lambda: ic.envs.PlantSpec("cart", type(_ENV), "idcontrol/Cart-v0", "", bogus_kw=1)),
     ]
+    from idcontrol.models.dmdc import DMDcOptions
+    from idcontrol.models.edmdc import EDMDcOptions
+    from idcontrol.models.sindyc import SINDyCOptions
+    from idcontrol.models.true import TrueOptions
+    points += [(cls.__name__, lambda cls=cls: cls(bogus_kw=1))
+               for cls in (DMDcOptions, EDMDcOptions, SINDyCOptions, TrueOptions)]
     try:
         from idcontrol.learning import learn_episodic
         points.append(("learn_episodic", lambda: learn_episodic(ic.make_env("pendulum"), "dmdc", "lqr",

@@ -1,0 +1,72 @@
+"""Identifier options: one frozen dataclass per method, validated with the shared validators."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import idcontrol as ic
+from idcontrol.errors import DataError, IncompatibleError, OptionError, UnknownNameError
+from idcontrol.models.dmdc import DMDcOptions
+from idcontrol.models.edmdc import EDMDcOptions
+from idcontrol.models.sindyc import SINDyCOptions
+from idcontrol.models.true import TrueOptions
+
+_TRAJ = ic.collect(ic.make_env("cart"), ic.signals.PRBS(amplitude=10.0), n_steps=120, seed=0)
+
+
+def test_unknown_option_message_is_exactly_the_documented_one():
+    with pytest.raises(OptionError) as info:
+        ic.identify("dmdc", _TRAJ, svd_rnk=2)
+    assert str(info.value) == ("identify('dmdc') got unknown option(s) 'svd_rnk'; valid options: keep_clipped, "
+                               "method, noise_std, svd_output_rank, svd_rank")
+    with pytest.raises(OptionError, match=r"identify\('edmdc'\) got unknown option\(s\) 'n_centres'; valid options: "
+                                          r"centers, degree, keep_clipped, n_centers, observables"):
+        ic.identify("edmdc", _TRAJ, n_centres=3)
+    with pytest.raises(OptionError, match=r"identify\('true'\) got unknown option\(s\) 'saturated'; valid options: "
+                                          r"plant, saturate$"):
+        ic.identify("true", _TRAJ, saturated=True)
+
+
+@pytest.mark.parametrize("cls", [DMDcOptions, EDMDcOptions, SINDyCOptions, TrueOptions])
+def test_options_are_frozen_dataclasses_with_valid_defaults(cls):
+    opts = cls()
+    field = dataclasses.fields(cls)[0].name
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        setattr(opts, field, getattr(opts, field))
+    assert cls.where.startswith("identify(")
+
+
+def test_option_values_are_validated_on_construction():
+    with pytest.raises(UnknownNameError, match="lstsq"):
+        DMDcOptions(method="ls")
+    with pytest.raises(DataError, match=r"identify\('dmdc'\): svd_rank: expected an int >= 1, received 0"):
+        DMDcOptions(svd_rank=0)
+    with pytest.raises(DataError, match=r"keep_clipped: expected True or False, received 1"):
+        DMDcOptions(keep_clipped=1)
+    with pytest.raises(IncompatibleError, match="noise_std applies to method='tls' only"):
+        DMDcOptions(noise_std=[1.0, 1.0])
+    with pytest.raises(DataError, match="noise_std: expected positive values"):
+        DMDcOptions(method="tls", noise_std=[1.0, 0.0])
+    with pytest.raises(DataError, match=r"identify\('edmdc'\): ridge: expected a finite number >= 0, received -1"):
+        EDMDcOptions(ridge=-1)
+    with pytest.raises(DataError, match=r"n_centers: expected an int >= 1, received True"):
+        EDMDcOptions(n_centers=True)
+    with pytest.raises(IncompatibleError, match="discrete"):
+        SINDyCOptions(discrete=True, substeps=2)
+    with pytest.raises(DataError, match="saturate"):
+        TrueOptions(saturate="yes")
+    # normalised on the way in
+    assert EDMDcOptions(ridge=1).ridge == 1.0 and isinstance(EDMDcOptions(ridge=1).ridge, float)
+    noise = DMDcOptions(method="tls", noise_std=[1.0, 2.0]).noise_std
+    assert isinstance(noise, np.ndarray) and not noise.flags.writeable
+
+
+def test_the_options_drive_the_fit():
+    # the same options, given as keywords, give the model that the dataclass describes
+    tls = ic.identify("dmdc", _TRAJ, method="tls")
+    assert tls.method == "tls" and tls.info["method"] == "tls"
+    with pytest.raises(DataError, match=r"noise_std: expected shape \(2,\), received shape \(3,\)"):
+        ic.identify("dmdc", _TRAJ, method="tls", noise_std=[1.0, 1.0, 1.0])
