@@ -11,6 +11,7 @@ import idcontrol as ic
 from idcontrol.errors import DataError, IncompatibleError, OptionError, UnknownNameError
 from idcontrol.models.dmdc import DMDcOptions
 from idcontrol.models.edmdc import EDMDcOptions
+from idcontrol.models.neural import MLPOptions
 from idcontrol.models.sindyc import SINDyCOptions
 from idcontrol.models.true import TrueOptions
 
@@ -30,7 +31,7 @@ def test_unknown_option_message_is_exactly_the_documented_one():
         ic.identify("true", _TRAJ, saturated=True)
 
 
-@pytest.mark.parametrize("cls", [DMDcOptions, EDMDcOptions, SINDyCOptions, TrueOptions])
+@pytest.mark.parametrize("cls", [DMDcOptions, EDMDcOptions, SINDyCOptions, TrueOptions, MLPOptions])
 def test_options_are_frozen_dataclasses_with_valid_defaults(cls):
     opts = cls()
     field = dataclasses.fields(cls)[0].name
@@ -56,6 +57,9 @@ def test_option_values_are_validated_on_construction():
         EDMDcOptions(n_centers=True)
     with pytest.raises(IncompatibleError, match="discrete"):
         SINDyCOptions(discrete=True, substeps=2)
+    with pytest.raises(DataError, match=r"identify\('mlp'\): hidden_layer_sizes: expected a tuple of positive ints"):
+        MLPOptions(hidden_layer_sizes=(0,))
+    assert MLPOptions(hidden_layer_sizes=8).hidden_layer_sizes == (8,)
     with pytest.raises(DataError, match="saturate"):
         TrueOptions(saturate="yes")
     # normalised on the way in

@@ -15,12 +15,13 @@ from __future__ import annotations
 import time
 import warnings
 from dataclasses import dataclass
+from typing import Any, ClassVar
 
 import numpy as np
 
 from ..data import as_trajectories, require_informative, stack_transitions
-from ..errors import DataError, check_name, check_options
-from .base import Model
+from ..errors import DataError, check_bool, check_name
+from .base import Model, options_from
 
 ACTIVATIONS = ("tanh", "relu", "logistic", "identity")
 #: MLPRegressor parameters accepted as options (``seed`` is its ``random_state``).
@@ -190,6 +191,38 @@ class MLPModel(Model):
                 f"{self.net.n_parameters} parameters")
 
 
+@dataclass(frozen=True)
+class MLPOptions:
+    """Options of ``identify("mlp")`` (see :func:`fit_mlp` for their meaning).
+
+    The fields are :data:`MLP_OPTIONS` (the ``MLPRegressor`` parameters, defaults
+    :data:`MLP_DEFAULTS`) and ``keep_clipped``; validated on construction.
+    """
+
+    where: ClassVar[str] = "identify('mlp')"
+
+    hidden_layer_sizes: Any = MLP_DEFAULTS["hidden_layer_sizes"]
+    activation: str = MLP_DEFAULTS["activation"]
+    solver: str = MLP_DEFAULTS["solver"]
+    alpha: float = MLP_DEFAULTS["alpha"]
+    max_iter: int = MLP_DEFAULTS["max_iter"]
+    seed: int | None = MLP_DEFAULTS["seed"]
+    early_stopping: bool = MLP_DEFAULTS["early_stopping"]
+    validation_fraction: float = MLP_DEFAULTS["validation_fraction"]
+    n_iter_no_change: int = MLP_DEFAULTS["n_iter_no_change"]
+    learning_rate_init: float = MLP_DEFAULTS["learning_rate_init"]
+    batch_size: Any = MLP_DEFAULTS["batch_size"]
+    tol: float = MLP_DEFAULTS["tol"]
+    max_fun: int = MLP_DEFAULTS["max_fun"]
+    keep_clipped: bool = False
+
+    def __post_init__(self):
+        check_bool(self.where, "keep_clipped", self.keep_clipped, error=DataError)
+        clean = validate_mlp_options(self.where, {name: getattr(self, name) for name in MLP_OPTIONS})
+        for name, value in clean.items():
+            object.__setattr__(self, name, value)
+
+
 def fit_mlp(data, **options) -> MLPModel:
     """Identify the MLP baseline (``identify("mlp", data, **options)``).
 
@@ -218,13 +251,10 @@ def fit_mlp(data, **options) -> MLPModel:
     MLPModel
         ``info`` has ``n_iter``, ``converged``, ``loss``, ``n_parameters``.
     """
-    check_options("identify('mlp')", options, set(MLP_OPTIONS) | {"keep_clipped"})
+    mlp_options = options_from(MLPOptions, options)
     t0 = time.perf_counter()
-
-    keep_clipped = options.pop("keep_clipped", False)
-    if not isinstance(keep_clipped, (bool, np.bool_)):
-        raise DataError(f"identify('mlp'): keep_clipped: expected True or False, received {keep_clipped!r}")
-    opts = validate_mlp_options("identify('mlp')", {**MLP_DEFAULTS, **options})
+    keep_clipped = mlp_options.keep_clipped
+    opts = {name: getattr(mlp_options, name) for name in MLP_OPTIONS}
     trajs = as_trajectories(data)
     require_informative(trajs, "identify('mlp')")
     X, U, Y = stack_transitions(trajs, keep_clipped)
@@ -240,5 +270,5 @@ def fit_mlp(data, **options) -> MLPModel:
     return model
 
 
-__all__ = ["fit_mlp", "MLPModel", "StandardizedMLP", "fit_standardized_mlp", "validate_mlp_options",
+__all__ = ["fit_mlp", "MLPModel", "MLPOptions", "StandardizedMLP", "fit_standardized_mlp", "validate_mlp_options",
            "MLP_DEFAULTS", "MLP_OPTIONS", "ACTIVATIONS"]
