@@ -119,6 +119,6 @@ def test_what_is_not_a_model_is_refused_naming_what_is_expected():
         as_model(ic.identify("true", plant="cart").casadi_step())
     with pytest.raises(IncompatibleError, match="StateSpace's own dt = 0.1"):
         as_model(ct.ss([[1.0]], [[1.0]], 1, 0, 0.1), dt=0.2)
-    x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 1)
+    x = ca.SX.sym("x", 2)
     with pytest.raises(IncompatibleError, match="2 inputs"):
         as_model(ca.Function("g", [x], [x]), dt=0.1)

@@ -14,7 +14,6 @@ from idcontrol.envs import PLANT_DESCRIPTIONS, PLANTS, PlantSpec, default_task, 
 from idcontrol.envs.base import PlantEnv, make_params
 from idcontrol.errors import ConfigError, UnknownNameError
 
-
 # --- a toy plant: everything a new plant's file holds ------------------------------------------
 
 @dataclass(frozen=True)
@@ -78,7 +77,7 @@ TANK = PlantSpec("tank", TankEnv, "idcontrol_test/Tank-v0", "a leaky tank, dt = 
 
 @pytest.fixture
 def tank():
-    from idcontrol.control import TASKS      # imported before the registration: must see it all the same
+    from idcontrol.control import TASKS  # imported before the registration: must see it all the same
     register_plant(TANK)
     try:
         yield TASKS

@@ -39,7 +39,8 @@ def make_env(name: str, **options) -> gym.Env:
     return PLANTS[name](**options)
 
 
-__all__ = ["make_env", "CartEnv", "CartParams", "PendulumEnv", "PendulumParams", "PlantEnv", "LinearEnv", "LinearParams", "PLANTS",
+__all__ = ["make_env", "CartEnv", "CartParams", "PendulumEnv", "PendulumParams", "PlantEnv", "LinearEnv",
+           "LinearParams", "PLANTS",
            "PLANT_DESCRIPTIONS", "GYM_IDS", "PLANT_SPECS", "TASKS", "PlantSpec", "register_plant",
            "unregister_plant", "plant_spec", "default_task", "cart_dynamics", "cart_dynamics_casadi",
            "pendulum_dynamics", "pendulum_dynamics_casadi"]

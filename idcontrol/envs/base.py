@@ -87,8 +87,8 @@ class PlantEnv(gym.Env):
         """
         import casadi as ca
         if not hasattr(type(self), "_casadi_dynamics"):
-            raise IncompatibleError(f"plant {self.plant_name!r}: expected a CasADi form of its dynamics "
-                                    f"(a static _casadi_dynamics(x, u, params, saturate)), received a class without one")
+            raise IncompatibleError(f"plant {self.plant_name!r}: expected a CasADi form of its dynamics (a static "
+                                    "_casadi_dynamics(x, u, params, saturate)), received a class without one")
         x, u = ca.SX.sym("x", self.n_x), ca.SX.sym("u", self.n_u)
         return ca.Function(self.plant_name, [x, u], [self._casadi_dynamics(x, u, self.params, saturate)],
                            ["x", "u"], ["x_next"])

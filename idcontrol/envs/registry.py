@@ -183,7 +183,8 @@ def register_plant(spec: PlantSpec, *, replace: bool = False) -> PlantSpec:
                           f"{sorted({TASK_PLANTS[t] for t in clash})}; task names are shared by all plants")
     taken = [name for name, gid in GYM_IDS.items() if gid == spec.gym_id]
     if taken:
-        raise ConfigError(f"register_plant({spec.name!r}): gym_id {spec.gym_id!r} already belongs to plant {taken[0]!r}")
+        raise ConfigError(f"register_plant({spec.name!r}): gym_id {spec.gym_id!r} already belongs to plant "
+                          f"{taken[0]!r}")
     PLANT_SPECS[spec.name] = spec
     PLANTS[spec.name] = spec.env_class
     PLANT_DESCRIPTIONS[spec.name] = f"{spec.description} ({spec.gym_id})"

@@ -24,8 +24,7 @@ from typing import Any, ClassVar
 import numpy as np
 import scipy.linalg
 
-from ..errors import (DataError, IncompatibleError, ModelError, ShapeError, as_array, check_bool, check_int,
-                      check_name)
+from ..errors import DataError, IncompatibleError, ModelError, ShapeError, as_array, check_bool, check_int, check_name
 from .base import LiftedLinearModel, check_data_for_model, options_from, training_snapshots
 
 __all__ = ["DMDcModel", "DMDcOptions", "fit_dmdc"]

@@ -115,7 +115,8 @@ def as_model(obj, dt: float | None = None) -> Model:
         dt = check_positive("as_model", "dt", dt, error=IncompatibleError)
     if isinstance(obj, Model) or (not _is_statespace(obj) and all(hasattr(obj, a) for a in _MODEL_ATTRS)):
         if dt is not None and hasattr(obj, "dt") and not np.isclose(obj.dt, dt):
-            raise IncompatibleError(f"as_model: dt: expected the model's own dt = {obj.dt:g} (or None), received {dt:g}")
+            raise IncompatibleError(f"as_model: dt: expected the model's own dt = {obj.dt:g} (or None), "
+                                    f"received {dt:g}")
         return obj
     if _is_statespace(obj):
         return _from_statespace(obj, dt)
