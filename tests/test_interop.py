@@ -102,10 +102,20 @@ def test_a_casadi_function_is_a_model_for_every_controller():
     np.testing.assert_allclose(model.predict(x, u), truth.predict(x, u), rtol=1e-12)
     task = ic.control.pendulum_task()
     x0 = np.array([0.0, 0.0, 0.05, 0.0])
-    for kind in ("lqr", "mpc"):
+    for kind, atol in (("lqr", 1e-9), ("mpc", 1e-6), ("nmpc", 1e-5)):
         u_fn = ic.make_controller(kind, model, task).act(x0)
         u_true = ic.make_controller(kind, truth, task).act(x0)
-        np.testing.assert_allclose(u_fn, u_true, atol=1e-6)
+        np.testing.assert_allclose(u_fn, u_true, atol=atol, err_msg=kind)
+
+
+def test_nmpc_takes_a_statespace_too():
+    air = _aircraft()
+    task = air.aircraft_task()
+    sys = ct.ss(air.A, air.B, np.eye(5), 0, air.DT)
+    u_nmpc = ic.make_controller("nmpc", sys, task).act(np.zeros(5))
+    u_mpc = ic.make_controller("mpc", sys, task).act(np.zeros(5))
+    np.testing.assert_allclose(u_nmpc, air.U_MAX, atol=1e-4)      # both saturate from rest
+    np.testing.assert_allclose(u_mpc, u_nmpc, atol=1e-3)
 
 
 def test_what_is_not_a_model_is_refused_naming_what_is_expected():
