@@ -12,6 +12,7 @@ from idcontrol.errors import DataError, IncompatibleError, OptionError, UnknownN
 from idcontrol.models.dmdc import DMDcOptions
 from idcontrol.models.edmdc import EDMDcOptions
 from idcontrol.models.neural import MLPOptions
+from idcontrol.models.residual import ResidualOptions, SparseResidualOptions
 from idcontrol.models.sindyc import SINDyCOptions
 from idcontrol.models.true import TrueOptions
 
@@ -31,7 +32,8 @@ def test_unknown_option_message_is_exactly_the_documented_one():
         ic.identify("true", _TRAJ, saturated=True)
 
 
-@pytest.mark.parametrize("cls", [DMDcOptions, EDMDcOptions, SINDyCOptions, TrueOptions, MLPOptions])
+@pytest.mark.parametrize("cls", [DMDcOptions, EDMDcOptions, SINDyCOptions, TrueOptions, MLPOptions,
+                                 ResidualOptions, SparseResidualOptions])
 def test_options_are_frozen_dataclasses_with_valid_defaults(cls):
     opts = cls()
     field = dataclasses.fields(cls)[0].name
@@ -60,6 +62,10 @@ def test_option_values_are_validated_on_construction():
     with pytest.raises(DataError, match=r"identify\('mlp'\): hidden_layer_sizes: expected a tuple of positive ints"):
         MLPOptions(hidden_layer_sizes=(0,))
     assert MLPOptions(hidden_layer_sizes=8).hidden_layer_sizes == (8,)
+    with pytest.raises(UnknownNameError, match="mlp, sparse"):
+        ResidualOptions(residual="dense")
+    with pytest.raises(DataError, match=r"identify\('residual'\): max_iter: expected an int >= 1, received 0"):
+        SparseResidualOptions(max_iter=0)
     with pytest.raises(DataError, match="saturate"):
         TrueOptions(saturate="yes")
     # normalised on the way in

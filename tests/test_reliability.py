@@ -143,10 +143,12 @@ def _kwargs_entry_points():
     from idcontrol.models.dmdc import DMDcOptions
     from idcontrol.models.edmdc import EDMDcOptions
     from idcontrol.models.neural import MLPOptions
+    from idcontrol.models.residual import ResidualOptions, SparseResidualOptions
     from idcontrol.models.sindyc import SINDyCOptions
     from idcontrol.models.true import TrueOptions
     points += [(cls.__name__, lambda cls=cls: cls(bogus_kw=1))
-               for cls in (DMDcOptions, EDMDcOptions, SINDyCOptions, TrueOptions, MLPOptions)]
+               for cls in (DMDcOptions, EDMDcOptions, SINDyCOptions, TrueOptions, MLPOptions,
+                           ResidualOptions, SparseResidualOptions)]
     try:
         from idcontrol.learning import learn_episodic
         points.append(("learn_episodic", lambda: learn_episodic(ic.make_env("pendulum"), "dmdc", "lqr",

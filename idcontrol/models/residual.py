@@ -11,11 +11,14 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from dataclasses import dataclass
+from typing import Any, ClassVar
 
 import numpy as np
 
 from ..data import as_trajectories, require_informative, stack_transitions
-from ..errors import DataError, IncompatibleError, OptionError, check_name, check_options
+from ..errors import (DataError, IncompatibleError, OptionError, check_bool, check_int, check_name, check_options,
+                      check_positive)
 from .base import LinearModel, Model
 from .neural import MLP_DEFAULTS, MLP_OPTIONS, fit_standardized_mlp, validate_mlp_options
 from .sindy_library import build_library, check_custom_terms, features_casadi, features_numpy
@@ -25,6 +28,46 @@ from .true import TrueModel, fit_true
 RESIDUALS = ("sparse", "mlp")
 _SPARSE_OPTIONS = ("library", "degree", "threshold", "alpha", "max_iter")
 _SPARSE_DEFAULTS = {"library": "control_affine", "degree": 2, "threshold": 0.01, "alpha": 1e-3, "max_iter": 20}
+
+
+@dataclass(frozen=True)
+class ResidualOptions:
+    """The options of ``identify("residual")`` shared by both residual kinds (see :func:`fit_residual`).
+
+    The kind's own options are :class:`SparseResidualOptions` (``residual="sparse"``)
+    or the MLP options of :class:`~idcontrol.models.neural.MLPOptions` (``"mlp"``).
+    """
+
+    where: ClassVar[str] = "identify('residual')"
+
+    nominal: Any = None
+    nominal_params: Any = None
+    residual: str = "sparse"
+    keep_clipped: bool = False
+
+    def __post_init__(self):
+        check_name("residual", self.residual, RESIDUALS)
+        check_bool(self.where, "keep_clipped", self.keep_clipped, error=DataError)
+
+
+@dataclass(frozen=True)
+class SparseResidualOptions:
+    """Options of the sparse residual: STLSQ on a SINDYc library (see :func:`fit_residual`)."""
+
+    where: ClassVar[str] = "identify('residual')"
+
+    library: Any = _SPARSE_DEFAULTS["library"]
+    degree: int = _SPARSE_DEFAULTS["degree"]
+    threshold: float = _SPARSE_DEFAULTS["threshold"]
+    alpha: float = _SPARSE_DEFAULTS["alpha"]
+    max_iter: int = _SPARSE_DEFAULTS["max_iter"]
+
+    def __post_init__(self):
+        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731  (frozen dataclass)
+        for name in ("threshold", "alpha"):
+            set_(name, check_positive(self.where, name, getattr(self, name), allow_zero=True, error=DataError))
+        for name in ("degree", "max_iter"):
+            set_(name, check_int(self.where, name, getattr(self, name), 1, error=DataError))
 
 
 class ResidualModel(Model):
@@ -149,8 +192,7 @@ def _nominal_model(trajs, nominal, nominal_params) -> tuple[Model, str]:
     return lin, f"{plant} physics{overrides} linearised at the origin"
 
 
-def fit_residual(data, *, nominal=None, nominal_params=None, residual: str = "sparse",
-                 keep_clipped: bool = False, **options) -> ResidualModel:
+def fit_residual(data, **options) -> ResidualModel:
     """Identify a residual model (``identify("residual", data, **options)``).
 
     Parameters
@@ -171,6 +213,9 @@ def fit_residual(data, *, nominal=None, nominal_params=None, residual: str = "sp
         (0.01, on the RMS-scaled problem), ``alpha`` (1e-3), ``max_iter`` (20)).
         ``"mlp"``: the MLP of :func:`idcontrol.models.neural.fit_mlp` (its options).
     keep_clipped : bool, default False
+    **options
+        The residual kind's options (see ``residual``); validated by
+        :class:`SparseResidualOptions` or as the MLP's.
 
     Returns
     -------
@@ -178,13 +223,14 @@ def fit_residual(data, *, nominal=None, nominal_params=None, residual: str = "sp
         ``info`` has the nominal model's description and the one-step RMS error of the
         nominal and of the corrected model on the training transitions.
     """
-    check_name("residual", residual, RESIDUALS)
+    shared = {f.name for f in dataclasses.fields(ResidualOptions)}
+    common = ResidualOptions(**{k: v for k, v in options.items() if k in shared})
+    options = {k: v for k, v in options.items() if k not in shared}
+    residual, nominal, nominal_params = common.residual, common.nominal, common.nominal_params
     valid = _SPARSE_OPTIONS if residual == "sparse" else MLP_OPTIONS
     check_options(f"identify('residual', residual={residual!r})", options, valid)
+    sparse = SparseResidualOptions(**options) if residual == "sparse" else None
     t0 = time.perf_counter()
-
-    if not isinstance(keep_clipped, (bool, np.bool_)):
-        raise DataError(f"identify('residual'): keep_clipped: expected True or False, received {keep_clipped!r}")
     trajs = as_trajectories(data)
     require_informative(trajs, "identify('residual')")
     first = trajs[0]
@@ -192,7 +238,7 @@ def fit_residual(data, *, nominal=None, nominal_params=None, residual: str = "sp
     if (f_n.n_x, f_n.n_u) != (first.n_x, first.n_u) or not np.isclose(f_n.dt, first.dt, rtol=1e-9, atol=0):
         raise IncompatibleError(f"identify('residual'): nominal model has n_x={f_n.n_x}, n_u={f_n.n_u}, "
                                 f"dt={f_n.dt:g}; the data has n_x={first.n_x}, n_u={first.n_u}, dt={first.dt:g}")
-    X, U, Y = stack_transitions(trajs, keep_clipped)
+    X, U, Y = stack_transitions(trajs, common.keep_clipped)
     R = Y - f_n.predict(X, U)
     if not np.all(np.isfinite(R)):
         raise DataError("identify('residual'): the nominal model's prediction is not finite on the data")
@@ -205,15 +251,7 @@ def fit_residual(data, *, nominal=None, nominal_params=None, residual: str = "sp
     kw = dict(dt=first.dt, n_x=first.n_x, n_u=first.n_u, state_names=first.state_names,
               input_names=first.input_names, outputs=outputs)
     if residual == "sparse":
-        opts = {**_SPARSE_DEFAULTS, **options}
-        for name in ("threshold", "alpha"):
-            v = opts[name]
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not np.isfinite(v) or v < 0:
-                raise DataError(f"identify('residual'): {name}: expected a finite number >= 0, received {v!r}")
-        for name, low in (("degree", 1), ("max_iter", 1)):
-            v = opts[name]
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
-                raise DataError(f"identify('residual'): {name}: expected an int >= {low}, received {v!r}")
+        opts = {name: getattr(sparse, name) for name in _SPARSE_OPTIONS}
         terms = build_library(opts["library"], first.state_names, first.input_names, degree=opts["degree"])
         if X.shape[0] < len(terms):
             raise DataError(f"identify('residual'): the residual library has {len(terms)} features but only "
@@ -245,4 +283,4 @@ def fit_residual(data, *, nominal=None, nominal_params=None, residual: str = "sp
     return model
 
 
-__all__ = ["fit_residual", "ResidualModel", "RESIDUALS"]
+__all__ = ["fit_residual", "ResidualModel", "ResidualOptions", "SparseResidualOptions", "RESIDUALS"]
