@@ -209,7 +209,7 @@ def pendulum_task(x_target: float = 1.0, *, x_limit: float = 3.0, theta_limit_de
 def pendulum_hard_task(x_target: float = 2.5, **options) -> Task:
     """The pendulum task where the constraints and the nonlinearity matter.
 
-    Start (``experiment.TASK_X0``): the pole at 0.3 rad (17 degrees, 70 % of the
+    Start (``PLANT.task_x0["pendulum_hard"]``): the pole at 0.3 rad (17 degrees, 70 % of the
     termination angle), the cart at rest at 0; target ``x = 2.5`` m, 0.2 m inside the
     2.7 m position bound; ``Q = diag(50, 1, 10, 1)``, ``R = 0.01``, horizon 40 (0.8 s);
     the other settings are those of :func:`pendulum_task`.  The optimal manoeuvre
