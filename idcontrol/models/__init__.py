@@ -11,12 +11,13 @@ import importlib
 
 from ..errors import check_name
 from .base import LiftedLinearModel, LinearModel, Model
+from .interop import CasadiModel, as_model, to_statespace
 
 #: name -> ("module", "function", one-line description)
 IDENTIFIERS: dict[str, tuple[str, str, str]] = {
     "sindyc": ("sindyc", "fit_sindyc", "SINDy with control (pysindy), continuous time, sparse regression"),
-    "dmdc": ("koopman", "fit_dmdc", "DMD with control (pykoopman): linear (A, B) from snapshot pairs"),
-    "edmdc": ("koopman", "fit_edmdc", "extended DMDc / Koopman: linear in lifted observables (own lifting, least squares)"),
+    "dmdc": ("dmdc", "fit_dmdc", "DMD with control (pykoopman): linear (A, B) from snapshot pairs"),
+    "edmdc": ("edmdc", "fit_edmdc", "extended DMDc / Koopman: linear in lifted observables (own lifting, least squares)"),
     "mlp": ("neural", "fit_mlp", "naive neural network x+ = f(x, u) (scikit-learn MLP), exported to CasADi"),
     "residual": ("residual", "fit_residual", "nominal physics model plus a learned residual"),
     "true": ("true", "fit_true", "the plant's own dynamics (oracle)"),
@@ -46,4 +47,5 @@ def identify(name: str, data=None, **options) -> Model:
     return fit(data, **options)
 
 
-__all__ = ["identify", "IDENTIFIERS", "Model", "LinearModel", "LiftedLinearModel"]
+__all__ = ["identify", "IDENTIFIERS", "Model", "LinearModel", "LiftedLinearModel", "as_model", "to_statespace",
+           "CasadiModel"]
