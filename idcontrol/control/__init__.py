@@ -34,7 +34,8 @@ def controller_class(name: str) -> type[Controller]:
     """The class registered under ``name`` (imports its module)."""
     check_name("controller", name, CONTROLLERS)
     module, cls, _ = CONTROLLERS[name]
-    return getattr(importlib.import_module(f"{__name__}.{module}"), cls)
+    # a bare module name is one of this package's; a dotted one is imported as it is
+    return getattr(importlib.import_module(module if "." in module else f"{__name__}.{module}"), cls)
 
 
 def make_controller(name: str, model, task: Task, **options) -> Controller:

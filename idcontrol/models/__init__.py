@@ -1,7 +1,9 @@
 """Identification methods behind one entry point, :func:`identify`.
 
 A new method is one new module with a ``fit_<name>(data, **options) -> Model``
-function plus one line in :data:`IDENTIFIERS`.  Modules are imported only when their
+function plus one line in :data:`IDENTIFIERS` (a bare module name is a module of this
+package; a dotted one, ``"mypackage.mymethod"``, is imported as it is, so a method can
+live outside idcontrol).  Modules are imported only when their
 method is used, so ``import idcontrol`` never pays for pysindy or torch.
 """
 
@@ -43,7 +45,7 @@ def identify(name: str, data=None, **options) -> Model:
     """
     check_name("identifier", name, IDENTIFIERS)
     module, func, _ = IDENTIFIERS[name]
-    fit = getattr(importlib.import_module(f"{__name__}.{module}"), func)
+    fit = getattr(importlib.import_module(module if "." in module else f"{__name__}.{module}"), func)
     return fit(data, **options)
 
 
