@@ -10,16 +10,19 @@ from __future__ import annotations
 
 import sys
 
+# The registries are light (numpy only): imported here, at the top.  The scenarios' registry
+# names their modules without importing them; a scenario's module, and the benchmark, report
+# and speed modules behind ``commands`` (matplotlib, OSQP, CasADi, python-control), are loaded
+# only by the command that runs them, so that ``idcontrol --help`` and ``idcontrol list`` stay fast.
+from .control import CONTROLLERS
+from .envs import PLANT_DESCRIPTIONS
 from .errors import IdcontrolError
+from .models import IDENTIFIERS
+from .scenarios import SCENARIOS, run_scenario
+from .signals import SIGNALS
 
 
 def _list() -> int:
-    from .control import CONTROLLERS
-    from .envs import PLANT_DESCRIPTIONS
-    from .models import IDENTIFIERS
-    from .scenarios import SCENARIOS
-    from .signals import SIGNALS
-
     def first_line(cls):
         return (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
 
@@ -60,17 +63,14 @@ def main(argv=None) -> int:
         if cmd == "list":
             return _list()
         if cmd == "demo":
-            from .scenarios import run_scenario
-            run_scenario("cart", ["--smoke", *rest] if "--full" not in rest else [a for a in rest if a != "--full"])
-            return 0
+            return run_scenario("cart", ["--smoke", *rest] if "--full" not in rest
+                                else [a for a in rest if a != "--full"])
         if cmd == "run":
             if not rest:
                 raise IdcontrolError("run: expected a scenario name (idcontrol list shows them)")
-            from .scenarios import run_scenario
-            run_scenario(rest[0], rest[1:])
-            return 0
+            return run_scenario(rest[0], rest[1:])
         if cmd in ("benchmark", "report", "speed"):
-            from . import commands
+            from . import commands  # lazily: see the note at the imports
             return getattr(commands, cmd)(rest)
         raise IdcontrolError(f"unknown command {cmd!r}; expected one of: list, demo, run, benchmark, report, speed")
     except IdcontrolError as exc:

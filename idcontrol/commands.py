@@ -1,4 +1,8 @@
-"""The ``benchmark``, ``report`` and ``speed`` sub-commands of ``idcontrol``."""
+"""The ``benchmark``, ``report`` and ``speed`` sub-commands of ``idcontrol``.
+
+The benchmark, report and speed modules are imported inside their command (the heavy
+ones: matplotlib, the peers' solvers): only the command that needs one loads it.
+"""
 
 from __future__ import annotations
 
@@ -6,6 +10,7 @@ import shlex
 import sys
 from pathlib import Path
 
+from .config import load_config
 from .scenarios.common import _Parser
 
 
@@ -21,7 +26,6 @@ def benchmark(argv) -> int:
     p.add_argument("--no-progress", action="store_true", help="no progress line on stderr")
     args = p.parse_args(argv)
     from . import benchmark as bm
-    from .config import load_config
     cfg = load_config(args.config, bm.BenchmarkConfig) if args.config else bm.default_config(smoke=args.smoke)
     out = args.out or Path("out") / ("benchmark-smoke" if args.smoke else "benchmark")
     if args.workers < 1:

@@ -1,12 +1,12 @@
 #!/usr/bin/env python
-"""Scenario 'experiment_design' (same as `idcontrol run experiment_design`): see idcontrol/scenarios/learning.py.
+"""Scenario 'experiment_design' (same as `idcontrol run experiment_design`): see idcontrol/scenarios/experiment_design.py.
 
-    python scenarios/experiment_design.py [--config scenarios/experiment_design.toml] [--identifier NAME] [--controller NAME] [--signal NAME] [--seed N] [--workers N] [--out DIR] [--smoke]
+    python scenarios/experiment_design.py [--config scenarios/experiment_design.toml] [--identifier NAME] [--controller NAME] [--signal NAME] [--seed N] [--workers N]
+                           [--out DIR] [--smoke]
 """
 import sys
 
-from idcontrol.scenarios.common import main_wrapper
-from idcontrol.scenarios.learning import run_experiment_design
+from idcontrol.scenarios.experiment_design import main
 
 if __name__ == "__main__":
-    sys.exit(main_wrapper(run_experiment_design))
+    sys.exit(main())

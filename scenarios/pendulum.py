@@ -1,13 +1,12 @@
 #!/usr/bin/env python
-"""Scenario 'pendulum' (same as `idcontrol run pendulum`): see idcontrol/scenarios/single.py.
+"""Scenario 'pendulum' (same as `idcontrol run pendulum`): see idcontrol/scenarios/pendulum.py.
 
-    python scenarios/pendulum.py [--config scenarios/pendulum.toml] [--identifier NAME] [--controller NAME]
-                           [--signal NAME] [--seed N] [--out DIR] [--smoke]
+    python scenarios/pendulum.py [--config scenarios/pendulum.toml] [--identifier NAME] [--controller NAME] [--signal NAME] [--seed N]
+                           [--out DIR] [--smoke]
 """
 import sys
 
-from idcontrol.scenarios.common import main_wrapper
-from idcontrol.scenarios.single import run_pendulum
+from idcontrol.scenarios.pendulum import main
 
 if __name__ == "__main__":
-    sys.exit(main_wrapper(run_pendulum))
+    sys.exit(main())

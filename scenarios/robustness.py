@@ -1,13 +1,12 @@
 #!/usr/bin/env python
-"""Scenario 'robustness' (same as `idcontrol run robustness`): see idcontrol/scenarios/sweeps.py.
+"""Scenario 'robustness' (same as `idcontrol run robustness`): see idcontrol/scenarios/ (the registry names its module).
 
     python scenarios/robustness.py [--config scenarios/robustness.toml] [--identifier NAME] [--controller NAME]
                            [--signal NAME] [--seed N] [--out DIR] [--smoke] [--workers N]
 """
 import sys
 
-from idcontrol.scenarios.common import main_wrapper
-from idcontrol.scenarios.sweeps import run_robustness
+from idcontrol.scenarios import run_scenario
 
 if __name__ == "__main__":
-    sys.exit(main_wrapper(run_robustness))
+    sys.exit(run_scenario("robustness", sys.argv[1:]))

@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Speed against the peers, measured side by side (same as `idcontrol speed`): see idcontrol/speed.py.
+"""Speed against the peers, measured side by side (same as `idcontrol speed`): see idcontrol/speed/.
 
     python scenarios/speed.py [--smoke] [--out DIR] [--tasks cart,pendulum] [--sections linear,nmpc,fit,benchmark]
                               [--states N] [--repeats N] [--peer-states N] [--fit-sizes 500,5000]
@@ -13,4 +13,4 @@ import sys
 from idcontrol.speed import main
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))
+    sys.exit(main())

@@ -2,14 +2,11 @@
 
 The mathematics first (recursive least squares continues the batch fit exactly; a
 sliding-window refit is the batch SINDYc fit on the same window; a controller
-updated in place equals one built on the new model, with the same solver object),
-then the three scenarios in reduced runs, checking the direction of their claims.
+updated in place equals one built on the new model, with the same solver object);
+the scenarios built on them are tested in test_scenarios.py.
 """
 
 from __future__ import annotations
-
-import json
-import warnings
 
 import numpy as np
 import pytest
@@ -282,70 +279,3 @@ def test_informativity_score_and_design(pendulum_data):
     with pytest.raises(OptionError, match="criteria"):
         design_excitation(env, cands, 100, criteria="logdet")
 
-
-# --- the scenarios (reduced runs): the direction of each claim ------------------------------------------------
-
-def _doc(out):
-    return json.loads((out / "results.json").read_text())
-
-
-@pytest.mark.slow
-def test_episodic_scenario_smoke(tmp_path, capsys):
-    from idcontrol.scenarios import learning
-    out = tmp_path / "episodic"
-    learning.run_episodic(["--smoke", "--out", str(out)])
-    doc = _doc(out)
-    for name in ("poor data", "mismatch"):
-        ratios = np.array(doc["runs"][name]["cost_ratios"], dtype=float)
-        assert np.isfinite(ratios[-1]) and ratios[-1] <= ratios[0], (name, ratios)
-    # the poor first model is measurably worse than the oracle, and the loop gets close to it
-    assert doc["runs"]["poor data"]["first_ratio"] > 1.2 and doc["runs"]["poor data"]["last_ratio"] < 1.1
-    for fig in ("cost_ratio.png", "episodes.png"):
-        assert (out / fig).stat().st_size > 10_000
-    assert "cost ratio" in capsys.readouterr().out
-
-
-@pytest.mark.slow
-def test_online_scenario_smoke(tmp_path):
-    from idcontrol.scenarios import learning
-    out = tmp_path / "online"
-    learning.run_online(["--smoke", "--out", str(out)])
-    rows = {r["run"]: r for r in _doc(out)["rows"]}
-    fixed, online, oracle = rows["fixed model"], rows["online updates"], rows["oracle (knows the change)"]
-    assert not online["pole_fell"] and not oracle["pole_fell"]
-    assert fixed["pole_fell"] or fixed["cost_after"] > online["cost_after"]
-    assert online["ratio_last"] < 1.5 and online["n_updates"] > 0 and online["update_p50_ms"] > 0
-    for fig in ("online_dmdc_states.png", "online_dmdc_parameters.png"):
-        assert (out / fig).stat().st_size > 10_000
-
-
-@pytest.mark.slow
-def test_experiment_design_scenario_smoke(tmp_path):
-    from idcontrol.scenarios import learning
-    out = tmp_path / "design"
-    learning.run_experiment_design(["--smoke", "--out", str(out)])
-    doc = _doc(out)
-    assert doc["designed"]["score"] >= doc["default"]["score"]
-    ranked = doc["rows"]                                   # sorted by score, most informative first
-    assert ranked[0]["ratio_median"] <= ranked[-1]["ratio_median"]
-    assert (out / "informativity.png").stat().st_size > 10_000
-
-
-def test_scenario_options_are_checked(tmp_path):
-    from idcontrol.errors import ConfigError
-    from idcontrol.scenarios import learning
-    from idcontrol.scenarios.common import UsageError, main_wrapper
-    with pytest.raises(UsageError, match="--workers"):
-        learning.run_online(["--smoke", "--workers", "2", "--out", str(tmp_path)])
-    with pytest.raises(UsageError, match="--controller"):
-        learning.run_online(["--smoke", "--controller", "mpc", "--out", str(tmp_path)])
-    cfg = tmp_path / "bad.toml"
-    cfg.write_text('identifiers = ["mlp"]\n')
-    with pytest.raises(ConfigError, match="identifiers"):
-        learning.run_online(["--config", str(cfg), "--out", str(tmp_path)])
-    cfg.write_text('n_episode = 3\n')
-    assert main_wrapper(learning.run_episodic, ["--config", str(cfg), "--out", str(tmp_path)]) == 2
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        with pytest.raises(ConfigError, match="change_time"):
-            learning.OnlineConfig(change_time=20.0)

@@ -1,8 +1,9 @@
-"""Scenarios ``cart`` and ``pendulum``: collect, identify, control, compare with the oracle.
+"""What the ``cart`` and ``pendulum`` scenarios share: collect, identify, control, compare with the oracle.
 
 One identification method, one main controller (plus the other controllers named in
 ``compare``) on the same model; each controller is judged against the same
-controller kind built on the true model.
+controller kind built on the true model.  :mod:`~idcontrol.scenarios.cart` and
+:mod:`~idcontrol.scenarios.pendulum` differ only in their defaults.
 """
 
 from __future__ import annotations
@@ -12,8 +13,11 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
-from .common import default_out, fmt, parser, resolve_config, table, write_json
+from .. import plotting
+from ..experiment import Experiment, ExperimentResult, check_compatible, run_experiment
+from .common import check_names, check_positive_ints, prepare_out, save_figure, table, write_json
 
 
 @dataclass(frozen=True)
@@ -50,12 +54,12 @@ class SingleConfig:
     identifier_options: dict = field(default_factory=dict)
     controller_options: dict = field(default_factory=dict)
 
+    def __post_init__(self):
+        check_names(task=self.task, identifier=self.identifier, controller=self.controller, signal=self.signal)
+        for ctrl in self.compare:
+            check_names(controller=ctrl)
+        check_positive_ints(self, "n_train", "n_episodes", "n_steps")
 
-CART = SingleConfig()
-PENDULUM = SingleConfig(plant="pendulum", task="pendulum", identifier="sindyc", controller="nmpc",
-                        compare=["mpc", "lqr"], n_train=1000, n_episodes=2, n_steps=250)
-SMOKE = {"n_train": 200, "n_steps": 60}
-PENDULUM_SMOKE = {"n_train": 400, "n_steps": 50, "n_episodes": 1}
 
 COLUMNS = [("identifier", "model"), ("controller", "controller"), ("cost", "cost"), ("oracle_cost", "oracle cost"),
            ("cost_ratio", "cost ratio"), ("violations", "violations"), ("settling_time", "settling [s]"),
@@ -63,15 +67,63 @@ COLUMNS = [("identifier", "model"), ("controller", "controller"), ("cost", "cost
            ("fit_ms", "fit [ms]"), ("error", "error")]
 
 
-def run(argv=None, *, name: str = "cart"):
-    from ..experiment import Experiment, check_compatible, run_experiment
-    base = CART if name == "cart" else PENDULUM
-    smoke = SMOKE if name == "cart" else PENDULUM_SMOKE
-    p = parser(f"idcontrol run {name}", __doc__.splitlines()[0])
-    args = p.parse_args(argv)
-    cfg = resolve_config(base, args, smoke_overrides=smoke)
-    out = Path(args.out) if args.out else default_out(name)
-    out.mkdir(parents=True, exist_ok=True)
+@dataclass(frozen=True)
+class SingleResult:
+    """What one cart / pendulum run found.
+
+    Attributes
+    ----------
+    name : str
+        The scenario ("cart" or "pendulum").
+    config : SingleConfig
+    rows : list of dict
+        One row per controller (the table's columns; ``error`` for one that failed or
+        was skipped).
+    scores : ModelScores or None
+        Open-loop scores of the model on validation data.
+    equations : str or None
+        The identified model, as text.
+    wall_time : float
+        s.
+    runs : dict
+        Controller -> :class:`~idcontrol.experiment.ExperimentResult` of the runs that
+        worked (closed loops, oracle runs, the model); not part of :meth:`to_dict`.
+    """
+
+    name: str
+    config: SingleConfig
+    rows: list[dict]
+    scores: Any
+    equations: str | None
+    wall_time: float
+    runs: dict[str, ExperimentResult] = field(default_factory=dict, repr=False, compare=False)
+
+    def row(self, controller: str) -> dict:
+        """The row of ``controller``."""
+        return next(r for r in self.rows if r["controller"] == controller)
+
+    def to_dict(self) -> dict:
+        """What ``results.json`` holds."""
+        return {"config": dataclasses.asdict(self.config), "rows": self.rows,
+                "scores": self.scores.to_dict() if self.scores is not None else None, "wall_time": self.wall_time}
+
+    def summary(self) -> str:
+        """The header, the table, the open-loop scores and the model's equations."""
+        cfg = self.config
+        parts = [f"{self.name}: {cfg.identifier} identified from {cfg.n_train} samples of {cfg.signal} "
+                 f"(seed {cfg.seed}); each controller against the same controller on the true model\n",
+                 table(self.rows, COLUMNS)]
+        if self.scores is not None and hasattr(self.scores, "summary"):
+            parts.append("\nopen-loop scores on validation data:\n" + self.scores.summary())
+        if self.equations is not None:
+            parts.append("\nidentified model:\n" + self.equations)
+        return "\n".join(parts)
+
+
+def run_single(name: str, config: SingleConfig, out=None) -> SingleResult:
+    """The cart / pendulum scenario ``name`` with ``config``; writes results and figures to ``out``."""
+    cfg = config
+    out = prepare_out(out)
     controllers = [cfg.controller] + [c for c in cfg.compare if c != cfg.controller]
     check_compatible(cfg.identifier, cfg.controller)
     rows, runs = [], {}
@@ -95,26 +147,20 @@ def run(argv=None, *, name: str = "cart"):
         if er.ok:
             model = model or er.model
             runs[ctrl] = er
-    print(f"{name}: {cfg.identifier} identified from {cfg.n_train} samples of {cfg.signal} "
-          f"(seed {cfg.seed}); each controller against the same controller on the true model\n")
-    print(table(rows, COLUMNS))
     first_ok = next((r for r in runs.values() if r.scores is not None), None)
-    if first_ok is not None and hasattr(first_ok.scores, "summary"):
-        print("\nopen-loop scores on validation data:\n" + first_ok.scores.summary())
-    if model is not None:
-        print("\nidentified model:\n" + model.equations())
-    _figures(runs, out, name)
-    write_json(out / "results.json", {"config": dataclasses.asdict(cfg), "rows": rows,
-                                      "scores": first_ok.scores.to_dict() if first_ok and first_ok.scores else None,
-                                      "wall_time": time.perf_counter() - t0})
-    for ctrl, er in runs.items():
-        er.result.save(out / f"{ctrl}")
-        er.oracle.save(out / f"{ctrl}_oracle")
-    print(f"\nresults and figures in {out}/")
-    return rows
+    result = SingleResult(name=name, config=cfg, rows=rows, scores=first_ok.scores if first_ok else None,
+                          equations=model.equations() if model is not None else None,
+                          wall_time=time.perf_counter() - t0, runs=runs)
+    if out is not None:
+        _figures(runs, out, name)
+        write_json(out / "results.json", result.to_dict())
+        for ctrl, er in runs.items():
+            er.result.save(out / f"{ctrl}")
+            er.oracle.save(out / f"{ctrl}_oracle")
+    return result
 
 
-def _row(er) -> dict:
+def _row(er: ExperimentResult) -> dict:
     exp = er.experiment
     row = {"identifier": exp.identifier, "controller": exp.controller}
     if not er.ok:
@@ -128,24 +174,14 @@ def _row(er) -> dict:
     return row
 
 
-def _figures(runs, out: Path, name: str):
+def _figures(runs: dict[str, ExperimentResult], out: Path, name: str) -> None:
     if not runs:
         return
-    from .. import plotting
-    import matplotlib.pyplot as plt
     main = next(iter(runs))
     er = runs[main]
-    pair = {f"{er.experiment.identifier} + {main}": er.result, f"true model + {er.oracle.labels.get('controller')}": er.oracle}
+    pair = {f"{er.experiment.identifier} + {main}": er.result,
+            f"true model + {er.oracle.labels.get('controller')}": er.oracle}
     for fname, fig in (("closed_loop.png", plotting.plot_closed_loop(pair, title=f"{name}: {main} on the true plant")),
                        ("phase.png", plotting.plot_closed_loop_phase(pair, 0, 1)),
                        ("solve_times.png", plotting.plot_solve_times({c: r.result for c, r in runs.items()}))):
-        fig.savefig(out / fname, dpi=110)
-        plt.close(fig)
-
-
-def run_cart(argv=None):
-    return run(argv, name="cart")
-
-
-def run_pendulum(argv=None):
-    return run(argv, name="pendulum")
+        save_figure(fig, out / fname)

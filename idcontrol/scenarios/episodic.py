@@ -1,0 +1,211 @@
+"""Scenario ``episodic``: learning between episodes -- refit on all data so far, rebuild, run again.
+
+Two runs: from a deliberately poor data set (100 samples with a small dither) on the
+nominal plant, and from a good data set of the nominal plant with the episodes on a
+plant whose pole is three times heavier (mismatch).  Each episode's cost is judged
+against the same controller on the true model of the episodes' plant.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import signals
+from ..control import TASKS
+from ..data import collect
+from ..envs import make_env
+from ..learning import EpisodicResult, learn_episodic
+from ..learning.plots import plot_cost_ratios
+from ..plotting import plot_closed_loop
+from ._learning import fmt_changes, fmt_signal, x0_of
+from .common import (check_names, check_plant_params, check_positive_ints, check_signal_options, check_workers,
+                     cli_main, fmt, prepare_out, save_figure, table, write_json)
+
+NAME = "episodic"
+DESCRIPTION = "learning between episodes: refit on all data so far, rebuild, run again (poor data; mismatch)"
+
+
+@dataclass(frozen=True)
+class Config:
+    """Settings of the ``episodic`` scenario.
+
+    Attributes
+    ----------
+    task : str
+        Task preset ("pendulum_hard" by default: on the gentle "pendulum" task a model
+        from 100 samples is poor (ratio 1.3-3) but one episode of data already makes it
+        as good as the oracle, so there is little to watch; on the hard task the first
+        model loses the pole).
+    identifier, controller : str
+    signal, signal_options
+        Dither of the closed-loop excitation that records the initial (poor) data.
+    n_initial : int
+        Samples of the initial data set (deliberately few).
+    n_episodes, n_steps : int
+        Episodes, and closed-loop steps per episode.
+    dither_signal, dither_options
+        Dither added to the controller in every episode (default ``dither_options = {}``:
+        none, so that every episode -- and the oracle's -- is deterministic and the
+        ratios differ only by the model; e.g. ``{amplitude = 0.5, min_hold = 3}`` for a
+        0.5 N PRBS, which the oracle then gets too, sequence for sequence).
+    mismatch : dict
+        Plant parameters of the mismatch run's episodes (its initial data comes from
+        the nominal plant); ``{}`` skips that run.
+    mismatch_n_initial, mismatch_signal_options
+        Its initial data set (a good one: the point is the plant, not the data).
+    data_window : int or None
+        Refit on the latest ``data_window`` data sets only (None: all).
+    x0 : list or None
+        Initial state of every episode (default: the task preset's).
+    seed : int
+    identifier_options, controller_options : dict
+    """
+
+    task: str = "pendulum_hard"
+    identifier: str = "sindyc"
+    controller: str = "nmpc"
+    signal: str = "prbs"
+    signal_options: dict = field(default_factory=lambda: {"amplitude": 1.0, "min_hold": 3})
+    n_initial: int = 100
+    n_episodes: int = 6
+    n_steps: int = 250
+    dither_signal: str = "prbs"
+    dither_options: dict = field(default_factory=dict)
+    mismatch: dict = field(default_factory=lambda: {"masspole": 0.3})
+    mismatch_n_initial: int = 500
+    mismatch_signal_options: dict = field(default_factory=lambda: {"amplitude": 3.0, "min_hold": 3})
+    data_window: int | None = None
+    x0: list[float] | None = None
+    seed: int = 0
+    identifier_options: dict = field(default_factory=dict)
+    controller_options: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        check_names(task=self.task, identifier=self.identifier, controller=self.controller, signal=self.signal,
+                    dither_signal=self.dither_signal)
+        check_positive_ints(self, "n_initial", "n_episodes", "n_steps", "mismatch_n_initial")
+        check_signal_options("signal_options", self.signal, self.signal_options)
+        check_signal_options("mismatch_signal_options", self.signal, self.mismatch_signal_options)
+        if self.dither_options:
+            check_signal_options("dither_options", self.dither_signal, self.dither_options)
+        check_plant_params("mismatch", self.mismatch)
+
+
+# The reduced run uses linear MPC on the gentle task (OSQP needs hundreds of iterations a step on
+# the hard one, NMPC some milliseconds) and a mismatch the gentle task feels (a pole twice as
+# long: the nominal model loses it); the full run's heavier pole hardly matters there.
+SMOKE = {"task": "pendulum", "controller": "mpc", "n_episodes": 3, "n_steps": 150, "mismatch": {"length": 2.0}}
+
+COLUMNS = [("episode", "episode"), ("n_train", "samples"), ("cost", "cost"), ("oracle_cost", "oracle cost"),
+           ("cost_ratio", "cost ratio"), ("terminated", "pole fell"), ("violations", "violations"),
+           ("fit_ms", "fit [ms]"), ("error", "refit error")]
+
+
+@dataclass(frozen=True)
+class Result:
+    """What the ``episodic`` scenario found.
+
+    Attributes
+    ----------
+    config : Config
+    labels : dict
+        Run name ("poor data", "mismatch") -> its description.
+    runs : dict
+        Run name -> :class:`~idcontrol.learning.EpisodicResult` (episodes, models, closed loops).
+    wall_time : float
+        s.
+    """
+
+    config: Config
+    labels: dict[str, str]
+    runs: dict[str, EpisodicResult] = field(repr=False)
+    wall_time: float = 0.0
+
+    def run_summary(self, name: str) -> dict:
+        """One run's rows and its first, last and best cost ratio."""
+        res = self.runs[name]
+        ratios = res.cost_ratios
+        return {"label": self.labels[name], "rows": res.rows(), "cost_ratios": ratios.tolist(),
+                "first_ratio": float(ratios[0]), "last_ratio": float(ratios[-1]), "best_ratio": float(np.min(ratios))}
+
+    def to_dict(self) -> dict:
+        """What ``results.json`` holds."""
+        return {"config": dataclasses.asdict(self.config), "runs": {k: self.run_summary(k) for k in self.runs},
+                "wall_time": self.wall_time}
+
+    def summary(self) -> str:
+        """The header, one table per run and its first / last / best ratio."""
+        cfg = self.config
+        window = "so far" if cfg.data_window is None else f"of the last {cfg.data_window} data sets"
+        parts = [f"episodic: {cfg.identifier} + {cfg.controller} on task {cfg.task!r}, refitted on all data "
+                 f"{window} after each of {cfg.n_episodes} episodes of {cfg.n_steps} steps "
+                 f"(dither {fmt_signal(cfg.dither_signal, cfg.dither_options)}); cost ratio against "
+                 f"{cfg.controller} on the true model of the episodes' plant\n"]
+        for name in self.runs:
+            s = self.run_summary(name)
+            parts.append(f"{s['label']}\n" + table(s["rows"], COLUMNS) + "\n")
+            parts.append(f"  -> cost ratio {fmt(s['first_ratio'])} in episode 0, {fmt(s['last_ratio'])} in episode "
+                         f"{len(s['cost_ratios']) - 1} (best {fmt(s['best_ratio'])})\n")
+        parts.append(f"wall time {self.wall_time:.1f} s")
+        return "\n".join(parts)
+
+
+def run(config: Config = Config(), *, out=None, workers: int = 1) -> Result:
+    """Run the ``episodic`` scenario; with ``out``, write ``results.json`` and the figures there.
+
+    The episodes depend on each other: ``workers`` must be 1.
+    """
+    check_workers(NAME, workers)
+    cfg = config
+    out = prepare_out(out)
+    t_start = time.perf_counter()
+    task = TASKS[cfg.task]()
+    x0 = x0_of(cfg)
+    dither = signals.make_signal(cfg.dither_signal, **cfg.dither_options) if cfg.dither_options else None
+    common = dict(dither=dither, n_steps=cfg.n_steps, x0=x0, seed=cfg.seed, identifier_options=cfg.identifier_options,
+                  controller_options=cfg.controller_options, data_window=cfg.data_window)
+
+    def initial(env, n, opts):
+        exc = signals.closed_loop_excitation(env, dither=signals.make_signal(cfg.signal, **opts))
+        return collect(make_env("pendulum", max_steps=n), exc, n_steps=n, seed=cfg.seed)
+
+    runs = {}
+    env = make_env("pendulum", max_steps=max(cfg.n_steps, 1))
+    runs["poor data"] = learn_episodic(env, cfg.identifier, cfg.controller, task, cfg.n_episodes,
+                                       initial_data=initial(env, cfg.n_initial, cfg.signal_options), **common)
+    if cfg.mismatch:
+        env_m = make_env("pendulum", max_steps=max(cfg.n_steps, 1), **cfg.mismatch)
+        nominal = make_env("pendulum")
+        runs["mismatch"] = learn_episodic(env_m, cfg.identifier, cfg.controller, task, cfg.n_episodes,
+                                          initial_data=initial(nominal, cfg.mismatch_n_initial,
+                                                               cfg.mismatch_signal_options), **common)
+    labels = {"poor data": f"poor data: {cfg.n_initial} samples, dither amplitude "
+                           f"{cfg.signal_options.get('amplitude', '?')}",
+              "mismatch": f"mismatch: data from the nominal plant, episodes with {fmt_changes(cfg.mismatch)}"}
+    result = Result(config=cfg, labels={k: labels[k] for k in runs}, runs=runs,
+                    wall_time=time.perf_counter() - t_start)
+    if out is not None:
+        save_figure(plot_cost_ratios({labels[k]: v for k, v in runs.items()},
+                                     title=f"episodic learning: {cfg.identifier} + {cfg.controller}, task {cfg.task}"),
+                    out / "cost_ratio.png")
+        _episode_figure(runs["poor data"], out / "episodes.png", cfg)
+        write_json(out / "results.json", result.to_dict())
+    return result
+
+
+def _episode_figure(res: EpisodicResult, path, cfg: Config) -> None:
+    eps = res.episodes
+    pair = {f"episode 0 ({eps[0].n_train} samples)": eps[0].result,
+            f"episode {len(eps) - 1} ({eps[-1].n_train} samples)": eps[-1].result,
+            "oracle": eps[-1].oracle}
+    pair = {k: v for k, v in pair.items() if v is not None}
+    save_figure(plot_closed_loop(pair, title=f"{cfg.identifier} + {cfg.controller}: first and last episode"), path)
+
+
+def main(argv=None) -> int:
+    """``idcontrol run episodic [options]``: the exit status (2 with one line for a bad option or config)."""
+    return cli_main(NAME, DESCRIPTION, Config(), run, argv, smoke=SMOKE, workers=False)

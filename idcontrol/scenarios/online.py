@@ -1,0 +1,262 @@
+"""Scenario ``online``: the model updated inside the closed loop while the plant changes.
+
+Recursive least squares for DMDc with forgetting + linear MPC updated in place, and
+SINDYc refitted on a sliding window + NMPC with the coefficients as solver parameters,
+on a repetitive task (the cart shuttles between positions) while the pole changes in
+the middle of the run; against the fixed model and an oracle that knows the plant.
+
+This module is the *scenario*; the closed loop with model updates it runs is the
+library function :func:`idcontrol.learning.run_online`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import signals
+from ..control import TASKS
+from ..data import collect
+from ..envs import make_env
+from ..errors import ConfigError, check_fraction
+from ..learning import (AdaptiveMPC, OnlineResult, ParameterChange, ParametricNMPC, RecursiveDMDc,
+                        ReferenceSchedule, SlidingWindowSINDYc, Switched, as_parametric, run_online)
+from ..learning.plots import plot_online_parameters, plot_online_runs
+from ..models import identify
+from ._learning import fmt_changes, ratio
+from .common import (check_names, check_plant_params, check_positive_ints, check_signal_options, check_workers,
+                     cli_main, prepare_out, save_figure, table, write_json)
+
+NAME = "online"
+DESCRIPTION = ("model updated inside the loop (RLS DMDc + MPC in place; sliding-window SINDYc + NMPC parameters) "
+               "across a plant change")
+
+#: identifier -> (estimator, controller) of the online scenario
+VARIANTS = {"dmdc": ("RecursiveDMDc", "AdaptiveMPC"), "sindyc": ("SlidingWindowSINDYc", "ParametricNMPC")}
+
+
+@dataclass(frozen=True)
+class Config:
+    """Settings of the ``online`` scenario.
+
+    Attributes
+    ----------
+    task : str
+        Task preset whose weights and bounds score the run ("pendulum").
+    identifiers : list of str
+        Online variants to run: "dmdc" (recursive least squares + linear MPC updated in
+        place) and "sindyc" (sliding-window refits + NMPC with the coefficients as
+        solver parameters).  ``--identifier`` picks one.
+    signal, signal_options, n_initial
+        The initial data set (closed-loop excitation on the nominal plant); the fixed
+        model and the starting point of the online ones are fitted on it.
+    changes : dict
+        Plant parameters from ``change_time`` on.  Default: a mass equal to the pole's
+        added at its tip: the pole mass doubles (0.1 -> 0.2 kg) and its centre of mass
+        moves from 1.0 to 1.5 m.  (The pole mass alone hardly matters to the cart-pole:
+        doubling it changes the cost of the true model's own controller by 0.1 %.)
+    change_time, duration : float
+        s.
+    positions, period : list of float, float
+        Repetitive task: the cart shuttles between these positions (m), one every
+        ``period`` seconds.
+    dither_options : dict
+        PRBS dither added to every controller compared (the same sequence), so that the
+        closed-loop data stays informative; ``{}``: none.
+    forgetting, max_trace
+        Recursive least squares: forgetting factor and covariance cap (times the initial trace).
+    window, every
+        Sliding-window SINDYc: transitions per window and steps between refits.
+    x0 : list
+    seed : int
+    """
+
+    task: str = "pendulum"
+    identifiers: list[str] = field(default_factory=lambda: ["dmdc", "sindyc"])
+    signal: str = "prbs"
+    signal_options: dict = field(default_factory=lambda: {"amplitude": 3.0, "min_hold": 3})
+    n_initial: int = 500
+    changes: dict = field(default_factory=lambda: {"masspole": 0.2, "length": 1.5})
+    change_time: float = 5.0
+    duration: float = 15.0
+    positions: list[float] = field(default_factory=lambda: [1.0, 0.0])
+    period: float = 3.0
+    dither_options: dict = field(default_factory=lambda: {"amplitude": 0.5, "min_hold": 3})
+    forgetting: float = 0.98
+    max_trace: float = 10.0
+    window: int = 250
+    every: int = 10
+    x0: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])
+    seed: int = 0
+
+    def __post_init__(self):
+        check_names(task=self.task, signal=self.signal)
+        for ident in self.identifiers:
+            if ident not in VARIANTS:
+                raise ConfigError(f"identifiers: expected entries from {sorted(VARIANTS)}, received {ident!r}")
+        if not 0 < self.change_time < self.duration:
+            raise ConfigError(f"change_time: expected 0 < change_time < duration = {self.duration}, "
+                              f"received {self.change_time!r}")
+        if not self.period > 0 or not self.positions:
+            raise ConfigError(f"period, positions: expected period > 0 and at least one position, received "
+                              f"{self.period!r}, {self.positions!r}")
+        check_positive_ints(self, "n_initial", "window", "every")
+        check_signal_options("signal_options", self.signal, self.signal_options)
+        if self.dither_options:
+            check_signal_options("dither_options", "prbs", self.dither_options)
+        check_plant_params("changes", self.changes)
+        check_fraction("Config", "forgetting", self.forgetting, 0.0, 1.0, error=ConfigError)
+
+
+SMOKE = {"identifiers": ["dmdc"], "duration": 8.0, "change_time": 2.0, "period": 2.0, "n_initial": 300}
+
+COLUMNS = [("variant", "model + controller"), ("run", "run"), ("pole_fell", "pole fell"),
+           ("cost_before", "cost before"), ("cost_after", "cost after"), ("ratio_after", "ratio after"),
+           ("ratio_last", "ratio last third"), ("n_updates", "updates"), ("update_p50_ms", "update p50 [ms]"),
+           ("update_p95_ms", "update p95 [ms]"), ("solve_p50_ms", "solve p50 [ms]"),
+           ("solve_p95_ms", "solve p95 [ms]")]
+
+ORACLE, FIXED, ONLINE = "oracle (knows the change)", "fixed model", "online updates"
+_RUN_COLORS = {ORACLE: "C0", FIXED: "C1", ONLINE: "C2"}
+
+# entries of the discrete [A B] at the upright that the pole's mass and length change
+_PARAMETER_ENTRIES = [(1, 2, "A[x_dot, theta]"), (3, 2, "A[theta_dot, theta]"), (1, 4, "B[x_dot]"),
+                      (3, 4, "B[theta_dot]")]
+
+
+@dataclass(frozen=True)
+class Result:
+    """What the ``online`` scenario found.
+
+    Attributes
+    ----------
+    config : Config
+    rows : list of dict
+        One row per variant and run (oracle, fixed model, online updates): pole fell,
+        cost before and after the change, ratios to the oracle, update and solve times.
+    true_linearization : dict
+        ``{"before": [A B], "after": [A B]}`` of the true plant at the upright.
+    wall_time : float
+        s.
+    runs : dict
+        Identifier -> run name -> :class:`~idcontrol.learning.OnlineResult`; not in :meth:`to_dict`.
+    """
+
+    config: Config
+    rows: list[dict]
+    true_linearization: dict
+    wall_time: float
+    runs: dict[str, dict[str, OnlineResult]] = field(default_factory=dict, repr=False, compare=False)
+
+    def row(self, run: str, identifier: str | None = None) -> dict:
+        """The row of ``run`` (of the first variant, or of ``identifier``'s)."""
+        ident = identifier or self.config.identifiers[0]
+        kind = f"{ident} + {VARIANTS[ident][1]}"
+        return next(r for r in self.rows if r["run"] == run and r["variant"] == kind)
+
+    def to_dict(self) -> dict:
+        """What ``results.json`` holds."""
+        return {"config": dataclasses.asdict(self.config), "rows": self.rows, "wall_time": self.wall_time,
+                "true_linearization": self.true_linearization}
+
+    def summary(self) -> str:
+        cfg = self.config
+        return (f"online: pendulum, task {cfg.task!r} weights, the cart shuttling between {cfg.positions} m every "
+                f"{cfg.period:g} s for {cfg.duration:g} s; at t = {cfg.change_time:g} s the plant changes "
+                f"({fmt_changes(cfg.changes)}).  Initial model from {cfg.n_initial} samples of the nominal plant; "
+                f"dither {cfg.dither_options or 'none'} on every run.  'ratio' = cost / oracle cost over the same "
+                f"window (after the change; last third of the run)\n\n" + table(self.rows, COLUMNS)
+                + "\n\nupdate time = the estimator's update plus the controller's update_model (new values into the "
+                  "same solver), per step that changed the model; solve time = controller.act"
+                + f"\nwall time {self.wall_time:.1f} s")
+
+
+def run(config: Config = Config(), *, out=None, workers: int = 1) -> Result:
+    """Run the ``online`` scenario; with ``out``, write ``results.json`` and the figures there.
+
+    The runs share one initial model and are compared step by step: ``workers`` must be 1.
+    """
+    check_workers(NAME, workers)
+    cfg = config
+    out = prepare_out(out)
+    t_start = time.perf_counter()
+    task = TASKS[cfg.task]()
+    nominal = make_env("pendulum")
+    dt = nominal.unwrapped.dt
+    n = int(round(cfg.duration / dt))
+    k_change = int(round(cfg.change_time / dt))
+    exc = signals.closed_loop_excitation(nominal, dither=signals.make_signal(cfg.signal, **cfg.signal_options))
+    data = collect(make_env("pendulum", max_steps=cfg.n_initial), exc, n_steps=cfg.n_initial, seed=cfg.seed)
+    n_x = task.n_x
+    refs = [[p] + [0.0] * (n_x - 1) for p in cfg.positions]
+    reference = ReferenceSchedule.shuttle(refs[0], refs[1 % len(refs)], cfg.period, cfg.duration) \
+        if len(refs) > 1 else ReferenceSchedule((0.0,), (tuple(refs[0]),))
+    dither = signals.PRBS(**cfg.dither_options).sample(n, dt, cfg.seed + 1) if cfg.dither_options else None
+    true_before = identify("true", plant=nominal)
+    true_after = identify("true", plant=make_env("pendulum", **cfg.changes))
+    truth = [(0.0, cfg.change_time, np.hstack(true_before.linearize(np.zeros(n_x), np.zeros(task.n_u)))),
+             (cfg.change_time, cfg.duration, np.hstack(true_after.linearize(np.zeros(n_x), np.zeros(task.n_u))))]
+
+    def plant():
+        return ParameterChange(make_env("pendulum", max_steps=n + 1), k_change, cfg.changes)
+
+    rows, runs = [], {}
+    for ident in cfg.identifiers:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            m0 = identify(ident, data)
+        Ctrl = AdaptiveMPC if ident == "dmdc" else ParametricNMPC
+        kind = f"{ident} + {Ctrl.__name__}"
+
+        def estimator():
+            if ident == "dmdc":
+                return RecursiveDMDc(m0, forgetting=cfg.forgetting, max_trace=cfg.max_trace, data=data)
+            return SlidingWindowSINDYc(m0, window=cfg.window, every=cfg.every, data=data)
+
+        variant = {}
+        run_kw = dict(reference=reference, dither=dither, x0=cfg.x0, seed=cfg.seed)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            oracle_ctrl = Switched([0, k_change], [Ctrl(true_before, task), Ctrl(true_after, task)], name="oracle")
+            variant[ORACLE] = run_online(plant(), oracle_ctrl, task, n, **run_kw, labels={"run": "oracle"})
+            variant[FIXED] = run_online(plant(), Ctrl(as_parametric(m0), task), task, n, **run_kw,
+                                        labels={"run": "fixed"})
+            variant[ONLINE] = run_online(plant(), Ctrl(as_parametric(m0), task), task, n, estimator=estimator(),
+                                         **run_kw, labels={"run": "online"})
+        oracle = variant[ORACLE]
+        t_last = cfg.change_time + 2.0 / 3.0 * (cfg.duration - cfg.change_time)
+        for run_name, r in variant.items():
+            ut, st = r.update_time_stats(), r.solve_time_stats()
+            rows.append({"variant": kind, "run": run_name, "pole_fell": r.terminated,
+                         "cost_before": r.window_cost(0.0, cfg.change_time),
+                         "cost_after": r.window_cost(cfg.change_time),
+                         "ratio_after": ratio(r.window_cost(cfg.change_time), oracle.window_cost(cfg.change_time)),
+                         "ratio_last": ratio(r.window_cost(t_last), oracle.window_cost(t_last)),
+                         "n_updates": ut["n"], "update_p50_ms": 1e3 * ut["median"] if ut["n"] else None,
+                         "update_p95_ms": 1e3 * ut["p95"] if ut["n"] else None,
+                         "solve_p50_ms": 1e3 * st["median"], "solve_p95_ms": 1e3 * st["p95"], "steps": r.n_steps})
+        runs[ident] = variant
+    result = Result(config=cfg, rows=rows, wall_time=time.perf_counter() - t_start, runs=runs,
+                    true_linearization={"before": truth[0][2].tolist(), "after": truth[1][2].tolist()})
+    if out is not None:
+        for ident, variant in runs.items():
+            save_figure(plot_online_runs(variant, change_time=cfg.change_time, colors=_RUN_COLORS,
+                                         title=f"online: {ident} + {VARIANTS[ident][1]}, plant changes at "
+                                               f"t = {cfg.change_time:g} s"), out / f"online_{ident}_states.png")
+            est = {k: v for k, v in variant.items() if k != ORACLE}
+            save_figure(plot_online_parameters(est, _PARAMETER_ENTRIES, truth, change_time=cfg.change_time,
+                                               colors=_RUN_COLORS,
+                                               title=f"{ident}: controller's model, [A B] at the upright, "
+                                                     f"across the change"),
+                        out / f"online_{ident}_parameters.png")
+        write_json(out / "results.json", result.to_dict())
+    return result
+
+
+def main(argv=None) -> int:
+    """``idcontrol run online [options]``: the exit status (2 with one line for a bad option or config)."""
+    return cli_main(NAME, DESCRIPTION, Config(), run, argv, smoke=SMOKE, workers=False)
