@@ -85,12 +85,12 @@ def test_rebuilt_qp_is_the_controllers_qp(task_name):
     """The naive pattern and the exact reference solve the very QP of LinearMPC."""
     import scipy.sparse as sp
     from idcontrol.control import TASKS, make_controller
-    from idcontrol.speed import _SparseQP
+    from idcontrol.speed.peers import SparseQP
     plant = "cart" if task_name == "cart" else "pendulum"
     ctrl = make_controller("mpc", ic.identify("true", plant=plant), TASKS[task_name]())
     x = np.array([3.0, 1.0]) if plant == "cart" else np.array([0.2, 0.1, 0.05, -0.1])
     ctrl.act(x)
-    H, q, A, lo, hi = _SparseQP(ctrl).build(x)
+    H, q, A, lo, hi = SparseQP(ctrl).build(x)
     cache = ctrl.solver._derivative_cache            # what OSQP holds after setup and the last update
     assert abs(sp.triu(cache["P"]) - H).max() == 0
     assert abs(cache["A"] - A).max() < 1e-15
@@ -121,6 +121,22 @@ def test_config_rejects_bad_values_naming_the_field():
         SpeedConfig(repeats=0)
     with pytest.raises(ConfigError, match="tasks"):
         SpeedConfig(tasks="cart")
+
+
+def test_only_the_speed_command_loads_the_speed_package():
+    """``idcontrol list`` and the scenarios' registry do not import idcontrol.speed or its peers' libraries."""
+    import subprocess
+    import sys
+    code = ("import sys, io, contextlib; from idcontrol import cli\n"
+            "with contextlib.redirect_stdout(io.StringIO()): assert cli.main(['list']) == 0\n"
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('control', 'do_mpc', 'osqp', 'casadi') "
+            "or m.startswith('idcontrol.speed')))")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "[]"
+    import idcontrol.speed as speed
+    assert {"run_speed", "SpeedConfig", "main"} <= set(speed.__all__)
+    assert speed.run_speed.__module__ == "idcontrol.speed.run"
 
 
 # --- the hot-loop helpers the speed work added (idcontrol/control/_osqp.py) ---------------------------

@@ -1,0 +1,66 @@
+"""``idcontrol speed [options]``: the command line of the speed run."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from ..errors import ConfigError, IdcontrolError
+from ..scenarios.common import UsageError, _Parser, default_out
+from .config import SECTIONS, SMOKE, SpeedConfig
+from .run import run_speed
+
+
+def _csv(kind, cast=str):
+    def parse(text):
+        try:
+            values = tuple(cast(v.strip()) for v in text.split(",") if v.strip())
+        except ValueError:
+            raise UsageError(f"--{kind}: expected a comma-separated list, received {text!r}") from None
+        if not values:
+            raise UsageError(f"--{kind}: expected a comma-separated list, received {text!r}")
+        return values
+    return parse
+
+
+def main(argv=None) -> int:
+    """``idcontrol speed [options]``: returns the exit status (0; 1 if a same-answer check failed; 2 bad options)."""
+    p = _Parser(prog="idcontrol speed", description="controller speed against the peers, measured side by side")
+    p.add_argument("--smoke", action="store_true", help="a few states, a tiny grid: every code path in seconds")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default out/speed)")
+    p.add_argument("--tasks", type=_csv("tasks"), default=None, help="task presets (default cart,pendulum)")
+    p.add_argument("--sections", type=_csv("sections"), default=None,
+                   help=f"parts to run (default all: {','.join(SECTIONS)})")
+    p.add_argument("--states", type=int, default=None, help="closed-loop states per task (default 200)")
+    p.add_argument("--repeats", type=int, default=None, help="timed passes over the states (default 3)")
+    p.add_argument("--peer-states", type=int, default=None, help="states python-control solves (default 12)")
+    p.add_argument("--fit-sizes", type=_csv("fit-sizes", int), default=None, help="training samples (default 500,5000)")
+    p.add_argument("--fit-repeats", type=int, default=None, help="fits per method and size (default 3)")
+    p.add_argument("--grid", default=None, help="benchmark grid: default (the default), smoke, tiny or a TOML file")
+    p.add_argument("--workers", type=_csv("workers", int), default=None, help="worker counts (default 1,2)")
+    try:
+        args = p.parse_args(argv)
+        overrides = dict(SMOKE) if args.smoke else {}
+        for flag, name in (("tasks", "tasks"), ("sections", "sections"), ("states", "n_states"),
+                           ("repeats", "repeats"), ("peer_states", "peer_states"), ("fit_sizes", "fit_sizes"),
+                           ("fit_repeats", "fit_repeats"), ("grid", "grid"), ("workers", "workers")):
+            value = getattr(args, flag)
+            if value is not None:
+                overrides[name] = value
+        config = SpeedConfig(**overrides)
+    except (UsageError, ConfigError, IdcontrolError) as exc:
+        print(f"idcontrol speed: error: {exc}", file=sys.stderr)
+        return 2
+    result = run_speed(config, args.out)
+    print(result.markdown())
+    out = args.out or default_out("speed")
+    print(f"\nwritten: {out / 'speed.json'}, {out / 'speed.md'} ({result.wall_time:.0f} s)")
+    if not result.checks_passed:
+        bad = [f"{c.task}: {c.a} vs {c.b} ({c.max_du:.3g})" for c in result.checks if not c.passed]
+        print("same-answer check FAILED: " + "; ".join(bad), file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main(sys.argv[1:]))
