@@ -49,7 +49,8 @@ def test_list_names_everything(capsys):
     assert cli.main(["list"]) == 0
     out = capsys.readouterr().out
     for name in ("cart", "pendulum", "prbs", "schroeder", "sindyc", "dmdc", "edmdc", "mlp", "residual", "true",
-                 "lqr", "mpc", "nmpc", "koopman_mpc"):
+                 "lqr", "mpc", "nmpc", "koopman_mpc", "signals", "data_efficiency", "robustness", "episodic",
+                 "online", "experiment_design", "stress", "bench_controllers"):
         assert f"  {name} " in out
 
 
@@ -80,3 +81,19 @@ def test_bad_config_file_exits_2_naming_the_key(tmp_path, capsys):
 def test_module_entry_point_exit_status():
     proc = _run("run", "nope")
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
+
+
+def test_run_returns_the_scenarios_exit_status(monkeypatch, tmp_path, capsys):
+    """A scenario whose own check fails (stress: a NaN input was applied) makes ``idcontrol run`` exit 1."""
+    from idcontrol.scenarios import stress
+
+    def broken(config, progress=False):
+        return stress.StressResult(steps=10, episodes=1, nan_actions=1, out_of_bounds_actions=0, fallback_steps=0,
+                                   failed_solves=0, terminated_episodes=0, wall_time=0.0, per_combination={},
+                                   config=config)
+
+    monkeypatch.setattr(stress, "run_stress", broken)
+    assert cli.main(["run", "stress", "--smoke", "--out", str(tmp_path)]) == 1
+    assert "FAIL: NaN or out-of-bound inputs were applied" in capsys.readouterr().out
+    assert cli.main(["run", "stress", "--workers", "2"]) == 2
+    assert "unrecognized arguments: --workers" in capsys.readouterr().err

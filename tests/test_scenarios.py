@@ -5,6 +5,7 @@ The reduced runs check the direction of each scenario's claim, not its numbers.
 
 import ast
 import dataclasses
+import inspect
 import json
 import subprocess
 import sys
@@ -110,7 +111,7 @@ def test_every_scenario_module_has_the_common_shape(name):
     with pytest.raises(dataclasses.FrozenInstanceError):
         setattr(cfg, dataclasses.fields(cfg)[0].name, None)
     assert dataclasses.is_dataclass(mod.Result) and callable(mod.Result.to_dict) and callable(mod.Result.summary)
-    assert list(__import__("inspect").signature(mod.run).parameters) == ["config", "out", "workers"]
+    assert list(inspect.signature(mod.run).parameters) == ["config", "out", "workers"]
     assert mod.NAME == name and isinstance(mod.SMOKE, dict)
     assert set(mod.SMOKE) <= {f.name for f in dataclasses.fields(mod.Config)}, name
 
