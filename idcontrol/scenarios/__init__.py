@@ -6,11 +6,11 @@ dataclass, ``run(config, *, out=None, workers=1) -> Result`` and a thin
 takes ``--out DIR``, ``--smoke`` and ``--config FILE`` (TOML, validated strictly) and,
 where they apply, ``--identifier``, ``--controller``, ``--signal``, ``--seed`` and
 ``--workers``; it prints a short table and writes ``results.json`` and its figures to
-the output folder.
+the output folder.  From Python::
 
->>> from idcontrol.scenarios import cart                 # doctest: +SKIP
->>> result = cart.run(cart.Config(n_train=200), out="out/cart")
->>> result.row("mpc")["cost_ratio"]
+    from idcontrol.scenarios import cart
+    result = cart.run(cart.Config(identifier="sindyc", n_train=200), out="out/cart")
+    result.row("mpc")["cost_ratio"]
 
 Adding a scenario is one module with that shape plus one line in :data:`SCENARIOS`.
 The registry names modules, it does not import them, so ``idcontrol list`` stays fast.

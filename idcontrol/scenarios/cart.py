@@ -2,11 +2,11 @@
 
 The course notes' cart from rest at 0 to 29 m, wall at 30 m: PRBS data (open loop;
 the cart is stable), one identification method, the main controller and the compared
-ones on that model, each against the same controller kind on the true model.
+ones on that model, each against the same controller kind on the true model.  From Python::
 
->>> from idcontrol.scenarios import cart
->>> result = cart.run(cart.Config(identifier="sindyc", n_train=200, n_steps=60))   # doctest: +SKIP
->>> result.row("mpc")["cost_ratio"]                                                  # doctest: +SKIP
+    from idcontrol.scenarios import cart
+    result = cart.run(cart.Config(identifier="sindyc", n_train=200, n_steps=60))
+    result.row("mpc")["cost_ratio"]
 """
 
 from __future__ import annotations

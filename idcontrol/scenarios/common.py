@@ -113,10 +113,12 @@ def table(rows: Sequence[dict], columns: Sequence[tuple[str, str]] | None = None
 
 
 def write_json(path: Path, doc: Any) -> Path:
+    """Write ``doc`` as indented JSON to ``path``, atomically (numpy values and dataclasses converted)."""
     return atomic_write_text(path, json.dumps(doc, indent=2, default=json_default))
 
 
 def default_out(name: str) -> Path:
+    """The output folder of scenario ``name`` when no ``--out`` is given: ``out/NAME``."""
     return Path("out") / name
 
 
@@ -206,6 +208,7 @@ def prepare_out(out) -> Path | None:
 
 
 def save_figure(fig, path: Path) -> None:
+    """Write ``fig`` to ``path`` (110 dpi) and close it."""
     import matplotlib.pyplot as plt
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -240,5 +243,6 @@ def check_plant_params(field_name: str, changes: dict, plant: str = "pendulum") 
 
 
 def check_positive_ints(cfg, *names) -> None:
+    """Each named field of ``cfg`` must be an int >= 1."""
     for name in names:
         check_int(type(cfg).__name__, name, getattr(cfg, name), 1, error=ConfigError)
