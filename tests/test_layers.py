@@ -30,9 +30,9 @@ LAYERS = [
     ("control",         {"control"}),
     ("closed loop",     {"closed_loop", "experiment"}),
     ("learning",        {"learning"}),
-    ("results",         {"results", "benchmark", "provenance", "stress"}),
+    ("results",         {"results", "benchmark", "provenance"}),
     ("report",          {"report"}),
-    ("entry points",    {"speed", "scenarios", "commands"}),
+    ("entry points",    {"speed", "scenarios", "stress", "commands"}),
     ("cli",             {"cli"}),
     ("package root",    {""}),          # idcontrol/__init__.py, the lazy public facade: nothing imports it
 ]

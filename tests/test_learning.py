@@ -8,6 +8,8 @@ the scenarios built on them are tested in test_scenarios.py.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
