@@ -27,9 +27,10 @@ def benchmark(argv) -> int:
     if args.workers < 1:
         p.error(f"--workers: expected an int >= 1, received {args.workers}")
     command = "idcontrol benchmark " + " ".join(shlex.quote(a) for a in argv)
+    from .report import write_report
     run = bm.run_benchmark(cfg, out, workers=args.workers, executor=args.executor, smoke=args.smoke,
                            progress=not args.no_progress, scheduler_address=args.scheduler_address,
-                           command=command)
+                           command=command, report=write_report)
     print(run.summary() if hasattr(run, "summary") else run)
     return 0
 

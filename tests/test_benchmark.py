@@ -1,6 +1,7 @@
 """Benchmark grids: configuration, expansion, the store, resuming, executors."""
 
 import dataclasses
+import io
 import json
 import math
 import os
@@ -15,10 +16,14 @@ import pytest
 
 from idcontrol.benchmark import (RESULTS_FILE, BenchmarkConfig, ResultStore, default_config, expand_grid,
                                  load_results, run_benchmark)
+from idcontrol.benchmark.progress import Progress
 from idcontrol.config import from_mapping, load_config
 from idcontrol.errors import ConfigError, OptionError
+from idcontrol.results import read_results
 
 ROOT = Path(__file__).resolve().parents[1]
+#: rows written by the benchmark before the results schema existed: an oracle, a cell, a failed cell
+OLD_ROWS = Path(__file__).resolve().parent / "data" / "results_before_schema.jsonl"
 
 # A grid small enough to run in a couple of seconds in this process.
 TINY = dict(plants=["cart"], identifiers=["dmdc"], controllers=["lqr", "mpc"], seeds=2,
@@ -156,10 +161,12 @@ def test_per_name_options_reach_the_experiments():
 # --- the store ----------------------------------------------------------------------------------------
 
 def test_store_round_trips_inf_ignores_a_torn_line_and_dedupes(tmp_path):
+    _, ok, failed = read_results(OLD_ROWS).values()
     store = ResultStore(tmp_path / RESULTS_FILE)
-    store.append({"key": "a", "status": "ok", "cost_ratio": math.inf, "error": "inf", "metrics": {"x": -math.inf}})
-    store.append({"key": "b", "status": "failed", "cost_ratio": None})
-    store.append({"key": "b", "status": "ok", "cost_ratio": 1.5})
+    store.append(dataclasses.replace(ok, key="a", cost_ratio=math.inf, worker="inf",
+                                     metrics=dataclasses.replace(ok.metrics, overshoot=-math.inf)))
+    store.append(dataclasses.replace(failed, key="b"))
+    store.append(dataclasses.replace(ok, key="b", cost_ratio=1.5))
     text = store.path.read_text()
     assert "Infinity" not in text and "NaN" not in text  # strict JSON, readable by any tool
     json.loads(text.splitlines()[0])
@@ -167,11 +174,12 @@ def test_store_round_trips_inf_ignores_a_torn_line_and_dedupes(tmp_path):
         f.write('{"key": "c", "status": "o')  # a kill in the middle of a write
     rows = store.load()
     assert set(rows) == {"a", "b"}
-    assert rows["a"]["cost_ratio"] == math.inf and rows["a"]["metrics"]["x"] == -math.inf
-    assert rows["a"]["error"] == "inf"  # a text field is not turned into a number
-    assert rows["b"]["cost_ratio"] == 1.5  # the last row of a key wins
+    assert rows["a"].cost_ratio == math.inf and rows["a"].metrics.overshoot == -math.inf
+    assert rows["a"].worker == "inf"  # a text field is not turned into a number
+    assert rows["b"].cost_ratio == 1.5 and rows["b"].ok  # the last row of a key wins
+    assert rows["a"].metrics == dataclasses.replace(ok.metrics, overshoot=-math.inf)  # read back as it was
     assert store.repair() > 0
-    store.append({"key": "d", "status": "ok"})
+    store.append(dataclasses.replace(ok, key="d"))
     assert set(store.load()) == {"a", "b", "d"}
     assert store.path.read_text().endswith("\n")
 
@@ -183,15 +191,16 @@ def test_serial_run_records_every_cell_then_resumes_and_grows(tmp_path):
     run = run_benchmark(cfg, tmp_path, executor="serial", progress=False, report=False)
     grid = expand_grid(cfg)
     assert run.complete and run.n_cells == len(grid) and run.n_computed == len(grid) and run.n_failed == 0
-    rows = {r["key"]: r for r in load_results(tmp_path)}
+    rows = {r.key: r for r in load_results(tmp_path)}
     assert set(rows) == {c.key for c in grid.all}
     for c in grid.cells:
         r, o = rows[c.key], rows[c.oracle_key]
-        assert r["status"] == "ok" and r["fit_time"] > 0 and r["wall_time"] > 0
-        assert r["oracle_cost"] == o["cost"]  # the stored oracle was used, not a recomputed one
-        assert r["cost_ratio"] == pytest.approx(r["cost"] / o["cost"], rel=1e-12)
-        assert r["metrics"]["n_steps"] == 60 and r["solve_time"]["p95"] >= r["solve_time"]["p50"] > 0
-        assert (tmp_path / r["trajectory"]).exists()
+        assert r.status == "ok" and r.fit_time > 0 and r.wall_time > 0
+        assert r.experiment == c.experiment and r.condition == c.condition and r.oracle_key == c.oracle_key
+        assert r.oracle_cost == o.cost  # the stored oracle was used, not a recomputed one
+        assert r.cost_ratio == pytest.approx(r.cost / o.cost, rel=1e-12)
+        assert r.metrics.n_steps == 60 and r.solve_time.p95 >= r.solve_time.p50 > 0
+        assert (tmp_path / r.trajectory).exists()
     assert json.loads((tmp_path / "run.json").read_text())["status"] == "complete"
     before = lines(tmp_path / RESULTS_FILE)
     again = run_benchmark(cfg, tmp_path, executor="serial", progress=False, report=False)
@@ -209,10 +218,10 @@ def test_a_failing_cell_is_recorded_with_its_reason_and_the_rest_runs(tmp_path):
     cfg = tiny(identifier_options={"dmdc": {"svd_rnak": 2}}, seeds=1)
     run = run_benchmark(cfg, tmp_path, executor="serial", progress=False, report=False)
     rows = load_results(tmp_path)
-    cells = [r for r in rows if r["role"] == "cell"]
-    assert run.complete and cells and all(r["status"] == "failed" for r in cells)
-    assert all("svd_rnak" in r["error"] for r in cells)
-    assert all(r["status"] == "ok" for r in rows if r["role"] == "oracle")
+    cells = [r for r in rows if r.role == "cell"]
+    assert run.complete and cells and all(r.status == "failed" for r in cells)
+    assert all("svd_rnak" in r.error and r.cost is None and r.metrics is None for r in cells)
+    assert all(r.status == "ok" for r in rows if r.role == "oracle")
     assert run.n_failed == len(cells)
     # a failure is a result: not computed again, unless asked for
     assert run_benchmark(cfg, tmp_path, executor="serial", progress=False, report=False).n_computed == 0
@@ -225,7 +234,9 @@ def test_max_cells_stops_and_a_second_run_completes_without_recomputing(tmp_path
     cfg = tiny()
     first = run_benchmark(cfg, tmp_path, executor="serial", progress=True, report=False, max_cells=3)
     assert not first.complete and first.n_computed == 3
-    assert "3/12 cells" in capsys.readouterr().err  # the progress line
+    err = capsys.readouterr().err
+    # stderr is no terminal here: no bar, only the one-line summary
+    assert err.splitlines() == [next(line for line in err.splitlines() if line.startswith("benchmark: 3/12 cells"))]
     assert "INCOMPLETE" in first.summary()
     kept = lines(tmp_path / RESULTS_FILE)
     second = run_benchmark(cfg, tmp_path, executor="serial", progress=False, report=False)
@@ -286,12 +297,12 @@ def test_process_pool_gives_the_same_numbers_as_serial(tmp_path):
     cfg = tiny(seeds=1)
     run_benchmark(cfg, tmp_path / "serial", executor="serial", progress=False, report=False)
     run_benchmark(cfg, tmp_path / "pool", workers=2, progress=False, report=False)
-    a = {r["key"]: r for r in load_results(tmp_path / "serial")}
-    b = {r["key"]: r for r in load_results(tmp_path / "pool")}
+    a = {r.key: r for r in load_results(tmp_path / "serial")}
+    b = {r.key: r for r in load_results(tmp_path / "pool")}
     assert set(a) == set(b)
     for key in a:
-        assert a[key]["cost"] == b[key]["cost"] and a[key]["cost_ratio"] == b[key]["cost_ratio"]
-        assert a[key]["worker"] != b[key]["worker"]  # it really ran elsewhere
+        assert a[key].cost == b[key].cost and a[key].cost_ratio == b[key].cost_ratio
+        assert a[key].worker != b[key].worker  # it really ran elsewhere
 
 
 def test_dask_local_cluster_gives_the_same_numbers(tmp_path):
@@ -300,10 +311,10 @@ def test_dask_local_cluster_gives_the_same_numbers(tmp_path):
     run_benchmark(cfg, tmp_path / "serial", executor="serial", progress=False, report=False)
     run = run_benchmark(cfg, tmp_path / "dask", executor="dask", workers=2, progress=False, report=False)
     assert run.complete and run.n_computed == len(expand_grid(cfg))
-    a = {r["key"]: r for r in load_results(tmp_path / "serial")}
-    b = {r["key"]: r for r in load_results(tmp_path / "dask")}
+    a = {r.key: r for r in load_results(tmp_path / "serial")}
+    b = {r.key: r for r in load_results(tmp_path / "dask")}
     assert set(a) == set(b)
-    assert all(a[k]["cost"] == b[k]["cost"] for k in a)
+    assert all(a[k].cost == b[k].cost for k in a)
     # an existing cluster, by its scheduler's address (how a grid larger than one machine runs)
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cl:
         grown = dataclasses.replace(cfg, seeds=2)
@@ -319,3 +330,39 @@ def test_run_options_are_checked(tmp_path):
         run_benchmark(tiny(), tmp_path, workers=0, report=False)
     with pytest.raises(OptionError, match="scheduler_address"):
         run_benchmark(tiny(), tmp_path, scheduler_address="tcp://x:1", report=False)
+    # the benchmark does not import the report: a report is a function the caller passes
+    with pytest.raises(OptionError, match="write_report"):
+        run_benchmark(tiny(), tmp_path, report=True)
+
+
+def test_the_report_hook_gets_the_output_folder_of_a_complete_run(tmp_path):
+    seen = []
+    run = run_benchmark(tiny(seeds=1), tmp_path, executor="serial", progress=False,
+                        report=lambda out: seen.append(out) or "the report")
+    assert seen == [tmp_path] and run.report == "the report" and "the report" in run.summary()
+    partial = run_benchmark(tiny(seeds=2), tmp_path / "b", executor="serial", progress=False, max_cells=1,
+                            report=lambda out: seen.append(out))
+    assert partial.report is None and seen == [tmp_path]  # an incomplete grid gets no report
+
+
+class _Terminal(io.StringIO):
+    def isatty(self):
+        return True
+
+
+def test_progress_draws_a_bar_on_a_terminal_and_only_a_summary_elsewhere():
+    tty, log = _Terminal(), io.StringIO()
+    for stream in (tty, log):
+        bar = Progress(4, True, stream=stream)
+        for failed in (False, True, False, False):
+            bar.update(failed)
+        bar.close()
+    assert "\r" in tty.getvalue() and "cell" in tty.getvalue().split("\n")[0]  # tqdm redrew its bar in place
+    assert log.getvalue().splitlines() == [log.getvalue().strip()]  # one line, no bar
+    for stream in (tty, log):
+        assert stream.getvalue().rstrip().splitlines()[-1].startswith("benchmark: 4/4 cells, 1 failed, ")
+    quiet = io.StringIO()
+    bar = Progress(4, False, stream=quiet)
+    bar.update(False)
+    bar.close()
+    assert quiet.getvalue() == ""

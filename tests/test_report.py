@@ -1,6 +1,7 @@
 """Benchmark reports: numbers from the store, figures, a self-contained HTML page."""
 
 import base64
+import dataclasses
 import json
 import math
 import re
@@ -13,6 +14,10 @@ import pytest
 
 from idcontrol.benchmark import RESULTS_FILE, RUN_FILE, load_results
 from idcontrol.report import _fmt_ratio, fit_score, leaderboard, write_report
+from idcontrol.results import ResultsError, read_results
+
+#: rows written by the benchmark before the results schema existed: an oracle, a cell, a failed cell
+OLD_ROWS = Path(__file__).resolve().parent / "data" / "results_before_schema.jsonl"
 
 
 def _md_tables(text: str) -> list[list[list[str]]]:
@@ -44,19 +49,19 @@ def test_smoke_benchmark_writes_a_report_with_the_numbers_of_that_run(smoke_run)
     out = smoke_run
     md = (out / "report.md").read_text()
     rows = load_results(out)
-    cells = [r for r in rows if r["role"] == "cell"]
-    assert cells and all(r["status"] == "ok" for r in rows)
+    cells = [r for r in rows if r.role == "cell"]
+    assert cells and all(r.status == "ok" for r in rows)
     # recompute each leaderboard entry from the raw rows, independently of the report code
     groups = defaultdict(list)
     for r in cells:
-        oracle = next(o for o in rows if o["key"] == r["oracle_key"])
+        oracle = next(o for o in rows if o.key == r.oracle_key)
         # no ratio to an oracle that fell (LQR on the hard pendulum): its cost covers fewer steps
-        ratio = math.nan if oracle["terminated"] else math.inf if r["terminated"] else r["cost"] / oracle["cost"]
-        groups[(r["plant"], r["condition"], r["identifier"], r["controller"])].append(ratio)
+        ratio = math.nan if oracle.terminated else math.inf if r.terminated else r.cost / oracle.cost
+        groups[(r.plant, r.condition, r.identifier, r.controller)].append(ratio)
     tables = [t for t in _md_tables(md) if t[0][:4] == ["identifier", "controller", "cells", "median cost ratio"]]
     assert sum(1 for v in groups.values() if not math.isnan(v[0])) >= len(groups) / 2  # mostly real numbers
     seen = 0
-    plants_in_order = [p for p in ("cart", "pendulum") if any(r["plant"] == p for r in cells)]
+    plants_in_order = [p for p in ("cart", "pendulum") if any(r.plant == p for r in cells)]
     conditions = ["nominal", "low-data"]
     assert len(tables) == len(plants_in_order) * len(conditions)
     for table, (plant, cond) in zip(tables, [(p, c) for p in plants_in_order for c in conditions]):
@@ -70,8 +75,8 @@ def test_smoke_benchmark_writes_a_report_with_the_numbers_of_that_run(smoke_run)
     # the solve times in the table are this run's
     lb = leaderboard(rows, "cart", "nominal")
     dmdc_mpc = next(b for b in lb if (b.identifier, b.controller) == ("dmdc", "mpc"))
-    p50 = np.median([r["solve_time"]["p50"] for r in cells if r["plant"] == "cart" and r["condition"] == "nominal"
-                     and (r["identifier"], r["controller"]) == ("dmdc", "mpc")])
+    p50 = np.median([r.solve_time.p50 for r in cells if r.plant == "cart" and r.condition == "nominal"
+                     and (r.identifier, r.controller) == ("dmdc", "mpc")])
     assert dmdc_mpc.solve_p50_ms == pytest.approx(1e3 * p50)
     # versions, machine and the command that reproduces it
     run = json.loads((out / RUN_FILE).read_text())
@@ -112,11 +117,18 @@ def test_report_of_a_store_alone_and_into_another_folder(smoke_run, tmp_path):
     assert "| machine |" in paths.markdown.read_text()
 
 
+_, _CELL, _FAILED = read_results(OLD_ROWS).values()
+
+
 def _row(key, ratio, *, ident="dmdc", ctrl="mpc", status="ok", success=True, cond="nominal", n_viol=0):
-    return {"key": key, "role": "cell", "plant": "cart", "condition": cond, "identifier": ident, "controller": ctrl,
-            "status": status, "cost_ratio": ratio, "fit_time": 0.01, "error": None if status == "ok" else "boom",
-            "metrics": {"success": success, "n_violations": n_viol} if status == "ok" else None,
-            "solve_time": {"p50": 1e-3, "p95": 2e-3} if status == "ok" else None}
+    """A cart cell with the given cost ratio (the stored cell of OLD_ROWS with these fields changed)."""
+    exp = dataclasses.replace(_CELL.experiment, identifier=ident, controller=ctrl)
+    if status != "ok":
+        return dataclasses.replace(_FAILED, key=key, condition=cond, experiment=exp, error="boom")
+    return dataclasses.replace(
+        _CELL, key=key, condition=cond, experiment=exp, cost_ratio=ratio, fit_time=0.01,
+        metrics=dataclasses.replace(_CELL.metrics, success=success, n_violations=n_viol),
+        solve_time=dataclasses.replace(_CELL.solve_time, p50=1e-3, p95=2e-3))
 
 
 def test_leaderboard_counts_failures_and_falls_as_infinitely_expensive():
@@ -137,11 +149,15 @@ def test_leaderboard_counts_failures_and_falls_as_infinitely_expensive():
 
 
 def test_fit_score_uses_the_k_step_error_nearest_the_mpc_horizon():
-    row = {"scores": {"k_step_nrmse": {"1": {"x": 0.1, "v": 0.3}, "25": {"x": 0.2, "v": None},
-                                       "50": {"x": 9.0, "v": 9.0}}}}
-    value, name = fit_score(row)
+    scores = dataclasses.replace(_CELL.scores, horizons=(1, 25, 50),
+                                 k_step_nrmse=((0.1, 0.3), (0.2, math.nan), (9.0, 9.0)))
+    value, name = fit_score(dataclasses.replace(_CELL, scores=scores))
     assert value == pytest.approx(0.2) and name.startswith("25-step")
-    assert math.isnan(fit_score({"scores": None})[0])
+    assert math.isnan(fit_score(dataclasses.replace(_CELL, scores=None))[0])
+    # no k-step score: the free-run error
+    free = dataclasses.replace(scores, horizons=(), k_step_nrmse=(), free_run_nrmse_per_state=(0.5, 1.5))
+    value, name = fit_score(dataclasses.replace(_CELL, scores=free))
+    assert value == pytest.approx(1.0) and name.startswith("free-run")
 
 
 def test_report_of_an_empty_store_says_so(tmp_path):
@@ -150,3 +166,25 @@ def test_report_of_an_empty_store_says_so(tmp_path):
         write_report(tmp_path / RESULTS_FILE)
     with pytest.raises(FileNotFoundError, match="results"):
         write_report(tmp_path / "nowhere")
+
+
+def test_a_row_that_breaks_the_schema_stops_the_report_naming_file_line_and_field(tmp_path):
+    lines = OLD_ROWS.read_text().splitlines()
+    doc = json.loads(lines[1])
+    doc["metrics"]["n_violations"] = "several"
+    (tmp_path / RESULTS_FILE).write_text("\n".join([lines[0], json.dumps(doc), lines[2]]) + "\n")
+    with pytest.raises(ResultsError, match=r"results\.jsonl:2: metrics\.n_violations: expected an int, "
+                                           r"received 'several'"):
+        write_report(tmp_path)
+
+
+def test_report_of_rows_written_before_the_schema(tmp_path):
+    shutil.copy(OLD_ROWS, tmp_path / RESULTS_FILE)
+    paths = write_report(tmp_path)
+    md = paths.markdown.read_text()
+    assert paths.n_rows == 3
+    # the failed cell is listed with its reason and counts as infinitely costly beside the cell that ran: every
+    # quartile of (1.0, ∞) lies above the finite value (interpolating towards ∞ gave 2.5e+299 before)
+    assert "| cart | nominal | dmdc | mpc | 0 | OptionError: identify('dmdc') got unknown option(s) 'svd_rnak'" in md
+    tables = [t for t in _md_tables(md) if t[0][:4] == ["identifier", "controller", "cells", "median cost ratio"]]
+    assert [row[:5] for row in tables[0][1:]] == [["dmdc", "mpc", "2", "∞", "∞ – ∞"]]

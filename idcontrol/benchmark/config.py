@@ -1,0 +1,320 @@
+"""The configuration of a benchmark grid: :class:`BenchmarkConfig`, validated strictly, and the built-in grids."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import tomli_w
+
+from ..control import CONTROLLERS, TASKS
+from ..envs import PLANTS
+from ..errors import ConfigError, check_name
+from ..models import IDENTIFIERS
+from ..signals import SIGNALS
+
+__all__ = ["BenchmarkConfig", "default_config", "default_task"]
+
+#: Experiment fields a condition, a plant's options or an axis may set
+EXPERIMENT_OVERRIDES = ("task", "signal", "signal_options", "n_train", "n_episodes", "train_noise",
+                        "identifier_options", "controller_options", "n_steps", "x0", "noise", "mismatch")
+#: options given per name (signal / identifier / controller name -> options)
+PER_NAME_OPTIONS = {"signal_options": "signal", "identifier_options": "identifier",
+                    "controller_options": "controller"}
+#: what a row may be matched on by ``exclude``
+MATCH_FIELDS = ("plant", "task", "signal", "identifier", "controller", "condition", "seed", "n_train",
+                "train_noise", "noise", "n_steps")
+
+
+@dataclass(frozen=True)
+class BenchmarkConfig:
+    """A benchmark grid (loadable from TOML with ``idcontrol.config.load_config``).
+
+    Every combination of ``plants`` x ``signals`` x ``identifiers`` x ``controllers``
+    x ``conditions`` x seeds (x the optional axes) is a cell, except the combinations
+    ``experiment.check_compatible`` refuses (recorded as skipped, with the reason) and
+    those matching an ``exclude`` entry.
+
+    Attributes
+    ----------
+    name : str
+        Title of the report.
+    plants : tuple of str
+        Plant names (``ic.envs.PLANTS``).
+    signals : tuple of str
+        Excitation signal names (``ic.signals.SIGNALS``); on the pendulum the signal
+        is the dither of a closed-loop excitation.
+    identifiers : tuple of str
+        Identification methods (``ic.models.IDENTIFIERS``).  ``"true"`` here adds the
+        oracle rows to the leaderboard (they are computed anyway).
+    controllers : tuple of str
+        Controllers (``ic.control.CONTROLLERS``).
+    seeds : int or tuple of int
+        A count (seeds 0 .. n-1) or the seeds themselves.
+    conditions : tuple of dict
+        Named sets of Experiment overrides, each with a ``name``:
+        ``{"name": "low-data", "n_train": 100}``.  Settable: task, signal,
+        signal_options, n_train, n_episodes, train_noise, identifier_options,
+        controller_options, n_steps, x0, noise, mismatch.
+    n_train, train_noise, noise : tuple
+        Optional axes (empty: not an axis): training samples, measurement noise on the
+        training data and in closed loop (fractions of each state's scale).  A
+        condition that sets the same field wins over the axis.
+    mismatch : tuple of dict
+        Optional axis of plant parameter changes in closed loop, ``({}, {"masspole": 0.13})``.
+    plant_options : dict
+        Plant name -> Experiment overrides for that plant (task preset, n_steps, x0,
+        n_train, ...); the task defaults to "cart" for the cart and "pendulum_hard"
+        (if that preset exists, else "pendulum") for the pendulum.
+    signal_options, identifier_options, controller_options : dict
+        Name -> options, for every cell using that name.  In ``plant_options`` and in
+        a condition these keys also map a name to options, merged over these.
+    exclude : tuple of dict
+        Cells matching every item of one entry are left out; an item's value may be a
+        list (any of): ``{"controller": "nmpc", "condition": ["noisy", "low-data"]}``.
+        Matchable: plant, task, signal, identifier, controller, condition, seed,
+        n_train, train_noise, noise, n_steps.
+    evaluate : bool
+        Compute open-loop scores on validation data for every identified model.
+    save_trajectories : bool
+        Keep each cell's closed-loop trajectory (``trajectories/<key>.npz``), used by
+        the report's trajectory figures.
+    retry_failed : bool
+        Compute cells again whose stored row is a failure (default: a failure is a
+        result, kept).
+    """
+
+    name: str = "idcontrol benchmark"
+    plants: tuple[str, ...] = ("cart", "pendulum")
+    signals: tuple[str, ...] = ("prbs",)
+    identifiers: tuple[str, ...] = ("sindyc", "dmdc", "edmdc", "mlp", "residual")
+    controllers: tuple[str, ...] = ("lqr", "mpc", "nmpc", "koopman_mpc")
+    seeds: int | tuple[int, ...] = 5
+    conditions: tuple[dict, ...] = ({"name": "nominal"},)
+    n_train: tuple[int, ...] = ()
+    train_noise: tuple[float, ...] = ()
+    noise: tuple[float, ...] = ()
+    mismatch: tuple[dict, ...] = ()
+    plant_options: dict = field(default_factory=dict)
+    signal_options: dict = field(default_factory=dict)
+    identifier_options: dict = field(default_factory=dict)
+    controller_options: dict = field(default_factory=dict)
+    exclude: tuple[dict, ...] = ()
+    evaluate: bool = True
+    save_trajectories: bool = True
+    retry_failed: bool = False
+
+    def __post_init__(self):
+        for fname in ("plants", "signals", "identifiers", "controllers", "conditions", "n_train", "train_noise",
+                      "noise", "mismatch", "exclude"):
+            value = getattr(self, fname)
+            if isinstance(value, (str, dict)) or not isinstance(value, (list, tuple)):
+                raise ConfigError(f"BenchmarkConfig.{fname}: expected a list, received {value!r}")
+            object.__setattr__(self, fname, tuple(value))
+        for fname, kind, valid in (("plants", "plant", PLANTS), ("signals", "signal", SIGNALS),
+                                   ("identifiers", "identifier", IDENTIFIERS),
+                                   ("controllers", "controller", CONTROLLERS)):
+            values = getattr(self, fname)
+            if not values:
+                raise ConfigError(f"BenchmarkConfig.{fname}: expected at least one {kind}, received an empty list")
+            for v in values:
+                _config_name(f"BenchmarkConfig.{fname}", kind, v, valid)
+            _no_duplicates(f"BenchmarkConfig.{fname}", values)
+        seeds = self.seeds
+        if isinstance(seeds, bool) or not isinstance(seeds, (int, list, tuple)):
+            raise ConfigError(f"BenchmarkConfig.seeds: expected a count >= 1 or a list of ints, received {seeds!r}")
+        if isinstance(seeds, int):
+            if seeds < 1:
+                raise ConfigError(f"BenchmarkConfig.seeds: expected a count >= 1, received {seeds!r}")
+        else:
+            if not seeds or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds):
+                raise ConfigError(f"BenchmarkConfig.seeds: expected a non-empty list of ints >= 0, received {seeds!r}")
+            _no_duplicates("BenchmarkConfig.seeds", seeds)
+            object.__setattr__(self, "seeds", tuple(seeds))
+        # conditions
+        if not self.conditions:
+            raise ConfigError("BenchmarkConfig.conditions: expected at least one condition (e.g. {name = 'nominal'})")
+        names = []
+        for i, cond in enumerate(self.conditions):
+            where = f"BenchmarkConfig.conditions[{i}]"
+            if not isinstance(cond, dict):
+                raise ConfigError(f"{where}: expected a table with a name, received {cond!r}")
+            if not isinstance(cond.get("name"), str) or not cond["name"]:
+                raise ConfigError(f"{where}: expected a 'name' (non-empty str), received {cond.get('name')!r}")
+            _check_overrides(where, {k: v for k, v in cond.items() if k != "name"})
+            names.append(cond["name"])
+        _no_duplicates("BenchmarkConfig.conditions (names)", names)
+        # axes
+        for fname, kind in (("n_train", "int"), ("train_noise", "number"), ("noise", "number")):
+            for v in getattr(self, fname):
+                _check_field_value(f"BenchmarkConfig.{fname}", fname, v)
+            _no_duplicates(f"BenchmarkConfig.{fname}", getattr(self, fname))
+        for v in self.mismatch:
+            _check_field_value("BenchmarkConfig.mismatch", "mismatch", v)
+        # per-plant and per-name options
+        if not isinstance(self.plant_options, dict):
+            raise ConfigError(f"BenchmarkConfig.plant_options: expected a table plant -> options, "
+                              f"received {self.plant_options!r}")
+        for plant, opts in self.plant_options.items():
+            _config_name("BenchmarkConfig.plant_options", "plant", plant, PLANTS)
+            _check_overrides(f"BenchmarkConfig.plant_options.{plant}", opts)
+        for fname, kind in PER_NAME_OPTIONS.items():
+            _check_per_name(f"BenchmarkConfig.{fname}", kind, getattr(self, fname))
+        for i, ex in enumerate(self.exclude):
+            where = f"BenchmarkConfig.exclude[{i}]"
+            if not isinstance(ex, dict) or not ex:
+                raise ConfigError(f"{where}: expected a non-empty table of field = value(s), received {ex!r}")
+            unknown = sorted(set(ex) - set(MATCH_FIELDS))
+            if unknown:
+                raise ConfigError(f"{where}: unknown key {unknown[0]!r}; valid keys: {', '.join(MATCH_FIELDS)}")
+        for fname in ("evaluate", "save_trajectories", "retry_failed"):
+            if not isinstance(getattr(self, fname), bool):
+                raise ConfigError(f"BenchmarkConfig.{fname}: expected true or false, received {getattr(self, fname)!r}")
+        if not isinstance(self.name, str):
+            raise ConfigError(f"BenchmarkConfig.name: expected a str, received {self.name!r}")
+
+    @property
+    def seed_list(self) -> tuple[int, ...]:
+        """The seeds as a tuple."""
+        return tuple(range(self.seeds)) if isinstance(self.seeds, int) else tuple(self.seeds)
+
+    def smoke(self) -> "BenchmarkConfig":
+        """A reduced copy for a quick check: at most 2 seeds, 2 signals and 2 values per optional axis.
+
+        Idempotent: ``c.smoke().smoke() == c.smoke()``.
+        """
+        seeds = self.seed_list[:2]
+        return dataclasses.replace(
+            self, seeds=seeds if not isinstance(self.seeds, int) else len(seeds), signals=self.signals[:2],
+            n_train=self.n_train[:2], train_noise=self.train_noise[:2], noise=self.noise[:2],
+            mismatch=self.mismatch[:2])
+
+    def to_toml(self) -> str:
+        """This configuration as TOML text that ``load_config`` reads back to an equal config."""
+        doc = {f.name: _without_none(getattr(self, f.name)) for f in dataclasses.fields(self)}
+        return "# idcontrol benchmark configuration (BenchmarkConfig); every key is optional\n" + tomli_w.dumps(doc)
+
+
+def _without_none(value):
+    """TOML has no null: a None inside a table is left out (the field's default applies when read back)."""
+    if isinstance(value, dict):
+        return {str(k): _without_none(v) for k, v in value.items() if v is not None}
+    if isinstance(value, (list, tuple)):
+        return [_without_none(v) for v in value]
+    return value
+
+
+def _config_name(where, kind, value, valid):
+    try:
+        check_name(kind, value, valid)
+    except Exception as exc:  # UnknownNameError: re-raised as a configuration error naming the field
+        raise ConfigError(f"{where}: {exc}") from None
+
+
+def _no_duplicates(where, values):
+    seen = set()
+    for v in values:
+        k = json.dumps(v, sort_keys=True, default=str)
+        if k in seen:
+            raise ConfigError(f"{where}: {v!r} appears twice")
+        seen.add(k)
+
+
+def _check_field_value(where, name, value):
+    if name in ("n_train", "n_episodes", "n_steps"):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ConfigError(f"{where}: {name}: expected an int >= 1, received {value!r}")
+    elif name in ("train_noise", "noise"):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+            raise ConfigError(f"{where}: {name}: expected a number >= 0, received {value!r}")
+    elif name == "mismatch":
+        if not isinstance(value, dict) or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) for v in value.values()):
+            raise ConfigError(f"{where}: mismatch: expected a table of plant parameter = number, received {value!r}")
+    elif name == "x0":
+        if value is not None and (not isinstance(value, (list, tuple)) or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
+            raise ConfigError(f"{where}: x0: expected a list of numbers, received {value!r}")
+    elif name in ("task", "signal"):
+        if not isinstance(value, str):
+            raise ConfigError(f"{where}: {name}: expected a str, received {value!r}")
+
+
+def _check_overrides(where, overrides):
+    if not isinstance(overrides, dict):
+        raise ConfigError(f"{where}: expected a table of Experiment fields, received {overrides!r}")
+    unknown = sorted(set(overrides) - set(EXPERIMENT_OVERRIDES))
+    if unknown:
+        raise ConfigError(f"{where}: unknown key {unknown[0]!r}; valid keys: {', '.join(EXPERIMENT_OVERRIDES)}")
+    for k, v in overrides.items():
+        if k in PER_NAME_OPTIONS:
+            _check_per_name(f"{where}.{k}", PER_NAME_OPTIONS[k], v)
+        else:
+            _check_field_value(where, k, v)
+    if "task" in overrides:
+        _config_name(f"{where}.task", "task", overrides["task"], TASKS)
+    if "signal" in overrides:
+        _config_name(f"{where}.signal", "signal", overrides["signal"], SIGNALS)
+
+
+def _check_per_name(where, kind, value):
+    valid = {"signal": SIGNALS, "identifier": IDENTIFIERS, "controller": CONTROLLERS}[kind]
+    if not isinstance(value, dict):
+        raise ConfigError(f"{where}: expected a table {kind} name -> options, received {value!r}")
+    for name, opts in value.items():
+        _config_name(where, kind, name, valid)
+        if not isinstance(opts, dict):
+            raise ConfigError(f"{where}.{name}: expected a table of options, received {opts!r}")
+
+
+def default_task(plant: str) -> str:
+    """The task preset a plant gets unless ``plant_options`` says otherwise."""
+    if plant == "pendulum":
+        return "pendulum_hard" if "pendulum_hard" in TASKS else "pendulum"
+    return plant if plant in TASKS else next(iter(TASKS))
+
+
+def default_config(smoke: bool = False) -> BenchmarkConfig:
+    """The default benchmark (``scenarios/benchmark_default.toml``) or the smoke grid (``benchmark_smoke.toml``).
+
+    The default grid: both plants (the pendulum with the hard task preset), every
+    identification method, every controller that applies to it, four conditions
+    (nominal 500 samples, 250, 100, and 2 % measurement noise on the training data),
+    PRBS and (nominal only) Schroeder excitation, 5 seeds: 810 cells and 30 oracles,
+    The smoke grid: 40 runs.
+    """
+    if smoke:
+        return BenchmarkConfig(
+            name="idcontrol benchmark (smoke)",
+            plants=("cart", "pendulum"),
+            signals=("prbs",),
+            identifiers=("dmdc", "sindyc"),
+            controllers=("lqr", "mpc"),
+            seeds=2,
+            conditions=({"name": "nominal"}, {"name": "low-data", "n_train": 60}),
+            plant_options={"cart": {"n_steps": 150}, "pendulum": {"n_steps": 100}},
+            evaluate=True,
+        )
+    return BenchmarkConfig(**_DEFAULT_GRID)
+
+
+#: the default grid (kept equal to scenarios/benchmark_default.toml by a test; the comments there say why)
+_DEFAULT_GRID: dict[str, Any] = dict(
+    name="idcontrol benchmark",
+    plants=("cart", "pendulum"),
+    signals=("prbs", "schroeder"),
+    identifiers=("sindyc", "dmdc", "edmdc", "mlp", "residual"),
+    controllers=("lqr", "mpc", "nmpc", "koopman_mpc"),
+    seeds=5,
+    conditions=({"name": "nominal"}, {"name": "medium-data", "n_train": 250}, {"name": "low-data", "n_train": 100},
+                {"name": "noisy", "train_noise": 0.02}),
+    identifier_options={"mlp": {"hidden_layer_sizes": [32, 32]}},
+    plant_options={"cart": {"n_steps": 200, "signal_options": {"schroeder": {"power": 25.0, "n_harmonics": 10}}},
+                   "pendulum": {"n_steps": 200, "signal_options": {"schroeder": {"power": 4.0, "n_harmonics": 10}}}},
+    exclude=({"signal": "schroeder", "condition": ["medium-data", "low-data", "noisy"]},
+             {"identifier": "mlp", "controller": "nmpc", "condition": ["medium-data", "low-data", "noisy"]},
+             {"identifier": "mlp", "controller": "nmpc", "signal": "schroeder"}),
+)

@@ -1,0 +1,399 @@
+"""The report of a benchmark: Markdown, a self-contained HTML page, and PNG figures.
+
+Everything comes from the stored results (``results.jsonl``, ``run.json`` and the
+trajectories beside them, read as :class:`~idcontrol.results.CellResult` and
+:class:`~idcontrol.results.RunRecord`); nothing is run again.  :func:`write_report` writes
+
+* ``report.md`` -- tables in GitHub Markdown, figures linked from ``figures/``;
+* ``report.html`` -- the same content with the figures embedded (base64 PNG), one
+  file to send around;
+* ``figures/*.png`` -- cost-ratio heat maps, data-efficiency curves, open-loop fit
+  against closed-loop cost, excitation signal against cost, solve-time
+  distributions, and the closed-loop trajectories of the best and the worst cell.
+
+The package: :mod:`.tables` (leaderboards and number formats), :mod:`.figures`,
+:mod:`.html` (the document, written as Markdown and HTML); this module puts the
+sections together.
+
+Conventions of the tables: the cost ratio is ``cost / oracle cost`` of a cell (the
+oracle is the same controller kind on the true model, same closed-loop conditions);
+a cell whose plant terminated early (fallen pole) or that failed counts as infinite
+(∞), so a method that breaks is never cheap.  The spread is the interquartile range
+over the cells of a row (seeds).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import time
+from collections import defaultdict
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..errors import DataError
+from ..provenance import library_versions, machine_info
+from ..results import RESULTS_FILE, RUN_FILE, CellResult, GridSummary, RunRecord, load_results, read_run
+from ..storage import atomic_write_text
+from . import figures as fig
+from .html import Doc, to_html, to_markdown
+from .tables import (MPC_KINDS, LeaderboardRow, fit_score, fmt, fmt_ratio, leaderboard, leaderboard_table, ratio,
+                     row_stats)
+
+__all__ = ["ReportPaths", "write_report", "leaderboard", "LeaderboardRow", "fit_score"]
+
+REPORT_MD = "report.md"
+REPORT_HTML = "report.html"
+FIGURE_DIR = "figures"
+
+# the names this module had before it became a package (tests and notebooks import some of them)
+_fmt_ratio = fmt_ratio
+_fmt = fmt
+_ratio = ratio
+_row_stats = row_stats
+
+
+@dataclass(frozen=True)
+class ReportPaths:
+    """Files written by :func:`write_report`.
+
+    Attributes
+    ----------
+    markdown, html : Path
+    figures : dict
+        Figure name -> PNG path.
+    n_rows : int
+        Result rows the report was made from.
+    """
+
+    markdown: Path
+    html: Path
+    figures: dict
+    n_rows: int
+
+    def __str__(self) -> str:
+        return f"report: {self.html} ({self.markdown}, {len(self.figures)} figures, {self.n_rows} cells)"
+
+
+@dataclass(frozen=True)
+class _Context:
+    """What every section of the report reads: the rows, the run, and the axes in display order."""
+
+    rows: list[CellResult]
+    run: RunRecord
+    grid: GridSummary
+    base: Path
+    fig_dir: Path
+    cells: list[CellResult]
+    oracles: list[CellResult]
+    plants: list[str]
+    identifiers: list[str]
+    controllers: list[str]
+    conditions: list[str]
+    signals: list[str]
+    skipped: set
+    show_true: bool
+
+    @property
+    def oracles_by_key(self) -> dict[str, CellResult]:
+        return {r.key: r for r in self.oracles}
+
+    @property
+    def main_signal(self) -> str | None:
+        return self.signals[0] if self.signals else None
+
+    @property
+    def on_main(self) -> list[CellResult]:
+        """The cells trained on the main (first) signal: headlines and heat maps compare like with like."""
+        return [r for r in self.cells if r.signal == self.main_signal]
+
+    @property
+    def sig_note(self) -> str:
+        return f" (training signal {self.main_signal})" if len(self.signals) > 1 else ""
+
+
+def _order(values, preferred) -> list:
+    present = list(dict.fromkeys(values))
+    return [v for v in preferred if v in present] + [v for v in present if v not in preferred]
+
+
+def _context(results_path, fig_dir: Path) -> _Context:
+    p = Path(results_path)
+    results = p / RESULTS_FILE if p.is_dir() else p
+    rows = load_results(results)
+    if not rows:
+        raise DataError(f"write_report: no result rows in {str(results_path)!r}")
+    run_file = results.parent / RUN_FILE
+    run = read_run(run_file) if run_file.exists() else RunRecord(status="")
+    grid = run.grid
+    cells = [r for r in rows if r.role == "cell"]
+    return _Context(
+        rows=rows, run=run, grid=grid, base=results.parent, fig_dir=fig_dir, cells=cells,
+        oracles=[r for r in rows if r.role == "oracle"],
+        plants=_order([r.plant for r in rows], grid.plants),
+        identifiers=_order([r.identifier for r in cells], grid.identifiers),
+        controllers=_order([r.controller for r in rows], grid.controllers),
+        conditions=_order([r.condition for r in cells], grid.condition_names),
+        signals=_order([r.signal for r in cells], grid.signals),
+        skipped={(s.plant, s.identifier, s.controller) for s in run.skipped},
+        show_true="true" in grid.identifiers)
+
+
+# --- sections ----------------------------------------------------------------------------------------
+
+def _overview(doc: Doc, c: _Context) -> None:
+    doc.h(1, c.grid.name or "idcontrol benchmark")
+    n_fail = sum(1 for r in c.rows if not r.ok)
+    run = c.run
+    when = time.strftime("%Y-%m-%d %H:%M", time.localtime(run.started)) if run.started else "?"
+    wall = run.wall_time
+    doc.p(f"{len(c.cells)} cells and {len(c.oracles)} oracle runs ({n_fail} failed) on {', '.join(c.plants)}; "
+          f"identification methods {', '.join(c.identifiers)}; controllers {', '.join(c.controllers)}; conditions "
+          f"{', '.join(c.conditions)}; signals {', '.join(c.signals)}. Started {when}"
+          + (f", {wall:.0f} s wall time on {run.workers} {run.executor} worker(s)" if wall else "")
+          + (f"; run status: **{run.status}**" if run.status else "") + ".")
+    doc.p("The **cost ratio** of a cell is its closed-loop cost on the true plant divided by the cost of the same "
+          "controller kind built on the true model (the oracle), under the same closed-loop conditions and seed: "
+          "1 is as good as knowing the plant. A cell that failed or whose plant terminated early (a fallen pole) "
+          "counts as ∞. Spreads are interquartile ranges over seeds.")
+
+
+def _headline(plant: str, cond: str, board: list[LeaderboardRow], sig_note: str) -> str:
+    b = board[0]
+    text = (f"**{plant}, {cond}**{sig_note}: best {b.identifier} + {b.controller}, median cost ratio "
+            f"{fmt_ratio(b.median_ratio)} (IQR {fmt_ratio(b.ratio_p25)} – {fmt_ratio(b.ratio_p75)}, "
+            f"success {100 * b.success_rate:.0f} %)")
+    if b.violations:
+        text += f", {fmt(b.violations)} steps outside a bound on average"
+    # an MPC that also kept every bound in every seed (a wall hit can be cheap on the cart)
+    mpc = [m for m in board if m.controller in MPC_KINDS and m.violations == 0 and m.success_rate == 1]
+    if mpc:
+        m = mpc[0]
+        within = "within" if m.median_ratio <= 1.02 else "not within"
+        text += (f"; best MPC keeping every bound: {m.identifier} + {m.controller}, "
+                 f"{fmt_ratio(m.median_ratio)} ({within} 2 % of the oracle)")
+    elif any(m.controller in MPC_KINDS for m in board):
+        text += "; no MPC kept every bound in every seed"
+    return text
+
+
+def _headlines(doc: Doc, c: _Context) -> None:
+    """The best identified model per plant and condition, on the main signal."""
+    doc.h(2, "Headlines")
+    items = []
+    for plant in c.plants:
+        for cond in c.conditions:
+            board = [b for b in leaderboard(c.on_main, plant, cond) if not math.isnan(b.median_ratio)]
+            if board:
+                items.append(_headline(plant, cond, board, c.sig_note))
+    doc.bullets(items)
+
+
+def _by_condition_table(doc: Doc, c: _Context, plant: str) -> None:
+    """One row per identifier x controller, one column per condition: the median cost ratio."""
+    on_main = c.on_main
+    head = ["identifier", "controller"] + [f"{cond}" for cond in c.conditions]
+    combos = sorted({(r.identifier, r.controller) for r in on_main if r.plant == plant},
+                    key=lambda ic: (c.identifiers.index(ic[0]) if ic[0] in c.identifiers else 99,
+                                    c.controllers.index(ic[1]) if ic[1] in c.controllers else 99))
+    body = []
+    for ident, ctrl in combos:
+        line = [ident, ctrl]
+        for cond in c.conditions:
+            g = [r for r in on_main if r.plant == plant and r.condition == cond
+                 and r.identifier == ident and r.controller == ctrl]
+            if not g:
+                line.append("–")
+                continue
+            st = row_stats(ident, ctrl, g)
+            line.append(fmt_ratio(st.median_ratio)
+                        + (f" ({100 * st.success_rate:.0f} % ok)" if st.success_rate < 1 else ""))
+        body.append(line)
+    doc.h(3, f"{plant} · median cost ratio by condition{c.sig_note}")
+    doc.table(head, body, note="In brackets, when not all seeds succeeded: the share that did (no failure, no "
+                               "termination, every state bound of the task kept). The full leaderboards per "
+                               "condition follow the heat map.")
+
+
+def _leaderboards(doc: Doc, c: _Context, figures: dict[str, Path]) -> None:
+    for plant in c.plants:
+        doc.h(2, f"Leaderboard: {plant}")
+        task = next((r.task for r in c.rows if r.plant == plant), "?")
+        n_steps = sorted({r.n_steps for r in c.rows if r.plant == plant})
+        doc.p(f"Task preset `{task}`, {', '.join(map(str, n_steps))} closed-loop steps. Rows sorted by median cost "
+              f"ratio; solve times are medians over cells of each cell's p50/p95 of `act()`; fit time is the "
+              f"identification time; violations: steps outside a state bound of the task.")
+        if len(c.conditions) > 1:
+            _by_condition_table(doc, c, plant)
+        name = f"heatmap_{plant}"
+        figures[name] = fig.heatmap(c.on_main, plant, c.conditions, c.identifiers, c.controllers, c.skipped,
+                                    c.fig_dir / f"{name}.png")
+        doc.figure(f"heat map {plant}", figures[name],
+                   f"{plant}: median cost ratio per identification method and controller, one panel per condition"
+                   f"{c.sig_note} (grey n/a: combination not applicable or not in the grid).")
+        for cond in c.conditions:
+            in_cond = [r for r in c.cells if r.plant == plant and r.condition == cond]
+            split = len({r.signal for r in in_cond}) > 1
+            board = leaderboard(c.cells, plant, cond, oracles=c.oracles if c.show_true else None, by_signal=split)
+            if not board:
+                continue
+            head, body = leaderboard_table(board, with_signal=split)
+            spec = c.grid.condition(cond)
+            desc = ", ".join(f"{k} = {v}" for k, v in spec.items()) if spec is not None else ""
+            doc.fold(f"{plant} · condition {cond}" + (f" ({desc})" if desc else " (the defaults)"))
+            doc.table(head, body)
+            doc.end_fold()
+
+
+def _figures(doc: Doc, c: _Context, figures: dict[str, Path]) -> None:
+    doc.h(2, "Figures")
+    figures["data_efficiency"] = fig.data_efficiency(c.on_main, c.plants, c.controllers, c.identifiers,
+                                                     c.fig_dir / "data_efficiency.png")
+    doc.figure("data efficiency", figures["data_efficiency"],
+               f"Excess cost over the oracle, 100 (cost ratio − 1) %, against the number of training samples, per "
+               f"controller: median over seeds with the interquartile range (bars and band), noise-free data"
+               f"{c.sig_note} only; the methods are drawn side by side around each length. The axis is linear "
+               f"within ±0.1 % and logarithmic beyond; dashed: the oracle.")
+    path, rhos = fig.fit_vs_cost(c.cells, c.plants, c.identifiers, c.controllers, c.fig_dir / "fit_vs_cost.png")
+    figures["fit_vs_cost"] = path
+    rho_text = "; ".join(f"{p}: ρ = {fmt(v)}" for p, v in rhos.items())
+    doc.figure("open-loop fit against closed-loop cost", path,
+               f"Open-loop fit of each cell's model on validation data (x) against its closed-loop excess cost "
+               f"over the oracle (y). "
+               f"Rank correlation {rho_text}: a positive ρ means better fits tend to give cheaper closed loops; "
+               f"points spread vertically at the same fit show where the fit does not tell.")
+    # compare signals only where every signal ran, so that no signal gets the harder conditions
+    multi = [cond for cond in c.conditions
+             if len({r.signal for r in c.cells if r.condition == cond}) > 1] or c.conditions
+    figures["signal_vs_cost"] = fig.signal_vs_cost([r for r in c.cells if r.condition in multi], c.plants, c.signals,
+                                                   c.identifiers, c.fig_dir / "signal_vs_cost.png")
+    doc.figure("excitation signal against closed-loop cost", figures["signal_vs_cost"],
+               f"Excess cost over the oracle per excitation signal of the training data, per identification "
+               f"method (boxes: quartiles over seeds and controllers), all controllers "
+               f"pooled; condition {', '.join(multi)} (where every signal ran).")
+    figures["solve_times"] = fig.solve_times(c.cells + c.oracles, c.plants, c.controllers, c.identifiers, c.base,
+                                             c.fig_dir / "solve_times.png")
+    doc.figure("solve-time distributions", figures["solve_times"],
+               "Wall time of each controller step; the dashed red line is the sampling period (real-time budget).")
+    for plant in c.plants:
+        path, best, worst = fig.best_worst(c.cells, c.oracles_by_key, plant, c.base,
+                                           c.fig_dir / f"best_worst_{plant}.png")
+        if path is None:
+            continue
+        figures[f"best_worst_{plant}"] = path
+        doc.figure(f"best and worst cell {plant}", path,
+                   f"{plant}: closed-loop trajectories of the best cell among those that kept every bound "
+                   f"({fig.describe(best)}, ratio {fmt_ratio(ratio(best))}, left) and of the worst cell "
+                   f"({fig.describe(worst)}, ratio {fmt_ratio(ratio(worst))}, right), each with its oracle "
+                   f"(dashed); dotted: reference; red: bounds.")
+
+
+def _failures(doc: Doc, c: _Context) -> None:
+    """Failed cells, cells whose plant terminated, cells without a ratio, warnings, skipped combinations."""
+    doc.h(2, "Failures and skipped combinations")
+    fails: dict[tuple, list] = defaultdict(list)
+    for r in c.rows:
+        if not r.ok:
+            reason = str(r.error or "?").split(" | ")[0]
+            fails[(r.plant, r.condition or "(oracle)", r.identifier, r.controller, reason)].append(r.seed)
+    if fails:
+        doc.table(["plant", "condition", "identifier", "controller", "seeds", "reason"],
+                  [[p, cond, i, k, ", ".join(map(str, sorted(s))), reason] for (p, cond, i, k, reason), s in
+                   sorted(fails.items())])
+    else:
+        doc.p("No cell failed.")
+    fell: dict[tuple, list] = defaultdict(list)
+    for r in c.cells:
+        if r.ok:
+            fell[(r.plant, r.condition, r.identifier, r.controller)].append(bool(r.terminated))
+    fell_rows = [[p, cond, i, k, f"{sum(v)} of {len(v)}"] for (p, cond, i, k), v in fell.items() if any(v)]
+    if fell_rows:
+        doc.p("Cells that ran but whose plant terminated early (the pole fell or the cart left the track; "
+              "counted as ∞):")
+        doc.table(["plant", "condition", "identifier", "controller", "terminated"], fell_rows)
+    no_ratio: dict[tuple, int] = defaultdict(int)
+    for r in c.cells:
+        if r.ok and r.cost_ratio is None:
+            no_ratio[(r.plant, r.controller, r.oracle_error or "no oracle")] += 1
+    for (plant, ctrl, why), n in sorted(no_ratio.items()):
+        doc.p(f"{plant} / {ctrl}: {n} cells have no cost ratio (shown as –): {why}.")
+    warned: dict[str, list] = defaultdict(list)
+    for r in c.rows:
+        for w in r.warnings:
+            # numbers differ from cell to cell; the kind of warning is the text without them
+            kind = re.sub(r"-?\d[\d.e+-]*", "#", w)[:160]
+            warned[kind].append(f"{r.plant}/{r.identifier}+{r.controller}")
+    if warned:
+        top = sorted(warned.items(), key=lambda kv: -len(kv[1]))[:8]
+        doc.p(f"Warnings raised in {sum(1 for r in c.rows if r.warnings)} cells (each row of the store lists "
+              f"its own under `warnings`); the most frequent kinds (# stands for numbers):")
+        doc.table(["cells", "where", "reason"],
+                  [[str(len(v)), ", ".join(sorted(set(v)))[:200], k] for k, v in top])
+    if c.run.skipped:
+        doc.table(["plant", "identifier", "controller", "skipped: why"],
+                  [[s.plant, s.identifier, s.controller, s.reason] for s in c.run.skipped])
+
+
+def _reproduce(doc: Doc, c: _Context) -> None:
+    """The command, the settings of the grid, the library versions and the machine."""
+    run = c.run
+    doc.h(2, "Reproduce")
+    if run.command:
+        doc.p("The command that produced these results:")
+        doc.code(run.command)
+    if run.reproduce:
+        doc.p("The same grid from the configuration saved beside the results (cells already stored there are "
+              "not computed again; use a fresh `--out` to recompute):")
+        doc.code(run.reproduce)
+    settings = [[k, json.dumps(v)] for k, v in c.grid.settings.items()]
+    if settings:
+        doc.p("Settings of the grid beyond the plants, signals, methods, controllers, conditions and seeds above:")
+        doc.table(["setting", "value"], settings)
+    versions = run.versions or library_versions()
+    doc.table(["library", "version"], [[k, v or "not installed"] for k, v in versions.items()])
+    machine = run.machine or machine_info()
+    doc.table(["machine", ""], [[k, str(v)] for k, v in machine.items()],
+              note=None if run.machine else "(this machine: the run recorded none)")
+
+
+def write_report(results_path, out_dir=None) -> ReportPaths:
+    """Write the Markdown and HTML report (and its figures) of a benchmark's results.
+
+    Parameters
+    ----------
+    results_path : path-like
+        A benchmark's ``results.jsonl`` or its output directory; ``run.json`` and
+        ``trajectories/`` are read from beside it when present.
+    out_dir : path-like, optional
+        Where to write ``report.md``, ``report.html`` and ``figures/`` (default:
+        beside the results).
+
+    Returns
+    -------
+    ReportPaths
+
+    Raises
+    ------
+    FileNotFoundError
+        No store at ``results_path``.
+    DataError
+        The store has no rows; :class:`~idcontrol.results.ResultsError` when a row
+        does not follow the schema.
+    """
+    p = Path(results_path)
+    base = p if p.is_dir() else p.parent
+    out = Path(out_dir) if out_dir is not None else base
+    c = _context(results_path, out / FIGURE_DIR)
+    out.mkdir(parents=True, exist_ok=True)
+    doc = Doc()
+    figures: dict[str, Path] = {}
+    _overview(doc, c)
+    _headlines(doc, c)
+    _leaderboards(doc, c, figures)
+    _figures(doc, c, figures)
+    _failures(doc, c)
+    _reproduce(doc, c)
+    md_path = atomic_write_text(out / REPORT_MD, to_markdown(doc, out))
+    html_path = atomic_write_text(out / REPORT_HTML, to_html(doc, c.grid.name or "idcontrol benchmark"))
+    return ReportPaths(markdown=md_path, html=html_path, figures=figures, n_rows=len(c.rows))

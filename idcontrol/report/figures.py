@@ -1,0 +1,483 @@
+"""The report's figures, drawn from stored rows and trajectories (PNG files).
+
+Cost-ratio heat maps, data-efficiency curves, open-loop fit against closed-loop cost,
+excitation signal against cost, solve-time distributions, and the closed-loop
+trajectories of the best and the worst cell.  Each function takes the rows it draws
+and the path to write, and returns the path.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from matplotlib.ticker import FuncFormatter  # matplotlib is a dependency; pyplot itself stays lazy (_plt)
+
+from ..plotting import _bounds, _plt, label
+from ..results import CellResult
+from .tables import fit_score, fmt, fmt_ratio, ratio, row_stats
+
+__all__ = ["heatmap", "data_efficiency", "fit_vs_cost", "signal_vs_cost", "solve_times", "best_worst", "describe",
+           "RATIO_CAP"]
+
+#: the largest ratio the figures draw; an infinite or larger ratio is drawn at this value (marked)
+RATIO_CAP = 100.0
+
+
+def _save(fig, path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.tmp.png")
+    fig.savefig(tmp, dpi=110)
+    tmp.replace(path)
+    _plt().close(fig)
+    return path
+
+
+def _capped(v: float) -> float:
+    return RATIO_CAP if (math.isinf(v) or v > RATIO_CAP) else v
+
+
+def _identifier_colors(identifiers):
+    plt = _plt()
+    cmap = plt.get_cmap("tab10")
+    return {ident: cmap(i % 10) for i, ident in enumerate(identifiers)}
+
+
+_MARKERS = {"lqr": "o", "mpc": "s", "nmpc": "D", "koopman_mpc": "^"}
+
+
+def _ratio_ticks(vmin: float, vmax: float) -> list[float]:
+    ticks = [0.9, 0.95, 0.98, 1.0, 1.01, 1.02, 1.05, 1.1, 1.2, 1.5, 2, 3, 5, 10, 20, 50, 100]
+    span = math.log(vmax / vmin)
+    kept: list[float] = []
+    for t in (t for t in ticks if vmin <= t <= vmax):
+        # keep ticks at least 9 % of the (log) bar apart so their labels do not collide
+        if not kept or math.log(t / kept[-1]) >= 0.09 * span:
+            kept.append(t)
+    return kept
+
+
+def heatmap(cells: list[CellResult], plant: str, conditions: list[str], identifiers, controllers,
+                 skipped: set, path: Path) -> Path:
+    from matplotlib.colors import LogNorm
+    from matplotlib.ticker import FixedLocator, NullLocator
+    plt = _plt()
+    n = len(conditions)
+    # at most two panels side by side, so that the numbers stay legible on a page
+    ncols = min(n, 2)
+    nrows = math.ceil(n / ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(1.8 + (0.95 * len(controllers) + 0.6) * ncols,
+                                                    (0.5 * len(identifiers) + 1.6) * nrows + 0.6),
+                             squeeze=False, sharey=True, layout="constrained")
+    for ax in axes.ravel()[n:]:
+        ax.set_visible(False)
+    finite = [v for r in cells if r.plant == plant for v in [ratio(r)] if np.isfinite(v) and v > 0]
+    vmin = min([1.0] + finite)
+    vmax = max(1.05, min(RATIO_CAP, max(finite, default=1.05)))
+    norm = LogNorm(vmin=vmin * 0.999, vmax=vmax)
+    cmap = plt.get_cmap("RdYlGn_r").with_extremes(bad="#e0e0e0")
+    im = None
+    for ax, cond in zip(axes.ravel(), conditions):
+        M = np.full((len(identifiers), len(controllers)), np.nan)
+        text = [["" for _ in controllers] for _ in identifiers]
+        for i, ident in enumerate(identifiers):
+            for j, ctrl in enumerate(controllers):
+                g = [r for r in cells if r.plant == plant and r.condition == cond and r.identifier == ident
+                     and r.controller == ctrl]
+                if (plant, ident, ctrl) in skipped or not g:
+                    text[i][j] = "n/a"
+                    continue
+                med = row_stats(ident, ctrl, g).median_ratio
+                text[i][j] = fmt_ratio(med) if not math.isnan(med) else "no ratio"
+                if not math.isnan(med):
+                    M[i, j] = min(_capped(med), vmax)
+        im = ax.imshow(np.ma.masked_invalid(M), cmap=cmap, norm=norm, aspect="auto")
+        for i in range(len(identifiers)):
+            for j in range(len(controllers)):
+                v = M[i, j]
+                dark = np.isfinite(v) and (norm(v) > 0.8 or norm(v) < 0.15)
+                ax.text(j, i, text[i][j], ha="center", va="center", fontsize=8.5,
+                        color="white" if dark else "black")
+        ax.set_xticks(range(len(controllers)), controllers, rotation=30, ha="right")
+        ax.set_yticks(range(len(identifiers)), identifiers)
+        ax.set_title(f"condition: {cond}", fontsize=10)
+        ax.set_xlabel("controller")
+    for row in axes:
+        row[0].set_ylabel("identification method")
+    cb = fig.colorbar(im, ax=axes.ravel().tolist(), shrink=0.9, pad=0.02)
+    ticks = _ratio_ticks(vmin * 0.999, vmax)
+    cb.ax.yaxis.set_major_locator(FixedLocator(ticks))
+    cb.ax.yaxis.set_minor_locator(NullLocator())
+    cb.ax.set_yticklabels([f"{t:g}" for t in ticks])
+    cb.set_label("median cost ratio to oracle")
+    fig.suptitle(f"{plant}: median cost ratio over seeds (1 = as good as the true model; ∞ = fell or failed; "
+                 f"colours saturate at {vmax:.3g})", fontsize=10)
+    return _save(fig, path)
+
+
+def _n_axis(ax, ns) -> None:
+    """A log axis of training lengths with a labelled tick at each length used."""
+    from matplotlib.ticker import FixedLocator, NullFormatter, NullLocator
+    ns = sorted(set(int(n) for n in ns))
+    ax.set_xscale("log")
+    if ns:
+        ax.xaxis.set_major_locator(FixedLocator(ns))
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x:g}"))
+        ax.xaxis.set_minor_locator(NullLocator())
+        ax.xaxis.set_minor_formatter(NullFormatter())
+        ax.set_xlim(ns[0] / 1.3, ns[-1] * 1.3)
+
+
+def _clean(r: CellResult) -> bool:
+    """Nominal plant and noise-free closed loop (training noise is checked where it matters)."""
+    return not r.experiment.mismatch and float(r.experiment.noise) == 0.0
+
+
+#: excess costs at or above this (%, or infinite: fell / failed) are drawn at it
+_EXCESS_CAP = 1e4
+
+
+def _excess(ratio: float) -> float:
+    """Excess cost over the oracle in %, ``100 (ratio - 1)``, capped at :data:`_EXCESS_CAP` (inf included)."""
+    return _EXCESS_CAP if not math.isfinite(ratio) else min(_EXCESS_CAP, 100.0 * (ratio - 1.0))
+
+
+def _excess_axis(ax, values) -> None:
+    """An excess-cost axis [%]: linear within ±0.1 %, logarithmic beyond, so that 0.01 % and 1000 % both read.
+
+    0 % (ratio 1, the oracle) is dashed; the cap (fell or failed) is labelled ∞.
+    """
+    from matplotlib.ticker import FixedLocator, NullLocator
+    v = np.asarray([x for x in values if np.isfinite(x)], float)
+    lo, hi = (min(float(v.min()), 0.0), max(float(v.max()), 0.0)) if v.size else (0.0, 0.0)
+    ax.set_yscale("symlog", linthresh=0.1, linscale=0.6)
+    y0 = -0.06 if lo > -0.06 else lo * 1.6
+    y1 = 0.15 if hi < 0.15 else (hi * 1.6 if hi < _EXCESS_CAP else _EXCESS_CAP * 1.8)
+    ax.set_ylim(y0, y1)
+    ticks = [t for t in (-1000, -100, -10, -1, -0.1, 0, 0.1, 1, 10, 100, 1000, _EXCESS_CAP) if y0 <= t <= y1]
+    ax.yaxis.set_major_locator(FixedLocator(ticks))
+    ax.yaxis.set_minor_locator(NullLocator())
+    capped = hi >= _EXCESS_CAP
+    ax.yaxis.set_major_formatter(FuncFormatter(
+        lambda t, _: "∞" if capped and t >= _EXCESS_CAP else ("0" if t == 0 else f"{t:g} %")))
+    ax.axhline(0.0, color="k", ls="--", lw=0.9)
+
+
+_EXCESS_LABEL = "excess cost over oracle\n100 (cost ratio − 1) [%]"
+
+
+def data_efficiency(cells: list[CellResult], plants, controllers, identifiers, path: Path) -> Path:
+    plt = _plt()
+    colors = _identifier_colors(identifiers)
+    ctrls = [c for c in controllers if any(r.controller == c for r in cells)]
+    fig, axes = plt.subplots(len(plants), len(ctrls), figsize=(3.5 * len(ctrls) + 0.8, 3.0 * len(plants) + 1.0),
+                             squeeze=False, layout="constrained")
+    all_ns = sorted({int(r.n_train) for r in cells})
+    for pi, plant in enumerate(plants):
+        for ci, ctrl in enumerate(ctrls):
+            ax = axes[pi][ci]
+            shown = []
+            for ii, ident in enumerate(identifiers):
+                by_n: dict[int, list[float]] = defaultdict(list)
+                for r in cells:
+                    if (r.plant == plant and r.controller == ctrl and r.identifier == ident and _clean(r)
+                            and float(r.experiment.train_noise) == 0.0):
+                        v = ratio(r)
+                        if not math.isnan(v):
+                            by_n[int(r.n_train)].append(_excess(v))
+                if not by_n:
+                    continue
+                ns = sorted(by_n)
+                # methods side by side around each length, so that equal curves stay visible
+                xs = [n * 1.05 ** (ii - (len(identifiers) - 1) / 2) for n in ns]
+                med = [float(np.median(by_n[n])) for n in ns]
+                lo = [float(np.percentile(by_n[n], 25)) for n in ns]
+                hi = [float(np.percentile(by_n[n], 75)) for n in ns]
+                ax.plot(xs, med, "-o", color=colors[ident], label=ident, lw=1.4, ms=4)
+                ax.fill_between(xs, lo, hi, color=colors[ident], alpha=0.15, lw=0)
+                ax.vlines(xs, lo, hi, color=colors[ident], lw=1.0, alpha=0.7)
+                shown += lo + hi + med
+            _n_axis(ax, all_ns)
+            _excess_axis(ax, shown)
+            ax.grid(alpha=0.3)
+            ax.set_title(f"{plant} · {ctrl}", fontsize=10)
+            if not shown:
+                ax.text(0.5, 0.5, "no cost ratio\n(no cells, or the oracle fell)", transform=ax.transAxes,
+                        ha="center", va="center", color="grey")
+            if pi == len(plants) - 1:
+                ax.set_xlabel("training samples n_train")
+            if ci == 0:
+                ax.set_ylabel(_EXCESS_LABEL)
+    handles, labels = [], []
+    for ax in axes.ravel():
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            if lab not in labels:
+                handles.append(h)
+                labels.append(lab)
+    note = "" if len(all_ns) > 1 else " — this grid has a single training length"
+    fig.suptitle(f"data efficiency: median and interquartile range over seeds (noise-free data; ∞: fell or failed)"
+                 f"{note}", fontsize=10)
+    if handles:
+        fig.legend(handles, labels, loc="outside lower center", ncol=len(labels), fontsize=9)
+    return _save(fig, path)
+
+
+def _spearman(x, y) -> float:
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    if x.size < 3 or np.all(x == x[0]) or np.all(y == y[0]):
+        return math.nan
+
+    def ranks(a):
+        order = np.argsort(a, kind="mergesort")
+        r = np.empty(len(a))
+        r[order] = np.arange(len(a))
+        # average ranks of ties
+        for v in np.unique(a):
+            idx = np.flatnonzero(a == v)
+            if idx.size > 1:
+                r[idx] = r[idx].mean()
+        return r
+
+    return float(np.corrcoef(ranks(x), ranks(y))[0, 1])
+
+
+def fit_vs_cost(cells: list[CellResult], plants, identifiers, controllers, path: Path) -> tuple[Path, dict]:
+    plt = _plt()
+    colors = _identifier_colors(identifiers)
+    fig, axes = plt.subplots(1, len(plants), figsize=(5.6 * len(plants), 4.8), squeeze=False, layout="constrained")
+    rhos = {}
+    score_name = "open-loop NRMSE"
+    any_capped = False
+    for ax, plant in zip(axes[0], plants):
+        xs, ys = [], []
+        for ident in identifiers:
+            for ctrl in controllers:
+                pts = []
+                for r in cells:
+                    if r.plant != plant or r.identifier != ident or r.controller != ctrl:
+                        continue
+                    s, name = fit_score(r)
+                    v = ratio(r)
+                    if math.isnan(s) or math.isnan(v) or s <= 0:
+                        continue
+                    score_name = name
+                    pts.append((s, v))
+                if not pts:
+                    continue
+                p = np.array(pts)
+                e = np.array([_excess(v) for v in p[:, 1]])
+                fin = e < _EXCESS_CAP
+                # hollow markers: cells of different controllers on the same model overlap
+                ax.scatter(p[fin, 0], e[fin], s=26, facecolors="none", edgecolors=[colors[ident]],
+                           marker=_MARKERS.get(ctrl, "o"), linewidths=1.1, alpha=0.85)
+                if np.any(~fin):
+                    any_capped = True
+                    ax.scatter(p[~fin, 0], e[~fin], s=30, color=colors[ident], marker="x", alpha=0.9)
+                xs += list(p[:, 0])
+                ys += list(p[:, 1])
+        rho = _spearman(xs, ys)
+        rhos[plant] = rho
+        ax.set_xscale("log")
+        _excess_axis(ax, [_excess(y) for y in ys])
+        ax.grid(alpha=0.3, which="both")
+        ax.set_xlabel(f"open-loop fit on validation data:\n{score_name}, lower is better")
+        ax.set_ylabel("closed loop: " + _EXCESS_LABEL)
+        ax.set_title(f"{plant}: Spearman ρ = {fmt(rho)} over {len(xs)} cells", fontsize=10)
+    from matplotlib.lines import Line2D
+    handles = [Line2D([], [], color=colors[i], marker="o", ls="", label=i) for i in identifiers]
+    handles += [Line2D([], [], color="grey", marker=_MARKERS.get(c, "o"), ls="", mfc="none", label=c)
+                for c in controllers]
+    if any_capped:
+        handles.append(Line2D([], [], color="grey", marker="x", ls="", label="fell or failed (∞)"))
+    fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), 10), fontsize=8.5)
+    fig.suptitle("does a better open-loop fit give a better closed loop? (one point per cell)", fontsize=10)
+    return _save(fig, path), rhos
+
+
+def signal_vs_cost(cells: list[CellResult], plants, signals, identifiers, path: Path) -> Path:
+    plt = _plt()
+    colors = _identifier_colors(identifiers)
+    per_plant = max(4.5, 0.45 * len(signals) * len(identifiers) + 1.5)
+    fig, axes = plt.subplots(1, len(plants), figsize=(per_plant * len(plants), 4.4), squeeze=False,
+                             layout="constrained")
+    width = 0.8 / max(1, len(identifiers))
+    for ax, plant in zip(axes[0], plants):
+        shown = []
+        for si, sig in enumerate(signals):
+            for ii, ident in enumerate(identifiers):
+                vals = [_excess(v) for r in cells if r.plant == plant and r.signal == sig
+                        and r.identifier == ident and _clean(r) and float(r.experiment.train_noise) == 0
+                        for v in [ratio(r)] if not math.isnan(v)]
+                if not vals:
+                    continue
+                shown += vals
+                x = si - 0.4 + width * (ii + 0.5)
+                bp = ax.boxplot([vals], positions=[x], widths=width * 0.85, patch_artist=True, showfliers=True,
+                                flierprops={"markersize": 3, "markeredgecolor": colors[ident]},
+                                medianprops={"color": "black"})
+                for patch in bp["boxes"]:
+                    patch.set_facecolor(colors[ident])
+                    patch.set_alpha(0.6)
+        _excess_axis(ax, shown)
+        ax.set_xticks(range(len(signals)), signals)
+        ax.set_xlim(-0.6, len(signals) - 0.4)
+        ax.grid(alpha=0.3, which="both", axis="y")
+        ax.set_xlabel("excitation signal of the training data")
+        ax.set_ylabel(_EXCESS_LABEL)
+        ax.set_title(f"{plant}", fontsize=10)
+    from matplotlib.patches import Patch
+    fig.legend(handles=[Patch(color=colors[i], alpha=0.6, label=i) for i in identifiers], loc="outside lower center",
+               ncol=len(identifiers), fontsize=9)
+    fig.suptitle("excitation signal of the training data against closed-loop cost (all controllers; ∞: fell or "
+                 "failed)", fontsize=10)
+    return _save(fig, path)
+
+
+def _solve_samples(row: CellResult, base: Path) -> np.ndarray:
+    """Every step's solve time from the stored trajectory, else the row's percentiles."""
+    traj = row.trajectory
+    if traj and (base / traj).exists():
+        try:
+            with np.load(base / traj) as f:
+                return np.asarray(f["solve_times"], float)
+        except (OSError, KeyError, ValueError):
+            pass
+    return row.solve_time.quartiles()
+
+
+def solve_times(rows: list[CellResult], plants, controllers, identifiers, base: Path, path: Path) -> Path:
+    plt = _plt()
+    groups_per_plant = []
+    for plant in plants:
+        groups: dict[tuple[str, str], list[np.ndarray]] = defaultdict(list)
+        dt = None
+        for r in rows:
+            if r.plant != plant or not r.ok:
+                continue
+            groups[(r.controller, r.identifier)].append(_solve_samples(r, base))
+            dt = dt or r.solve_time.dt
+        rank = {c: i for i, c in enumerate(controllers)} | {"true": -1}
+        irank = {c: i for i, c in enumerate(identifiers)} | {"true": -1}
+        order = sorted(groups, key=lambda k: (rank.get(k[0], 99), irank.get(k[1], 99), k))
+        groups_per_plant.append((plant, {k: groups[k] for k in order}, dt))
+    n_max = max((len(g) for _, g, _ in groups_per_plant), default=1)
+    fig, axes = plt.subplots(len(plants), 1, figsize=(max(7.0, 0.62 * n_max + 2), 3.4 * len(plants)), squeeze=False,
+                             layout="constrained")
+    ctrl_colors = {c: plt.get_cmap("Set2")(i) for i, c in enumerate(sorted({k[0] for _, g, _ in groups_per_plant
+                                                                            for k in g}))}
+    for ax, (plant, groups, dt) in zip(axes[:, 0], groups_per_plant):
+        data = [1e3 * np.maximum(np.concatenate(v), 1e-7) for v in groups.values()]
+        if data:
+            bp = ax.boxplot(data, positions=range(len(data)), widths=0.6, patch_artist=True, whis=(5, 95),
+                            showfliers=False, medianprops={"color": "black"})
+            for patch, (ctrl, _) in zip(bp["boxes"], groups):
+                patch.set_facecolor(ctrl_colors[ctrl])
+        ax.set_xticks(range(len(groups)), [f"{c.replace('_', ' ')}\n{i}" for c, i in groups], fontsize=7.5,
+                      rotation=35, ha="right", rotation_mode="anchor")
+        if dt:
+            ax.axhline(1e3 * dt, color="red", ls="--", lw=1, label=f"sampling period dt = {1e3 * dt:.1f} ms")
+            ax.legend(fontsize=8, loc="upper left")
+        ax.set_yscale("log")
+        ax.grid(alpha=0.3, which="both", axis="y")
+        ax.set_ylabel("act() wall time [ms]")
+        ax.set_title(f"{plant}: wall time per control step", fontsize=10)
+    axes[-1, 0].set_xlabel("controller / identification method ('true': the oracles)")
+    fig.suptitle("time per control step: boxes quartiles, whiskers 5–95 %, over all steps of all cells", fontsize=10)
+    return _save(fig, path)
+
+
+@dataclass(frozen=True)
+class _StoredRun:
+    """A trajectory from the store, shaped like a ClosedLoopResult for ``plotting.plot_closed_loop``."""
+
+    x: np.ndarray
+    u: np.ndarray
+    dt: float
+    x_ref: np.ndarray
+    terminated: bool
+    x_min: Any = None
+    x_max: Any = None
+    u_min: Any = None
+    u_max: Any = None
+    state_names: tuple = ()
+    input_names: tuple = ()
+
+    @property
+    def t(self) -> np.ndarray:
+        return np.arange(self.x.shape[0]) * self.dt
+
+
+def _load_run(row: CellResult, base: Path) -> _StoredRun | None:
+    traj = row.trajectory
+    if not traj or not (base / traj).exists():
+        return None
+    with np.load(base / traj) as f:
+        get = lambda k: f[k] if k in f.files else None  # noqa: E731
+        return _StoredRun(x=f["x"], u=f["u"], dt=float(f["dt"]), x_ref=f["x_ref"],
+                          terminated=bool(row.terminated),
+                          x_min=get("x_min"), x_max=get("x_max"), u_min=get("u_min"), u_max=get("u_max"),
+                          state_names=tuple(str(s) for s in f["state_names"]),
+                          input_names=tuple(str(s) for s in f["input_names"]))
+
+
+def describe(r: CellResult) -> str:
+    """``identifier + controller, condition, signal, n_train, seed`` of a cell."""
+    return f"{r.identifier} + {r.controller}, {r.condition}, signal {r.signal}, n_train {r.n_train}, seed {r.seed}"
+
+
+def best_worst(cells: list[CellResult], oracles_by_key: dict[str, CellResult], plant: str, base: Path, path: Path):
+    """Best cell (left) and worst cell (right) of a plant, each against its oracle, one row per signal."""
+    plt = _plt()
+    cand = [r for r in cells if r.plant == plant and r.ok and r.trajectory
+            and not math.isnan(ratio(r)) and (base / r.trajectory).exists()]
+    if not cand:
+        return None, None, None
+    # the best cell must have done the task: no termination and no bound violated (on the cart, hitting the
+    # wall stops the cart for free and can look cheaper than braking)
+    clean = [r for r in cand if r.success and not r.metrics.n_violations]
+    best = min(clean or cand, key=lambda r: (ratio(r), r.key))
+    worst = max(cand, key=lambda r: (ratio(r), r.key))
+    runs = []
+    for r in (best, worst):
+        ora = oracles_by_key.get(r.oracle_key)
+        runs.append((r, _load_run(r, base), _load_run(ora, base) if ora is not None and ora.trajectory else None))
+    first = runs[0][1]
+    names = first.state_names + first.input_names
+    n_x, n_rows = first.x.shape[1], len(first.state_names) + len(first.input_names)
+    fig, axes = plt.subplots(n_rows, 2, figsize=(12, 1.65 * n_rows + 1.2), sharex="col", squeeze=False,
+                             layout="constrained")
+    for col, (tag, (r, run, ora)) in enumerate(zip(("best", "worst"), runs)):
+        curves = [(f"{r.identifier} + {r.controller}", run, "C0", "-")]
+        if ora is not None:
+            curves.append(("oracle (true model)", ora, "C1", "--"))
+        for name, res, color, ls in curves:
+            for i in range(n_x):
+                axes[i, col].plot(res.t, res.x[:, i], color=color, ls=ls, lw=1.3, label=name)
+            for j in range(res.u.shape[1]):
+                axes[n_x + j, col].step(res.t[:-1], res.u[:, j], where="post", color=color, ls=ls, lw=1.1,
+                                        label=name)
+            if res.terminated:
+                for ax in axes[:, col]:
+                    ax.axvline(res.t[-1], color="red", ls=":", lw=1)
+        for i in range(n_rows):
+            ax = axes[i, col]
+            if i < n_x:
+                ax.axhline(run.x_ref[i], color="k", ls=":", lw=1, label="reference" if i == 0 else None)
+                _bounds(ax, None if run.x_min is None else run.x_min[i], None if run.x_max is None else run.x_max[i])
+            else:
+                j = i - n_x
+                _bounds(ax, None if run.u_min is None else run.u_min[j], None if run.u_max is None else run.u_max[j])
+            ax.set_ylabel(label(names[i]))
+            ax.grid(alpha=0.3)
+        axes[-1, col].set_xlabel("time [s]")
+        fell = ", terminated early (red dotted line)" if run.terminated else ""
+        axes[0, col].set_title(f"{tag}: {r.identifier} + {r.controller}, {r.condition}, seed {r.seed}\n"
+                               f"cost ratio {fmt_ratio(ratio(r))}{fell}", fontsize=10)
+        axes[0, col].legend(loc="best", fontsize=8)
+    fig.suptitle(f"{plant}: closed-loop trajectories of the best and the worst cell, each with its oracle "
+                 f"(red lines: bounds)", fontsize=11)
+    return _save(fig, path), best, worst

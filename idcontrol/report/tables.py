@@ -1,0 +1,205 @@
+"""The report's numbers: leaderboards over seeds, the open-loop fit score, and how numbers are printed.
+
+Conventions: the cost ratio is ``cost / oracle cost`` of a cell (the oracle is the same
+controller kind on the true model, same closed-loop conditions); a cell whose plant
+terminated early (fallen pole) or that failed counts as infinite (∞), so a method that
+breaks is never cheap.  The spread is the interquartile range over the cells of a row
+(seeds).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..results import CellResult
+
+__all__ = ["LeaderboardRow", "leaderboard", "leaderboard_table", "row_stats", "fit_score", "ratio", "fmt",
+           "fmt_ratio", "MPC_KINDS"]
+
+#: controllers that plan over a horizon (for the "MPC within 2 % of the oracle" headline)
+MPC_KINDS = ("mpc", "nmpc", "koopman_mpc")
+
+
+@dataclass(frozen=True)
+class LeaderboardRow:
+    """One identification method x controller on one plant (and condition).
+
+    Attributes
+    ----------
+    identifier, controller : str
+    n : int
+        Cells (seeds) in the row.
+    median_ratio, ratio_p25, ratio_p75 : float
+        Cost ratio to the oracle: median and interquartile range over the cells
+        (failed or terminated cells count as inf; NaN if no cell has a ratio).
+    success_rate : float
+        Share of cells that ran without failure, termination or invalid input.
+    violations : float
+        Mean number of steps with a state-bound violation (cells that ran).
+    solve_p50_ms, solve_p95_ms : float
+        Median over the cells of each cell's median / 95th-percentile ``act`` time, ms.
+    fit_ms : float
+        Median identification time, ms.
+    n_failed : int
+        Cells that raised (see the failures table).
+    signal : str or None
+        The excitation signal, when the leaderboard is split by signal.
+    """
+
+    identifier: str
+    controller: str
+    n: int
+    median_ratio: float
+    ratio_p25: float
+    ratio_p75: float
+    success_rate: float
+    violations: float
+    solve_p50_ms: float
+    solve_p95_ms: float
+    fit_ms: float
+    n_failed: int
+    signal: str | None = None
+
+
+def ratio(row: CellResult) -> float:
+    """A cell's cost ratio for ranking: inf when it failed or its plant terminated, NaN when unknown."""
+    return row.ranking_ratio()
+
+
+def fit_score(row: CellResult) -> tuple[float, str]:
+    """The open-loop fit of a cell's model as one number (lower is better) and its name.
+
+    The k-step NRMSE (mean over states) at the horizon closest to 25 steps: what an
+    MPC relies on.  A free-run score is no use on an unstable plant (every model
+    diverges), hence not the default.  NaN when the row has no scores.
+    """
+    scores = row.scores
+    if scores is None:
+        return math.nan, "open-loop NRMSE"
+    if scores.horizons:
+        k = min(sorted(scores.horizons), key=lambda v: abs(v - 25))
+        vals = [v for v in scores.k_step_nrmse[scores.horizons.index(k)] if not math.isnan(v)]
+        if vals:
+            return float(np.mean(vals)), f"{k}-step NRMSE (mean over states)"
+    vals = [v for v in scores.free_run_nrmse_per_state if not math.isnan(v)]
+    if vals:
+        return float(np.mean(vals)), "free-run NRMSE (mean over states)"
+    return math.nan, "open-loop NRMSE"
+
+
+def _median(values) -> float:
+    v = np.asarray([x for x in values if x is not None and not (isinstance(x, float) and math.isnan(x))], float)
+    return float(np.median(v)) if v.size else math.nan
+
+
+def _quartiles(values: np.ndarray) -> tuple[float, float, float]:
+    """25th, 50th, 75th percentiles of values that may contain inf (interpolating with inf gives NaN).
+
+    A percentile that falls between a finite value and an inf one is inf: it lies above
+    every finite value, and no finite number stands for "between 1.0 and a fall".
+    """
+    finite = values[np.isfinite(values)]
+    top = float(finite.max()) if finite.size else -math.inf
+    q = np.percentile(np.where(np.isinf(values), 1e300, values), [25, 50, 75])
+    return tuple(math.inf if v > top else float(v) for v in q)
+
+
+def row_stats(identifier: str, controller: str, rows: list[CellResult], signal: str | None = None) -> LeaderboardRow:
+    """The statistics of one leaderboard row over its cells (seeds)."""
+    ratios = np.array([ratio(r) for r in rows], float)
+    known = ratios[~np.isnan(ratios)]
+    p25, med, p75 = _quartiles(known) if known.size else (math.nan,) * 3
+    ran = [r for r in rows if r.ok]
+    success = [r.success for r in rows]
+    return LeaderboardRow(
+        identifier=identifier, controller=controller, n=len(rows), median_ratio=med, ratio_p25=p25, ratio_p75=p75,
+        success_rate=float(np.mean(success)) if rows else math.nan,
+        violations=float(np.mean([r.metrics.n_violations for r in ran])) if ran else math.nan,
+        solve_p50_ms=1e3 * _median([r.solve_time.p50 for r in ran]),
+        solve_p95_ms=1e3 * _median([r.solve_time.p95 for r in ran]),
+        fit_ms=1e3 * _median([r.fit_time for r in ran]),
+        n_failed=sum(1 for r in rows if not r.ok), signal=signal)
+
+
+def _sort_key(row: LeaderboardRow):
+    med = row.median_ratio if not math.isnan(row.median_ratio) else math.inf
+    p75 = row.ratio_p75 if not math.isnan(row.ratio_p75) else math.inf
+    return (med, p75, -row.success_rate, row.identifier, row.controller)
+
+
+def leaderboard(rows: list[CellResult], plant: str, condition: str | None = None, *,
+                oracles: list[CellResult] | None = None, by_signal: bool = False,
+                signal: str | None = None) -> list[LeaderboardRow]:
+    """Leaderboard of one plant: a row per identification method x controller, best first.
+
+    Parameters
+    ----------
+    rows : list of CellResult
+        Result rows (``load_results``); only the plant's cells (and condition) are used.
+    plant : str
+    condition : str, optional
+        Only this condition (default: all conditions pooled).
+    oracles : list of CellResult, optional
+        Oracle rows to add as ``identifier = "true"`` rows (ratio 1 by definition).
+    by_signal : bool
+        A row per identification method x controller x excitation signal.
+    signal : str, optional
+        Only cells whose training data used this signal.
+    """
+    groups: dict[tuple, list[CellResult]] = defaultdict(list)
+    for r in rows:
+        if r.role != "cell" or r.plant != plant:
+            continue
+        if (condition is not None and r.condition != condition) or (signal is not None and r.signal != signal):
+            continue
+        groups[(r.identifier, r.controller, r.signal if by_signal else None)].append(r)
+    out = [row_stats(i, c, g, s) for (i, c, s), g in groups.items()]
+    if oracles:
+        og: dict[str, list[CellResult]] = defaultdict(list)
+        for r in oracles:
+            if r.plant == plant:
+                og[r.controller].append(r)
+        out += [row_stats("true", c, g) for c, g in og.items()]
+    return sorted(out, key=_sort_key)
+
+
+def fmt_ratio(v: float) -> str:
+    """A cost ratio in a table: 4 decimals below 10, ∞, – when unknown."""
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "–"
+    if math.isinf(v):
+        return "∞"
+    return f"{v:.4f}" if v < 10 else f"{v:.3g}"
+
+
+def fmt(v: float) -> str:
+    """A number in a table: three significant digits, no exponent unless tiny or huge."""
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "–"
+    if math.isinf(v):
+        return "∞" if v > 0 else "-∞"
+    a = abs(v)
+    if a == 0:
+        return "0"
+    if a >= 1e5 or a < 1e-3:
+        return f"{v:.2e}"
+    return f"{v:.0f}" if a >= 100 else f"{v:.1f}" if a >= 10 else f"{v:.2f}" if a >= 1 else f"{v:.3f}"
+
+
+def leaderboard_table(board: list[LeaderboardRow], with_signal: bool = False) -> tuple[list[str], list[list[str]]]:
+    head = ["identifier", "controller"] + (["signal"] if with_signal else []) + [
+        "cells", "median cost ratio", "IQR over seeds", "success", "violations [steps]", "solve p50 [ms]",
+        "solve p95 [ms]", "fit [ms]"]
+    body = []
+    for r in board:
+        spread = "–" if math.isnan(r.ratio_p25) else f"{fmt_ratio(r.ratio_p25)} – {fmt_ratio(r.ratio_p75)}"
+        ident = "true (oracle)" if r.identifier == "true" else r.identifier
+        fails = f" ({r.n_failed} failed)" if r.n_failed else ""
+        body.append([ident, r.controller] + ([r.signal or "–"] if with_signal else []) + [
+            f"{r.n}", fmt_ratio(r.median_ratio), spread, f"{100 * r.success_rate:.0f} %{fails}", fmt(r.violations),
+            fmt(r.solve_p50_ms), fmt(r.solve_p95_ms), fmt(r.fit_ms)])
+    return head, body
