@@ -1,0 +1,179 @@
+"""Scenario ``data_efficiency``: closed-loop cost ratio against training length, per identification method.
+
+One small benchmark grid with the training length as an axis: every identification
+method x length x seed, one controller, one excitation signal.
+
+>>> from idcontrol.scenarios import data_efficiency          # doctest: +SKIP
+>>> result = data_efficiency.run(data_efficiency.Config(n_train=[60, 250]), out="out/data_efficiency")
+>>> [(r.identifier, r.n_train, r.summary.median_ratio) for r in result.rows]
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..control import CONTROLLERS, TASKS
+from ..envs import PLANTS
+from ..errors import ConfigError, check_int, check_name
+from ..models import IDENTIFIERS
+from ..plotting import _plt
+from ..signals import SIGNALS
+from . import _sweep
+from ._sweep import Summary, group, run_grid, save_figure, summarize, sweep_main
+from .common import table, write_json
+
+NAME = "data_efficiency"
+DESCRIPTION = "closed-loop cost ratio against training length"
+
+
+@dataclass(frozen=True)
+class Config:
+    """Closed-loop cost ratio against training length, per identification method.
+
+    Attributes
+    ----------
+    plant, task, signal : str
+    identifiers : list of str
+    controller : str
+    n_train : list of int
+        The training lengths (samples), an axis of the grid.
+    n_steps : int
+        Closed-loop steps.
+    seeds : int or list of int
+    """
+
+    plant: str = "pendulum"
+    task: str = "pendulum_hard"
+    signal: str = "prbs"
+    identifiers: list[str] = field(default_factory=lambda: ["sindyc", "dmdc", "edmdc", "mlp", "residual"])
+    controller: str = "nmpc"
+    n_train: list[int] = field(default_factory=lambda: [30, 60, 120, 250, 500, 1000])
+    n_steps: int = 250
+    seeds: int | list[int] = 3
+
+    def __post_init__(self):
+        where = "data_efficiency config"
+        for kind, value, valid in (("plant", self.plant, PLANTS), ("task", self.task, TASKS),
+                                   ("signal", self.signal, SIGNALS), ("controller", self.controller, CONTROLLERS)):
+            try:
+                check_name(kind, value, valid)
+            except Exception as exc:  # UnknownNameError: a configuration error naming the field
+                raise ConfigError(f"{where}: {exc}") from None
+        _sweep.check_names(f"{where}: identifiers", "identifier", self.identifiers, IDENTIFIERS)
+        if not self.n_train or len(set(self.n_train)) != len(self.n_train):
+            raise ConfigError(f"{where}: n_train: expected a non-empty list of distinct lengths, "
+                              f"received {self.n_train!r}")
+        for n in self.n_train:
+            check_int(where, "n_train", n, 1, error=ConfigError)
+        check_int(where, "n_steps", self.n_steps, 1, error=ConfigError)
+        _sweep.check_seeds(where, self.seeds)
+
+
+#: the reduced run (``--smoke``)
+SMOKE = {"seeds": 2, "n_steps": 60, "n_train": [40, 200], "identifiers": ["dmdc", "sindyc"]}
+
+COLUMNS = [("identifier", "model"), ("n_train", "samples"), ("median_ratio", "median cost ratio"), ("p25", "p25"),
+           ("p75", "p75"), ("success_pct", "kept up %"), ("failed", "failed")]
+
+
+@dataclass(frozen=True)
+class EfficiencyRow:
+    """One identification method at one training length, over seeds."""
+
+    identifier: str
+    n_train: int
+    summary: Summary
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"identifier": self.identifier, "n_train": self.n_train, **self.summary.to_dict()}
+
+
+@dataclass(frozen=True)
+class Result:
+    """What the ``data_efficiency`` scenario found.
+
+    Attributes
+    ----------
+    config : Config
+    rows : tuple of EfficiencyRow
+        Sorted by identification method, then length.
+    wall_time : float
+        s.
+    """
+
+    config: Config
+    rows: tuple[EfficiencyRow, ...]
+    wall_time: float
+
+    def to_dict(self) -> dict[str, Any]:
+        """What ``results.json`` holds."""
+        return {"config": dataclasses.asdict(self.config), "rows": [r.to_dict() for r in self.rows]}
+
+    def summary(self) -> str:
+        """The table ``main`` prints."""
+        c = self.config
+        return (f"data efficiency: {c.controller} on {c.plant} ({c.task}), {c.seeds} seeds\n\n"
+                + table([r.to_dict() for r in self.rows], COLUMNS))
+
+
+def run(config: Config = Config(), *, out=None, workers: int = 1) -> Result:
+    """Run the ``data_efficiency`` scenario; with ``out``, write ``results.json`` and ``data_efficiency.png``.
+
+    Parameters
+    ----------
+    config : Config
+    out : path-like, optional
+        Output folder (the grid's resumable store goes to ``out/grid``).
+    workers : int
+        Parallel worker processes for the grid's cells.
+    """
+    t0 = time.perf_counter()
+    cfg = config
+    out = None if out is None else Path(out)
+    cells = run_grid(plant=cfg.plant, task=cfg.task, n_steps=cfg.n_steps, seeds=cfg.seeds, out=out, workers=workers,
+                     name="data efficiency", signals=(cfg.signal,), identifiers=tuple(cfg.identifiers),
+                     controllers=(cfg.controller,), n_train=tuple(cfg.n_train))
+    rows = tuple(EfficiencyRow(identifier=ident, n_train=n, summary=summarize(g))
+                 for (ident, n), g in sorted(group(cells, lambda r: (r.identifier, r.n_train)).items()))
+    result = Result(config=cfg, rows=rows, wall_time=time.perf_counter() - t0)
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        _figure(rows, out / "data_efficiency.png", cfg)
+        write_json(out / "results.json", result.to_dict())
+    return result
+
+
+def _capped(v: float | None) -> float:
+    return np.nan if v is None else min(v, 100.0)
+
+
+def _figure(rows: tuple[EfficiencyRow, ...], path: Path, cfg: Config) -> None:
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for ident in sorted({r.identifier for r in rows}):
+        rs = sorted((r for r in rows if r.identifier == ident), key=lambda r: r.n_train)
+        n = [r.n_train for r in rs]
+        line, = ax.plot(n, [_capped(r.summary.median_ratio) for r in rs], "o-", label=ident)
+        ax.fill_between(n, [_capped(r.summary.p25) for r in rs], [_capped(r.summary.p75) for r in rs],
+                        color=line.get_color(), alpha=0.15)
+    ax.axhline(1.0, color="k", ls="--", lw=1, label="oracle")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("training samples")
+    ax.set_ylabel("closed-loop cost ratio (median, band p25-p75)")
+    ax.set_title(f"data efficiency: {cfg.controller} on {cfg.plant} ({cfg.task})")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize="small")
+    fig.tight_layout()
+    save_figure(fig, path)
+
+
+def main(argv=None) -> int:
+    """``idcontrol run data_efficiency [options]``: the exit status (2 with one line for a bad option or config)."""
+    return sweep_main(NAME, DESCRIPTION, Config(), run, argv, smoke=SMOKE)
