@@ -214,10 +214,6 @@ class SolveTimeStats:
         return _read_dataclass(cls, doc, where, path)
 
 
-def _metrics_to_dict(m: ClosedLoopMetrics) -> dict:
-    return m.to_dict()
-
-
 def _metrics_from_dict(doc, where: str, path: str = "metrics") -> ClosedLoopMetrics:
     return _read_dataclass(ClosedLoopMetrics, doc, where, path)
 
@@ -438,7 +434,7 @@ class CellResult:
             "wall_time": self.wall_time, "cpu_time": self.cpu_time, "started": self.started,
             "finished": self.finished, "worker": self.worker, "warnings": list(self.warnings), "cost": self.cost,
             "terminated": self.terminated,
-            "metrics": None if self.metrics is None else _metrics_to_dict(self.metrics),
+            "metrics": None if self.metrics is None else self.metrics.to_dict(),
             "cost_ratio": self.cost_ratio,
             "solve_time": None if self.solve_time is None else self.solve_time.to_dict(),
             "scores": None if self.scores is None else self.scores.to_dict(),

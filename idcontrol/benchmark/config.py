@@ -148,7 +148,7 @@ class BenchmarkConfig:
             names.append(cond["name"])
         _no_duplicates("BenchmarkConfig.conditions (names)", names)
         # axes
-        for fname, kind in (("n_train", "int"), ("train_noise", "number"), ("noise", "number")):
+        for fname in ("n_train", "train_noise", "noise"):
             for v in getattr(self, fname):
                 _check_field_value(f"BenchmarkConfig.{fname}", fname, v)
             _no_duplicates(f"BenchmarkConfig.{fname}", getattr(self, fname))
