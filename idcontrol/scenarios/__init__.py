@@ -29,9 +29,9 @@ from .common import main_wrapper
 SCENARIOS: dict[str, tuple[str, str, str]] = {
     "cart": ("cart", "main", "cart: collect, identify, control, compare with the oracle"),
     "pendulum": ("pendulum", "main", "inverted pendulum (closed-loop excitation): the same"),
-    "signals": ("sweeps", "run_signals", "which excitation signal gives the best closed loop for a data budget"),
-    "data_efficiency": ("sweeps", "run_data_efficiency", "closed-loop cost ratio against training length"),
-    "robustness": ("sweeps", "run_robustness", "success rate under measurement noise and parameter mismatch"),
+    "signals": ("signals", "main", "which excitation signal gives the best closed loop for a data budget"),
+    "data_efficiency": ("data_efficiency", "main", "closed-loop cost ratio against training length"),
+    "robustness": ("robustness", "main", "success rate under measurement noise and parameter mismatch"),
     "episodic": ("episodic", "main",
                  "learning between episodes: refit on all data so far, rebuild, run again (poor data; mismatch)"),
     "online": ("online", "main", "model updated inside the loop (RLS DMDc + MPC in place; "

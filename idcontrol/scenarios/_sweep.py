@@ -19,7 +19,7 @@ import numpy as np
 from ..benchmark import BenchmarkConfig, run_benchmark
 from ..errors import ConfigError, check_int, check_name
 from ..results import CellResult, load_results
-from .common import UsageError, default_out, main_wrapper, parser, resolve_config
+from .common import cli_main
 
 __all__ = ["Summary", "summarize", "run_grid", "group", "check_seeds", "check_names", "sweep_main"]
 
@@ -136,21 +136,9 @@ def check_names(where: str, kind: str, names, valid) -> None:
 # --- the command line --------------------------------------------------------------------------------
 
 def sweep_main(name: str, description: str, base, run: Callable, argv=None, *, smoke: dict) -> int:
-    """A sweep's ``main(argv)``: parse, ``run(config, out=, workers=)``, print the summary; the exit status.
-
-    0 on success; 2 with one line on stderr for a bad option or config.
-    """
-    def go(argv):
-        args = parser(f"idcontrol run {name}", description).parse_args(argv)
-        config = resolve_config(base, args, smoke_overrides=smoke)
-        workers = 2 if args.workers is None else args.workers
-        if isinstance(workers, bool) or workers < 1:
-            raise UsageError(f"idcontrol run {name}: --workers: expected an int >= 1, received {workers!r}")
-        out = Path(args.out) if args.out else default_out(name)
-        result = run(config, out=out, workers=workers)
-        print(result.summary())
-        print(f"\nresults and figures in {out}/")
-    return main_wrapper(go, argv)
+    """A sweep's ``main(argv)``: every scenario's :func:`~idcontrol.scenarios.common.cli_main`, on 2 workers
+    by default (a sweep's cells are independent)."""
+    return cli_main(name, description, base, run, argv, smoke=smoke, default_workers=2)
 
 
 def save_figure(fig, path: Path) -> None:

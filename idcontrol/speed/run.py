@@ -10,7 +10,7 @@ import warnings
 from importlib import metadata
 from pathlib import Path
 
-from ..benchmark import machine_info
+from ..provenance import machine_info
 from ..scenarios.common import default_out, write_json
 from .config import SpeedConfig
 from .goals import goals as evaluate_goals
