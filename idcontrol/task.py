@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from .errors import DataError, ShapeError, as_array, check_options
+from .reference import Reference
 
 __all__ = ["Task"]
 
@@ -101,6 +102,12 @@ class Task:
         state (the model's steady state decides them).  ``None`` -> all.
     name : str
         Free label, used in reports.
+    reference : Reference or None
+        A time-varying reference ``x_ref(t)`` (:class:`~idcontrol.reference.Reference`):
+        a tracking task.  MPC and NMPC see it over their horizon (preview) and the
+        closed-loop cost is taken about ``reference.at(t_k)`` at each step; ``x_ref``
+        stays the task's nominal point (the reference at t = 0 unless given).  None: a
+        regulation task about the constant ``x_ref``.
     """
 
     x_ref: Any
@@ -115,6 +122,7 @@ class Task:
     P: Any = None
     tracked: Any = None
     name: str = ""
+    reference: Any = None
 
     def __post_init__(self):
         x_ref = as_array("Task.x_ref", self.x_ref)
@@ -158,6 +166,13 @@ class Task:
             tracked = tracked.copy()
         tracked.setflags(write=False)
         set_("tracked", tracked)
+        if self.reference is not None:
+            if not isinstance(self.reference, Reference):
+                raise DataError(f"Task.reference: expected an idcontrol Reference (ic.control.Reference.sines(...), "
+                                f"...) or None, received {type(self.reference).__name__}")
+            if self.reference.n_x != n_x:
+                raise ShapeError(f"Task.reference: expected a reference of {n_x} states like x_ref, received one of "
+                                 f"{self.reference.n_x}")
         if not isinstance(self.name, str):
             raise DataError(f"Task.name: expected a str, received {type(self.name).__name__}")
         # A tracked reference outside the state bounds cannot be reached without a violation.
@@ -177,6 +192,16 @@ class Task:
     def n_u(self) -> int:
         """Number of inputs."""
         return self.R.shape[0]
+
+    def reference_at(self, t) -> np.ndarray:
+        """The reference in force at time(s) ``t`` (s): ``reference.at(t)``, or ``x_ref`` for a regulation task.
+
+        Shape (n_x,) for a scalar ``t``, (len(t), n_x) for an array.
+        """
+        if self.reference is not None:
+            return self.reference.at(t)
+        t = np.asarray(t, dtype=float)
+        return self.x_ref.copy() if t.ndim == 0 else np.tile(self.x_ref, (t.size, 1))
 
     # --- cost -------------------------------------------------------------------------------
     def stage_cost(self, x, u) -> np.ndarray | float:

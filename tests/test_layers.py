@@ -25,7 +25,7 @@ import pytest
 # (``idcontrol.models.spectra`` -> ``models``).  A new top-level module or subpackage goes in one row.
 LAYERS = [
     # layer             modules and subpackages
-    ("foundations",     {"errors", "config", "storage", "envs", "signals", "data", "task", "validation"}),
+    ("foundations",     {"errors", "config", "storage", "envs", "signals", "data", "task", "reference", "validation"}),
     ("models",          {"models", "evaluation", "plotting", "spectra"}),
     ("control",         {"control"}),
     ("closed loop",     {"closed_loop", "experiment"}),

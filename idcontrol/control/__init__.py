@@ -16,6 +16,7 @@ import importlib
 
 from ..errors import check_name
 from ..models.interop import as_model
+from ..reference import Reference
 from .base import Controller, ControllerWarning, StepInfo
 from .riccati import RiccatiWarning
 from .task import TASKS, Task, cart_task, pendulum_hard_task, pendulum_task
@@ -65,5 +66,5 @@ def make_controller(name: str, model, task: Task, **options) -> Controller:
     return cls(as_model(model), task, **options)
 
 
-__all__ = ["Task", "cart_task", "pendulum_task", "pendulum_hard_task", "TASKS", "make_controller", "CONTROLLERS", "Controller",
+__all__ = ["Task", "Reference", "cart_task", "pendulum_task", "pendulum_hard_task", "TASKS", "make_controller", "CONTROLLERS", "Controller",
            "StepInfo", "ControllerWarning", "RiccatiWarning", "controller_class"]
