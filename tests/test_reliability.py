@@ -106,7 +106,7 @@ def test_bad_input_gets_a_clear_error(what, where, call, exc, fragment):
 
 
 def test_readme_lists_every_bad_input():
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    readme = (Path(__file__).resolve().parents[1] / "docs" / "reliability.md").read_text()
     for what, where, *_ in BAD_INPUTS:
         assert re.search(rf"\|\s*{re.escape(what)}\s*\|\s*`?{re.escape(where)}", readme), what
 
