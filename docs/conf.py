@@ -135,16 +135,35 @@ def collect_api() -> tuple[list[tuple[str, list[Section]]], dict[int, str]]:
     take(top, top_section)
     pages.append((PACKAGE, [top_section]))
     for modname in _public_modules(top):
-        module = importlib.import_module(modname)
+        module = _import(modname)
+        if module is None:
+            continue
         sections = [Section(modname)]
         take(module, sections[0])
         if hasattr(module, "__path__"):
             for subname in _public_modules(module):
-                sub = importlib.import_module(subname)
-                sections.append(Section(subname))
-                take(sub, sections[-1])
+                sub = _import(subname)
+                if sub is not None:
+                    sections.append(Section(subname))
+                    take(sub, sections[-1])
         pages.append((modname, sections))
     return pages, documented
+
+
+def _import(modname: str) -> types.ModuleType | None:
+    """Import a module; None (and a note) when it needs an optional library that is not installed.
+
+    A module of an optional extra (``render``, ``peers``, ...) may import its library at the top;
+    the docs are built without the extras. Any other import error is a broken package and fails
+    the build.
+    """
+    try:
+        return importlib.import_module(modname)
+    except ModuleNotFoundError as exc:
+        if exc.name is None or exc.name.split(".")[0] == PACKAGE:
+            raise
+        print(f"docs: {modname} left out of the API reference: it needs {exc.name!r}, which is not installed")
+        return None
 
 
 def _lookup(target: str):
