@@ -254,7 +254,13 @@ def write_api() -> dict[int, str]:
     return documented
 
 
-DOCUMENTED = write_api()
+#: For every documented object, the name it is documented under (filled when the build starts).
+DOCUMENTED: dict[int, str] = {}
+
+
+def _write_api_pages(app) -> None:
+    DOCUMENTED.clear()
+    DOCUMENTED.update(write_api())
 
 
 # ------------------------------------------------------------------- references into the API
@@ -381,6 +387,8 @@ def process_docstring(app, what, name, obj, options, lines):
 
 
 def setup(app):
+    # Before the sources are read, so that the generated pages are among them.
+    app.connect("builder-inited", _write_api_pages)
     app.connect("missing-reference", resolve_alias)
     # Before napoleon (priority 500), which reads the numpydoc sections.
     app.connect("autodoc-process-docstring", process_docstring, priority=400)
