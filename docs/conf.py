@@ -187,21 +187,28 @@ def _underline(title: str, char: str) -> str:
     return f"{title}\n{char * len(title)}\n"
 
 
+_KINDS = {"autofunction": "Functions", "autoclass": "Classes", "autoexception": "Exceptions and warnings"}
+
+
 def render_page(page: str, sections: list[Section]) -> str:
-    """The reStructuredText of one API page."""
+    """The reStructuredText of one API page: per module, a table per kind, then the entries."""
     lines = [_underline(f"``{page}``", "="), ""]
     for i, section in enumerate(sections):
         if i:
             lines += [_underline(f"``{section.module}``", "-"), ""]
         lines += [f".. automodule:: {section.module}", "   :no-members:", ""]
-        if section.names:
-            lines += [f".. currentmodule:: {section.module}", "", ".. autosummary::", "   :nosignatures:", ""]
-            lines += [f"   {name.rsplit('.', 1)[1]}" for name in section.names]
-            lines.append("")
-        for name in section.names:
-            lines += [f".. {_directive(_lookup(name))}:: {name}", ""]
+        lines += [f".. currentmodule:: {section.module}", ""]
+        by_kind = {kind: [name for name in section.names if _directive(_lookup(name)) == kind] for kind in _KINDS}
+        for kind, names in by_kind.items():
+            if names:
+                lines += [f".. rubric:: {_KINDS[kind]}", "", ".. autosummary::", "   :nosignatures:", ""]
+                lines += [f"   {name.rsplit('.', 1)[1]}" for name in names] + [""]
+        if section.constants:
+            lines += [".. rubric:: Constants and registries", ""]
         for name in section.constants:
             lines += [f".. py:data:: {name}", "", f"   {describe_constant(_lookup(name))}", ""]
+        for kind, names in by_kind.items():
+            lines += [line for name in names for line in (f".. {kind}:: {name}", "")]
     return "\n".join(lines)
 
 
