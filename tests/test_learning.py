@@ -142,7 +142,7 @@ def test_known_models_switch_at_the_given_step(dmdc_model, sindyc_model):
 
 def test_warm_started_riccati_update_equals_the_full_solution():
     from idcontrol.control.riccati import RiccatiSolution, riccati
-    from idcontrol.learning.adaptive import _riccati_update
+    from idcontrol.control.riccati import riccati_update as _riccati_update
     rng = np.random.default_rng(4)
     A = np.array([[1.0, 0.02, 0, 0], [0, 1, -0.015, 0], [0, 0, 1, 0.02], [0, 0, 0.16, 1]])   # an unstable pole
     B = np.array([[0.0], [0.0195], [0.0], [-0.0146]])

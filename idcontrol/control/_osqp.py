@@ -5,9 +5,8 @@
   and whose values are later refreshed through ``OSQP.update(Ax=...)`` (OSQP needs the
   values in its own CSC order, and scipy drops explicit zeros: the pattern is built
   from entry ids, so an entry whose value happens to be 0 keeps its slot).
-* :func:`shift_blocks` -- shift per-step blocks of a primal or dual vector one step
-  forward (the warm start of the next sampling period); :func:`shift_index` -- the
-  same shift as one precomputed gather index (``v[idx]``), for the hot loop.
+* :func:`shift_blocks`, :func:`shift_index` -- re-exported from
+  :mod:`idcontrol.control.base`, where the warm-start bookkeeping of every controller lives.
 * :class:`OSQPLoop` -- the per-step calls (``update``, ``warm_start``, ``solve``) of a
   problem set up once; ``solve`` calls OSQP's compiled solver object directly.
 """
@@ -20,9 +19,9 @@ from typing import Any
 import numpy as np
 
 from ..errors import OptionError
-from .base import check_bool, check_int, check_positive
+from .base import check_bool, check_int, check_positive, shift_blocks, shift_index  # noqa: F401 (re-exported)
 
-__all__ = ["OSQPOptions", "PatternedMatrix", "shift_blocks", "shift_index", "osqp_settings", "run_osqp",
+__all__ = ["OSQPOptions", "PatternedMatrix", "FixedPattern", "fixed_pattern", "shift_blocks", "shift_index", "osqp_settings", "run_osqp",
            "OSQPLoop"]
 
 
@@ -148,37 +147,55 @@ class PatternedMatrix:
             raise RuntimeError("PatternedMatrix: two blocks overlap")  # a bug in the formulation
         self._perm = M.data.astype(np.int64) - 1
         M.data = self.values[self._perm]
+        self._indices, self._indptr = M.indices.copy(), M.indptr.copy()
         return M
 
     def csc_data(self) -> np.ndarray:
         """Current :attr:`values` in CSC order."""
         return self.values[self._perm]
 
+    def matrix(self, data=None):
+        """The CSC matrix with the current :attr:`values` (or ``data`` in CSC order); after :meth:`build`."""
+        import scipy.sparse as sp
+        data = self.csc_data() if data is None else np.array(data, dtype=float)
+        return sp.csc_matrix((data, self._indices.copy(), self._indptr.copy()), shape=self.shape)
 
-def shift_blocks(v: np.ndarray, blocks, steps: int = 1) -> np.ndarray:
-    """Shift per-step blocks of ``v`` ``steps`` steps forward, repeating the last step.
 
-    ``blocks`` is a list of ``(offset, n_steps, width)``: ``v[offset:offset + n_steps*width]``
-    holds ``n_steps`` consecutive per-step vectors of size ``width``.
+class FixedPattern:
+    """A CSC sparsity pattern fixed once from a boolean mask; values are read from dense matrices.
+
+    The condensed MPC's matrices are dense blocks whose exact zeros depend on the model:
+    the pattern is structural, so a new model changes values only (``OSQP.update(Px=, Ax=)``).
     """
-    out = np.array(v, dtype=float, copy=True)
-    for off, n, w in blocks:
-        if n < 2 or w == 0:
-            continue
-        seg = out[off:off + n * w].reshape(n, w)
-        idx = np.minimum(np.arange(n) + steps, n - 1)
-        out[off:off + n * w] = seg[idx].ravel()
-    return out
+
+    def __init__(self, mask):
+        import scipy.sparse as sp
+        mask = np.asarray(mask, dtype=bool)
+        M = sp.csc_matrix(mask.astype(float))
+        M.sort_indices()
+        self.shape = mask.shape
+        self._indices, self._indptr = M.indices.copy(), M.indptr.copy()
+        self._rows = M.indices.copy()
+        self._cols = np.repeat(np.arange(mask.shape[1]), np.diff(M.indptr))
+
+    @property
+    def nnz(self) -> int:
+        return self._rows.size
+
+    def data(self, D) -> np.ndarray:
+        """The entries of the dense ``D`` on the pattern, in CSC order."""
+        return np.asarray(D, dtype=float)[self._rows, self._cols]
+
+    def matrix(self, D=None, *, data=None):
+        """CSC matrix on the pattern with the entries of ``D`` (or ``data`` in CSC order)."""
+        import scipy.sparse as sp
+        vals = self.data(D) if data is None else np.array(data, dtype=float)
+        return sp.csc_matrix((vals, self._indices.copy(), self._indptr.copy()), shape=self.shape)
 
 
-def shift_index(blocks, size: int, steps: int = 1) -> np.ndarray:
-    """Gather index ``idx`` such that ``v[idx]`` equals ``shift_blocks(v, blocks, steps)``.
-
-    ``size`` is the length of the vectors to shift.  Computed once per ``steps``, it
-    replaces a Python loop over the blocks by one fancy-indexing call per step
-    (0.3 us instead of about 20 us for the MPC vectors).
-    """
-    return shift_blocks(np.arange(size, dtype=float), blocks, steps).astype(np.intp)
+def fixed_pattern(mask) -> FixedPattern:
+    """:class:`FixedPattern` of a boolean mask."""
+    return FixedPattern(mask)
 
 
 class OSQPLoop:
@@ -225,9 +242,41 @@ class OSQPLoop:
         As :func:`run_osqp`: ``success`` is strict (only ``"solved"``) and
         ``solver_time`` is OSQP's own update + solve + polish time of this step, s.
         ``x`` and ``y`` are new arrays (the solver's own buffers are not exposed).
+        With ``refine`` set (see :meth:`set_refine`), a solve whose polishing failed is
+        continued from its own iterate at the tighter tolerances, and polished again.
         """
+        out = self._solve_once()
+        if self._refine is not None and out[2] and self._polish_failed():
+            iters, t = out[4], out[5]
+            self.solver.update_settings(eps_abs=self._refine[0], eps_rel=self._refine[1])
+            try:
+                out = self._solve_once()
+            finally:
+                self.solver.update_settings(eps_abs=self._eps[0], eps_rel=self._eps[1])
+            out = out[:4] + (out[4] + iters, out[5] + t)
+        return out
+
+    def set_refine(self, eps, refine_eps) -> None:
+        """Refine a solve whose polishing failed: tolerances ``eps = (abs, rel)`` become ``refine_eps``.
+
+        Polishing guesses the active set from the ADMM iterate; when the guess is
+        wrong (OSQP ``status_polish`` < 0) the answer is only as accurate as the ADMM
+        tolerances, which near an active state bound left the first input percents of
+        the input range off.  The tighter solve starts from the iterate already found
+        (warm start), so it costs only where polishing failed.
+        """
+        self._eps, self._refine = tuple(eps), tuple(refine_eps)
+
+    _refine = None
+
+    def _polish_failed(self) -> bool:
+        info = self._ext.info if self._ext is not None else self._info
+        return int(getattr(info, "status_polish", 1)) < 0
+
+    def _solve_once(self):
         if self._ext is None:
             res, success, status, iters, t = run_osqp(self.solver)
+            self._info = res.info
             return np.array(res.x, dtype=float), np.array(res.y, dtype=float), success, status, iters, t
         ext = self._ext
         ext.solve()

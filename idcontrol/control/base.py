@@ -28,16 +28,16 @@ import dataclasses
 import time
 import warnings
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
-from ..errors import (ControllerWarning, DataError, IncompatibleError, ModelError, OptionError, ShapeError, as_array,
+from ..errors import (ControllerWarning, DataError, IdcontrolError, IncompatibleError, ModelError, OptionError, ShapeError, as_array,
                       check_bool, check_choice, check_int, check_options, check_positive)  # noqa: F401 (re-exported)
-from .riccati import riccati
+from .riccati import RiccatiSolution, riccati, riccati_update
 from .task import Task
 
-__all__ = ["Controller", "StepInfo", "Plan", "ControllerWarning", "FALLBACKS"]
+__all__ = ["Controller", "StepInfo", "Plan", "ControllerWarning", "FALLBACKS", "Shift", "shift_blocks", "shift_index"]
 
 #: values of StepInfo.fallback besides None
 FALLBACKS = ("shifted_plan", "lqr")
@@ -117,6 +117,9 @@ class Plan:
     success: bool
     iterations: int = 0
     solver_time: float = 0.0
+    #: the solver's own vectors of this solve (primal, dual, ...), kept by :meth:`Controller.act`
+    #: when the plan is accepted and handed back by :meth:`Controller._warm_start`
+    warm: Any = None
 
 
 @dataclass(frozen=True)
@@ -156,6 +159,10 @@ class Controller(abc.ABC):
 
     name: ClassVar[str] = "controller"
     Options: ClassVar[type] = NoOptions
+    #: wall time of the last :meth:`update_model`, s; counts of accepted and refused updates
+    last_update_time: float = 0.0
+    n_model_updates: int = 0
+    n_refused_updates: int = 0
 
     def __init__(self, model, task: Task, **options):
         self._where = f"make_controller({self.name!r})"
@@ -190,10 +197,31 @@ class Controller(abc.ABC):
         """Solve for the measured state ``x`` (n_x,) and return the plan."""
 
     def _reset(self) -> None:
-        """Forget warm starts (called by :meth:`reset`)."""
+        """Hook: forget per-episode solver state (called by :meth:`reset`)."""
 
     def _accepted(self, plan: Plan) -> None:
-        """Hook: the plan was accepted (store warm starts)."""
+        """Hook: the plan was accepted (its ``warm`` vectors are already kept by ``act``)."""
+
+    # --- the previous plan: warm start and shifted-plan fallback --------------------------------
+    def _warm_start(self):
+        """``(warm, steps)``: the solver vectors of the last accepted solve and how many steps old
+        they are (shift them that far, e.g. with :class:`Shift`), or None for a cold start
+        (no accepted solve since :meth:`reset`, or the option ``warm_start`` is False)."""
+        if self._warm is None or not getattr(self.options, "warm_start", True):
+            return None
+        return self._warm, self._age + 1
+
+    def _shifted_plan(self, x: np.ndarray):
+        """``(x_bar (N, n_x), u_bar (N, n_u))``: the plan still in use, shifted to now (``x_bar[0] = x``),
+        last step repeated; None when there is none (first step, or after the LQR fallback)."""
+        plan = self._plan
+        if plan is None or plan.x is None:
+            return None
+        N = plan.u.shape[0]
+        shift = self._age + 1
+        x_bar = plan.x[np.minimum(np.arange(N) + shift, N)].copy()
+        x_bar[0] = x
+        return x_bar, plan.u[np.minimum(np.arange(N) + shift, N - 1)]
 
     # --- target and backup LQR -----------------------------------------------------------------
     def _lifted_space(self) -> bool:
@@ -211,8 +239,16 @@ class Controller(abc.ABC):
         which the model's one-step map (re-lifted every step, as the plant is
         measured every step) holds at rest: offset-free with respect to the model.
         """
-        task, model = self.task, self.model
         self.lifted = bool(self._lifted_space())
+        self._apply_target(self._target_for(self.model, self.task, warn=True))
+
+    def _target_for(self, model, task: Task, *, warn: bool = False, previous: RiccatiSolution | None = None):
+        """``(x_s, u_s, z_s, residual, A_s, B_s, backup)`` for ``(model, task)``; raises ModelError.
+
+        ``previous`` (the Riccati solution for the model before a change) starts the
+        Riccati solve by :func:`~idcontrol.control.riccati.riccati_update`; without it
+        :func:`~idcontrol.control.riccati.riccati` solves from scratch.
+        """
         try:
             x_s, u_s, res = model.steady_state(task.x_ref, task.u_ref, selector=task.tracked)
         except _NUMERICAL_ERRORS as exc:
@@ -223,32 +259,125 @@ class Controller(abc.ABC):
             raise ModelError(f"{self._where}: the model has no finite steady state near x_ref = "
                              f"{task.x_ref.tolist()} (its prediction is not finite there)")
         scale = 1.0 + float(np.linalg.norm(x_s))
-        if res > _STEADY_TOL * scale:
+        if warn and res > _STEADY_TOL * scale:
             warnings.warn(f"{self._where}: the model has no exact equilibrium realising x_ref = {task.x_ref.tolist()} "
                           f"(residual ||x_s - f(x_s, u_s)|| = {res:.3g}); regulating to the closest point "
                           f"x_s = {np.round(x_s, 6).tolist()}, u_s = {np.round(u_s, 6).tolist()}",
-                          ControllerWarning, stacklevel=4)
-        if np.any(u_s < task.u_min - 1e-9) or np.any(u_s > task.u_max + 1e-9):
+                          ControllerWarning, stacklevel=5)
+        if warn and (np.any(u_s < task.u_min - 1e-9) or np.any(u_s > task.u_max + 1e-9)):
             warnings.warn(f"{self._where}: the model needs u_s = {u_s.tolist()} to hold the reference, outside the "
                           f"input bounds [{task.u_min.tolist()}, {task.u_max.tolist()}]; the reference is not "
-                          f"reachable for this model", ControllerWarning, stacklevel=4)
+                          f"reachable for this model", ControllerWarning, stacklevel=5)
         if self.lifted:
             z_s = np.asarray(model.lift(x_s), dtype=float).reshape(-1)
             if not np.all(np.isfinite(z_s)):
                 raise ModelError(f"{self._where}: the model's lift of x_s = {x_s.tolist()} is not finite")
             C = np.asarray(model.C, dtype=float)
-            self.A_s, self.B_s = np.asarray(model.A, dtype=float), np.asarray(model.B, dtype=float)
+            A_s, B_s = np.asarray(model.A, dtype=float), np.asarray(model.B, dtype=float)
             Q_reg = C.T @ task.Q @ C
         else:
             z_s = x_s
             try:
-                self.A_s, self.B_s = model.linearize(x_s, u_s)
+                A_s, B_s = model.linearize(x_s, u_s)
             except _NUMERICAL_ERRORS as exc:
                 raise ModelError(f"{self._where}: the model cannot be linearised at its steady state "
                                  f"({type(exc).__name__}: {exc})") from exc
+            A_s, B_s = np.asarray(A_s, dtype=float), np.asarray(B_s, dtype=float)
             Q_reg = task.Q
-        self.x_s, self.u_s, self.z_s, self.steady_residual = _readonly(x_s), _readonly(u_s), _readonly(z_s), float(res)
-        self._backup = riccati(self.A_s, self.B_s, Q_reg, task.R, where=self._where)
+        if not (np.all(np.isfinite(A_s)) and np.all(np.isfinite(B_s))):
+            raise ModelError(f"{self._where}: the model's linearisation at its steady state is not finite")
+        if previous is None:
+            backup = riccati(A_s, B_s, Q_reg, task.R, where=self._where)
+        else:
+            backup = riccati_update(A_s, B_s, Q_reg, task.R, previous, where=self._where)
+            if backup is None:
+                raise ModelError(f"{self._where}: no finite Riccati solution for the model's linearisation")
+        return x_s, u_s, z_s, float(res), A_s, B_s, backup
+
+    def _apply_target(self, target) -> None:
+        x_s, u_s, z_s, res, A_s, B_s, backup = target
+        self.x_s, self.u_s, self.z_s, self.steady_residual = _readonly(x_s), _readonly(u_s), _readonly(z_s), res
+        self.A_s, self.B_s, self._backup = A_s, B_s, backup
+
+    def _saved_target(self):
+        return (self.x_s, self.u_s, self.z_s, self.steady_residual, self.A_s, self.B_s, self._backup)
+
+    # --- a model or a reference that changes in the loop ---------------------------------------
+    def update_model(self, model) -> bool:
+        """Use ``model`` from the next ``act`` on, without rebuilding the solver.
+
+        Recomputes what depends on the model, as the construction does: its steady
+        state for the reference, the linearisation there, the Riccati terminal weight
+        and the backup LQR (the Riccati equation warm-started from the previous
+        solution, :func:`~idcontrol.control.riccati.riccati_update`); then the
+        controller writes the new values into its existing solver (``_write``).
+
+        Parameters
+        ----------
+        model : Model
+            A model of the same structure (same ``n_x``, ``n_u``; what else must match
+            depends on the controller: the lift dimension for a lifted one, the model
+            family for the NMPC).
+
+        Returns
+        -------
+        bool
+            False when ``model`` cannot be used (another structure, a non-finite
+            prediction or Jacobian, no steady state): the controller then keeps the
+            previous model.  ``n_model_updates``, ``n_refused_updates`` count both
+            outcomes; ``last_update_time`` is the wall time of the call, s.
+        """
+        t0 = time.perf_counter()
+        accepted = self._accept_model(model)
+        ok = accepted is not None and self._retarget(accepted, self.task)
+        if ok:
+            self.n_model_updates += 1
+        else:
+            self.n_refused_updates += 1
+        self.last_update_time = time.perf_counter() - t0
+        return ok
+
+    def set_reference(self, x_ref, u_ref=None) -> bool:
+        """Track ``x_ref`` (and ``u_ref``) from the next ``act`` on; the solver stays.
+
+        Returns False (and keeps the previous reference) when the model has no usable
+        steady state for it.
+        """
+        changes = {"x_ref": x_ref} if u_ref is None else {"x_ref": x_ref, "u_ref": u_ref}
+        return self._retarget(self.model, self.task.with_(**changes))
+
+    def _accept_model(self, model):
+        """``model`` in the form the controller uses, or None when it cannot take it."""
+        if not all(hasattr(model, a) for a in ("n_x", "n_u", "predict", "linearize", "steady_state")):
+            return None
+        if (model.n_x, model.n_u) != (self.task.n_x, self.task.n_u):
+            return None
+        return model
+
+    def _retarget(self, model, task: Task) -> bool:
+        """Target and Riccati solution for ``(model, task)`` written into the solver; False keeps the old."""
+        saved = (self.model, self.task, self._saved_target())
+        try:
+            with warnings.catch_warnings():
+                # an inexact equilibrium or a Riccati fallback is recorded, not warned, at every refit
+                warnings.simplefilter("ignore")
+                target = self._target_for(model, task, previous=self._backup)
+        except (IdcontrolError,) + _NUMERICAL_ERRORS:
+            return False
+        self.model, self.task = model, task
+        self._apply_target(target)
+        try:
+            with np.errstate(all="ignore"):
+                self._write()
+        except (IdcontrolError,) + self._solver_errors():
+            self.model, self.task = saved[0], saved[1]
+            self._apply_target(saved[2])
+            self._write()
+            return False
+        return True
+
+    def _write(self) -> None:
+        """Hook: write the current model, target and terminal weight into the solver (after a change)."""
 
     def _regulated_state(self, x: np.ndarray) -> np.ndarray:
         """The state the controller regulates: ``x`` itself, or ``lift(x)`` in the lifted space."""
@@ -267,8 +396,9 @@ class Controller(abc.ABC):
     def reset(self) -> None:
         """Start a new episode: clear the history, the previous plan and the warm starts."""
         self.history = []
-        self._plan: Plan | None = None
-        self._age = 0
+        self._plan: Plan | None = None     # the plan the shifted-plan fallback uses
+        self._warm = None                  # Plan.warm of the last accepted solve
+        self._age = 0                      # steps since that solve
         self._warned = False
         self._reset()
 
@@ -322,6 +452,8 @@ class Controller(abc.ABC):
         if ok:
             u = plan.u[0]
             self._plan, self._age = plan, 0
+            if plan.warm is not None:
+                self._warm = plan.warm
             pred_x, pred_u = plan.x, plan.u
             self._accepted(plan)
         elif self._plan is not None and self._age + 1 < self._plan.u.shape[0]:
@@ -359,13 +491,69 @@ class Controller(abc.ABC):
 
 # --- shared by the MPC formulations -------------------------------------------------------------
 
+def shift_blocks(v: np.ndarray, blocks, steps: int = 1) -> np.ndarray:
+    """Shift per-step blocks of ``v`` ``steps`` steps forward, repeating the last step.
+
+    ``blocks`` is a list of ``(offset, n_steps, width)``: ``v[offset:offset + n_steps*width]``
+    holds ``n_steps`` consecutive per-step vectors of size ``width``.
+    """
+    out = np.array(v, dtype=float, copy=True)
+    for off, n, w in blocks:
+        if n < 2 or w == 0:
+            continue
+        seg = out[off:off + n * w].reshape(n, w)
+        idx = np.minimum(np.arange(n) + steps, n - 1)
+        out[off:off + n * w] = seg[idx].ravel()
+    return out
+
+
+def shift_index(blocks, size: int, steps: int = 1) -> np.ndarray:
+    """Gather index ``idx`` such that ``v[idx]`` equals ``shift_blocks(v, blocks, steps)``.
+
+    ``size`` is the length of the vectors to shift.  Computed once per ``steps``, it
+    replaces a Python loop over the blocks by one fancy-indexing call per step.
+    """
+    return shift_blocks(np.arange(size, dtype=float), blocks, steps).astype(np.intp)
+
+
+class Shift:
+    """The warm start of a solver whose vectors hold per-step blocks: shift them forward.
+
+    Parameters
+    ----------
+    *layouts : (blocks, size)
+        One per solver vector (primal, dual, ...): its per-step blocks (as for
+        :func:`shift_blocks`) and its length.
+
+    ``index(steps)`` gives one gather index per vector, computed once per ``steps``;
+    ``shift(vectors, steps)`` applies them to numpy vectors.
+    """
+
+    def __init__(self, *layouts):
+        self.layouts = tuple((list(blocks), int(size)) for blocks, size in layouts)
+        self._cache: dict[int, tuple[np.ndarray, ...]] = {}
+
+    def index(self, steps: int) -> tuple[np.ndarray, ...]:
+        idx = self._cache.get(steps)
+        if idx is None:
+            idx = self._cache[steps] = tuple(shift_index(b, n, steps) for b, n in self.layouts)
+        return idx
+
+    def shift(self, vectors, steps: int) -> tuple[np.ndarray, ...]:
+        return tuple(np.asarray(v)[i] for v, i in zip(vectors, self.index(steps)))
+
+
 def soft_bounded(task: Task) -> np.ndarray:
     """Indices of the state components with at least one finite bound (they get slacks)."""
     return np.flatnonzero(np.isfinite(task.x_min) | np.isfinite(task.x_max))
 
 
 def terminal_weight(ctrl: Controller) -> np.ndarray:
-    """``task.P`` if given, else the Riccati solution behind the backup LQR (with its fallback)."""
+    """``task.P`` if given (``C' P C`` in the lifted space), else the Riccati solution behind the
+    backup LQR (with its fallback)."""
     if ctrl.task.P is not None:
+        if ctrl.lifted:
+            C = np.asarray(ctrl.model.C, dtype=float)
+            return C.T @ np.asarray(ctrl.task.P) @ C
         return np.array(ctrl.task.P)
     return np.array(ctrl._backup.P)

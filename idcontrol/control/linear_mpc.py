@@ -1,34 +1,48 @@
-"""Linear MPC with OSQP, sparse formulation, built once and only updated in the loop.
+"""Linear MPC with OSQP, built once and only updated in the loop: sparse, or condensed.
 
-The optimal control problem, in deviations ``dx = x - x_s``, ``du = u - u_s`` from the
-model's steady state (offset-free with respect to the model)::
+The optimal control problem, in deviations ``dz = z - z_s``, ``du = u - u_s`` from the
+model's steady state (offset-free with respect to the model; ``z = x`` for a model
+linearised at its steady state, ``z = lift(x)`` in the lifted space of a DMDc/EDMDc
+model, see :mod:`idcontrol.control.koopman_mpc`)::
 
-    min   sum_{k<N} dx_k' Q dx_k + du_k' R du_k  +  dx_N' P dx_N  +  sum_k l1 s_k + l2 s_k^2
-    s.t.  dx_0 = x - x_s                                    (measured state)
-          dx_{k+1} = A_k dx_k + B_k du_k + c_k              (model, linearised)
+    min   sum_{k<N} dz_k' C'QC dz_k + du_k' R du_k  +  dz_N' P dz_N  +  sum_k l1 s_k + l2 s_k^2
+    s.t.  dz_0 = z - z_s                                    (measured state)
+          dz_{k+1} = A_k dz_k + B_k du_k + c_k              (model, linearised)
           u_min - u_s <= du_k <= u_max - u_s                (hard)
-          x_min - x_s - s_k <= dx_k <= x_max - x_s + s_k,  s_k >= 0,  k = 1..N   (soft)
+          x_min - x_s - s_k <= C dz_k <= x_max - x_s + s_k,  s_k >= 0,  k = 1..N   (soft)
 
-States, inputs and slacks are all decision variables (sparse: the KKT matrix grows
-linearly with the horizon).  ``P`` is the Riccati solution of the linearisation at
-``(x_s, u_s)`` (or ``task.P``), so without active bounds the first input equals the
-LQR input.  The QP is set up once in ``__init__``; each ``act`` only updates the
-initial-state bounds (and, with ``relinearize=True``, the dynamics values in place,
-keeping the sparsity pattern), warm-starts from the shifted previous solution and
-solves.
+``C = I`` outside the lifted space.  There is one builder, :class:`LinearMPC`: it
+assembles this problem with states, inputs and slacks as decision variables
+(*sparse*: the KKT matrix grows linearly with the horizon) and, for a subclass with
+``condensed = True``, eliminates the states through the dynamics rows (*condensed*:
+only the inputs and the slacks stay, so the QP size does not depend on the state or
+lift dimension).  The slack scaling, the OSQP accuracy settings and the warm start
+are the same in both.
+
+``P`` is the Riccati solution of the linearisation at ``(x_s, u_s)`` (or ``task.P``),
+so without active bounds the first input equals the LQR input.  The QP is set up
+once in ``__init__`` on a fixed sparsity pattern; each ``act`` only updates the
+initial-state bounds (condensed: the linear cost and the bounds; with
+``relinearize=True`` also the dynamics values in place), warm-starts from the
+shifted previous solution and solves.  :meth:`~idcontrol.control.base.Controller.update_model`
+and :meth:`~idcontrol.control.base.Controller.set_reference` write a new model or
+target into the same OSQP problem (``OSQP.update(Px=, Ax=, l=, u=)``), and
+:meth:`LinearMPC.qp_data` returns the QP as OSQP saw it at the last step (so a test
+can solve the very same QP exactly).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
-from ..errors import ModelError
-from ._osqp import OSQPLoop, OSQPOptions, PatternedMatrix, osqp_settings, shift_index
-from .base import Controller, Plan, check_bool, soft_bounded, terminal_weight
+from ..errors import ModelError, check_fraction
+from ._osqp import OSQPLoop, OSQPOptions, PatternedMatrix, fixed_pattern, osqp_settings
+from .base import Controller, Plan, Shift, check_bool, soft_bounded, terminal_weight
 
-__all__ = ["LinearMPC", "MPCOptions"]
+__all__ = ["LinearMPC", "MPCOptions", "LinearMPCOptions", "QPData"]
 
 # The slack columns are scaled: the QP's variable is s / _SLACK_SCALE, so its linear cost
 # is slack_l1 * _SLACK_SCALE (1e3, not 1e4).  Same problem, same solution; but OSQP's
@@ -36,24 +50,51 @@ __all__ = ["LinearMPC", "MPCOptions"]
 # penalty's 1e4 in q it was 1e4 * eps_rel even with every state bound inactive.  A much
 # smaller scale makes the cost scaling of OSQP no longer normalise the penalty: when a
 # soft bound is active (a start outside it) ADMM then needs thousands of iterations.
-# Measured (with the MPCOptions defaults, on 6 closed loops each of the cart and the
-# pendulum, first input against the exact QP solution from active-set DAQP, and the
-# cart started 0.2 m outside its bound): 1e-1 is accurate to 6.5e-3 of the input range
-# and never hits max_iter; 1e-2 and 1 each hit it once from the start outside.
+# Measured (on 6 closed loops each of the cart and the pendulum, first input against the
+# exact QP solution from active-set DAQP, and the cart started 0.2 m outside its bound):
+# 1e-1 is accurate to 6.5e-3 of the input range and never hits max_iter; 1e-2 and 1 each
+# hit it once from the start outside.
 _SLACK_SCALE = 1e-1
 
 
 @dataclass(frozen=True)
-class MPCOptions(OSQPOptions):
-    """Options of ``"mpc"`` (the OSQP settings of :class:`~idcontrol.control._osqp.OSQPOptions`, plus:)
+class LinearMPCOptions(OSQPOptions):
+    """The accuracy settings every linear MPC shares (``"mpc"``, ``"koopman_mpc"``, AdaptiveMPC).
 
     The defaults differ from OSQP's where the answer needs it: ``eps_abs = eps_rel =
-    1e-4`` and ``polishing = True``.  Along closed loops of the cart and pendulum tasks
-    the first input is then within 6.5e-3 of the input range of the exact QP solution
-    (active-set DAQP; ``idcontrol speed`` checks it every run); with OSQP's 1e-3 and no
-    polishing it was up to 0.35 of the range off on the cart (near the braking point,
-    where the optimal input swings from +10 to -10 N within three steps) and 0.08 on
-    the pendulum.  Polishing costs about 0.05-0.1 ms a step.
+    1e-4``, ``polishing = True`` and a refinement where polishing fails.  With them the
+    first input is within 1 % of the input range of the exact QP solution (active-set
+    DAQP) at every step of closed loops on the ``cart``, ``pendulum`` and
+    ``pendulum_hard`` tasks, for the sparse and the condensed formulation
+    (``tests/test_mpc_accuracy.py`` checks it).  With OSQP's 1e-3 and no polishing
+    the sparse MPC was up to 35 % of the range off on the cart (near the braking
+    point, where the optimal input swings from +10 to -10 N within three steps) and
+    the condensed one 22 %; with polishing but no refinement, 2 % (sparse) and 4 %
+    (condensed) on ``pendulum_hard`` at the steps where polishing failed.  A
+    uniformly tighter ``eps`` (1e-5) is no cure: at rest on the cart the sparse QP
+    then reaches ``max_iter`` (fallbacks).
+
+    Attributes
+    ----------
+    refine : float
+        When polishing fails (OSQP's guess of the active set was wrong), solve on from
+        the iterate with the tolerances ``eps * refine`` and polish again; 0 turns it
+        off.  Costs iterations only at those steps.
+    """
+
+    eps_abs: float = 1e-4
+    eps_rel: float = 1e-4
+    polishing: bool = True
+    refine: float = 1e-2
+
+    def _validate(self, where: str) -> None:
+        super()._validate(where)
+        check_fraction(where, "refine", self.refine, 0.0, 1.0, low_open=False)
+
+
+@dataclass(frozen=True)
+class MPCOptions(LinearMPCOptions):
+    """Options of ``"mpc"``: the settings of :class:`LinearMPCOptions`, plus:
 
     Attributes
     ----------
@@ -63,9 +104,6 @@ class MPCOptions(OSQPOptions):
         model that is linear (``model.is_linear``).
     """
 
-    eps_abs: float = 1e-4
-    eps_rel: float = 1e-4
-    polishing: bool = True
     relinearize: bool = False
 
     def _validate(self, where: str) -> None:
@@ -73,109 +111,292 @@ class MPCOptions(OSQPOptions):
         check_bool(where, "relinearize", self.relinearize)
 
 
-class LinearMPC(Controller):
-    """Linear MPC (OSQP, sparse).  See the module docstring for the problem solved.
+@dataclass(frozen=True)
+class QPData:
+    """The QP ``min 1/2 v'Pv + q'v  s.t.  l <= A v <= u`` as OSQP saw it at the last step.
 
     Attributes
     ----------
-    P : ndarray, shape (n_x, n_x)
-        Terminal weight used.
+    P : scipy.sparse.csc_matrix, shape (n, n)
+        Upper triangle of the Hessian (what OSQP takes); :meth:`P_full` is the whole.
+    q : ndarray, shape (n,)
+    A : scipy.sparse.csc_matrix, shape (m, n)
+    l, u : ndarray, shape (m,)
+        Bounds (+-inf where OSQP has +-``OSQP_INFTY``).
+    u_index : slice
+        Where ``du_0`` lies in ``v``.
+    u_s : ndarray, shape (n_u,)
+        The target input: the applied input is ``u_s + v[u_index]`` (before clipping).
+    """
+
+    P: object
+    q: np.ndarray
+    A: object
+    l: np.ndarray
+    u: np.ndarray
+    u_index: slice
+    u_s: np.ndarray
+
+    def P_full(self):
+        """The whole symmetric Hessian (CSC)."""
+        import scipy.sparse as sp
+        return (self.P + sp.triu(self.P, k=1).T).tocsc()
+
+    def first_input(self, v) -> np.ndarray:
+        """The first input of a solution ``v`` of this QP."""
+        return self.u_s + np.asarray(v, dtype=float)[self.u_index]
+
+
+class LinearMPC(Controller):
+    """Linear MPC (OSQP).  See the module docstring for the problem solved.
+
+    Attributes
+    ----------
+    P : ndarray, shape (n_z, n_z)
+        Terminal weight in use.
     solver : osqp.OSQP
         The solver, set up once.
+    condensed : bool
+        Class attribute: the states are eliminated (``"koopman_mpc"``), or kept as
+        variables (``"mpc"``).
     """
 
     name = "mpc"
-    Options = MPCOptions
+    Options: ClassVar[type] = MPCOptions
+    condensed: ClassVar[bool] = False
 
     def _solver_errors(self):
         import osqp
         return super()._solver_errors() + (osqp.OSQPException,)
 
+    @property
+    def P(self) -> np.ndarray:
+        return terminal_weight(self)
+
     # --- build once -------------------------------------------------------------------------
     def _setup(self) -> None:
         import osqp
         task, opts = self.task, self.options
-        N, n_x, n_u = task.horizon, task.n_x, task.n_u
-        bidx = soft_bounded(task)
+        N, n_u = task.horizon, task.n_u
+        n_z = self.A_s.shape[0]
+        self._bidx = bidx = soft_bounded(task)
         n_b = bidx.size
-        self.P = terminal_weight(self)
-        self._relin = bool(opts.relinearize) and not bool(getattr(self.model, "is_linear", False))
+        self._relin = bool(getattr(opts, "relinearize", False)) and not self.lifted \
+            and not bool(getattr(self.model, "is_linear", False))
 
-        # decision variables: w = [dx_0..dx_N, du_0..du_{N-1}, s_1..s_N]
-        ix, iu = 0, (N + 1) * n_x
+        # decision variables: w = [dz_0..dz_N, du_0..du_{N-1}, s_1..s_N]
+        ix, iu = 0, (N + 1) * n_z
         is_ = iu + N * n_u
         n_w = is_ + N * n_b
-        self._layout = dict(N=N, n_x=n_x, n_u=n_u, n_b=n_b, ix=ix, iu=iu, is_=is_)
+        self._layout = dict(N=N, n_z=n_z, n_x=task.n_x, n_u=n_u, n_b=n_b, ix=ix, iu=iu, is_=is_, n_w=n_w)
+        C = self._output_matrix()
 
         # --- objective (OSQP minimises 1/2 w'Hw + q'w, hence the factors 2)
         H = PatternedMatrix((n_w, n_w))
+        Qz = self._stage_weight(C)
+        self._slot_Q = [H.add(ix + k * n_z, ix + k * n_z, 2.0 * Qz, upper=True) for k in range(N)]
         for k in range(N):
-            H.add(ix + k * n_x, ix + k * n_x, 2.0 * task.Q, upper=True)
             H.add(iu + k * n_u, iu + k * n_u, 2.0 * task.R, upper=True)
-        H.add(ix + N * n_x, ix + N * n_x, 2.0 * self.P, upper=True)
+        self._slot_P = H.add(ix + N * n_z, ix + N * n_z, 2.0 * self.P, upper=True)
         if n_b:
             H.add_diag(is_, is_, np.full(N * n_b, 2.0 * opts.slack_l2 * _SLACK_SCALE ** 2))
         q = np.zeros(n_w)
         q[is_:] = opts.slack_l1 * _SLACK_SCALE
 
         # --- constraints: rows [initial | dynamics | inputs | soft upper | soft lower | slack >= 0]
-        r_dyn = n_x
-        r_u = r_dyn + N * n_x
+        r_dyn = n_z
+        r_u = r_dyn + N * n_z
         r_up = r_u + N * n_u
         r_lo = r_up + N * n_b
         r_s = r_lo + N * n_b
         m = r_s + N * n_b
         Acon = PatternedMatrix((m, n_w))
-        Acon.add_diag(0, ix, np.ones(n_x))
-        self._blk_A, self._blk_B = [], []
+        Acon.add_diag(0, ix, np.ones(n_z))
+        blk_A, blk_B = [], []
         for k in range(N):
-            r = r_dyn + k * n_x
-            self._blk_A.append(Acon.add(r, ix + k * n_x, self.A_s))
-            self._blk_B.append(Acon.add(r, iu + k * n_u, self.B_s))
-            Acon.add_diag(r, ix + (k + 1) * n_x, -np.ones(n_x))
+            r = r_dyn + k * n_z
+            blk_A.append(Acon.add(r, ix + k * n_z, self.A_s))
+            blk_B.append(Acon.add(r, iu + k * n_u, self.B_s))
+            Acon.add_diag(r, ix + (k + 1) * n_z, -np.ones(n_z))
         Acon.add_diag(r_u, iu, np.ones(N * n_u))
-        for j in range(N):  # bound on dx_{j+1}
+        self._slot_C = []
+        for j in range(N):  # bound on the output C dz_{j+1}
             for b, i in enumerate(bidx):
-                col_x, col_s = ix + (j + 1) * n_x + i, is_ + j * n_b + b
-                Acon.add(r_up + j * n_b + b, col_x, 1.0)
+                col_z, col_s = ix + (j + 1) * n_z, is_ + j * n_b + b
+                for row in (r_up + j * n_b + b, r_lo + j * n_b + b):
+                    if C is None:
+                        Acon.add(row, col_z + i, 1.0)
+                    else:
+                        self._slot_C.append((Acon.add(row, col_z, C[i]), i))
                 Acon.add(r_up + j * n_b + b, col_s, -_SLACK_SCALE)
-                Acon.add(r_lo + j * n_b + b, col_x, 1.0)
                 Acon.add(r_lo + j * n_b + b, col_s, _SLACK_SCALE)
         if n_b:
             Acon.add_diag(r_s, is_, np.ones(N * n_b))
-        self._Acon = Acon
+        self._H, self._Acon = H, Acon
         self._relin_active = False   # the solver holds a linearisation other than the steady one
-        self._idx_A = np.concatenate([np.arange(b.start, b.stop) for b in self._blk_A])
-        self._idx_B = np.concatenate([np.arange(b.start, b.stop) for b in self._blk_B])
+        self._idx_A = np.concatenate([np.arange(b.start, b.stop) for b in blk_A])
+        self._idx_B = np.concatenate([np.arange(b.start, b.stop) for b in blk_B])
         self._lin_map = self._linearisation_map(N) if self._relin else None
-
-        # The target's own residual (0 for an exact equilibrium) enters as a constant drift.
-        c_s = np.asarray(self.model.predict(self.x_s, self.u_s), dtype=float) - self.x_s
-        lo, hi = np.zeros(m), np.zeros(m)
-        lo[r_dyn:r_u] = hi[r_dyn:r_u] = np.tile(-c_s, N)
-        lo[r_u:r_up] = np.tile(task.u_min - self.u_s, N)
-        hi[r_u:r_up] = np.tile(task.u_max - self.u_s, N)
-        lo[r_up:r_lo], hi[r_up:r_lo] = -np.inf, np.tile(task.x_max[bidx] - self.x_s[bidx], N)
-        lo[r_lo:r_s], hi[r_lo:r_s] = np.tile(task.x_min[bidx] - self.x_s[bidx], N), np.inf
-        lo[r_s:], hi[r_s:] = 0.0, np.inf
-        self._l, self._u = lo, hi
         self._rows = dict(r_dyn=r_dyn, r_u=r_u, r_up=r_up, r_lo=r_lo, r_s=r_s, m=m)
-        self._c_s = c_s
-
-        self.solver = osqp.OSQP()
-        self.solver.setup(H.build(), q, Acon.build(), lo, hi, **osqp_settings(opts, self._where))
-        self._loop = OSQPLoop(self.solver)
+        self._l, self._u = np.zeros(m), np.zeros(m)
+        self._q = q
+        self._fill_bounds()
+        Hm, Am = H.build(), Acon.build()
         self._steady_values = Acon.values.copy()
-        # per-step blocks of the primal and dual vectors, for the shifted warm start
-        self._xblocks = [(ix, N + 1, n_x), (iu, N, n_u), (is_, N, n_b)]
-        self._yblocks = [(r_dyn, N, n_x), (r_u, N, n_u), (r_up, N, n_b), (r_lo, N, n_b), (r_s, N, n_b)]
-        self._shift_idx: dict[int, tuple[np.ndarray, np.ndarray]] = {}   # steps -> (primal, dual) gather index
+
+        settings = osqp_settings(opts, self._where)
+        self.solver = osqp.OSQP()
+        if self.condensed:
+            self._condense()
+            Pc, Ac = self._pat_P.matrix(self._Hc), self._pat_A.matrix(self._Ac)
+            self.solver.setup(Pc, self._qc0.copy(), Ac, self._lc0.copy(), self._uc0.copy(), **settings)
+            nU, nS = N * n_u, N * n_b
+            xblocks = [(0, N, n_u), (nU, N, n_b)]
+            yblocks = [(0, N, n_u), (nU, N, n_b), (nU + nS, N, n_b), (nU + 2 * nS, N, n_b)]
+            self._shift = Shift((xblocks, nU + nS), (yblocks, nU + 3 * nS))
+            self._qp_last = (Pc.data.copy(), Ac.data.copy())
+        else:
+            self.solver.setup(Hm, q, Am, self._l, self._u, **settings)
+            xblocks = [(ix, N + 1, n_z), (iu, N, n_u), (is_, N, n_b)]
+            yblocks = [(r_dyn, N, n_z), (r_u, N, n_u), (r_up, N, n_b), (r_lo, N, n_b), (r_s, N, n_b)]
+            self._shift = Shift((xblocks, n_w), (yblocks, m))
+            self._qp_last = (Hm.data.copy(), Am.data.copy())
+        self._qp_vectors = None
+        self._loop = OSQPLoop(self.solver)
+        if opts.polishing and opts.refine > 0:
+            self._loop.set_refine((opts.eps_abs, opts.eps_rel), (opts.eps_abs * opts.refine, opts.eps_rel * opts.refine))
+
+    def _output_matrix(self):
+        """``C`` of the lifted space (n_x, n_z), or None for the identity."""
+        return np.asarray(self.model.C, dtype=float) if self.lifted else None
+
+    def _stage_weight(self, C) -> np.ndarray:
+        return self.task.Q if C is None else C.T @ self.task.Q @ C
+
+    def _drift(self) -> np.ndarray:
+        """Constant ``c`` of the dynamics rows: the target's own residual ``f(x_s, u_s) - x_s``.
+
+        Zero in the lifted space: ``z_s = lift(x_s)`` is regulated with the lifted recursion
+        as it is (see :meth:`Controller._set_target`)."""
+        if self.lifted:
+            return np.zeros(self.A_s.shape[0])
+        return np.asarray(self.model.predict(self.x_s, self.u_s), dtype=float) - self.x_s
+
+    def _fill_bounds(self) -> None:
+        """Bounds that depend on the target: the drift of an inexact equilibrium and the shifted boxes."""
+        task, N, r, bidx = self.task, self._layout["N"], self._rows, self._bidx
+        c_s = self._drift()
+        if not np.all(np.isfinite(c_s)):
+            raise ModelError(f"{self._where}: the model's prediction at its steady state is not finite")
+        self._c_s = c_s
+        l, u = self._l, self._u
+        l[r["r_dyn"]:r["r_u"]] = u[r["r_dyn"]:r["r_u"]] = np.tile(-c_s, N)
+        l[r["r_u"]:r["r_up"]] = np.tile(task.u_min - self.u_s, N)
+        u[r["r_u"]:r["r_up"]] = np.tile(task.u_max - self.u_s, N)
+        l[r["r_up"]:r["r_lo"]], u[r["r_up"]:r["r_lo"]] = -np.inf, np.tile(task.x_max[bidx] - self.x_s[bidx], N)
+        l[r["r_lo"]:r["r_s"]], u[r["r_lo"]:r["r_s"]] = np.tile(task.x_min[bidx] - self.x_s[bidx], N), np.inf
+        l[r["r_s"]:], u[r["r_s"]:] = 0.0, np.inf
+
+    # --- condensing: the states eliminated through the dynamics rows ---------------------------
+    def _condense(self) -> None:
+        """``w = T v + W dz_0 + t_0`` from the initial-state and dynamics rows, and the QP in ``v``.
+
+        ``v = [du, s]`` are the columns after the states.  With ``E_Z dZ + E_V v = b``
+        (the equality rows, ``E_Z`` square and triangular) ``dZ = E_Z^-1 (b - E_V v)``;
+        the cost and the inequality rows are then rewritten in ``v``, with the part
+        that depends on the measured ``dz_0`` kept apart (``q = q_0 + F dz_0``, bounds
+        shifted by ``G dz_0``).  The sparsity pattern of the condensed matrices is
+        structural (every state may depend on every input), so a new model changes
+        only values.
+        """
+        import scipy.sparse as sp
+        import scipy.sparse.linalg as spla
+        L, r = self._layout, self._rows
+        iu, n_z, n_w, r_u = L["iu"], L["n_z"], L["n_w"], r["r_u"]
+        H = self._H.matrix()
+        Acon = self._Acon.matrix().tocsr()
+        Hfull = (H + sp.triu(H, k=1).T).tocsc()
+        E = Acon[:r_u]
+        E_Z, E_V = E[:, :iu].tocsc(), E[:, iu:].toarray()
+        b_c = self._l[:r_u].copy()
+        b_c[:n_z] = 0.0
+        S = np.zeros((r_u, n_z))
+        S[:n_z] = np.eye(n_z)
+        sol = spla.splu(E_Z).solve(np.hstack([-E_V, S, b_c[:, None]]))
+        n_v = n_w - iu
+        M_V, M_0, m_c = sol[:, :n_v], sol[:, n_v:n_v + n_z], sol[:, -1]
+        T = np.vstack([M_V, np.eye(n_v)])
+        W = np.vstack([M_0, np.zeros((n_v, n_z))])
+        t0 = np.concatenate([m_c, np.zeros(n_v)])
+        HT = Hfull @ T
+        self._Hc = 0.5 * (T.T @ HT + HT.T @ T)
+        self._qc0 = T.T @ (Hfull @ t0 + self._q)
+        self._F = HT.T @ W
+        Ai = Acon[r_u:]
+        self._Ac = np.asarray(Ai @ T)
+        self._G = np.asarray(Ai @ W)
+        shift0 = Ai @ t0
+        self._lc0, self._uc0 = self._l[r_u:] - shift0, self._u[r_u:] - shift0
+        self._lc, self._uc, self._qc = self._lc0.copy(), self._uc0.copy(), self._qc0.copy()
+        # the plan's states from v and dz_0
+        self._ZV, self._Z0, self._zc = M_V, M_0, m_c
+        if not hasattr(self, "_pat_P"):
+            # structure: a state row depends on every input column the dynamics touch
+            touched = np.abs(E_V).sum(axis=0) > 0
+            Ts = np.vstack([np.repeat(touched[None, :], iu, axis=0), np.eye(n_v, dtype=bool)]).astype(float)
+            Hs = abs(Hfull).astype(bool).astype(float)
+            mask_P = np.triu((Ts.T @ (Hs @ Ts)) > 0)
+            mask_A = (abs(Ai).astype(bool).astype(float) @ Ts) > 0
+            self._pat_P, self._pat_A = fixed_pattern(mask_P), fixed_pattern(mask_A)
+        if not (np.all(np.isfinite(self._Hc)) and np.all(np.isfinite(self._Ac))):
+            raise ModelError(f"{self._where}: the condensed QP of the model is not finite")
+
+    # --- a new model or target into the same problem ---------------------------------------------
+    def _accept_model(self, model):
+        model = super()._accept_model(model)
+        if model is None:
+            return None
+        if self.lifted:
+            A, B, C = (np.shape(getattr(model, k, None)) for k in ("A", "B", "C"))
+            n_z = self._layout["n_z"]
+            if A != (n_z, n_z) or B != (n_z, self.task.n_u) or C != (self.task.n_x, n_z) \
+                    or not callable(getattr(model, "lift", None)):
+                return None
+        return model
+
+    def _write(self) -> None:
+        """New model values into the same pattern: dynamics, stage and terminal blocks, bounds."""
+        N = self._layout["N"]
+        C = self._output_matrix()
+        if C is not None:
+            Qz = 2.0 * self._stage_weight(C)
+            for slot in self._slot_Q:
+                self._H.values[slot] = Qz[np.triu_indices(Qz.shape[0])]
+        P = 2.0 * self.P
+        self._H.values[self._slot_P] = P[np.triu_indices(P.shape[0])]
+        v = self._Acon.values
+        v[:] = self._steady_values          # (drops a relinearisation)
+        v[self._idx_A] = np.tile(self.A_s.ravel(), N)
+        v[self._idx_B] = np.tile(self.B_s.ravel(), N)
+        for slot, i in self._slot_C:
+            v[slot] = C[i]
+        self._steady_values = v.copy()
+        self._relin_active = False
+        self._fill_bounds()
+        if self.condensed:
+            self._condense()
+            Px, Ax = self._pat_P.data(self._Hc), self._pat_A.data(self._Ac)
+            self._loop.update(Px=Px, Ax=Ax, q=self._qc0, l=self._lc0, u=self._uc0)
+        else:
+            Px, Ax = self._H.csc_data(), self._Acon.csc_data()
+            self._loop.update(Px=Px, Ax=Ax, l=self._l, u=self._u)
+        self._qp_last = (Px, Ax)
 
     def _reset(self) -> None:
-        self._warm = None
         if self._relin_active:
             self._set_linearisation(None)
             self._loop.update(l=self._l, u=self._u, Ax=self._Acon.csc_data())
+            self._qp_last = (self._qp_last[0], self._Acon.csc_data())
 
     # --- relinearisation ---------------------------------------------------------------------
     def _set_linearisation(self, points):
@@ -226,35 +447,72 @@ class LinearMPC(Controller):
     # --- every step --------------------------------------------------------------------------
     def _solve(self, x: np.ndarray) -> Plan:
         L = self._layout
-        N, n_x, n_u = L["N"], L["n_x"], L["n_u"]
-        self._l[:n_x] = self._u[:n_x] = x - self.x_s
-        update = dict(l=self._l, u=self._u)
-        if self._relin:
-            if self._plan is not None and self._plan.x is not None:
-                shift = self._age + 1
-                idx_x = np.minimum(np.arange(N) + shift, N)
-                idx_u = np.minimum(np.arange(N) + shift, N - 1)
-                x_bar = self._plan.x[idx_x].copy()
-                x_bar[0] = x
-                self._set_linearisation((x_bar, self._plan.u[idx_u]))
-                update["Ax"] = self._Acon.csc_data()
-            elif self._relin_active:
-                self._set_linearisation(None)
-                update["Ax"] = self._Acon.csc_data()
+        N, n_z, n_u = L["N"], L["n_z"], L["n_u"]
+        dz0 = self._regulated_state(x) - self.z_s
+        if not np.all(np.isfinite(dz0)):
+            raise ArithmeticError(f"{self.name}: the regulated state is not finite at x = {x.tolist()}")
+        if self.condensed:
+            np.matmul(self._F, dz0, out=self._qc)
+            self._qc += self._qc0
+            shift = self._G @ dz0
+            np.subtract(self._lc0, shift, out=self._lc)
+            np.subtract(self._uc0, shift, out=self._uc)
+            update = dict(q=self._qc, l=self._lc, u=self._uc)
+            self._qp_vectors = (self._qc.copy(), self._lc.copy(), self._uc.copy())
+        else:
+            self._l[:n_z] = self._u[:n_z] = dz0
+            update = dict(l=self._l, u=self._u)
+            if self._relin:
+                points = self._shifted_plan(x)
+                if points is not None:
+                    self._set_linearisation(points)
+                    update["Ax"] = self._Acon.csc_data()
+                elif self._relin_active:
+                    self._set_linearisation(None)
+                    update["Ax"] = self._Acon.csc_data()
+                if "Ax" in update:
+                    self._qp_last = (self._qp_last[0], update["Ax"])
+            self._qp_vectors = (self._q.copy(), self._l.copy(), self._u.copy())
         self._loop.update(**update)
-        if self.options.warm_start and self._warm is not None:
-            steps = self._age + 1     # the last accepted solution is this many steps old
-            idx = self._shift_idx.get(steps)
-            if idx is None:
-                idx = self._shift_idx[steps] = (shift_index(self._xblocks, self._warm[0].size, steps),
-                                                shift_index(self._yblocks, self._warm[1].size, steps))
-            self._loop.warm_start(self._warm[0][idx[0]], self._warm[1][idx[1]])
+        warm = self._warm_start()
+        if warm is not None:
+            (w0, y0), steps = warm
+            self._loop.warm_start(*self._shift.shift((w0, y0), steps))
         w, y, success, status, iters, t_solver = self._loop.solve()
-        dX = w[L["ix"]:L["iu"]].reshape(N + 1, n_x)
-        dU = w[L["iu"]:L["is_"]].reshape(N, n_u)
-        self._last = (w, y)
-        return Plan(u=self.u_s + dU, x=self.x_s + dX, status=status, success=success, iterations=iters,
-                    solver_time=t_solver)
+        if self.condensed:
+            dU = w[:N * n_u]
+            dZ = (self._ZV @ w + self._Z0 @ dz0 + self._zc).reshape(N + 1, n_z)
+        else:
+            dZ = w[L["ix"]:L["iu"]].reshape(N + 1, n_z)
+            dU = w[L["iu"]:L["is_"]]
+        dX = dZ if not self.lifted else dZ @ np.asarray(self.model.C, dtype=float).T
+        return Plan(u=self.u_s + dU.reshape(N, n_u), x=self.x_s + dX, status=status, success=success,
+                    iterations=iters, solver_time=t_solver, warm=(w, y))
 
-    def _accepted(self, plan: Plan) -> None:
-        self._warm = self._last
+    def qp_data(self) -> QPData:
+        """The QP OSQP solved at the last ``act`` (before the first: the QP of setup at ``z = z_s``).
+
+        Solving it exactly (e.g. with DAQP) and taking :meth:`QPData.first_input` gives
+        the first input this controller should have applied, up to clipping.
+        """
+        if self._qp_vectors is None:
+            if self.condensed:
+                vecs = (self._qc0.copy(), self._lc0.copy(), self._uc0.copy())
+            else:
+                l, u = self._l.copy(), self._u.copy()
+                n_z = self._layout["n_z"]
+                l[:n_z] = u[:n_z] = 0.0
+                vecs = (self._q.copy(), l, u)
+        else:
+            vecs = self._qp_vectors
+        q, l, u = vecs
+        Px, Ax = self._qp_last
+        if self.condensed:
+            Pm, Am = self._pat_P.matrix(data=Px), self._pat_A.matrix(data=Ax)
+            u_index = slice(0, self.task.n_u)
+        else:
+            Pm, Am = self._H.matrix(Px), self._Acon.matrix(Ax)
+            iu = self._layout["iu"]
+            u_index = slice(iu, iu + self.task.n_u)
+        return QPData(P=Pm, q=np.array(q), A=Am, l=np.array(l), u=np.array(u), u_index=u_index,
+                      u_s=np.array(self.u_s))

@@ -37,8 +37,18 @@ class LQR(Controller):
         return is_lifted(self.model)
 
     def _setup(self) -> None:
+        self._write()
+
+    def _write(self) -> None:
         self.K = self._backup.K
         self.riccati_method = self._backup.method
+
+    def _accept_model(self, model):
+        model = super()._accept_model(model)
+        n_z = self.K.shape[1]
+        if model is not None and self.lifted and not (is_lifted(model) and np.shape(model.A) == (n_z, n_z)):
+            return None     # the gain acts on a lift of this dimension
+        return model
 
     def _solve(self, x: np.ndarray) -> Plan:
         u = self._lqr_input(x)

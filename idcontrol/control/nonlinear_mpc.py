@@ -8,11 +8,21 @@ The optimal control problem (the model's own steady state ``(x_s, u_s)`` as targ
           u_min <= u_k <= u_max                       (hard)
           x_min - s_k <= x_k <= x_max + s_k, s_k >= 0, k = 1..N   (soft)
 
-The NLP is built once (``__init__``) with the measured state and the target as
-parameters, so ``act`` only sets parameter values and the initial guess: the
-previous solution shifted one step, primal and dual (IPOPT ``warm_start_init_point``).
-The first guess is the backup LQR's rollout on the model.  ``P`` is the Riccati
-solution of the linearisation at the target (or ``task.P``).
+The one-step map is that of a :class:`~idcontrol.models.parametric.ModelFamily`,
+``f(x, u; theta)``.  By default ``theta`` is empty and ``f`` is the model's own
+``casadi_step()`` (its coefficients are constants of the NLP); with
+``parametric=True`` (and in :class:`idcontrol.learning.ParametricNMPC`) the model is
+taken as a member of its natural family -- DMDc's ``[A B]``, SINDYc's coefficients
+over its library -- and ``theta`` is a parameter of the NLP, so
+:meth:`~idcontrol.control.base.Controller.update_model` writes a refit's
+coefficients into the same solver (a larger NLP: about twice the time a step).
+
+The NLP is built once (``__init__``) with the measured state, the target, the
+terminal weight and ``theta`` as parameters, so ``act`` only sets parameter values
+and the initial guess: the previous solution shifted one step, primal and dual
+(IPOPT ``warm_start_init_point``).  The first guess is the backup LQR's rollout on
+the model.  ``P`` is the Riccati solution of the linearisation at the target (or
+``task.P``).
 """
 
 from __future__ import annotations
@@ -25,9 +35,10 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import OptionError
-from ._osqp import shift_index
-from .base import Controller, Plan, check_bool, check_choice, check_int, check_positive, soft_bounded, terminal_weight
+from ..errors import IdcontrolError, OptionError
+from ..models.parametric import FixedFamily, ParametricModel, as_parametric
+from .base import (Controller, Plan, Shift, check_bool, check_choice, check_int, check_positive, soft_bounded,
+                   terminal_weight)
 
 __all__ = ["NonlinearMPC", "NMPCOptions"]
 
@@ -58,6 +69,11 @@ class NMPCOptions:
     solver_options : dict
         Extra options for ``casadi.nlpsol`` (for example ``{"ipopt.linear_solver": "ma27"}``);
         they override the defaults above.
+    parametric : bool
+        The model's coefficients as NLP parameters (its natural
+        :func:`~idcontrol.models.parametric.family_of`), so that ``update_model`` takes
+        a refit without a new solver; off, they are constants of the NLP and
+        ``update_model`` accepts only the model the controller was built on.
     """
 
     solver: str = "ipopt"
@@ -70,8 +86,10 @@ class NMPCOptions:
     slack_l1: float = 1e4
     slack_l2: float = 1e2
     solver_options: dict[str, Any] = field(default_factory=dict)
+    parametric: bool = False
 
     def _validate(self, where: str) -> None:
+        check_bool(where, "parametric", self.parametric)
         check_choice(where, "solver", self.solver, ("ipopt", "sqpmethod"))
         check_choice(where, "qpsol", self.qpsol, ("qrqp", "osqp"))
         check_int(where, "max_iter", self.max_iter, 1)
@@ -93,7 +111,9 @@ class NonlinearMPC(Controller):
     Attributes
     ----------
     P : ndarray, shape (n_x, n_x)
-        Terminal weight used.
+        Terminal weight in use.
+    family : ModelFamily
+        The structure ``f(x, u; theta)`` of the NLP's dynamics.
     solver : casadi.Function
         The NLP solver, built once.
     """
@@ -101,32 +121,66 @@ class NonlinearMPC(Controller):
     name = "nmpc"
     Options = NMPCOptions
 
+    def __init__(self, model, task, **options):
+        if options.get("parametric", self.Options.parametric) is True and hasattr(model, "n_x"):
+            model = as_parametric(model)
+        super().__init__(model, task, **options)
+
+    @property
+    def P(self) -> np.ndarray:
+        return terminal_weight(self)
+
+    def _theta(self) -> np.ndarray:
+        return self.model.theta if self.options.parametric else np.zeros(0)
+
+    def _accept_model(self, model):
+        if self.options.parametric and isinstance(model, (np.ndarray, list, tuple)):
+            try:
+                return ParametricModel(self.family, model)
+            except IdcontrolError:
+                return None
+        if super()._accept_model(model) is None:
+            return None
+        if not self.options.parametric:
+            return model if model is self.model else None
+        try:
+            return as_parametric(model, self.family)
+        except IdcontrolError:
+            return None
+
     def _setup(self) -> None:
         import casadi as ca
         task, opts = self.task, self.options
         N, n_x, n_u = task.horizon, task.n_x, task.n_u
         bidx = soft_bounded(task)
         n_b = bidx.size
-        self.P = terminal_weight(self)
-        f = self.model.casadi_step()
+        m = self.model
+        self.family = m.family if opts.parametric else FixedFamily(m)
+        if isinstance(self.family, FixedFamily):
+            step = m.casadi_step()
+            f = lambda x, u, theta: step(x, u)   # noqa: E731 (no coefficients to pass)
+        else:
+            f = self.family.functions()[0]
+        n_th = self.family.n_theta
 
         # --- decision variables (per-step blocks, so the warm start can shift them)
         X = ca.SX.sym("X", n_x, N + 1)      # states x_0..x_N
         U = ca.SX.sym("U", n_u, N)          # inputs u_0..u_{N-1}
         S = ca.SX.sym("S", n_b, N)          # slacks of the soft bounds on x_1..x_N
         w = ca.vertcat(ca.vec(X), ca.vec(U), ca.vec(S))
-        # --- parameters: measured state, target state, target input
-        p = ca.SX.sym("p", 2 * n_x + n_u)
-        x_meas, x_s, u_s = p[:n_x], p[n_x:2 * n_x], p[2 * n_x:]
+        # --- parameters: measured state, target state and input, terminal weight, model coefficients
+        p = ca.SX.sym("p", 2 * n_x + n_u + n_x * n_x + n_th)
+        x_meas, x_s, u_s = p[:n_x], p[n_x:2 * n_x], p[2 * n_x:2 * n_x + n_u]
+        P = ca.reshape(p[2 * n_x + n_u:2 * n_x + n_u + n_x * n_x], n_x, n_x)
+        theta = p[2 * n_x + n_u + n_x * n_x:]
 
         # --- objective
-        J = tracking_objective(X, U, S if n_b else None, x_s, u_s, task.Q, task.R, ca.DM(self.P),
-                               opts.slack_l1, opts.slack_l2)
+        J = tracking_objective(X, U, S if n_b else None, x_s, u_s, task.Q, task.R, P, opts.slack_l1, opts.slack_l2)
 
-        # --- constraints: initial state, dynamics (multiple shooting), soft state bounds
+        # --- constraints: initial state, dynamics f(x, u; theta) (multiple shooting), soft state bounds
         g = [X[:, 0] - x_meas]
         for k in range(N):
-            g.append(X[:, k + 1] - f(X[:, k], U[:, k]))
+            g.append(X[:, k + 1] - f(X[:, k], U[:, k], theta))
         lbg = [np.zeros(n_x * (N + 1))]
         ubg = [np.zeros(n_x * (N + 1))]
         if n_b:
@@ -152,12 +206,10 @@ class NonlinearMPC(Controller):
                       "ipopt.max_iter": opts.max_iter, "ipopt.tol": opts.tol})
             if opts.warm_start:
                 # Trust the shifted guess: small barrier parameter, no push off the bounds.
-                # mu_init 1e-7 (was 1e-3): 1 IPOPT iteration a step instead of 3 on the pendulum,
-                # median 1 instead of 5 on the cart (with the warm start kept in CasADi, see
-                # _shift: 1.6 / 1.4 ms a step instead of 2.9 / 3.2 ms, of which IPOPT's own time
-                # is 1.25 / 1.0 ms); first inputs within 2e-4 of the input range of a tol=1e-10
-                # solve, no fallbacks.  (1e-8 is no faster and leaves the state 1e-7 outside a
-                # bound it touches.)
+                # With mu_init 1e-7 a warm-started step takes about one IPOPT iteration on the
+                # pendulum and the cart (1e-3 needs 3-5), and the first inputs stay within 2e-4
+                # of the input range of a tol=1e-10 solve; 1e-8 is no faster and leaves the
+                # state 1e-7 outside a bound it touches.
                 o.update({"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-7,
                           "ipopt.warm_start_bound_push": 1e-6, "ipopt.warm_start_mult_bound_push": 1e-6})
         else:
@@ -185,33 +237,36 @@ class NonlinearMPC(Controller):
         try:
             if opts.jit:
                 os.chdir(tempfile.mkdtemp(prefix="idcontrol_jit_"))
-            self.solver = ca.nlpsol(f"nmpc_{self.model.name}", opts.solver, nlp, o)
+            self.solver = ca.nlpsol(f"nmpc_{getattr(self.model, 'name', 'model')}", opts.solver, nlp, o)
         except RuntimeError as exc:
             raise OptionError(f"{self._where}: casadi.nlpsol rejected the options ({exc})") from None
         finally:
             os.chdir(cwd)
         self._n_w, self._n_g = w.shape[0], g.shape[0]
-        self._wblocks = [(0, N + 1, n_x), (n_x * (N + 1), N, n_u), (n_x * (N + 1) + n_u * N, N, n_b)]
+        wblocks = [(0, N + 1, n_x), (n_x * (N + 1), N, n_u), (n_x * (N + 1) + n_u * N, N, n_b)]
         rows_b = n_x * (N + 1)
-        self._gblocks = [(n_x, N, n_x), (rows_b, N, n_b), (rows_b + N * n_b, N, n_b)]
+        gblocks = [(n_x, N, n_x), (rows_b, N, n_b), (rows_b + N * n_b, N, n_b)]
+        self._shift = Shift((wblocks, self._n_w), (gblocks, self._n_g))
         self._dims = (N, n_x, n_u, n_b)
-        self._shift_fn: dict = {}   # steps -> casadi.Function shifting the warm start (see _shift)
-        self._p_target = np.concatenate([self.x_s, self.u_s])
+        self._shift_fn: dict = {}   # steps -> casadi.Function shifting the warm start (see _shift_warm)
         # The bounds never change: converted to CasADi once (a numpy argument costs ~30 us a call).
         self._bounds_dm = {k: ca.DM(v) for k, v in (("lbx", self._lbx), ("ubx", self._ubx), ("lbg", self._lbg),
                                                      ("ubg", self._ubg))}
+        self._write()
 
-    def _reset(self) -> None:
-        self._warm = None  # (w, lam_x, lam_g) of the last accepted solution, casadi.DM
+    def _write(self) -> None:
+        """The parameter values after a new model or reference (the solver stays)."""
+        self._p_rest = np.concatenate([self.x_s, self.u_s, self.P.T.ravel(), self._theta()])
 
     def _initial_guess(self, x: np.ndarray):
         return lqr_rollout_guess(self, x)
 
     def _solve(self, x: np.ndarray) -> Plan:
         N, n_x, n_u, _ = self._dims
-        args = dict(p=np.concatenate([x, self._p_target]), **self._bounds_dm)
-        if self.options.warm_start and self._warm is not None:
-            w0, lam_x0, lam_g0 = self._shift(self._age + 1)(*self._warm, x)
+        args = dict(p=np.concatenate([x, self._p_rest]), **self._bounds_dm)
+        warm = self._warm_start()
+        if warm is not None:
+            w0, lam_x0, lam_g0 = self._shift_warm(warm[1])(*warm[0], x)
             args.update(x0=w0, lam_x0=lam_x0, lam_g0=lam_g0)
         else:
             w0 = self._initial_guess(x)
@@ -223,33 +278,28 @@ class NonlinearMPC(Controller):
         # Strict success: an "acceptable" IPOPT point is inaccurate, hence a fallback.
         success = bool(st.get("success", False)) and status in ("Solve_Succeeded", "SUCCESS")
         w = np.asarray(sol["x"], dtype=float).ravel()
-        # kept as casadi.DM: the next warm start is shifted in CasADi and passed back without
-        # converting three vectors to numpy and back (about 0.1 ms a step)
-        self._last = (sol["x"], sol["lam_x"], sol["lam_g"])
         X = w[:n_x * (N + 1)].reshape(N + 1, n_x)
         U = w[n_x * (N + 1):n_x * (N + 1) + n_u * N].reshape(N, n_u)
         t = st.get("t_wall_total", st.get("t_wall_solver", 0.0))
+        # the warm start is kept as casadi.DM: shifted in CasADi and passed back without
+        # converting three vectors to numpy and back (about 0.1 ms a step)
         return Plan(u=U, x=X, status=status, success=success, iterations=int(st.get("iter_count", 0)),
-                    solver_time=float(t))
+                    solver_time=float(t), warm=(sol["x"], sol["lam_x"], sol["lam_g"]))
 
-    def _shift(self, steps: int):
+    def _shift_warm(self, steps: int):
         """``casadi.Function`` ``(w, lam_x, lam_g, x) -> (w0, lam_x0, lam_g0)``: the solution of
-        ``steps`` steps ago shifted forward (:func:`~idcontrol.control._osqp.shift_index`), with
-        the measured state as ``x_0``."""
+        ``steps`` steps ago shifted forward (the gather indices of :class:`~idcontrol.control.base.Shift`),
+        with the measured state as ``x_0``."""
         fn = self._shift_fn.get(steps)
         if fn is None:
             import casadi as ca
             n_x = self._dims[1]
             w, lx, lg = (ca.SX.sym(k, n) for k, n in (("w", self._n_w), ("lam_x", self._n_w), ("lam_g", self._n_g)))
             x = ca.SX.sym("x", n_x)
-            iw = shift_index(self._wblocks, self._n_w, steps).tolist()
-            ig = shift_index(self._gblocks, self._n_g, steps).tolist()
+            iw, ig = (i.tolist() for i in self._shift.index(steps))
             fn = self._shift_fn[steps] = ca.Function(f"shift{steps}", [w, lx, lg, x],
                                                      [ca.vertcat(x, w[iw[n_x:]]), lx[iw], lg[ig]])
         return fn
-
-    def _accepted(self, plan: Plan) -> None:
-        self._warm = self._last
 
 
 def lqr_rollout_guess(ctrl, x: np.ndarray) -> np.ndarray:
