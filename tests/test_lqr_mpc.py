@@ -48,7 +48,7 @@ def test_unconstrained_mpc_with_riccati_terminal_cost_is_lqr(seed):
         x0 = rng.normal(size=n_x) * 3
         u = ctrl.act(x0)
         assert ctrl.last_info.success, ctrl.last_info.status
-        np.testing.assert_allclose(u, -K @ x0, atol=1e-4)
+        np.testing.assert_allclose(u, -K @ x0, rtol=1e-8, atol=1e-8)    # measured: 2e-11 of max(1, |u|)
     # LQR itself is dlqr's gain
     lqr = make_controller("lqr", ic.LinearModel(A, B, dt=0.1), task)
     np.testing.assert_allclose(lqr.K, K, rtol=1e-8, atol=1e-10)

@@ -1,0 +1,186 @@
+"""The accuracy contract of the linear MPCs, checked against an exact QP solution.
+
+Every linear MPC (``"mpc"``, sparse; ``"koopman_mpc"``, condensed; ``AdaptiveMPC``,
+with its model replaced in the loop) exposes the QP OSQP solved at its last step
+(``qp_data()``).  Along closed loops on the true plant of the ``cart``, ``pendulum`` and
+``pendulum_hard`` tasks the very same QP is solved exactly by DAQP (an active-set
+method, bundled with CasADi as a ``conic`` plugin), and the controller's first input
+must be within 1 % of the input range of the exact one at every step.  The loops start
+where the benchmark starts them and run through the phases where the bounds are active
+(the cart's braking point; the hard pendulum's tilted start).
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+import idcontrol as ic
+from idcontrol.control import Task, make_controller
+from idcontrol.learning import AdaptiveMPC
+from idcontrol.models import LiftedLinearModel
+
+#: the contract: |u - u_exact| <= TOL * (u_max - u_min) at every step
+TOL = 0.01
+
+#: task preset -> (plant, start, closed-loop steps)
+LOOPS = {"cart": ("cart", [0.0, 0.0], 140),
+         "pendulum": ("pendulum", [0.0, 0.0, 0.1, 0.0], 60),
+         "pendulum_hard": ("pendulum", [0.0, 0.0, 0.3, 0.0], 60)}
+
+
+def _dm(M):
+    import casadi as ca
+    M = M.tocsc()
+    M.sort_indices()
+    return ca.DM(ca.Sparsity(M.shape[0], M.shape[1], M.indptr.tolist(), M.indices.tolist()), M.data)
+
+
+class IdentityLift(LiftedLinearModel):
+    """A linear model in the form of a lifted one (z = x): koopman_mpc on it is plain linear MPC."""
+
+    name = "identity_lift"
+
+    def _lift(self, x):
+        return x
+
+    def _casadi_lift(self, x):
+        return x
+
+
+class ExactQP:
+    """DAQP on the QP of ``ctrl.qp_data()``; the solver is rebuilt when the pattern changes."""
+
+    def __init__(self):
+        self._solver, self._key = None, None
+
+    def first_input(self, qp) -> np.ndarray:
+        import casadi as ca
+        H, A = _dm(qp.P_full()), _dm(qp.A)
+        key = (H.sparsity().serialize(), A.sparsity().serialize())
+        if key != self._key:
+            self._solver = ca.conic("exact", "daqp", {"h": H.sparsity(), "a": A.sparsity()},
+                                    {"error_on_fail": False, "print_time": False})
+            self._key = key
+        sol = self._solver(h=H, g=qp.q, a=A, lba=qp.l, uba=qp.u)
+        assert self._solver.stats()["success"], self._solver.stats()["return_status"]
+        return qp.first_input(np.asarray(sol["x"]).ravel())
+
+
+@pytest.fixture(scope="module")
+def data():
+    """Training data per plant (the cart: PRBS; the pendulum: LQR plus dither)."""
+    out = {}
+    env = ic.make_env("cart")
+    out["cart"] = ic.collect(env, ic.signals.PRBS(amplitude=10.0), n_steps=400, seed=0)
+    env = ic.make_env("pendulum")
+    exc = ic.signals.closed_loop_excitation(env, dither=ic.signals.PRBS(amplitude=3.0, min_hold=3))
+    out["pendulum"] = ic.collect(env, exc, n_steps=400, seed=0)
+    return out
+
+
+def _closed_loop_errors(ctrl, task: Task, plant: str, x0, n_steps: int, on_step=None) -> np.ndarray:
+    """Run ``ctrl`` on the true plant; per step, |u - u_exact| / (u_max - u_min) (max over inputs)."""
+    env = ic.make_env(plant)
+    obs, _ = env.reset(options={"state": np.asarray(x0, dtype=float)})
+    exact, errors = ExactQP(), []
+    span = task.u_max - task.u_min
+    for k in range(n_steps):
+        if on_step is not None:
+            on_step(k, ctrl)
+        u = ctrl.act(obs)
+        info = ctrl.last_info
+        assert info.success and info.fallback is None, (k, info.status)
+        u_exact = np.clip(exact.first_input(ctrl.qp_data()), task.u_min, task.u_max)
+        errors.append(float(np.max(np.abs(u - u_exact) / span)))
+        obs, _, terminated, truncated, _ = env.step(u)
+        assert not terminated, f"the plant terminated at step {k}"
+    return np.array(errors)
+
+
+@pytest.mark.parametrize("task_name", list(LOOPS))
+def test_mpc_first_input_is_the_exact_qp_solution(task_name):
+    plant, x0, n = LOOPS[task_name]
+    task = ic.control.TASKS[task_name]()
+    ctrl = make_controller("mpc", ic.identify("true", plant=plant), task)
+    err = _closed_loop_errors(ctrl, task, plant, x0, n)
+    assert err.max() <= TOL, (int(err.argmax()), err.max())
+
+
+@pytest.mark.parametrize("task_name, identifier", [("cart", "edmdc"), ("pendulum", "dmdc"),
+                                                   ("pendulum_hard", "edmdc"), ("pendulum_hard", "dmdc")])
+def test_koopman_mpc_first_input_is_the_exact_qp_solution(data, task_name, identifier):
+    plant, x0, n = LOOPS[task_name]
+    task = ic.control.TASKS[task_name]()
+    ctrl = make_controller("koopman_mpc", ic.identify(identifier, data[plant]), task)
+    err = _closed_loop_errors(ctrl, task, plant, x0, n)
+    assert err.max() <= TOL, (int(err.argmax()), err.max())
+
+
+@pytest.mark.parametrize("task_name", list(LOOPS))
+def test_adaptive_mpc_stays_exact_while_its_model_is_replaced(data, task_name):
+    """Every 10 steps a model fitted on another stretch of data is written into the same QP."""
+    plant, x0, n = LOOPS[task_name]
+    task = ic.control.TASKS[task_name]()
+    traj = data[plant]
+    models = [ic.identify("dmdc", traj.segment(0, 250)), ic.identify("dmdc", traj.segment(150, 400))]
+    ctrl = AdaptiveMPC(models[0], task)
+    solver = ctrl.solver
+
+    def swap(k, c):
+        if k and k % 10 == 0:
+            assert c.update_model(models[(k // 10) % 2])
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ic.control.ControllerWarning)
+        err = _closed_loop_errors(ctrl, task, plant, x0, n, on_step=swap)
+    assert ctrl.solver is solver and ctrl.n_model_updates == (n - 1) // 10
+    assert err.max() <= TOL, (int(err.argmax()), err.max())
+
+
+def test_qp_data_is_the_qp_of_the_current_model(data):
+    """After update_model, qp_data holds the new model's dynamics and the exact solution of it
+    is the first input of a controller built afresh on that model."""
+    task = ic.control.pendulum_task()
+    a, b = ic.identify("dmdc", data["pendulum"].segment(0, 200)), ic.identify("dmdc", data["pendulum"])
+    x = np.array([0.2, 0.0, 0.08, -0.1])
+    for name in ("mpc", "koopman_mpc"):
+        ctrl = make_controller(name, a, task)
+        ctrl.act(x)
+        assert ctrl.update_model(b)
+        ctrl.act(x)
+        fresh = make_controller(name, b, task)
+        fresh.act(x)
+        q1, q2 = ctrl.qp_data(), fresh.qp_data()
+        assert abs(q1.P - q2.P).max() < 1e-9 * abs(q2.P).max() and abs(q1.A - q2.A).max() < 1e-9
+        np.testing.assert_allclose(q1.q, q2.q, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(ExactQP().first_input(q1), ExactQP().first_input(q2), atol=1e-7)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_unconstrained_mpc_equals_dlqr_at_the_default_settings(seed):
+    """Without active bounds the Riccati terminal cost makes the first input dlqr's.
+
+    At the default settings OSQP skips polishing when it finds no active bound, so the
+    answer is then only as exact as eps = 1e-4 makes it.  Measured as |u - u_lqr| /
+    max(1, |u_lqr|) over 12 seeds of these systems: sparse 2e-14, condensed 4e-5; over
+    the systems of test_lqr_mpc.py, sparse 9e-6 (there, at eps 1e-10, 2e-11)."""
+    import control
+    rng = np.random.default_rng(seed)
+    n_x = 3
+    A = rng.normal(size=(n_x, n_x))
+    A *= 1.1 / np.max(np.abs(np.linalg.eigvals(A)))
+    B = rng.normal(size=(n_x, 1))
+    Q, R = np.eye(n_x), np.array([[0.5]])
+    task = Task(x_ref=np.zeros(n_x), Q=Q, R=R, horizon=15)
+    K, _, _ = control.dlqr(A, B, Q, R)
+    for name in ("mpc", "koopman_mpc"):
+        model = ic.LinearModel(A, B, dt=0.1) if name == "mpc" else IdentityLift(A, B, np.eye(n_x), dt=0.1, n_x=n_x,
+                                                                                n_u=1)
+        ctrl = make_controller(name, model, task)
+        for _ in range(3):
+            x0 = rng.normal(size=n_x)
+            u, u_lqr = ctrl.act(x0), -K @ x0
+            assert np.max(np.abs(u - u_lqr)) <= 1e-4 * max(1.0, np.max(np.abs(u_lqr))), (name, u, u_lqr)
