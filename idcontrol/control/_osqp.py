@@ -182,6 +182,13 @@ class FixedPattern:
     def nnz(self) -> int:
         return self._rows.size
 
+    def covers(self, D) -> bool:
+        """True when every nonzero of the dense ``D`` lies on the pattern."""
+        D = np.asarray(D, dtype=float)
+        mask = np.zeros(self.shape, dtype=bool)
+        mask[self._rows, self._cols] = True
+        return not np.any(D[~mask])
+
     def data(self, D) -> np.ndarray:
         """The entries of the dense ``D`` on the pattern, in CSC order."""
         return np.asarray(D, dtype=float)[self._rows, self._cols]

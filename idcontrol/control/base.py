@@ -16,9 +16,21 @@ parts that do not depend on the solver:
   target (``"lqr"``).  Whatever happens, the returned input is finite and inside
   ``[u_min, u_max]``.
 
+* the **changes in the loop**: :meth:`Controller.update_model` (a refitted model)
+  and :meth:`Controller.set_reference` (a new target) recompute what depends on the
+  model -- steady state, linearisation, Riccati terminal weight (warm-started,
+  :func:`~idcontrol.control.riccati.riccati_update`) and backup LQR -- and hand the
+  new values to the solver (``_write``); a model that cannot be used is refused
+  (``False``) and the previous one kept;
+* the **warm start**: the solver vectors of the last accepted plan (``Plan.warm``)
+  and how many steps old they are (:meth:`Controller._warm_start`; :class:`Shift`
+  moves per-step blocks forward), the same bookkeeping the shifted-plan fallback uses.
+
 A new controller subclasses :class:`Controller`, sets ``name`` and ``Options`` (a
 frozen dataclass: its fields are the valid keyword options) and implements
-``_setup()`` (build the solver once) and ``_solve(x) -> Plan``.
+``_setup()`` (build the solver once) and ``_solve(x) -> Plan``; ``_write()``
+(values into the existing solver after a change) is optional: by default the
+solver is built again.
 """
 
 from __future__ import annotations
@@ -377,7 +389,12 @@ class Controller(abc.ABC):
         return True
 
     def _write(self) -> None:
-        """Hook: write the current model, target and terminal weight into the solver (after a change)."""
+        """Write the current model, target and terminal weight into the solver (after a change).
+
+        The default builds the solver again (``_setup``), which is always right; the MPC
+        controllers override it to change values in the solver they have.
+        """
+        self._setup()
 
     def _regulated_state(self, x: np.ndarray) -> np.ndarray:
         """The state the controller regulates: ``x`` itself, or ``lift(x)`` in the lifted space."""

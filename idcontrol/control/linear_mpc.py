@@ -341,8 +341,9 @@ class LinearMPC(Controller):
         # the plan's states from v and dz_0
         self._ZV, self._Z0, self._zc = M_V, M_0, m_c
         if not hasattr(self, "_pat_P"):
-            # structure: a state row depends on every input column the dynamics touch
-            touched = np.abs(E_V).sum(axis=0) > 0
+            # structure: every state may depend on every input (not on the slacks)
+            touched = np.zeros(n_v, dtype=bool)
+            touched[:L["N"] * L["n_u"]] = True
             Ts = np.vstack([np.repeat(touched[None, :], iu, axis=0), np.eye(n_v, dtype=bool)]).astype(float)
             Hs = abs(Hfull).astype(bool).astype(float)
             mask_P = np.triu((Ts.T @ (Hs @ Ts)) > 0)
@@ -350,6 +351,8 @@ class LinearMPC(Controller):
             self._pat_P, self._pat_A = fixed_pattern(mask_P), fixed_pattern(mask_A)
         if not (np.all(np.isfinite(self._Hc)) and np.all(np.isfinite(self._Ac))):
             raise ModelError(f"{self._where}: the condensed QP of the model is not finite")
+        if not (self._pat_P.covers(np.triu(self._Hc)) and self._pat_A.covers(self._Ac)):
+            raise ModelError(f"{self._where}: the condensed QP of the model has entries outside the pattern of setup")
 
     # --- a new model or target into the same problem ---------------------------------------------
     def _accept_model(self, model):
