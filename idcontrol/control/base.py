@@ -300,11 +300,19 @@ class Controller(abc.ABC):
             raise ModelError(f"{self._where}: the model's linearisation at its steady state is not finite")
         if previous is None:
             backup = riccati(A_s, B_s, Q_reg, task.R, where=self._where)
+        elif self._same_riccati_problem(model, A_s, B_s, task):
+            backup = previous       # a new reference for a linear model: the same equation
         else:
             backup = riccati_update(A_s, B_s, Q_reg, task.R, previous, where=self._where)
             if backup is None:
                 raise ModelError(f"{self._where}: no finite Riccati solution for the model's linearisation")
         return x_s, u_s, z_s, float(res), A_s, B_s, backup
+
+    def _same_riccati_problem(self, model, A_s, B_s, task: Task) -> bool:
+        """True when ``(A_s, B_s)``, the weights and (lifted) ``C`` are those of the solution in use."""
+        return (np.array_equal(A_s, self.A_s) and np.array_equal(B_s, self.B_s) and np.array_equal(task.Q, self.task.Q)
+                and np.array_equal(task.R, self.task.R)
+                and (not self.lifted or np.array_equal(np.asarray(model.C), np.asarray(self.model.C))))
 
     def _apply_target(self, target) -> None:
         x_s, u_s, z_s, res, A_s, B_s, backup = target

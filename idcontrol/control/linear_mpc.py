@@ -385,6 +385,8 @@ class LinearMPC(Controller):
             v[slot] = C[i]
         self._steady_values = v.copy()
         self._relin_active = False
+        if self._relin:      # the relinearisation follows the new model
+            self._lin_map = self._linearisation_map(N)
         self._fill_bounds()
         if self.condensed:
             self._condense()
