@@ -5,10 +5,13 @@
   and whose values are later refreshed through ``OSQP.update(Ax=...)`` (OSQP needs the
   values in its own CSC order, and scipy drops explicit zeros: the pattern is built
   from entry ids, so an entry whose value happens to be 0 keeps its slot).
+* :class:`FixedPattern` -- the same for dense blocks (the condensed MPC), from a
+  structural mask: a new model changes values only.
 * :func:`shift_blocks`, :func:`shift_index` -- re-exported from
   :mod:`idcontrol.control.base`, where the warm-start bookkeeping of every controller lives.
 * :class:`OSQPLoop` -- the per-step calls (``update``, ``warm_start``, ``solve``) of a
-  problem set up once; ``solve`` calls OSQP's compiled solver object directly.
+  problem set up once; ``solve`` calls OSQP's compiled solver object directly and,
+  when asked, refines a solve whose polishing failed.
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ import numpy as np
 from ..errors import OptionError
 from .base import check_bool, check_int, check_positive, shift_blocks, shift_index  # noqa: F401 (re-exported)
 
-__all__ = ["OSQPOptions", "PatternedMatrix", "FixedPattern", "fixed_pattern", "shift_blocks", "shift_index", "osqp_settings", "run_osqp",
+__all__ = ["OSQPOptions", "PatternedMatrix", "FixedPattern", "shift_blocks", "shift_index", "osqp_settings", "run_osqp",
            "OSQPLoop"]
 
 
@@ -198,11 +201,6 @@ class FixedPattern:
         import scipy.sparse as sp
         vals = self.data(D) if data is None else np.array(data, dtype=float)
         return sp.csc_matrix((vals, self._indices.copy(), self._indptr.copy()), shape=self.shape)
-
-
-def fixed_pattern(mask) -> FixedPattern:
-    """:class:`FixedPattern` of a boolean mask."""
-    return FixedPattern(mask)
 
 
 class OSQPLoop:

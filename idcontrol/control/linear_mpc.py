@@ -39,7 +39,7 @@ from typing import ClassVar
 import numpy as np
 
 from ..errors import ModelError, check_fraction
-from ._osqp import OSQPLoop, OSQPOptions, PatternedMatrix, fixed_pattern, osqp_settings
+from ._osqp import OSQPLoop, OSQPOptions, FixedPattern, PatternedMatrix, osqp_settings
 from .base import Controller, Plan, Shift, check_bool, soft_bounded, terminal_weight
 
 __all__ = ["LinearMPC", "MPCOptions", "LinearMPCOptions", "QPData"]
@@ -348,7 +348,7 @@ class LinearMPC(Controller):
             Hs = abs(Hfull).astype(bool).astype(float)
             mask_P = np.triu((Ts.T @ (Hs @ Ts)) > 0)
             mask_A = (abs(Ai).astype(bool).astype(float) @ Ts) > 0
-            self._pat_P, self._pat_A = fixed_pattern(mask_P), fixed_pattern(mask_A)
+            self._pat_P, self._pat_A = FixedPattern(mask_P), FixedPattern(mask_A)
         if not (np.all(np.isfinite(self._Hc)) and np.all(np.isfinite(self._Ac))):
             raise ModelError(f"{self._where}: the condensed QP of the model is not finite")
         if not (self._pat_P.covers(np.triu(self._Hc)) and self._pat_A.covers(self._Ac)):
