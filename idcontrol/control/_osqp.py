@@ -252,13 +252,14 @@ class OSQPLoop:
         """
         out = self._solve_once()
         if self._refine is not None and out[2] and self._polish_failed():
-            iters, t = out[4], out[5]
             self.solver.update_settings(eps_abs=self._refine[0], eps_rel=self._refine[1])
             try:
-                out = self._solve_once()
+                fine = self._solve_once()
             finally:
                 self.solver.update_settings(eps_abs=self._eps[0], eps_rel=self._eps[1])
-            out = out[:4] + (out[4] + iters, out[5] + t)
+            # a refinement that does not converge leaves the first (solved) answer standing
+            best = fine if fine[2] else out
+            out = best[:4] + (out[4] + fine[4], out[5] + fine[5])
         return out
 
     def set_refine(self, eps, refine_eps) -> None:
