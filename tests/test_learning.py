@@ -242,8 +242,15 @@ def test_run_online_records_updates_and_checks_the_controller(dmdc_model, pendul
     assert res.n_steps == 40 and res.updated.all() and res.theta.shape == (41, 20)
     assert np.all(res.update_times > 0) and res.update_time_stats()["n"] == 40
     assert np.isclose(res.cost, res.stage_cost.sum()) and res.window_cost(0, 0.4) < res.cost
+    class FixedPolicy:            # acts, but cannot take a new model
+        def reset(self):
+            pass
+
+        def act(self, x):
+            return np.zeros(1)
+
     with pytest.raises(DataError, match="update_model"):
-        run_online(env, ic.make_controller("lqr", dmdc_model, task), task, 5, estimator=est)
+        run_online(env, FixedPolicy(), task, 5, estimator=est)
     with pytest.raises(OptionError, match="estimater"):
         run_online(env, AdaptiveMPC(as_parametric(dmdc_model), task), task, 5, estimater=est)
 
