@@ -26,9 +26,11 @@ _EXPORTS = {
     "Task": "control", "make_controller": "control", "CONTROLLERS": "control",
     "run_closed_loop": "closed_loop", "ClosedLoopResult": "closed_loop",
     "learn_episodic": "learning",
+    "make_estimator": "estimation", "ESTIMATORS": "estimation",
 }
 _SUBMODULES = {"signals", "envs", "data", "models", "evaluation", "control", "closed_loop", "plotting",
-               "errors", "benchmark", "report", "scenarios", "learning", "config", "experiment"}
+               "errors", "benchmark", "report", "scenarios", "learning", "config", "experiment",
+               "estimation"}
 
 # Registering the Gymnasium ids needs only the (light) envs module.
 from . import envs as envs  # noqa: E402

@@ -27,7 +27,7 @@ import numpy as np
 
 from .data import _check_box_env, _env_dt
 from .envs import make_env
-from .errors import DataError, IdcontrolError, ShapeError, as_array, check_options
+from .errors import DataError, IdcontrolError, IncompatibleError, ShapeError, as_array, check_options
 from .storage import atomic_write_text, json_default
 
 
@@ -212,6 +212,17 @@ class ClosedLoopMetrics:
         if its quadratic cost is low).
     n_steps : int
         Steps run.
+    estimation_rmse : tuple of float or None
+        With an estimator: root-mean-square error of the estimate ``x_hat_k - x_k`` per
+        state over the steps an input was applied; None without one.
+    measurement_rmse : tuple of float or None
+        With an estimator: the same of the raw measurement ``y_k - x_k`` (what the
+        controller would have seen without the estimator), for comparison.
+    estimate_time_median, estimate_time_max : float
+        Wall time of ``estimator.update`` per step, s (0 without an estimator), apart
+        from the ``solve_time_*`` of ``controller.act``.
+    n_estimator_fallbacks : int
+        Steps at which the estimator's own update failed and a fallback was returned.
     """
 
     cost: float
@@ -233,6 +244,11 @@ class ClosedLoopMetrics:
     n_invalid_actions: int
     success: bool
     n_steps: int
+    estimation_rmse: tuple | None = None
+    measurement_rmse: tuple | None = None
+    estimate_time_median: float = 0.0
+    estimate_time_max: float = 0.0
+    n_estimator_fallbacks: int = 0
 
     def to_dict(self) -> dict:
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(self).items()}
@@ -277,6 +293,12 @@ class ClosedLoopResult:
     updated : ndarray of bool, shape (n,), or None
         With a ``model_update``: the steps after which the controller was given (and
         accepted) a new model.  None without one.
+    x_hat : ndarray, shape (n, n_x), or None
+        With an ``estimator``: ``x_hat[k]``, the estimate of ``x[k]`` the controller
+        acted on at step k (from the measurements ``y[0] ... y[k]``).  None without one.
+    estimate_times : ndarray, shape (n,), or None
+        With an ``estimator``: wall time of each ``estimator.update``, s, apart from
+        ``solve_times``.  None without one.
     """
 
     x: np.ndarray
@@ -301,6 +323,8 @@ class ClosedLoopResult:
     references: np.ndarray | None = None
     update_times: np.ndarray | None = None
     updated: np.ndarray | None = None
+    x_hat: np.ndarray | None = None
+    estimate_times: np.ndarray | None = None
 
     @property
     def t(self) -> np.ndarray:
@@ -351,6 +375,9 @@ class ClosedLoopResult:
         doc = json.loads(stem.with_suffix(".json").read_text())
         m = doc["metrics"]
         m["rmse"] = tuple(m["rmse"])
+        for key in ("estimation_rmse", "measurement_rmse"):
+            if m.get(key) is not None:
+                m[key] = tuple(m[key])
         with np.load(stem.with_suffix(".npz")) as f:
             arrays = {k: f[k] for k in f.files}
         return cls(dt=doc["dt"], cost=doc["cost"], terminated=doc["terminated"],
@@ -361,7 +388,8 @@ class ClosedLoopResult:
 
 
 #: arrays of a ClosedLoopResult that may be None (not written then; None when read back from a file without them)
-_OPTIONAL_ARRAYS = ("x_min", "x_max", "u_min", "u_max", "references", "update_times", "updated")
+_OPTIONAL_ARRAYS = ("x_min", "x_max", "u_min", "u_max", "references", "update_times", "updated", "x_hat",
+                    "estimate_times")
 
 
 def cost_ratio(result: ClosedLoopResult, oracle: ClosedLoopResult) -> float:
@@ -383,7 +411,7 @@ _RUN_OPTIONS = {"x0", "reset_options", "measurement_noise", "disturbance", "plan
 
 
 def run_closed_loop(env, controller, task, n_steps: int = 300, seed: int | None = 0, *, model_update=None,
-                    reference=None, on_step=None, **options) -> ClosedLoopResult:
+                    reference=None, on_step=None, estimator=None, **options) -> ClosedLoopResult:
     """Run ``controller`` on the true plant ``env`` and score it with ``task``.
 
     Each step: the measurement ``y_k`` (the plant's observation plus any measurement
@@ -391,6 +419,8 @@ def run_closed_loop(env, controller, task, n_steps: int = 300, seed: int | None 
     disturbance) for one sampling period; the plant's true state is recorded and
     scored.  With a ``model_update``, the transition ``(y_k, u_k, y_{k+1})`` then goes
     to the learner and, when its model changed, the new model to the controller.
+    With an ``estimator``, the controller acts on the estimate
+    ``x_hat_k = estimator.update(C y_k, u_{k-1})`` instead of ``y_k``.
 
     Parameters
     ----------
@@ -421,6 +451,15 @@ def run_closed_loop(env, controller, task, n_steps: int = 300, seed: int | None 
         ``on_step(k, controller)``, called after ``controller.reset()`` with ``k = 0``
         and after each step (model update included) with the number of steps done,
         for per-step records such as the controller's current model; not timed.
+    estimator : Estimator, optional
+        A state estimator (:func:`idcontrol.make_estimator`) for a model of the plant's
+        sizes and sampling period.  It is reset at the first measurement (prior mean
+        ``C^+ C y_0``, its default prior covariance), is given ``C y_k`` (its
+        measurement matrix applied to the noisy measurement) and the input applied
+        since the last step, and the controller acts on its estimate.  The result
+        holds the estimates (``x_hat``) and their wall times (``estimate_times``,
+        apart from ``solve_times``); the metrics, the estimation error
+        (``estimation_rmse``, with ``measurement_rmse`` for comparison).
 
     Other Parameters
     ----------------
@@ -453,6 +492,8 @@ def run_closed_loop(env, controller, task, n_steps: int = 300, seed: int | None 
     _check_box_env(env)
     env = _with_params(env, options.get("plant_params"))
     dt = _env_dt(env, None)
+    if estimator is not None:
+        _check_estimator(estimator, controller, env, dt)
     unwrapped = getattr(env, "unwrapped", env)
     n_x = int(np.prod(env.observation_space.shape))
     n_u = int(np.prod(env.action_space.shape))
@@ -484,12 +525,16 @@ def run_closed_loop(env, controller, task, n_steps: int = 300, seed: int | None 
 
     xs, ys, us, times, infos = [true_state(obs, info)], [], [], [], []
     refs, update_times, updated = [], [], []
+    x_hats, estimate_times = [], []
     invalid = 0
     terminated = False
     controller.reset()
     if on_step is not None:
         on_step(0, controller)
     y = measure(obs)
+    if estimator is not None:
+        C_est = np.asarray(estimator.C, dtype=float)
+        estimator.reset(np.linalg.pinv(C_est) @ (C_est @ y))
     x_ref = None
     for k in range(n_steps):
         if reference is not None:
@@ -499,8 +544,14 @@ def run_closed_loop(env, controller, task, n_steps: int = 300, seed: int | None 
             x_ref = r
             refs.append(r)
         ys.append(y)
+        x_seen = y
+        if estimator is not None:
+            t0 = time.perf_counter()
+            x_seen = np.asarray(estimator.update(C_est @ y, us[-1] if us else None), dtype=float)
+            estimate_times.append(time.perf_counter() - t0)
+            x_hats.append(x_seen)
         t0 = time.perf_counter()
-        u = controller.act(y)
+        u = controller.act(x_seen)
         times.append(time.perf_counter() - t0)
         u = np.asarray(u, dtype=float).reshape(-1)
         if u.shape != (n_u,) or not np.all(np.isfinite(u)):
@@ -541,6 +592,11 @@ def run_closed_loop(env, controller, task, n_steps: int = 300, seed: int | None 
               "seed": seed, **dict(options.get("labels") or {})}
     metrics = compute_metrics(X, U, dt, task, np.array(times), infos, terminated, invalid,
                               settle_band=float(options.get("settle_band", 0.02)), x_ref=R)
+    X_hat = None
+    if estimator is not None:
+        X_hat = np.array(x_hats).reshape(len(x_hats), n_x)
+        metrics = dataclasses.replace(metrics, **estimation_metrics(X, Y, X_hat, np.array(estimate_times),
+                                                                    estimator.history))
     result = ClosedLoopResult(x=X, y=Y, u=U, dt=dt, x_ref=task.x_ref, u_ref=task.u_ref, cost=metrics.cost,
                               terminated=bool(terminated), constraint_violations=metrics.n_violations,
                               solve_times=np.array(times), metrics=metrics, step_info=tuple(infos),
@@ -551,7 +607,8 @@ def run_closed_loop(env, controller, task, n_steps: int = 300, seed: int | None 
                                   f"u{i}" for i in range(n_u)),
                               labels=labels, references=R,
                               update_times=None if model_update is None else np.array(update_times),
-                              updated=None if model_update is None else np.array(updated, dtype=bool))
+                              updated=None if model_update is None else np.array(updated, dtype=bool),
+                              x_hat=X_hat, estimate_times=None if estimator is None else np.array(estimate_times))
     if options.get("oracle") is not None:
         result = result.with_oracle(options["oracle"])
     return result
@@ -582,6 +639,48 @@ def _check_hooks(controller, task, model_update, reference, on_step):
     if on_step is not None and not callable(on_step):
         raise DataError(f"run_closed_loop: on_step: expected a callable on_step(k, controller), received "
                         f"{type(on_step).__name__}")
+
+
+def _check_estimator(estimator, controller, env, dt):
+    """What :func:`run_closed_loop` needs of an ``estimator``: the plant's sizes, its signals and its dt."""
+    if not (callable(getattr(estimator, "update", None)) and callable(getattr(estimator, "reset", None))
+            and hasattr(estimator, "C")):
+        raise DataError(f"run_closed_loop: estimator: expected an idcontrol estimator (make_estimator) with "
+                        f"reset(x0), update(y, u) and C, received {type(estimator).__name__}")
+    unwrapped = getattr(env, "unwrapped", env)
+    plant = getattr(unwrapped, "plant_name", getattr(getattr(env, "spec", None), "id", type(unwrapped).__name__))
+    n_obs = int(np.prod(env.observation_space.shape))
+    n_u = int(np.prod(env.action_space.shape))
+    est = f"the estimator's model {getattr(estimator.model, 'name', '?')!r}"
+    if estimator.n_x != n_obs:
+        raise IncompatibleError(
+            f"run_closed_loop: estimator: the plant {plant!r} gives {n_obs} measured signals (its observation) but "
+            f"{est} has n_x={estimator.n_x}; expected an estimator on a model of the plant's observation (an "
+            f"estimator measures y = C x of its model's state, so the plant must give that state)")
+    if estimator.n_u != n_u:
+        raise IncompatibleError(f"run_closed_loop: estimator: the plant {plant!r} has n_u={n_u} inputs but {est} "
+                                f"has n_u={estimator.n_u}")
+    model = getattr(controller, "model", None)
+    if model is not None and getattr(model, "n_x", estimator.n_x) != estimator.n_x:
+        raise IncompatibleError(f"run_closed_loop: estimator: {est} has n_x={estimator.n_x} but the controller's "
+                                f"model {getattr(model, 'name', '?')!r} has n_x={model.n_x}; expected the same state")
+    if not np.isclose(float(estimator.dt), dt, rtol=1e-9, atol=0.0):
+        raise IncompatibleError(f"run_closed_loop: estimator: {est} steps dt={estimator.dt:g} s but the plant "
+                                f"{plant!r} is sampled every {dt:g} s; expected the same sampling period")
+
+
+def estimation_metrics(X, Y, X_hat, estimate_times, history=()) -> dict:
+    """The estimation fields of :class:`ClosedLoopMetrics` from true states ``X`` (n+1, n_x),
+    measurements ``Y`` (n+1, n_x) and estimates ``X_hat`` (n, n_x)."""
+    n = X_hat.shape[0]
+    err = X_hat - X[:n]
+    meas = Y[:n] - X[:n]
+    st = np.asarray(estimate_times, dtype=float)
+    rms = (lambda e: tuple(float(v) for v in np.sqrt(np.mean(e**2, axis=0)))) if n else (lambda e: ())
+    return {"estimation_rmse": rms(err), "measurement_rmse": rms(meas),
+            "estimate_time_median": float(np.median(st)) if st.size else 0.0,
+            "estimate_time_max": float(st.max(initial=0.0)),
+            "n_estimator_fallbacks": int(sum(1 for i in history if getattr(i, "fallback", None)))}
 
 
 def _with_params(env, plant_params):
@@ -675,4 +774,4 @@ def compute_metrics(X, U, dt, task, solve_times, infos=(), terminated=False, inv
 
 
 __all__ = ["run_closed_loop", "ClosedLoopResult", "ClosedLoopMetrics", "Disturbance", "ParameterChange",
-           "ReferenceSchedule", "cost_ratio", "compute_metrics", "stage_costs", "IdcontrolError"]
+           "ReferenceSchedule", "cost_ratio", "compute_metrics", "estimation_metrics", "stage_costs", "IdcontrolError"]

@@ -27,6 +27,7 @@ LAYERS = [
     # layer             modules and subpackages
     ("foundations",     {"errors", "config", "storage", "envs", "signals", "data", "task", "validation"}),
     ("models",          {"models", "evaluation", "plotting", "spectra"}),
+    ("estimation",      {"estimation"}),    # state estimators on models; control may build on them, not they on it
     ("control",         {"control"}),
     ("closed loop",     {"closed_loop", "experiment"}),
     ("learning",        {"learning"}),

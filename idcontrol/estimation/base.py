@@ -1,0 +1,513 @@
+"""What every state estimator shares: the timing convention, the augmented state, validation, fallbacks.
+
+An estimator is built once from a model (``__init__`` sets up its gains or solver)
+and then called once per sampling period with ``update(y, u) -> x_hat``.
+
+**Timing.**  ``reset(x0, P0)`` gives the prior of the state at the first
+measurement.  Then, at every sampling instant k, the measurement ``y_k`` arrives,
+``update(y_k, u_{k-1})`` returns the estimate ``x_hat_{k|k}`` of ``x_k`` (using
+every measurement up to and including ``y_k``), and the controller's input ``u_k``
+is applied -- it is passed to the *next* update.  So ``u`` is always the input
+applied since the last update: ``None`` in the first update after ``reset`` (no
+input has been applied yet; the prior is of ``x_0`` itself), an (n_u,) array after.
+
+**State.**  The estimator's state is ``s = [z; d]``: ``z`` the model's state (the
+lifted state ``lift(x)`` for a Kalman filter on a DMDc/EDMDc model, else ``x``) and
+``d`` an optional constant disturbance estimated jointly (``disturbance=``):
+
+* ``"input"``: ``x_{k+1} = f(x_k, u_k + d_k)``, ``d_{k+1} = d_k``, ``d`` in input units;
+* ``"output"``: ``y_k = C x_k + d_k``, ``d`` in output units;
+* ``None``: no disturbance state.
+
+The measurement is ``y = C x + v`` with ``C`` the ``C`` option (default the identity:
+the whole state is measured, as an idcontrol plant's observation is).  ``x_hat``,
+``disturbance`` and ``P`` (the covariance of ``s``) are read after each update; the
+offset-free controllers read ``disturbance``.
+
+**Fallbacks.**  A failed step (a solver status that is not success, a numerical
+error, a non-finite estimate) is never silent and never returns NaN: ``update`` then
+returns the model's prediction from the previous estimate (the time update alone;
+the MHE uses the EKF it runs alongside), or holds the previous estimate if even that
+is not finite; :class:`EstimateInfo` records it.
+
+A new estimator subclasses :class:`Estimator`, sets ``name`` and ``Options`` (a
+frozen dataclass derived from :class:`EstimatorOptions`) and implements
+``_setup()`` and ``_update(y, u) -> Estimate``.
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+import time
+import warnings
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from ..errors import (DataError, IncompatibleError, ShapeError, as_array, check_choice, check_options)
+from ..models.interop import as_model
+from .covariance import check_covariance, covariances_from_data, default_covariances
+
+__all__ = ["Estimator", "EstimatorOptions", "EstimateInfo", "Estimate", "EstimatorWarning", "DISTURBANCES"]
+
+#: the disturbance models an estimator can carry
+DISTURBANCES = ("input", "output", None)
+
+# numerical failures of one update that become a fallback (programming errors are not caught)
+_NUMERICAL_ERRORS: tuple[type[BaseException], ...] = (ArithmeticError, ValueError, RuntimeError, np.linalg.LinAlgError)
+
+
+class EstimatorWarning(UserWarning):
+    """An estimator used a fallback, or its model has a mode the measurements cannot see."""
+
+
+@dataclass(frozen=True, eq=False)
+class EstimatorOptions:
+    """Options every estimator takes.
+
+    Attributes
+    ----------
+    Q_w : array-like or None
+        Process noise covariance of the model state ``z`` (``(n_z, n_z)``; a scalar or
+        a vector is a diagonal).  None: from ``data``, else the scale-based default
+        (:mod:`idcontrol.estimation.covariance`).
+    R_v : array-like or None
+        Measurement noise covariance of ``y`` (``(n_y, n_y)``), positive definite.
+        None: from ``data``, else the default.
+    Q_d : array-like or None
+        Random-walk covariance of the disturbance state (``(n_d, n_d)``).  None: from
+        ``data``, else the default.
+    P0 : array-like or None
+        Prior covariance of ``s`` at :meth:`Estimator.reset` (unless ``reset`` is given
+        one).  None: the steady-state prior covariance of the Kalman filter on the model
+        linearised at the reset state (the DARE), or ``100 (Q_w + Q_d)`` blocks where it
+        has no solution.
+    C : array-like or None
+        Measurement matrix ``(n_y, n_x)``: ``y = C x + v``.  None: the identity.
+    disturbance : {"input", "output", None}
+        The constant disturbance estimated with the state (module docstring).
+    data : Trajectory or list of Trajectory or None
+        Measured data (typically the model's training data) the default covariances
+        are estimated from.
+    x_eq, u_eq : array-like or None
+        Linearisation point: of the Kalman filter's model, and at which the
+        detectability of the disturbance model is checked.  None: zeros.
+    """
+
+    Q_w: Any = None
+    R_v: Any = None
+    Q_d: Any = None
+    P0: Any = None
+    C: Any = None
+    disturbance: str | None = None
+    data: Any = None
+    x_eq: Any = None
+    u_eq: Any = None
+
+    def _validate(self, where: str) -> None:
+        check_choice(where, "disturbance", self.disturbance, DISTURBANCES)
+
+
+@dataclass(frozen=True)
+class EstimateInfo:
+    """What happened in one ``update`` call.
+
+    Attributes
+    ----------
+    status : str
+        ``"ok"`` for a filter step, the solver's own status for the MHE
+        (``"Solve_Succeeded"``, ...), or ``"error: ..."`` when the step raised.
+    success : bool
+        The step's own estimate was accepted.
+    fallback : {None, "prediction", "ekf", "hold"}
+        What produced the returned estimate when the step failed.
+    iterations : int
+        Solver iterations (0 for the filters).
+    update_time : float
+        Wall time of the whole ``update`` call, s.
+    solver_time : float
+        Time the solver reported, s (0 for the filters).
+    innovation : ndarray, shape (n_y,) or None
+        ``y_k`` minus its prediction from the prior.
+    message : str
+        Details of a failure, empty otherwise.
+    """
+
+    status: str
+    success: bool
+    fallback: str | None
+    iterations: int
+    update_time: float
+    solver_time: float
+    innovation: np.ndarray | None = None
+    message: str = ""
+
+
+@dataclass
+class Estimate:
+    """A step's answer, as ``_update`` returns it to :meth:`Estimator.update`."""
+
+    s: np.ndarray
+    P: np.ndarray
+    status: str = "ok"
+    success: bool = True
+    iterations: int = 0
+    solver_time: float = 0.0
+    innovation: np.ndarray | None = None
+
+
+class Estimator(abc.ABC):
+    """Base class of the state estimators built by :func:`idcontrol.make_estimator`.
+
+    Parameters
+    ----------
+    model : Model
+        The (identified) model the estimator predicts with (anything
+        :func:`idcontrol.models.as_model` accepts).
+    **options
+        The fields of the subclass's ``Options`` dataclass; an unknown one raises
+        :class:`~idcontrol.errors.OptionError`.
+
+    Attributes
+    ----------
+    name : str
+        Registry name (``"kf"``, ``"ekf"``, ``"mhe"``).
+    model, options
+        As given (``options`` as the frozen Options dataclass).
+    n_x, n_u, n_y : int
+        Sizes of the model's state and input and of the measurement.
+    n_z, n_d : int
+        Sizes of the model part and of the disturbance part of the estimator's state.
+    lifted : bool
+        The estimator's state is a lifted state ``z`` (Kalman filter on a DMDc/EDMDc model).
+    C : ndarray, shape (n_y, n_x)
+        Measurement matrix.
+    H : ndarray, shape (n_y, n_z + n_d)
+        Measurement matrix of the estimator's state.
+    Q, R : ndarray
+        Process noise covariance of the whole state (``Q_w`` and ``Q_d`` blocks) and
+        measurement noise covariance, as used.
+    disturbance_model : {"input", "output", None}
+        The ``disturbance`` option (the estimate itself is :attr:`disturbance`).
+    covariance_source : {"given", "data", "default"}
+        Where the covariances that were not given came from ("given" when all were).
+    history : list of EstimateInfo
+        One record per ``update`` since the last :meth:`reset`.
+    """
+
+    name: ClassVar[str] = "estimator"
+    Options: ClassVar[type] = EstimatorOptions
+
+    def __init__(self, model, **options):
+        self._where = f"make_estimator({self.name!r})"
+        check_options(self._where, options, [f.name for f in dataclasses.fields(self.Options)])
+        self.options = self.Options(**options)
+        self.options._validate(self._where)
+        try:
+            model = as_model(model)
+        except (TypeError, ValueError) as exc:
+            raise IncompatibleError(f"{self._where}: model: {exc}") from None
+        self.model = model
+        self.n_x, self.n_u = int(model.n_x), int(model.n_u)
+        self.dt = float(model.dt)
+        self.lifted = bool(self._lifted_space())
+        self.n_z = int(model.n_z) if self.lifted else self.n_x
+        o = self.options
+        C = np.eye(self.n_x) if o.C is None else as_array(f"{self._where}: C", o.C, ndim=2)
+        if C.shape[1] != self.n_x or C.shape[0] < 1:
+            raise ShapeError(f"{self._where}: C: expected shape (n_y, {self.n_x}) (the model has n_x={self.n_x}), "
+                             f"received shape {C.shape}")
+        self.C = C
+        self.n_y = C.shape[0]
+        self.disturbance_model = o.disturbance
+        self.n_d = {"input": self.n_u, "output": self.n_y, None: 0}[o.disturbance]
+        self.n_s = self.n_z + self.n_d
+        H_z = C @ np.asarray(model.C, dtype=float) if self.lifted else C
+        H_d = np.eye(self.n_y) if o.disturbance == "output" else np.zeros((self.n_y, self.n_d))
+        self.H = np.hstack([H_z, H_d])
+        self.x_eq = np.zeros(self.n_x) if o.x_eq is None else as_array(f"{self._where}: x_eq", o.x_eq,
+                                                                         shape=(self.n_x,))
+        self.u_eq = np.zeros(self.n_u) if o.u_eq is None else as_array(f"{self._where}: u_eq", o.u_eq,
+                                                                         shape=(self.n_u,))
+        self._set_covariances()
+        self._setup()
+        self._check_detectable()
+        self.history: list[EstimateInfo] = []
+        self._s: np.ndarray | None = None
+        self._P: np.ndarray | None = None
+        self._first = True
+        self._warned = False
+
+    # --- to implement -------------------------------------------------------------------------
+    @abc.abstractmethod
+    def _setup(self) -> None:
+        """Build gains or solvers once (called in ``__init__``, after the covariances)."""
+
+    @abc.abstractmethod
+    def _update(self, y: np.ndarray, u: np.ndarray | None) -> Estimate:
+        """One step from the current ``(self._s, self._P)``: predict with ``u`` (None: none), correct with ``y``."""
+
+    def _reset(self) -> None:
+        """Forget warm starts and windows (called by :meth:`reset`)."""
+
+    def _lifted_space(self) -> bool:
+        """True when the estimator's state is the lifted state of a LiftedLinearModel."""
+        return False
+
+    def _step(self, s: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The model's one-step map of the estimator's state and its Jacobian ``(s_next, F)``."""
+        raise NotImplementedError
+
+    def _fallback(self, y, u) -> tuple[np.ndarray, np.ndarray, str]:
+        """Estimate after a failed step: the prediction from the previous estimate, else hold it."""
+        if u is not None:
+            try:
+                with np.errstate(all="ignore"):
+                    s, F = self._step(self._s, u)
+                P = F @ self._P @ F.T + self.Q
+                if np.all(np.isfinite(s)) and np.all(np.isfinite(P)):
+                    return s, P, "prediction"
+            except _NUMERICAL_ERRORS:
+                pass
+        return self._s.copy(), self._P.copy(), "hold"
+
+    # --- covariances ----------------------------------------------------------------------------
+    def _set_covariances(self) -> None:
+        o, where = self.options, self._where
+        given = {"Q_w": o.Q_w is not None, "R_v": o.R_v is not None, "Q_d": o.Q_d is not None or self.n_d == 0}
+        if all(given.values()):
+            defaults, source = None, "given"
+        elif o.data is not None:
+            defaults = covariances_from_data(where, self.model, o.data, lifted=self.lifted,
+                                             disturbance=o.disturbance, C=self.C)
+            source = "data"
+        else:
+            defaults, source = default_covariances(self.n_z, self.n_x, self.n_d), "default"
+        Q_w = check_covariance(where, "Q_w", o.Q_w, self.n_z) if given["Q_w"] else defaults.Q_w
+        if given["R_v"]:
+            R = check_covariance(where, "R_v", o.R_v, self.n_y, definite=True)
+        else:
+            R = self.C @ defaults.R_x @ self.C.T
+            # a noise-free data set gives R = 0; keep the filter well posed with a floor
+            R = R + np.diag(np.maximum(1e-12, 1e-9 * np.diag(R)))
+        if self.n_d == 0:
+            Q_d = np.zeros((0, 0))
+        else:
+            Q_d = check_covariance(where, "Q_d", o.Q_d, self.n_d) if o.Q_d is not None else defaults.Q_d
+        self.Q_w, self.Q_d, self.R = Q_w, Q_d, R
+        self.Q = np.block([[Q_w, np.zeros((self.n_z, self.n_d))], [np.zeros((self.n_d, self.n_z)), Q_d]])
+        self.covariance_source = source
+        self._R_inv = np.linalg.inv(R)
+
+    def _linearised(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(F, G)``: Jacobians of the augmented one-step map in ``s`` and ``u`` at ``(x, u)``, ``d = 0``."""
+        if self.lifted:
+            A, B = np.asarray(self.model.A, dtype=float), np.asarray(self.model.B, dtype=float)
+        else:
+            A, B = self.model.linearize(x, u)
+        F = np.zeros((self.n_s, self.n_s))
+        F[:self.n_z, :self.n_z] = A
+        F[self.n_z:, self.n_z:] = np.eye(self.n_d)
+        if self.disturbance_model == "input":
+            F[:self.n_z, self.n_z:] = B
+        G = np.vstack([B, np.zeros((self.n_d, self.n_u))])
+        return F, G
+
+    def _check_detectable(self) -> None:
+        """The measurements must see every mode of the disturbance model that does not decay.
+
+        PBH test at the linearisation point: a mode ``lambda`` with ``|lambda| >= 1`` is
+        undetectable when ``[lambda I - F; H]`` loses rank.  One that only the
+        disturbance model brings in (``"output"`` on a plant with an integrator, whose
+        offset cannot be told from a constant output disturbance) is an error; one of the
+        model itself is a warning (its covariance grows; what is measured is unaffected).
+        """
+        F, _ = self._linearised(self.x_eq, self.u_eq)
+        base_bad = _undetectable(F[:self.n_z, :self.n_z], self.H[:, :self.n_z])
+        bad = _undetectable(F, self.H)
+        if self.n_d and len(bad) > len(base_bad):
+            raise IncompatibleError(
+                f"{self._where}: disturbance={self.disturbance_model!r}: the disturbance is not detectable from the "
+                f"measurements (PBH rank test fails at eigenvalue(s) {_fmt(bad)} of the augmented model at x_eq); "
+                f"expected rank [I - A, -B_d; C, C_d] = n_x + n_d. "
+                + ("An output offset of a model with an integrator cannot be told from a state offset: use "
+                   "disturbance='input'." if self.disturbance_model == "output" else
+                   "Measure more of the state (C) or use disturbance='output'."))
+        if base_bad:
+            warnings.warn(f"{self._where}: the model has mode(s) {_fmt(base_bad)} with |lambda| >= 1 that the "
+                          f"measurements do not see; their covariance grows without bound", EstimatorWarning,
+                          stacklevel=4)
+
+    def _default_P0(self, s0: np.ndarray) -> np.ndarray:
+        """Steady-state prior covariance of the KF linearised at the reset state (DARE), else 100 Q."""
+        import scipy.linalg
+        x0 = self.model.C @ s0[:self.n_z] if self.lifted else s0[:self.n_x]
+        try:
+            F, _ = self._linearised(x0, self.u_eq)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                P = scipy.linalg.solve_discrete_are(F.T, self.H.T, self.Q + 1e-12 * np.eye(self.n_s), self.R)
+            if np.all(np.isfinite(P)) and np.linalg.eigvalsh(0.5 * (P + P.T)).min() > -1e-9:
+                return 0.5 * (P + P.T)
+        except _NUMERICAL_ERRORS:
+            pass
+        return 100.0 * self.Q + 1e-9 * np.eye(self.n_s)
+
+    # --- the loop --------------------------------------------------------------------------------
+    def reset(self, x0, P0=None, *, d0=None) -> None:
+        """Start a new episode at the prior ``x0`` of the state at the first measurement.
+
+        Parameters
+        ----------
+        x0 : array-like, shape (n_x,)
+            Prior mean of ``x_0`` (lifted for a lifted filter).
+        P0 : array-like, shape (n_z + n_d, n_z + n_d), optional
+            Prior covariance of the estimator's state; default the ``P0`` option, else
+            the steady-state one (:class:`EstimatorOptions`).
+        d0 : array-like, shape (n_d,), optional
+            Prior mean of the disturbance (default zeros).
+        """
+        x0 = as_array(f"{self.name}.reset: x0", x0).reshape(-1)
+        if x0.shape != (self.n_x,):
+            raise ShapeError(f"{self.name}.reset: x0: expected shape ({self.n_x},), received shape {x0.shape}")
+        z0 = np.asarray(self.model.lift(x0), dtype=float).reshape(-1) if self.lifted else x0
+        d = np.zeros(self.n_d) if d0 is None else as_array(f"{self.name}.reset: d0", d0, shape=(self.n_d,))
+        s0 = np.concatenate([z0, d])
+        if not np.all(np.isfinite(s0)):
+            raise DataError(f"{self.name}.reset: the model's lift of x0 = {x0.tolist()} is not finite")
+        P0 = P0 if P0 is not None else self.options.P0
+        if P0 is not None:
+            P0 = check_covariance(f"{self.name}.reset", "P0", P0, self.n_s)
+        else:
+            P0 = self._default_P0(s0)
+        self._s, self._P = s0, P0
+        self._first = True
+        self._warned = False
+        self.history = []
+        self._reset()
+
+    def update(self, y, u=None) -> np.ndarray:
+        """The estimate of the current state given its measurement.
+
+        Parameters
+        ----------
+        y : array-like, shape (n_y,)
+            The measurement ``y_k`` of the current state (finite).
+        u : array-like, shape (n_u,), or None
+            The input applied since the last update (``u_{k-1}``); None in the first
+            update after :meth:`reset`, required after.
+
+        Returns
+        -------
+        ndarray, shape (n_x,)
+            ``x_hat_{k|k}``, always finite; how it was obtained is in :attr:`last_info`.
+        """
+        t0 = time.perf_counter()
+        if self._s is None:
+            raise DataError(f"{self.name}.update: call reset(x0) before the first update")
+        y = as_array(f"{self.name}.update: y", y, finite=False).reshape(-1)
+        if y.shape != (self.n_y,):
+            raise ShapeError(f"{self.name}.update: y: expected shape ({self.n_y},), received shape {y.shape}")
+        if not np.all(np.isfinite(y)):
+            raise DataError(f"{self.name}.update: y: expected a finite measurement, received {y.tolist()}")
+        if self._first and u is not None:
+            raise DataError(f"{self.name}.update: u: expected None in the first update after reset (x0 is the "
+                            f"prior of the state at the first measurement; no input has been applied yet), "
+                            f"received {np.asarray(u).tolist()}")
+        if not self._first:
+            if u is None:
+                raise DataError(f"{self.name}.update: u: expected the input applied since the last update, "
+                                f"shape ({self.n_u},), received None")
+            u = as_array(f"{self.name}.update: u", u).reshape(-1)
+            if u.shape != (self.n_u,):
+                raise ShapeError(f"{self.name}.update: u: expected shape ({self.n_u},), received shape {u.shape}")
+        est, message = None, ""
+        try:
+            with np.errstate(all="ignore"):
+                est = self._update(y, u)
+        except _NUMERICAL_ERRORS as exc:
+            message = f"{type(exc).__name__}: {exc}"
+        ok = est is not None and est.success and bool(np.all(np.isfinite(est.s))) \
+            and bool(np.all(np.isfinite(est.P)))
+        if est is not None and not ok and not message:
+            message = f"status {est.status!r}" if not est.success else "non-finite estimate"
+        fallback = None
+        if ok:
+            s, P = est.s, 0.5 * (est.P + est.P.T)
+        else:
+            s, P, fallback = self._fallback(y, u)
+            if not self._warned:
+                self._warned = True
+                warnings.warn(f"{self.name}: update failed at step {len(self.history)} ({message}); using fallback "
+                              f"{fallback!r} (recorded in history; warned once per episode)", EstimatorWarning,
+                              stacklevel=2)
+        self._s, self._P = np.asarray(s, dtype=float), np.asarray(P, dtype=float)
+        self._first = False
+        self.history.append(EstimateInfo(
+            status=est.status if est is not None else f"error: {message}", success=bool(ok), fallback=fallback,
+            iterations=int(est.iterations) if est is not None else 0, update_time=time.perf_counter() - t0,
+            solver_time=float(est.solver_time) if est is not None else 0.0,
+            innovation=None if est is None or est.innovation is None else np.array(est.innovation, dtype=float),
+            message=message))
+        return self.x_hat
+
+    # --- what the estimate is -------------------------------------------------------------------------
+    def _require_reset(self):
+        if self._s is None:
+            raise DataError(f"{self.name}: no estimate yet; call reset(x0) first")
+
+    @property
+    def state(self) -> np.ndarray:
+        """The whole estimator state ``s = [z; d]``, shape (n_z + n_d,)."""
+        self._require_reset()
+        return self._s.copy()
+
+    @property
+    def x_hat(self) -> np.ndarray:
+        """The state estimate ``x_hat``, shape (n_x,) (``C_model z`` for a lifted filter)."""
+        self._require_reset()
+        z = self._s[:self.n_z]
+        return np.asarray(self.model.C, dtype=float) @ z if self.lifted else z.copy()
+
+    @property
+    def disturbance(self) -> np.ndarray | None:
+        """The disturbance estimate ``d``, shape (n_d,); None without a disturbance model."""
+        self._require_reset()
+        return self._s[self.n_z:].copy() if self.n_d else None
+
+    @property
+    def P(self) -> np.ndarray:
+        """Covariance of the estimator state ``s``, shape (n_z + n_d, n_z + n_d)."""
+        self._require_reset()
+        return self._P.copy()
+
+    @property
+    def last_info(self) -> EstimateInfo | None:
+        """The :class:`EstimateInfo` of the last ``update`` (None before the first)."""
+        return self.history[-1] if self.history else None
+
+    def __repr__(self) -> str:
+        return (f"<{type(self).__name__} {self.name!r} model={getattr(self.model, 'name', '?')!r} "
+                f"disturbance={self.disturbance_model!r}>")
+
+
+def _undetectable(F: np.ndarray, H: np.ndarray) -> list[complex]:
+    """Eigenvalues ``|lambda| >= 1`` of ``F`` at which ``[lambda I - F; H]`` loses rank (PBH)."""
+    n = F.shape[0]
+    if n == 0:
+        return []
+    bad = []
+    for lam in np.linalg.eigvals(F):
+        if abs(lam) < 1.0 - 1e-9:
+            continue
+        M = np.vstack([lam * np.eye(n) - F, H.astype(complex)])
+        sv = np.linalg.svd(M, compute_uv=False)
+        if sv[-1] <= 1e-9 * max(1.0, sv[0]):
+            bad.append(complex(lam))
+    return bad
+
+
+def _fmt(eigs) -> str:
+    return ", ".join(f"{e.real:.4g}" if abs(e.imag) < 1e-12 else f"{e:.4g}" for e in eigs)
