@@ -385,7 +385,7 @@ def test_options_are_validated():
         make_estimator("kf", model, Q_w=[[1.0, 0.5], [0.0, 1.0]])
     with pytest.raises(ShapeError, match=r"C: expected shape \(n_y, 2\)"):
         make_estimator("kf", model, C=np.eye(3))
-    with pytest.raises(ShapeError, match=r"P0: expected an \(2, 2\) matrix"):
+    with pytest.raises(ShapeError, match=r"P0: expected a matrix of shape \(2, 2\)"):
         make_estimator("kf", model, R_v=1e-2).reset([0.0, 0.0], P0=np.eye(3))
     with pytest.raises(DataError, match="expected x_min <= x_max"):
         make_estimator("mhe", model, x_min=[1.0, 0.0], x_max=[0.0, 0.0])
@@ -398,3 +398,21 @@ def test_an_undetectable_disturbance_model_is_refused_and_a_detectable_one_accep
     with pytest.raises(IncompatibleError, match="use disturbance='input'"):
         make_estimator("kf", model, disturbance="output")
     assert make_estimator("kf", model, disturbance="input").n_s == 3
+
+
+def test_an_estimator_for_another_model_size_than_the_controllers_is_refused():
+    class Wrong:
+        name, model = "wrong", ic.LinearModel(np.eye(3), np.ones((3, 1)), dt=0.1)
+
+        def reset(self):
+            pass
+
+        def act(self, x):
+            return np.zeros(1)
+
+    env, task = ic.make_env("cart"), ic.control.cart_task()
+    est = make_estimator("kf", ic.identify("true", plant=env))
+    with pytest.raises(IncompatibleError, match="has n_x=2 but the controller's model 'linear' has n_x=3"):
+        ic.run_closed_loop(env, Wrong(), task, n_steps=3, estimator=est)
+    with pytest.raises(DataError, match="expected an idcontrol estimator"):
+        ic.run_closed_loop(env, Wrong(), task, n_steps=3, estimator=object())

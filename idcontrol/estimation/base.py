@@ -510,4 +510,5 @@ def _undetectable(F: np.ndarray, H: np.ndarray) -> list[complex]:
 
 
 def _fmt(eigs) -> str:
-    return ", ".join(f"{e.real:.4g}" if abs(e.imag) < 1e-12 else f"{e:.4g}" for e in eigs)
+    text = [f"{e.real:.4g}" if abs(e.imag) < 1e-12 else f"{e:.4g}" for e in eigs]
+    return ", ".join(dict.fromkeys(text))

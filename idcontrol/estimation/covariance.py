@@ -80,11 +80,11 @@ def check_covariance(where: str, name: str, value, n: int, *, definite: bool = F
         arr = float(arr) * np.eye(n)
     elif arr.ndim == 1:
         if arr.shape != (n,):
-            raise ShapeError(f"{label}: expected a scalar, a diagonal of length {n} or an ({n}, {n}) matrix, "
+            raise ShapeError(f"{label}: expected a scalar, a diagonal of length {n} or a matrix of shape ({n}, {n}), "
                              f"received shape {arr.shape}")
         arr = np.diag(arr)
     elif arr.shape != (n, n):
-        raise ShapeError(f"{label}: expected an ({n}, {n}) matrix, received shape {arr.shape}")
+        raise ShapeError(f"{label}: expected a matrix of shape ({n}, {n}), received shape {arr.shape}")
     scale = max(1.0, float(np.max(np.abs(arr)))) if arr.size else 1.0
     if not np.allclose(arr, arr.T, rtol=0.0, atol=1e-10 * scale):
         i, j = np.unravel_index(int(np.argmax(np.abs(arr - arr.T))), arr.shape)
