@@ -146,15 +146,17 @@ def test_kf_on_a_lifted_model_filters_the_lifted_state():
     z_ref, _ = textbook_kf(model.A, model.B, model.C, 1e-4 * np.eye(model.n_z), 1e-3 * np.eye(2), z0, P0, Y, U)
     np.testing.assert_allclose(xh, z_ref @ model.C.T, atol=1e-9)
     np.testing.assert_allclose(est.state, z_ref[-1], atol=1e-9)
+    np.testing.assert_allclose(est.P_x, model.C @ est.P @ model.C.T)
 
 
-def test_input_disturbance_is_estimated():
+@pytest.mark.parametrize("name", ["kf", "ekf", "mhe"])
+def test_input_disturbance_is_estimated(name):
     # a constant push on the input of a double integrator with friction: d_hat converges to it
     A = np.array([[1.0, 0.1], [0.0, 0.95]])
     B = np.array([[0.005], [0.1]])
     model = ic.LinearModel(A, B, dt=0.1)
     rng = np.random.default_rng(0)
-    est = make_estimator("kf", model, Q_w=1e-8, R_v=1e-4, Q_d=1e-4, disturbance="input")
+    est = make_estimator(name, model, Q_w=1e-8, R_v=1e-4, Q_d=1e-4, disturbance="input")
     est.reset(np.zeros(2))
     x, push = np.zeros(2), 0.7
     est.update(x)
@@ -164,7 +166,7 @@ def test_input_disturbance_is_estimated():
         est.update(x + 0.01 * rng.standard_normal(2), u)
     assert est.disturbance.shape == (1,)
     assert abs(est.disturbance[0] - push) < 0.05
-    plain = make_estimator("kf", model, Q_w=1e-8, R_v=1e-4)
+    plain = make_estimator(name, model, Q_w=1e-8, R_v=1e-4)
     plain.reset(np.zeros(2))
     assert plain.disturbance is None
 
@@ -216,8 +218,9 @@ def test_mhe_on_a_linear_model_without_bounds_is_the_kf_and_its_window_the_smoot
     mhe = make_estimator("mhe", model, C=C, Q_w=Q, R_v=R, horizon=8)
     kf = make_estimator("kf", model, C=C, Q_w=Q, R_v=R)
     xm, xk = run(mhe, Y, U, x_prior, P0), run(kf, Y, U, x_prior, P0)
-    # IPOPT solves these QPs to its tolerance (1e-8 on the scaled NLP error): agreement to 1e-6
-    np.testing.assert_allclose(xm, xk, atol=1e-6)
+    # a quadratic problem: IPOPT's Newton steps solve it exactly (measured: 1e-15 on states of size 4);
+    # 1e-8 leaves room for its interior-point path on another machine
+    np.testing.assert_allclose(xm, xk, atol=1e-8)
     assert all(i.success and i.fallback is None for i in mhe.history)
     # the window is the MAP trajectory over the last 8 measurements from the KF's prior of its first state
     kf.reset(x_prior, P0)
@@ -231,7 +234,7 @@ def test_mhe_on_a_linear_model_without_bounds_is_the_kf_and_its_window_the_smoot
         kf.update(Y[k], U[k - 1] if k else None)
     j0 = len(Y) - 8
     ref = batch_map(A, B, C, Q, R, priors[j0][0], priors[j0][1], Y[j0:], U[j0:])
-    np.testing.assert_allclose(mhe.window, ref, atol=1e-6)
+    np.testing.assert_allclose(mhe.window, ref, atol=1e-8)
 
 
 def test_mhe_respects_active_state_bounds():
@@ -416,3 +419,17 @@ def test_an_estimator_for_another_model_size_than_the_controllers_is_refused():
         ic.run_closed_loop(env, Wrong(), task, n_steps=3, estimator=est)
     with pytest.raises(DataError, match="expected an idcontrol estimator"):
         ic.run_closed_loop(env, Wrong(), task, n_steps=3, estimator=object())
+
+
+def test_an_output_disturbance_on_a_stable_model_is_estimated():
+    A, B = np.array([[0.9, 0.1], [0.0, 0.8]]), np.array([[0.0], [0.1]])
+    est = make_estimator("kf", ic.LinearModel(A, B, dt=0.1), Q_w=1e-8, R_v=1e-4, Q_d=1e-4, disturbance="output")
+    offset, x, rng = np.array([0.3, -0.2]), np.zeros(2), np.random.default_rng(1)
+    est.reset(np.zeros(2))
+    est.update(x + offset)
+    for k in range(300):
+        u = np.array([np.cos(0.2 * k)])
+        x = A @ x + B @ u
+        est.update(x + offset + 0.01 * rng.standard_normal(2), u)
+    np.testing.assert_allclose(est.disturbance, offset, atol=0.02)
+    np.testing.assert_allclose(est.x_hat, x, atol=0.02)

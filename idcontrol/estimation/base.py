@@ -484,6 +484,15 @@ class Estimator(abc.ABC):
         return self._P.copy()
 
     @property
+    def P_x(self) -> np.ndarray:
+        """Covariance of ``x_hat``, shape (n_x, n_x) (``C_model P_zz C_model'`` for a lifted filter)."""
+        self._require_reset()
+        if self.lifted:
+            C = np.asarray(self.model.C, dtype=float)
+            return C @ self._P[:self.n_z, :self.n_z] @ C.T
+        return self._P[:self.n_x, :self.n_x].copy()
+
+    @property
     def last_info(self) -> EstimateInfo | None:
         """The :class:`EstimateInfo` of the last ``update`` (None before the first)."""
         return self.history[-1] if self.history else None

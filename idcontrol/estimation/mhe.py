@@ -62,7 +62,7 @@ class MHEOptions(EstimatorOptions):
     x_min: Any = None
     x_max: Any = None
     max_iter: int = 100
-    tol: float = 1e-10
+    tol: float = 1e-7
 
     def _validate(self, where: str) -> None:
         super()._validate(where)
