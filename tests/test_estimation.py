@@ -401,6 +401,11 @@ def test_an_undetectable_disturbance_model_is_refused_and_a_detectable_one_accep
     with pytest.raises(IncompatibleError, match="use disturbance='input'"):
         make_estimator("kf", model, disturbance="output")
     assert make_estimator("kf", model, disturbance="input").n_s == 3
+    # a growing mode the measurement does not see: a warning, and no stationary gain
+    hidden = ic.LinearModel([[1.0, 0.0], [0.0, 1.01]], [[1.0], [1.0]], dt=0.1)
+    with pytest.warns(EstimatorWarning, match="mode.*1.01.*the measurements do not see"):
+        with pytest.raises(IncompatibleError, match="the stationary Kalman gain does not exist"):
+            make_estimator("kf", hidden, C=[[1.0, 0.0]], steady_state=True)
 
 
 def test_an_estimator_for_another_model_size_than_the_controllers_is_refused():

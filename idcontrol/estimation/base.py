@@ -232,8 +232,8 @@ class Estimator(abc.ABC):
         self.u_eq = np.zeros(self.n_u) if o.u_eq is None else as_array(f"{self._where}: u_eq", o.u_eq,
                                                                          shape=(self.n_u,))
         self._set_covariances()
-        self._setup()
         self._check_detectable()
+        self._setup()
         self.history: list[EstimateInfo] = []
         self._s: np.ndarray | None = None
         self._P: np.ndarray | None = None
@@ -243,7 +243,7 @@ class Estimator(abc.ABC):
     # --- to implement -------------------------------------------------------------------------
     @abc.abstractmethod
     def _setup(self) -> None:
-        """Build gains or solvers once (called in ``__init__``, after the covariances)."""
+        """Build gains or solvers once (called in ``__init__``, after the covariances and the detectability check)."""
 
     @abc.abstractmethod
     def _update(self, y: np.ndarray, u: np.ndarray | None) -> Estimate:
@@ -255,6 +255,11 @@ class Estimator(abc.ABC):
     def _lifted_space(self) -> bool:
         """True when the estimator's state is the lifted state of a LiftedLinearModel."""
         return False
+
+    def _prior_model(self, s0: np.ndarray) -> np.ndarray:
+        """The state-transition Jacobian the default ``P0`` is computed with: the model's at the reset state."""
+        x0 = self.model.C @ s0[:self.n_z] if self.lifted else s0[:self.n_x]
+        return self._linearised(x0, self.u_eq)[0]
 
     def _step(self, s: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The model's one-step map of the estimator's state and its Jacobian ``(s_next, F)``."""
@@ -343,9 +348,8 @@ class Estimator(abc.ABC):
     def _default_P0(self, s0: np.ndarray) -> np.ndarray:
         """Steady-state prior covariance of the KF linearised at the reset state (DARE), else 100 Q."""
         import scipy.linalg
-        x0 = self.model.C @ s0[:self.n_z] if self.lifted else s0[:self.n_x]
         try:
-            F, _ = self._linearised(x0, self.u_eq)
+            F = self._prior_model(s0)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 P = scipy.linalg.solve_discrete_are(F.T, self.H.T, self.Q + 1e-12 * np.eye(self.n_s), self.R)
@@ -406,7 +410,8 @@ class Estimator(abc.ABC):
         """
         t0 = time.perf_counter()
         if self._s is None:
-            raise DataError(f"{self.name}.update: call reset(x0) before the first update")
+            raise DataError(f"{self.name}.update: expected reset(x0) before the first update, received an update "
+                            f"of an estimator that was never reset (call reset(x0) first)")
         y = as_array(f"{self.name}.update: y", y, finite=False).reshape(-1)
         if y.shape != (self.n_y,):
             raise ShapeError(f"{self.name}.update: y: expected shape ({self.n_y},), received shape {y.shape}")

@@ -105,6 +105,9 @@ class KalmanFilter(Estimator):
     def _step(self, s, u):
         return self.F @ s + self.G @ u + self.c, self.F
 
+    def _prior_model(self, s0):
+        return self.F
+
     def _update(self, y, u) -> Estimate:
         s, P = self._s, self._P
         if u is not None:
