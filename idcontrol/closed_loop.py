@@ -589,7 +589,8 @@ def run_closed_loop(env, controller, task, n_steps: int = 300, seed: int | None 
     labels = {"controller": getattr(controller, "name", type(controller).__name__),
               "model": getattr(getattr(controller, "model", None), "name", "?"),
               "plant": getattr(unwrapped, "plant_name", getattr(getattr(env, "spec", None), "id", "?")),
-              "seed": seed, **dict(options.get("labels") or {})}
+              "seed": seed, **({} if estimator is None else {"estimator": getattr(estimator, "name", "?")}),
+              **dict(options.get("labels") or {})}
     metrics = compute_metrics(X, U, dt, task, np.array(times), infos, terminated, invalid,
                               settle_band=float(options.get("settle_band", 0.02)), x_ref=R)
     X_hat = None

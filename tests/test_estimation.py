@@ -307,6 +307,10 @@ def test_default_covariances_come_from_the_data():
     assert without.covariance_source == "default" and np.allclose(without.R, 1e-4 * np.eye(4))
     given = make_estimator("kf", model, Q_w=1e-6, R_v=1e-4, data=traj)
     assert given.covariance_source == "given"
+    # a lifted filter: Q_w in the lifted state, R in the measured one
+    lifted = make_estimator("kf", ic.identify("edmdc", traj), data=traj)
+    assert lifted.Q_w.shape == (lifted.n_z, lifted.n_z) and lifted.n_z > 4
+    np.testing.assert_allclose(np.diag(lifted.R), sigma**2, rtol=0.25)
 
 
 # --- in the loop ----------------------------------------------------------------------------------
@@ -331,6 +335,7 @@ def test_kf_in_closed_loop_on_the_pendulum_beats_the_raw_measurement(tmp_path):
     # the controller acted on the estimate, not on the measurement
     np.testing.assert_allclose(res.x_hat[-1], est.x_hat)
     assert m.n_estimator_fallbacks == 0 and m.estimate_time_median > 0
+    assert res.labels["estimator"] == "kf"
     # saved and loaded with the rest
     res.save(tmp_path / "run")
     back = ClosedLoopResult.load(tmp_path / "run")
