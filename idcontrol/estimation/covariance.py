@@ -208,7 +208,9 @@ def _noise_variance(model, trajs, A_mean) -> np.ndarray:
         if tr.n_steps < 2:
             continue
         r = tr.x[1:] - model.predict(tr.x[:-1], tr.u)
-        ok = ~tr.clipped[1:] & ~tr.clipped[:-1] & np.all(np.isfinite(r[1:]), axis=1) & np.all(np.isfinite(r[:-1]), axis=1)
+        finite = np.all(np.isfinite(r), axis=1)
+        # consecutive transitions, neither at a limit of the plant
+        ok = ~tr.clipped[1:] & ~tr.clipped[:-1] & finite[1:] & finite[:-1]
         lag += r[1:][ok].T @ r[:-1][ok]
         n_pairs += int(ok.sum())
     var = np.full(model.n_x, -1.0)
