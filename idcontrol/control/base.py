@@ -546,10 +546,12 @@ class Shift:
 
     Parameters
     ----------
-    *layouts : (blocks, size)
-        One per solver vector (primal, dual, ...): its per-step blocks (as for
+    layouts : tuple of (blocks, size)
+        Given as separate positional arguments, one per solver vector (primal, dual, ...): its per-step blocks (as for
         :func:`shift_blocks`) and its length.
 
+    Notes
+    -----
     ``index(steps)`` gives one gather index per vector, computed once per ``steps``;
     ``shift(vectors, steps)`` applies them to numpy vectors.
     """

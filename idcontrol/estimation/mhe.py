@@ -3,11 +3,12 @@
 At step k the estimator solves, over the window of the last ``N`` measurements
 ``y_{k-N+1} ... y_k`` (fewer at the start of an episode), for the states
 ``s_{k-N+1} ... s_k`` of the augmented model (physical state and disturbance, as the
-EKF's) that minimise
+EKF's) that minimise::
 
     ||s_{k-N+1} - s_bar||^2_{P_bar^-1}                       arrival cost
   + sum_j ||s_{j+1} - f(s_j, u_j)||^2_{Q^-1}                 process noise (soft dynamics)
   + sum_j ||y_j - H s_j||^2_{R^-1}                           measurement noise
+
 
 subject to ``x_min <= x_j <= x_max`` (the ``x_min``/``x_max`` options), and returns
 ``s_k``.  The arrival cost ``(s_bar, P_bar)`` is the prior of the window's first state
