@@ -113,7 +113,7 @@ class MPCOptions(LinearMPCOptions):
 
 @dataclass(frozen=True)
 class QPData:
-    """The QP ``min 1/2 v'Pv + q'v  s.t.  l <= A v <= u`` as OSQP saw it at the last step.
+    """The QP ``min 1/2 v'Pv + q'v subject to l <= A v <= u`` as OSQP saw it at the last step.
 
     Attributes
     ----------
