@@ -9,7 +9,8 @@ steps, seed 0) -- the numbers quoted in docs/control.md.
 
 from idcontrol.experiment import Experiment, run_experiment
 
-MODELS = [("dmdc", {}), ("edmdc", {}), ("sindyc", {}), ("sindyc", {"library": "trig"}), ("mlp", {})]
+MODELS = [("dmdc", {}), ("edmdc", {}), ("sindyc", {}), ("sindyc", {"library": ["control_affine", "trig"]}),
+          ("sindyc", {"library": "trig"}), ("mlp", {})]
 
 
 def main():
