@@ -28,6 +28,7 @@ import numpy as np
 from .data import _check_box_env, _env_dt
 from .envs import make_env
 from .errors import DataError, IdcontrolError, IncompatibleError, ShapeError, as_array, check_options
+from .control.offset_free import is_offset_free, set_disturbance
 from .storage import atomic_write_text, json_default
 
 
@@ -494,6 +495,13 @@ def run_closed_loop(env, controller, task, n_steps: int = 300, seed: int | None 
     dt = _env_dt(env, None)
     if estimator is not None:
         _check_estimator(estimator, controller, env, dt)
+    offset_free = is_offset_free(controller)
+    if offset_free and (estimator is None or getattr(estimator, "disturbance_model", None) != "input"):
+        got = "no estimator" if estimator is None else \
+            f"an estimator with disturbance={getattr(estimator, 'disturbance_model', None)!r}"
+        raise IncompatibleError("run_closed_loop: an offset-free controller needs an estimator of its input "
+                                "disturbance; expected estimator=ic.make_estimator(..., disturbance='input'), "
+                                f"received {got}")
     unwrapped = getattr(env, "unwrapped", env)
     n_x = int(np.prod(env.observation_space.shape))
     n_u = int(np.prod(env.action_space.shape))
@@ -551,6 +559,8 @@ def run_closed_loop(env, controller, task, n_steps: int = 300, seed: int | None 
             estimate_times.append(time.perf_counter() - t0)
             x_hats.append(x_seen)
         t0 = time.perf_counter()
+        if offset_free:                 # the target calculation for the estimated disturbance is the controller's work
+            set_disturbance(controller, estimator.disturbance)
         u = controller.act(x_seen)
         times.append(time.perf_counter() - t0)
         u = np.asarray(u, dtype=float).reshape(-1)

@@ -12,12 +12,14 @@ kind is made.
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 
-from ..errors import check_name
+from ..errors import IncompatibleError, check_bool, check_name
 from ..models.interop import as_model
 from ..reference import Reference
 from .base import Controller, ControllerWarning, StepInfo
+from .offset_free import offset_free_model
 from .riccati import RiccatiWarning
 from .task import TASKS, Task, cart_task, pendulum_hard_task, pendulum_task
 
@@ -39,7 +41,7 @@ def controller_class(name: str) -> type[Controller]:
     return getattr(importlib.import_module(module if "." in module else f"{__name__}.{module}"), cls)
 
 
-def make_controller(name: str, model, task: Task, **options) -> Controller:
+def make_controller(name: str, model, task: Task, *, offset_free: bool = False, **options) -> Controller:
     """Build a controller on ``model`` for ``task``.
 
     Parameters
@@ -53,6 +55,12 @@ def make_controller(name: str, model, task: Task, **options) -> Controller:
         :func:`idcontrol.models.as_model` ``(obj, dt=...)`` first.
     task : Task
         Reference, weights, bounds, horizon (see :func:`cart_task`, :func:`pendulum_task`).
+    offset_free : bool
+        Offset-free control (:mod:`idcontrol.control.offset_free`): the controller is
+        built on the model with a constant input disturbance ``d``, and
+        :func:`~idcontrol.closed_loop.run_closed_loop` hands it the estimate of ``d`` from
+        an estimator made with ``disturbance="input"`` before every step, so the target
+        is recomputed every step.  Not for ``koopman_mpc``.
     **options
         Options of the controller (the fields of its ``Options`` dataclass); an
         unknown one raises :class:`~idcontrol.errors.OptionError`.
@@ -63,7 +71,19 @@ def make_controller(name: str, model, task: Task, **options) -> Controller:
         Call ``reset()`` at the start of an episode and ``act(x)`` every step.
     """
     cls = controller_class(name)
-    return cls(as_model(model), task, **options)
+    model = as_model(model)
+    offset_free = check_bool(f"make_controller({name!r})", "offset_free", offset_free)
+    if not offset_free:
+        return cls(model, task, **options)
+    if name == "koopman_mpc":
+        raise IncompatibleError("make_controller('koopman_mpc', offset_free=True): the lifted recursion has no "
+                                "input-disturbance form here; expected lqr, mpc or nmpc (they take the same DMDc or "
+                                "EDMDc model through its one-step map)")
+    if "parametric" in {f.name for f in dataclasses.fields(cls.Options)}:
+        options.setdefault("parametric", True)      # d is a parameter of the NLP: no rebuild per estimate
+    ctrl = cls(offset_free_model(model), task, **options)
+    ctrl.offset_free = True
+    return ctrl
 
 
 __all__ = ["Task", "Reference", "cart_task", "pendulum_task", "pendulum_hard_task", "TASKS", "make_controller", "CONTROLLERS", "Controller",
