@@ -212,6 +212,10 @@ class ClosedLoopMetrics:
         if its quadratic cost is low).
     n_steps : int
         Steps run.
+    time_to_upright : float or None
+        With a task that carries a ``success_rule`` (the swing-up): the time from which
+        the pole stays upright to the end of the run, s; None if it never does (or the
+        task has no rule).  ``success`` then also requires the rule to pass.
     """
 
     cost: float
@@ -233,6 +237,7 @@ class ClosedLoopMetrics:
     n_invalid_actions: int
     success: bool
     n_steps: int
+    time_to_upright: float | None = None
 
     def to_dict(self) -> dict:
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(self).items()}
@@ -660,6 +665,9 @@ def compute_metrics(X, U, dt, task, solve_times, infos=(), terminated=False, inv
     fallbacks = sum(1 for i in infos if i is not None and getattr(i, "fallback", None))
     failures = sum(1 for i in infos if i is not None and not getattr(i, "success", True))
     st = np.asarray(solve_times, dtype=float)
+    # A task may state its own success rule (the swing-up's UprightRule): it judges the true states.
+    rule = getattr(task, "success_rule", None)
+    rule_passed = True if rule is None else bool(rule.passed(X, dt))
     return ClosedLoopMetrics(
         cost=cost, cost_ratio=None, rmse=rmse, settling_time=settling, overshoot=overshoot,
         n_violations=int(np.sum(viol > tol)), max_violation=float(viol.max(initial=0.0)),
@@ -670,8 +678,9 @@ def compute_metrics(X, U, dt, task, solve_times, infos=(), terminated=False, inv
         solve_time_max=float(st.max(initial=0.0)),
         realtime_share=float(np.mean(st < dt)) if st.size else 1.0,
         n_fallbacks=int(fallbacks), n_solver_failures=int(failures), n_invalid_actions=int(invalid),
-        success=bool(not terminated and np.isfinite(cost) and invalid == 0 and viol.max(initial=0.0) <= VIOLATION_TOL),
-        n_steps=int(n))
+        success=bool(not terminated and np.isfinite(cost) and invalid == 0 and viol.max(initial=0.0) <= VIOLATION_TOL
+                     and rule_passed),
+        n_steps=int(n), time_to_upright=None if rule is None else rule.time_to_upright(X, dt))
 
 
 __all__ = ["run_closed_loop", "ClosedLoopResult", "ClosedLoopMetrics", "Disturbance", "ParameterChange",

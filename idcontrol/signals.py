@@ -65,6 +65,7 @@ __all__ = [
     "Chirp",
     "UniformRandom",
     "ClosedLoopExcitation",
+    "EnergyPumping",
     "NeedsStateError",
     "SIGNALS",
     "make_signal",
@@ -959,6 +960,157 @@ class ClosedLoopExcitation(Signal):
                                self.u_min, self.u_max)
 
 
+# --------------------------------------------------------------------------------------
+# energy pumping (cart-pole): data from the whole circle
+# --------------------------------------------------------------------------------------
+
+class _EnergyPolicy(_SequencePolicy):
+    """The policy of :class:`EnergyPumping`; ``u`` is the dither, ``levels`` the targets."""
+
+    def __init__(self, sig: "EnergyPumping", dither: np.ndarray, levels: np.ndarray):
+        super().__init__(dither)
+        self.sig, self.levels = sig, levels
+        self.lo = -np.inf if sig.u_min is None else float(np.min(sig.u_min))
+        self.hi = np.inf if sig.u_max is None else float(np.max(sig.u_max))
+
+    def __call__(self, x: Any, k: int) -> np.ndarray:
+        row = self._row(k)
+        x = np.asarray(x, dtype=float).reshape(-1)
+        if x.size != 4:
+            raise ShapeError(f"x: expected the cart-pole state [x, x_dot, theta, theta_dot] of shape (4,), "
+                             f"received shape {x.shape}")
+        s = self.sig
+        pos, vel, theta, omega = x
+        # dE/dt = -m l a cos(theta) theta_dot: pushing against sign(theta_dot cos theta) pumps energy in
+        error = self.levels[row] - s.energy_level(x)
+        push = -s.amplitude * np.clip(s.pump_gain * error, -1.0, 1.0) * np.sign(omega * np.cos(theta))
+        u = push - s.position_gain * pos - s.velocity_gain * vel + self.u[row, 0]
+        return np.array([np.clip(u, self.lo, self.hi)])
+
+
+@dataclass(frozen=True, kw_only=True)
+class EnergyPumping(Signal):
+    """Energy-pumping excitation of a cart-pole: swings the pole over the whole circle.
+
+    A swing-up needs data from large angles, which excitation about the hanging
+    equilibrium never reaches.  This policy pumps the pole's energy toward a target
+    level (Astrom and Furuta 2000): ``u = -amplitude * clip(pump_gain * (level_k -
+    level(x)), -1, 1) * sign(theta_dot cos theta) - position_gain * x - velocity_gain *
+    x_dot + d_k``, clipped to ``[u_min, u_max]``.  The energy level is the pole's energy
+    in the cart's frame scaled so that 0 is hanging at rest and 1 is upright at rest::
+
+        level(x) = 1 + ((2 / 3) length theta_dot^2 / gravity + cos(theta) - 1) / 2
+
+    (the pole a uniform rod of half-length ``length``, pivot inertia ``4/3 m length^2``).
+    The target ``level_k`` is drawn uniformly from ``[level_min, level_max]`` every
+    ``segment`` seconds, so a record holds small swings, swings up to horizontal,
+    near-upright passes and (above 1) full turns over the top; the PD term on the
+    cart keeps it on the track and the dither ``d`` (default a PRBS of 20 % of
+    ``amplitude``) decorrelates the input from the state and starts the swing from rest.
+
+    The state is the cart-pole's ``[x, x_dot, theta, theta_dot]`` (theta = 0 upright).
+    Like :class:`ClosedLoopExcitation` it feeds back the state: there is no open-loop
+    :meth:`sample`; pass it to :func:`idcontrol.collect`.
+
+    Parameters
+    ----------
+    amplitude : float
+        Largest pumping force, N (default 10).
+    level_min, level_max : float
+        Range of the target energy levels (default 0.3 and 1.3: from 70-degree swings
+        to turns over the top).
+    segment : float
+        Seconds between new target levels (default 4).
+    pump_gain : float
+        Force per level error, in units of ``amplitude`` (default 4: saturated until
+        within 0.25 of the target).
+    position_gain, velocity_gain : float
+        PD gains keeping the cart near 0, N/m and N s/m (default 3 and 6: on ``pendulum_swingup``
+        the cart stays within 1.9 m of 0 over 8 seeds x 40 s).
+    length, gravity : float
+        The pole's half-length (m) and gravity (m/s^2) the energy is computed with
+        (default those of ``pendulum``, 1 m and 9.81); :meth:`for_plant` takes them
+        from an idcontrol cart-pole.
+    dither : OpenLoopSignal or None
+        Added to the input; default ``PRBS(amplitude=0.2 * amplitude, min_hold=5)``.
+    u_min, u_max : float or None
+        Saturation of the total input, N (``collect`` sets the plant's bounds).
+    """
+
+    name: ClassVar[str] = "energy_pumping"
+    amplitude: float = 10.0
+    level_min: float = 0.3
+    level_max: float = 1.3
+    segment: float = 4.0
+    pump_gain: float = 4.0
+    position_gain: float = 3.0
+    velocity_gain: float = 6.0
+    length: float = 1.0
+    gravity: float = 9.81
+    dither: Any = None
+    u_min: Any = None
+    u_max: Any = None
+
+    def __post_init__(self) -> None:
+        for name in ("amplitude", "segment", "pump_gain", "length", "gravity"):
+            object.__setattr__(self, name, _check_float(name, getattr(self, name), minimum=0.0, strict=True))
+        for name in ("position_gain", "velocity_gain"):
+            object.__setattr__(self, name, _check_float(name, getattr(self, name), minimum=0.0))
+        lo = _check_float("level_min", self.level_min, minimum=0.0)
+        hi = _check_float("level_max", self.level_max, minimum=lo)
+        object.__setattr__(self, "level_min", lo)
+        object.__setattr__(self, "level_max", hi)
+        if self.dither is None:
+            object.__setattr__(self, "dither", PRBS(amplitude=0.2 * self.amplitude, min_hold=5))
+        if not isinstance(self.dither, OpenLoopSignal) or self.dither.n_u != 1:
+            raise DataError(f"dither: expected an open-loop Signal with n_u = 1 such as PRBS(...), received "
+                            f"{self.dither!r}")
+        u_min, u_max = _check_bounds(1, self.u_min, self.u_max)
+        object.__setattr__(self, "u_min", u_min)
+        object.__setattr__(self, "u_max", u_max)
+
+    @property
+    def n_u(self) -> int:
+        """One input: the force on the cart."""
+        return 1
+
+    @classmethod
+    def for_plant(cls, env: Any, **options: Any) -> "EnergyPumping":
+        """The excitation with the pole's ``length`` and ``gravity`` (and force bound) of a cart-pole env."""
+        p = getattr(getattr(env, "unwrapped", env), "params", None)
+        if p is None or not all(hasattr(p, k) for k in ("length", "gravity", "force_max")):
+            raise DataError(f"EnergyPumping.for_plant: expected an idcontrol cart-pole (params with length, "
+                            f"gravity, force_max), received {type(getattr(env, 'unwrapped', env)).__name__}")
+        options.setdefault("amplitude", float(p.force_max))
+        return cls(length=float(p.length), gravity=float(p.gravity), **options)
+
+    def energy_level(self, x: Any) -> float | np.ndarray:
+        """The pole's energy level of states ``x`` (..., 4): 0 hanging at rest, 1 upright at rest."""
+        x = as_array("x", x)
+        theta, omega = x[..., 2], x[..., 3]
+        level = 1.0 + 0.5 * ((2.0 / 3.0) * self.length * omega**2 / self.gravity + np.cos(theta) - 1.0)
+        return float(level) if np.ndim(level) == 0 else level
+
+    def sample(self, n_steps: int, dt: float, rng: Any = None) -> np.ndarray:
+        """Not available: the input depends on the state.  Raises :class:`NeedsStateError`."""
+        raise NeedsStateError("EnergyPumping.sample(): the input depends on the pole's energy, hence on the state "
+                              "x; use policy(n_steps, dt, rng)(x, k), or pass the excitation to idcontrol.collect")
+
+    def policy(self, n_steps: int, dt: float, rng: Any = None) -> Callable[[Any, int], np.ndarray]:
+        """Draw the target levels and the dither once; return ``policy(x, k) -> u`` of shape (1,).
+
+        ``policy.u`` is the dither sequence (n_steps, 1), ``policy.levels`` the target
+        level in force at each step (n_steps,).
+        """
+        n_steps, dt = _check_record(n_steps, dt)
+        generator = _as_rng(rng)
+        hold = max(1, int(round(self.segment / dt)))
+        n_seg = -(-n_steps // hold)
+        levels = np.repeat(generator.uniform(self.level_min, self.level_max, size=n_seg), hold)[:n_steps]
+        dither = self.dither.sample(n_steps, dt, generator)
+        return _EnergyPolicy(self, dither, levels)
+
+
 def stabilizing_gain(A: Any, B: Any, Q: Any = None, R: Any = None) -> np.ndarray:
     """Discrete-time LQR gain ``K`` (``u = -K x``) from ``control.dlqr``.
 
@@ -1088,7 +1240,7 @@ def peak_factor(u: Any) -> float | np.ndarray:
 SIGNALS: dict[str, type[Signal]] = {
     cls.name: cls
     for cls in (Step, PRBS, MLS, ARMA, Sine, SumOfSines, SchroederSweep, SchroederNotes, Chirp,
-                UniformRandom, ClosedLoopExcitation)
+                UniformRandom, ClosedLoopExcitation, EnergyPumping)
 }
 
 

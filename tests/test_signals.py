@@ -13,7 +13,7 @@ from idcontrol import signals as sg
 from idcontrol.errors import DataError, IdcontrolError, IncompatibleError, OptionError, UnknownNameError
 
 DT = 0.01
-OPEN_LOOP = [name for name in sg.SIGNALS if name != "closed_loop"]
+OPEN_LOOP = [name for name, cls in sg.SIGNALS.items() if issubclass(cls, sg.OpenLoopSignal)]
 RANDOM = ["prbs", "arma", "uniform", "sum_of_sines"]
 
 
@@ -34,7 +34,7 @@ def test_import_does_not_import_scipy():
 
 def test_registry_names_and_classes():
     expected = {"step", "prbs", "mls", "arma", "sine", "sum_of_sines", "schroeder", "schroeder_notes",
-                "chirp", "uniform", "closed_loop"}
+                "chirp", "uniform", "closed_loop", "energy_pumping"}
     assert set(sg.SIGNALS) == expected
     assert sg.SIGNALS["schroeder"] is sg.SchroederSweep
     assert sg.SIGNALS["closed_loop"] is sg.ClosedLoopExcitation

@@ -10,16 +10,18 @@ from __future__ import annotations
 import gymnasium as gym
 
 from ..errors import check_name
-from . import cart, pendulum
+from . import cart, pendulum, swingup
 from .base import PlantEnv
 from .cart import CartEnv, CartParams, cart_dynamics, cart_dynamics_casadi
 from .linear import LinearEnv, LinearParams
 from .pendulum import PendulumEnv, PendulumParams, pendulum_dynamics, pendulum_dynamics_casadi
+from .swingup import RuledTask, SwingUpEnv, SwingUpParams, UprightRule
 from .registry import (GYM_IDS, PLANT_DESCRIPTIONS, PLANT_SPECS, PLANTS, TASKS, PlantSpec, default_task,
                        plant_spec, register_plant, unregister_plant)
 
 register_plant(cart.PLANT)
 register_plant(pendulum.PLANT)
+register_plant(swingup.PLANT)
 
 
 def make_env(name: str, **options) -> gym.Env:
@@ -43,4 +45,4 @@ __all__ = ["make_env", "CartEnv", "CartParams", "PendulumEnv", "PendulumParams",
            "LinearParams", "PLANTS",
            "PLANT_DESCRIPTIONS", "GYM_IDS", "PLANT_SPECS", "TASKS", "PlantSpec", "register_plant",
            "unregister_plant", "plant_spec", "default_task", "cart_dynamics", "cart_dynamics_casadi",
-           "pendulum_dynamics", "pendulum_dynamics_casadi"]
+           "pendulum_dynamics", "pendulum_dynamics_casadi", "SwingUpEnv", "SwingUpParams", "UprightRule", "RuledTask"]
