@@ -185,7 +185,7 @@ def test_casadi_step_matches_predict(pendulum_train, options):
 def test_numpy_and_casadi_features_are_identical():
     import casadi as ca
     names = ("a", "b", "c")
-    terms = build_library(list(LIBRARIES), names, ("u", "v"), degree=3, n_frequencies=2)
+    terms = build_library(list(LIBRARIES), names, ("u", "v"), degree=3, n_frequencies=2, angle="b")
     assert len({t.name for t in terms}) == len(terms)            # combined without duplicates
     xs, us = ca.SX.sym("x", 3), ca.SX.sym("u", 2)
     f = ca.Function("theta", [xs, us], [features_casadi(terms, xs, us)])

@@ -19,10 +19,11 @@ import numpy as np
 
 from ..errors import DataError, IncompatibleError, check_name
 
-__all__ = ["LIBRARIES", "Term", "features_numpy", "features_casadi", "build_library", "check_custom_terms"]
+__all__ = ["LIBRARIES", "Term", "features_numpy", "features_casadi", "build_library", "build_denominator",
+           "circle_terms", "check_custom_terms"]
 
 #: Built-in library names accepted by ``library=``.
-LIBRARIES = ("identity", "polynomial", "control_affine", "fourier", "trig")
+LIBRARIES = ("identity", "polynomial", "control_affine", "fourier", "trig", "circle")
 
 
 @dataclass(frozen=True)
@@ -118,10 +119,65 @@ def _monomials(variables, degree, min_degree=0):
     return terms
 
 
-def _builtin_library(name, state_names, input_names, degree, include_bias, n_frequencies):
+def resolve_angle(angle, state_names) -> int:
+    """Index of the angle state of the ``"circle"`` library: ``angle`` (a name or an
+    index) or, when None, the state named ``"theta"``."""
+    names = list(state_names)
+    if angle is None:
+        if "theta" not in names:
+            raise DataError(f"identify('sindyc'): library 'circle' needs the angle state: expected angle= (a state "
+                            f"name or index) or a state named 'theta', received states {names}")
+        return names.index("theta")
+    if isinstance(angle, str):
+        check_name("angle state", angle, names)
+        return names.index(angle)
+    if isinstance(angle, bool) or not isinstance(angle, (int, np.integer)) or not 0 <= angle < len(names):
+        raise DataError(f"identify('sindyc'): angle: expected a state name or an index in [0, {len(names)}), "
+                        f"received {angle!r}")
+    return int(angle)
+
+
+def circle_terms(state_names, input_names, degree, angle, *, multipliers=True) -> list[Term]:
+    """The ``"circle"`` library: trigonometric monomials of one angle times the other variables.
+
+    The trigonometric part is ``cos^j(a)`` and ``sin(a) cos^j(a)``, ``j = 0..degree``
+    (``sin^2 = 1 - cos^2`` makes higher powers of ``sin`` redundant): a basis of the
+    trigonometric polynomials of degree ``degree + 1`` in the angle ``a``.  With
+    ``multipliers`` each is multiplied by 1, by every other state, by the square of
+    every other state and by every input: the terms of a mechanical system on the
+    circle (centripetal ``theta_dot^2 sin``, input ``force cos``, gravity ``sin``),
+    with the configuration-dependent inertia ``1 / (c0 + c1 cos^2)`` expanded in
+    powers of ``cos^2`` up to ``degree``.  Without ``multipliers`` (and without the
+    constant) it is the denominator library of a rational model (``denominator=``).
+    """
+    a = angle
+    aname = state_names[a]
+    trig = []
+    for j in range(degree + 1):
+        cos_f = (("cos", a, 1),) * j
+        cos_n = "" if j == 0 else f"cos({aname})" + (f"^{j}" if j > 1 else "")
+        trig.append((cos_f, cos_n))
+        trig.append(((("sin", a, 1),) + cos_f, " ".join(f for f in (f"sin({aname})", cos_n) if f)))
+    if not multipliers:
+        return [Term(n, f) for f, n in trig if f]
+    mult = [((), "")]
+    others = [(i, s) for i, s in enumerate(state_names) if i != a]
+    mult += [((("x", i, 1),), s) for i, s in others]
+    mult += [((("x", i, 2),), f"{s}^2") for i, s in others]
+    mult += [((("u", j, 1),), s) for j, s in enumerate(input_names)]
+    terms = []
+    for mf, mn in mult:
+        for tf, tn in trig:
+            terms.append(Term(" ".join(n for n in (mn, tn) if n) or "1", mf + tf))
+    return terms
+
+
+def _builtin_library(name, state_names, input_names, degree, include_bias, n_frequencies, angle=None):
     xs = [("x", i, s) for i, s in enumerate(state_names)]
     us = [("u", j, s) for j, s in enumerate(input_names)]
     low = 0 if include_bias else 1
+    if name == "circle":
+        return circle_terms(state_names, input_names, degree, resolve_angle(angle, state_names))
     if name == "identity":
         return _monomials(xs + us, 1, 1)
     if name == "polynomial":
@@ -144,17 +200,31 @@ def _builtin_library(name, state_names, input_names, degree, include_bias, n_fre
     return terms
 
 
+def build_denominator(denominator, state_names, input_names, *, degree=2, angle=None) -> list[Term]:
+    """The denominator terms of a rational model ``dx/dt = Xi theta / (1 + D g)`` (no constant).
+
+    ``"circle"``: the trigonometric monomials of the angle without multipliers
+    (:func:`circle_terms`); any other ``library=`` form is built by
+    :func:`build_library` and its constant term dropped.
+    """
+    if denominator == "circle":
+        return circle_terms(state_names, input_names, degree, resolve_angle(angle, state_names), multipliers=False)
+    terms = build_library(denominator, state_names, input_names, degree=degree, include_bias=False, angle=angle)
+    return [t for t in terms if t.factors or t.np_fn is not None]
+
+
 def _is_custom_term(obj) -> bool:
     return (isinstance(obj, (tuple, list)) and len(obj) == 3 and isinstance(obj[0], str)
             and callable(obj[1]) and callable(obj[2]))
 
 
 def build_library(library, state_names, input_names, *, degree=2, include_bias=True,
-                  n_frequencies=1) -> list[Term]:
+                  n_frequencies=1, angle=None) -> list[Term]:
     """Resolve ``library=`` into a list of :class:`Term` (duplicates dropped, order kept).
 
     ``library`` is a built-in name (see :data:`LIBRARIES`), a custom term
-    ``(name, numpy_fn, casadi_fn)``, or a list mixing both.
+    ``(name, numpy_fn, casadi_fn)``, or a list mixing both.  ``angle`` (a state name or
+    index) is the angle of the ``"circle"`` library (default: the state ``"theta"``).
     """
     if isinstance(library, str) or _is_custom_term(library):
         parts = [library]
@@ -167,7 +237,7 @@ def build_library(library, state_names, input_names, *, degree=2, include_bias=T
     for part in parts:
         if isinstance(part, str):
             check_name("SINDYc library", part, LIBRARIES)
-            new = _builtin_library(part, state_names, input_names, degree, include_bias, n_frequencies)
+            new = _builtin_library(part, state_names, input_names, degree, include_bias, n_frequencies, angle)
         elif _is_custom_term(part):
             new = [Term(part[0], (), part[1], part[2])]
         else:

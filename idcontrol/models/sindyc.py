@@ -57,8 +57,8 @@ import numpy as np
 from ..data import as_trajectories, require_informative
 from ..errors import DataError, IncompatibleError, check_name, check_options
 from .base import Model
-from .sindy_library import (LIBRARIES, Term, _check_custom_terms, build_library, features_casadi,  # noqa: F401
-                            features_numpy)
+from .sindy_library import (LIBRARIES, Term, _check_custom_terms, build_denominator, build_library,  # noqa: F401
+                            features_casadi, features_numpy)
 
 DIFFERENTIATIONS = ("finite_difference", "smoothed")
 
@@ -79,12 +79,26 @@ class SINDyCModel(Model):
         True for ``x_{k+1} = x_k + Xi theta(x_k, u_k)``, False for ``dx/dt = Xi theta(x, u)``.
     substeps : int
         RK4 steps per sampling period (continuous models).
+    denominator_coefficients_ : ndarray, shape (n_x, n_denominator)
+        ``D`` of a rational model ``Xi theta / (1 + D g)`` (``denominator=``): row ``i``
+        is the denominator of equation ``i`` over the terms ``denominator_names_``;
+        zero columns (and no columns) without one.
+    denominator_names_ : list of str
     """
 
     name = "sindyc"
 
-    def __init__(self, terms, coefficients, *, discrete: bool, substeps: int, **kwargs):
+    def __init__(self, terms, coefficients, *, discrete: bool, substeps: int, denominator_terms=(),
+                 denominator_coefficients=None, **kwargs):
         super().__init__(**kwargs)
+        self.denominator_terms = list(denominator_terms)
+        n_den = len(self.denominator_terms)
+        self.denominator_coefficients_ = (np.zeros((self.n_x, n_den)) if denominator_coefficients is None
+                                          else np.asarray(denominator_coefficients, dtype=float).reshape(self.n_x, n_den))
+        self.denominator_names_ = [t.name for t in self.denominator_terms]
+        self._den_active = np.flatnonzero(np.any(self.denominator_coefficients_ != 0, axis=0))
+        self._den_terms = [self.denominator_terms[i] for i in self._den_active]
+        self._den = self.denominator_coefficients_[:, self._den_active]
         self.terms = list(terms)
         self.coefficients_ = np.asarray(coefficients, dtype=float)
         self.feature_names_ = [t.name for t in self.terms]
@@ -97,11 +111,14 @@ class SINDyCModel(Model):
         # Only the bias and degree-1 terms of x and u active: the field (and its RK4 step) is affine.
         self.is_linear = all(len(t.factors) <= 1 and t.np_fn is None and
                              all(k in ("x", "u") and p == 1 for k, _, p in t.factors)
-                             for t in self._active_terms)
+                             for t in self._active_terms) and not self._den_terms
 
     # numpy -------------------------------------------------------------------------------------
     def _rhs(self, x, u):
-        return features_numpy(self._active_terms, x, u) @ self._xi.T
+        num = features_numpy(self._active_terms, x, u) @ self._xi.T
+        if not self._den_terms:
+            return num
+        return num / (1.0 + features_numpy(self._den_terms, x, u) @ self._den.T)
 
     def _predict(self, x, u):
         if self.discrete:
@@ -120,7 +137,10 @@ class SINDyCModel(Model):
         import casadi as ca
         if not self._active_terms:
             return ca.DM.zeros(self.n_x, 1)
-        return ca.mtimes(ca.DM(self._xi), features_casadi(self._active_terms, x, u))
+        num = ca.mtimes(ca.DM(self._xi), features_casadi(self._active_terms, x, u))
+        if not self._den_terms:
+            return num
+        return num / (1.0 + ca.mtimes(ca.DM(self._den), features_casadi(self._den_terms, x, u)))
 
     def _casadi_expr(self, x, u):
         if self.discrete:
@@ -163,7 +183,12 @@ class SINDyCModel(Model):
                     parts.append(("-" if c < 0 else "") + mag)
                 else:
                     parts.append(("- " if c < 0 else "+ ") + mag)
-            lines.append(f"{lhs_fmt.format(state)} = {' '.join(parts) if parts else '0'}")
+            rhs = " ".join(parts) if parts else "0"
+            den = [f"{'-' if c < 0 else '+'} {abs(c):.{precision}f} {n}"
+                   for c, n in zip(self.denominator_coefficients_[i], self.denominator_names_) if c != 0]
+            if den:
+                rhs = f"({rhs}) / (1 {' '.join(den)})"
+            lines.append(f"{lhs_fmt.format(state)} = {rhs}")
         return "\n".join(lines)
 
 
@@ -264,6 +289,8 @@ class SINDyCOptions:
     keep_clipped: bool = False
     optimizer: Any = None
     unbias: bool = True
+    angle: Any = None
+    denominator: Any = None
     stlsq_options: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -301,11 +328,26 @@ def fit_sindyc(data, **options) -> SINDyCModel:
         ``"identity"`` (states and inputs), ``"polynomial"`` (all monomials of (x, u) up
         to ``degree``), ``"control_affine"`` (monomials in x up to ``degree`` plus u times
         monomials in x up to ``degree - 1``), ``"fourier"``/``"trig"`` (sin and cos of
-        ``1..n_frequencies`` times each state), a custom term ``(name, numpy_fn,
+        ``1..n_frequencies`` times each state), ``"circle"`` (the trigonometric
+        monomials ``cos^j``, ``sin cos^j``, ``j <= degree``, of the ``angle`` state, times 1,
+        every other state, its square and every input: a mechanical system whose angle
+        covers the circle, such as the swinging-up cart-pole), a custom term ``(name, numpy_fn,
         casadi_fn)`` with ``numpy_fn(x (N, n_x), u (N, n_u)) -> (N,)`` and
         ``casadi_fn(x, u) -> scalar``, or a list combining these.
     degree : int, default 2
-        Polynomial degree of ``"polynomial"`` and ``"control_affine"``.
+        Polynomial degree of ``"polynomial"`` and ``"control_affine"``; highest power
+        of ``cos`` in ``"circle"``.
+    angle : str or int, optional
+        The angle state of ``"circle"`` (a state name or index); default the state
+        named ``"theta"``.
+    denominator : str, custom term or list, optional
+        Fit a rational model ``dx_i/dt = Xi_i theta / (1 + D_i g)``, with ``g`` these
+        terms (the ``library=`` forms; ``"circle"`` is the angle's trigonometric
+        monomials alone; constants are dropped).  The denominator is multiplied out,
+        ``dx_i/dt = Xi_i theta - dx_i/dt D_i g``, and each equation is one sparse
+        regression in ``(Xi_i, D_i)``.  Mechanical systems whose inertia depends on the
+        configuration are rational (the cart-pole's accelerations have the denominator
+        ``4/3 - m cos^2(theta) / (M + m)``).  Default None: ``Xi theta``.
     include_bias : bool, default True
         Constant term in the polynomial libraries.
     n_frequencies : int, default 1
@@ -368,23 +410,29 @@ def fit_sindyc(data, **options) -> SINDyCModel:
     require_informative(trajs, SINDyCOptions.where)
     first = trajs[0]
     terms = build_library(opts["library"], first.state_names, first.input_names, degree=opts["degree"],
-                          include_bias=opts["include_bias"], n_frequencies=opts["n_frequencies"])
+                          include_bias=opts["include_bias"], n_frequencies=opts["n_frequencies"], angle=opts["angle"])
+    den_terms = [] if opts["denominator"] is None else build_denominator(
+        opts["denominator"], first.state_names, first.input_names, degree=opts["degree"], angle=opts["angle"])
     parts = [_regression_rows(tr, opts) for tr in trajs]
     X, U, Y = (np.concatenate([getattr(p, f) for p in parts]) for f in ("theta_x", "u", "target"))
-    n_rows, n_feat = X.shape[0], len(terms)
+    n_rows, n_feat = X.shape[0], len(terms) + len(den_terms)
     if n_rows < n_feat:
         raise DataError(f"identify('sindyc'): the library has {n_feat} features but only {n_rows} usable "
                         f"transitions remain (of {sum(tr.n_steps for tr in trajs)} recorded; clipped ones and "
                         f"trajectory ends are left out); record more data or use a smaller library "
                         f"(library='identity', or a lower degree)")
-    _check_custom_terms(terms, X, U)
+    _check_custom_terms(terms + den_terms, X, U)
     theta = features_numpy(terms, X, U)
-    if not np.all(np.isfinite(theta)):
-        bad = sorted({terms[j].name for j in np.flatnonzero(~np.all(np.isfinite(theta), axis=0))})
+    G = features_numpy(den_terms, X, U) if den_terms else None
+    if not np.all(np.isfinite(theta)) or (G is not None and not np.all(np.isfinite(G))):
+        both = np.hstack([theta, G]) if G is not None else theta
+        bad = sorted({(terms + den_terms)[j].name for j in np.flatnonzero(~np.all(np.isfinite(both), axis=0))})
         raise DataError(f"identify('sindyc'): library terms {bad} are not finite on the data")
+    n_num = len(terms)
 
     def make_model(coef, info=None):
-        return SINDyCModel(terms, coef, discrete=opts["discrete"], substeps=opts["substeps"], dt=first.dt,
+        return SINDyCModel(terms, coef[:, :n_num], discrete=opts["discrete"], substeps=opts["substeps"],
+                           denominator_terms=den_terms, denominator_coefficients=coef[:, n_num:], dt=first.dt,
                            n_x=first.n_x, n_u=first.n_u, state_names=first.state_names,
                            input_names=first.input_names, info=info)
 
@@ -393,10 +441,10 @@ def fit_sindyc(data, **options) -> SINDyCModel:
     if not isinstance(threshold, float):
         grid = _AUTO_THRESHOLDS if isinstance(threshold, str) else tuple(threshold)
         threshold, info["threshold_scores"] = _select_threshold(grid, trajs, parts, theta, Y, opts,
-                                                                passthrough, make_model)
-    coef = _sparse_fit(theta, Y, threshold, opts, passthrough)
+                                                                passthrough, make_model, G)
+    coef = _fit_coefficients(theta, Y, G, threshold, opts, passthrough)
 
-    resid = Y - theta @ coef.T
+    resid = Y - make_model(coef)._rhs(X, U) if G is not None else Y - theta @ coef.T
     ss_tot = np.maximum(np.sum((Y - Y.mean(0)) ** 2, axis=0), 1e-300)
     info.update({"threshold": threshold, "n_rows": int(n_rows), "n_features": n_feat,
                  "n_terms": int(np.count_nonzero(coef)), "r2": (1.0 - np.sum(resid ** 2, axis=0) / ss_tot).tolist(),
@@ -413,7 +461,7 @@ def fit_sindyc(data, **options) -> SINDyCModel:
 _DEFAULTS = {"library": "control_affine", "degree": 2, "include_bias": True, "n_frequencies": 1,
              "threshold": "auto", "alpha": 0.05, "max_iter": 20, "differentiation": "finite_difference",
              "fd_order": 1, "smoother_window": 9, "discrete": False, "substeps": 1, "keep_clipped": False,
-             "optimizer": None, "unbias": True}
+             "optimizer": None, "unbias": True, "angle": None, "denominator": None}
 #: Candidate thresholds of ``threshold="auto"`` (scaled problem), from dense to sparse.
 _AUTO_THRESHOLDS = (0.0, 0.0005, 0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1)
 _CV_FOLDS = 3
@@ -521,7 +569,24 @@ def _sparse_fit(theta, Y, threshold, opts, passthrough) -> np.ndarray:
     return coef_scaled * tgt_scale[:, None] / col_scale[None, :]
 
 
-def _select_threshold(grid, trajs, parts, theta, Y, opts, passthrough, make_model):
+def _fit_coefficients(theta, Y, G, threshold, opts, passthrough) -> np.ndarray:
+    """Sparse coefficients ``[Xi | D]`` (n_x, n_features + n_denominator) in data units.
+
+    Without a denominator (``G`` None) one multi-target fit.  With one, the rational
+    model ``y_i = theta Xi_i / (1 + G D_i)`` is multiplied out, ``y_i = theta Xi_i -
+    y_i G D_i``: linear in ``(Xi_i, D_i)``, so each equation is one sparse regression
+    on ``[theta, -y_i G]``.
+    """
+    if G is None:
+        return _sparse_fit(theta, Y, threshold, opts, passthrough)
+    out = np.zeros((Y.shape[1], theta.shape[1] + G.shape[1]))
+    for i in range(Y.shape[1]):
+        y = Y[:, i:i + 1]
+        out[i] = _sparse_fit(np.hstack([theta, -y * G]), y, threshold, opts, passthrough)[0]
+    return out
+
+
+def _select_threshold(grid, trajs, parts, theta, Y, opts, passthrough, make_model, G=None):
     """Pick the STLSQ threshold by blocked cross-validation of multi-step predictions.
 
     Each trajectory is cut into ``_CV_FOLDS`` contiguous blocks; for each fold the
@@ -573,7 +638,8 @@ def _select_threshold(grid, trajs, parts, theta, Y, opts, passthrough, make_mode
         x0, u_win, x_win = np.concatenate(x0), np.concatenate(u_win), np.concatenate(x_win)
         n_err += x_win.size
         for j, thr in enumerate(grid):
-            model = make_model(_sparse_fit(theta[~test_rows], Y[~test_rows], thr, opts, passthrough))
+            model = make_model(_fit_coefficients(theta[~test_rows], Y[~test_rows],
+                                                 None if G is None else G[~test_rows], thr, opts, passthrough))
             x = x0
             with np.errstate(all="ignore"):  # a diverging candidate scores inf
                 for h in range(horizon):
