@@ -30,10 +30,11 @@ def make_env(name: str, **options) -> gym.Env:
     Parameters
     ----------
     name : str
-        A registered plant: ``"cart"``, ``"pendulum"`` or one added with
-        :func:`register_plant`.
+        A registered plant: ``"cart"``, ``"pendulum"``, ``"pendulum_swingup"`` or one
+        added with :func:`register_plant`.
     **options
-        The plant's parameters (see :class:`CartParams`, :class:`PendulumParams`) and
+        The plant's parameters (see :class:`CartParams`, :class:`PendulumParams`,
+        :class:`SwingUpParams`) and
         ``process_noise``, ``measurement_noise``, ``noise_seed``, ``render_mode``.
         An unknown option raises :class:`~idcontrol.errors.OptionError`.
     """

@@ -233,6 +233,7 @@ PLANT = PlantSpec(
     task_x0={"pendulum_swingup": (0.0, 0.0, math.pi, 0.0)},
     # the half-range a task allows, per state (the angle covers the circle)
     state_scales=(2.4, 3.0, math.pi, 6.0),
-    # open-loop stable about hanging: excitation is applied directly (energy pumping reaches the top)
-    signal_options={"prbs": {"amplitude": 10.0, "min_hold": 10}}, closed_loop_excitation=False,
+    # stable about hanging, so excitation is applied in open loop; a PRBS only shakes the pole about
+    # hanging (and lets the cart drift), signals.EnergyPumping covers the circle
+    signal_options={"prbs": {"amplitude": 2.0, "min_hold": 5}}, closed_loop_excitation=False,
 )
