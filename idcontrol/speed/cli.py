@@ -23,27 +23,42 @@ def _csv(kind, cast=str):
     return parse
 
 
+def _noise(text):
+    values = _csv("noise", float)(text)
+    return values
+
+
 def main(argv=None) -> int:
     """``idcontrol speed [options]``: returns the exit status (0; 1 if a same-answer check failed; 2 bad options)."""
     p = _Parser(prog="idcontrol speed", description="controller speed against the peers, measured side by side")
-    p.add_argument("--smoke", action="store_true", help="a few states, a tiny grid: every code path in seconds")
+    p.add_argument("--smoke", action="store_true", help="a few states, one pass, the smoke grid: every code path")
     p.add_argument("--out", type=Path, default=None, help="output folder (default out/speed)")
-    p.add_argument("--tasks", type=_csv("tasks"), default=None, help="task presets (default cart,pendulum)")
+    p.add_argument("--tasks", type=_csv("tasks"), default=None,
+                   help="task presets of both controller sections (default: see --linear-tasks, --nmpc-tasks)")
+    p.add_argument("--linear-tasks", type=_csv("linear-tasks"), default=None,
+                   help="task presets of the linear MPC section (default cart,pendulum)")
+    p.add_argument("--nmpc-tasks", type=_csv("nmpc-tasks"), default=None,
+                   help="task presets of the NMPC section (default pendulum,pendulum_hard)")
+    p.add_argument("--noise", type=_noise, default=None,
+                   help="measurement noise of the solved closed loops, fraction of each state's scale "
+                        "(default 0,0.01)")
     p.add_argument("--sections", type=_csv("sections"), default=None,
                    help=f"parts to run (default all: {','.join(SECTIONS)})")
-    p.add_argument("--states", type=int, default=None, help="closed-loop states per task (default 200)")
+    p.add_argument("--states", type=int, default=None, help="closed-loop states per task and noise (default 200)")
     p.add_argument("--repeats", type=int, default=None, help="timed passes over the states (default 3)")
-    p.add_argument("--peer-states", type=int, default=None, help="states python-control solves (default 12)")
     p.add_argument("--fit-sizes", type=_csv("fit-sizes", int), default=None, help="training samples (default 500,5000)")
     p.add_argument("--fit-repeats", type=int, default=None, help="fits per method and size (default 3)")
     p.add_argument("--grid", default=None, help="benchmark grid: default (the default), smoke, tiny or a TOML file")
-    p.add_argument("--workers", type=_csv("workers", int), default=None, help="worker counts (default 1,2)")
+    p.add_argument("--workers", type=_csv("workers", int), default=None, help="worker counts (default 2)")
     try:
         args = p.parse_args(argv)
         overrides = dict(SMOKE) if args.smoke else {}
-        for flag, name in (("tasks", "tasks"), ("sections", "sections"), ("states", "n_states"),
-                           ("repeats", "repeats"), ("peer_states", "peer_states"), ("fit_sizes", "fit_sizes"),
-                           ("fit_repeats", "fit_repeats"), ("grid", "grid"), ("workers", "workers")):
+        if args.tasks is not None:
+            overrides["linear_tasks"] = overrides["nmpc_tasks"] = args.tasks
+        for flag, name in (("linear_tasks", "linear_tasks"), ("nmpc_tasks", "nmpc_tasks"), ("noise", "noise"),
+                           ("sections", "sections"), ("states", "n_states"), ("repeats", "repeats"),
+                           ("fit_sizes", "fit_sizes"), ("fit_repeats", "fit_repeats"), ("grid", "grid"),
+                           ("workers", "workers")):
             value = getattr(args, flag)
             if value is not None:
                 overrides[name] = value
@@ -51,12 +66,13 @@ def main(argv=None) -> int:
     except (UsageError, ConfigError, IdcontrolError) as exc:
         print(f"idcontrol speed: error: {exc}", file=sys.stderr)
         return 2
-    result = run_speed(config, args.out)
+    command = " ".join(["idcontrol speed", *(str(a) for a in (sys.argv[1:] if argv is None else argv))])
+    result = run_speed(config, args.out, command=command)
     print(result.markdown())
     out = args.out or default_out("speed")
     print(f"\nwritten: {out / 'speed.json'}, {out / 'speed.md'} ({result.wall_time:.0f} s)")
     if not result.checks_passed:
-        bad = [f"{c.task}: {c.a} vs {c.b} ({c.max_du:.3g})" for c in result.checks if not c.passed]
+        bad = [f"{c.task} {c.noise:g}: {c.a} vs {c.b} ({c.max_du:.3g})" for c in result.checks if not c.passed]
         print("same-answer check FAILED: " + "; ".join(bad), file=sys.stderr)
         return 1
     return 0

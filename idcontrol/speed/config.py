@@ -14,7 +14,13 @@ from ..models import IDENTIFIERS
 SECTIONS = ("linear", "nmpc", "fit", "benchmark")
 #: compared first inputs must agree within this fraction of the input range
 SAME_ANSWER_TOL = 1e-2
-#: packages whose versions the run records
+#: the kinds of states a controller is timed on (each a subset of the closed loop's states)
+STATE_KINDS = ("all", "transient", "near target", "bounds active")
+#: a state is "near the target" when every component is within this fraction of its scale
+NEAR_TARGET = 0.05
+#: a bound is "active" in a plan when an input or a state lies within this fraction of its range of it
+NEAR_BOUND = 1e-3
+
 
 @dataclass(frozen=True)
 class SpeedConfig:
@@ -22,17 +28,24 @@ class SpeedConfig:
 
     Attributes
     ----------
-    tasks : tuple of str
-        Task presets (``ic.control.TASKS``); the plant follows from the name.
+    linear_tasks : tuple of str
+        Task presets (``ic.control.TASKS``) of the linear MPC section; the plant follows
+        from the name.
+    nmpc_tasks : tuple of str
+        Task presets of the nonlinear MPC section.
+    noise : tuple of float
+        Measurement noise of the closed loops whose states are solved, as a fraction of
+        each state's scale (``Experiment.noise``; 0 = noise-free).  Each level is a
+        separate closed loop and a separate set of timed passes.
     sections : tuple of str
         Parts to run, a subset of :data:`SECTIONS`.
     n_states : int
-        Closed-loop states per task (the oracle's first ``n_states`` steps).
+        Closed-loop states per task and noise level (the oracle's first ``n_states``
+        steps).
     repeats : int
-        Timed passes over the states of the fast controllers (after one untimed
-        warm-up pass); do-mpc gets the same number of passes.
-    peer_states : int
-        States (evenly spaced, never the cold first one) python-control solves.
+        Timed passes over the states (after one untimed warm-up pass).  Every pass,
+        warm-up included, builds every controller afresh: no solver state (warm start,
+        OSQP's adapted step size, do-mpc's last solution) carries over from a pass.
     fit_plants : tuple of str
         Plants whose data the identification methods are fitted on.
     fit_methods : tuple of str
@@ -43,37 +56,47 @@ class SpeedConfig:
         Fits per method and size; the median is reported.  One untimed fit on a small
         data set first takes each method's one-off imports out of the timing.
     grid : str
-        The benchmark grid: ``"default"`` (``default_config()``: the benchmark itself,
-        about 15 minutes for both worker counts on 2 cores), ``"smoke"``
-        (``default_config(smoke=True)``, about 30 s; too small to show a parallel
-        speed-up: the worker processes' start-up, imports and shut-down take about 4 s),
-        ``"tiny"`` (what ``--smoke`` uses) or the path of a TOML grid.
+        The benchmark grid: ``"default"`` (``default_config()``, the benchmark itself),
+        ``"smoke"`` (``default_config(smoke=True)``), ``"tiny"`` (a few LQR cells, for
+        the tests) or the path of a TOML grid.
     workers : tuple of int
-        Worker counts the grid is run with (the first is the baseline).
+        Worker counts the grid is run with, each in a fresh process; the last run's
+        stored rows give the breakdown of where the grid's time goes.
+    mpc_fast : dict or None
+        Options of idcontrol's ``"mpc"`` timed as its near-limit variant (for example
+        ``{"qp_solver": "daqp"}``); None: found from the options the controller has
+        (see :func:`idcontrol.speed.sections.variants`).
+    nmpc_fast : dict or None
+        Options of idcontrol's ``"nmpc"`` fast mode (a real-time iteration, for example
+        ``{"solver": "rti"}``); None: found from the options the controller has.
     seed : int
         Seed of the closed loops and the training data.
     """
 
-    tasks: tuple[str, ...] = ("cart", "pendulum")
+    linear_tasks: tuple[str, ...] = ("cart", "pendulum")
+    nmpc_tasks: tuple[str, ...] = ("pendulum", "pendulum_hard")
+    noise: tuple[float, ...] = (0.0, 0.01)
     sections: tuple[str, ...] = SECTIONS
     n_states: int = 200
     repeats: int = 3
-    peer_states: int = 12
     fit_plants: tuple[str, ...] = ("cart", "pendulum")
     fit_methods: tuple[str, ...] = ("sindyc", "dmdc", "edmdc", "mlp", "residual")
     fit_sizes: tuple[int, ...] = (500, 5000)
     fit_repeats: int = 3
     grid: str = "default"
-    workers: tuple[int, ...] = (1, 2)
+    workers: tuple[int, ...] = (2,)
+    mpc_fast: dict | None = None
+    nmpc_fast: dict | None = None
     seed: int = 0
 
     def __post_init__(self):
-        for name in ("tasks", "sections", "fit_plants", "fit_methods", "fit_sizes", "workers"):
+        for name in ("linear_tasks", "nmpc_tasks", "noise", "sections", "fit_plants", "fit_methods", "fit_sizes",
+                     "workers"):
             value = getattr(self, name)
             if isinstance(value, (str, bytes)) or not isinstance(value, (list, tuple)) or not value:
                 raise ConfigError(f"SpeedConfig.{name}: expected a non-empty list, received {value!r}")
             object.__setattr__(self, name, tuple(value))
-        for t in self.tasks:
+        for t in self.linear_tasks + self.nmpc_tasks:
             check_name("task", t, TASKS)
         for s in self.sections:
             check_name("section", s, SECTIONS)
@@ -81,8 +104,11 @@ class SpeedConfig:
             check_name("plant", p, PLANTS)
         for m in self.fit_methods:
             check_name("identifier", m, [k for k in IDENTIFIERS if k != "true"])
-        for name, minimum in (("n_states", 2), ("repeats", 1), ("peer_states", 1), ("fit_repeats", 1),
-                              ("seed", 0)):
+        for v in self.noise:
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v < 1:
+                raise ConfigError(f"SpeedConfig.noise: expected fractions in [0, 1), received {v!r}")
+        object.__setattr__(self, "noise", tuple(float(v) for v in self.noise))
+        for name, minimum in (("n_states", 2), ("repeats", 1), ("fit_repeats", 1), ("seed", 0)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
                 raise ConfigError(f"SpeedConfig.{name}: expected an int >= {minimum}, received {v!r}")
@@ -90,6 +116,11 @@ class SpeedConfig:
             for v in getattr(self, name):
                 if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
                     raise ConfigError(f"SpeedConfig.{name}: expected ints >= {minimum}, received {v!r}")
+        for name in ("mpc_fast", "nmpc_fast"):
+            v = getattr(self, name)
+            if v is not None and not isinstance(v, dict):
+                raise ConfigError(f"SpeedConfig.{name}: expected a dict of controller options or None, "
+                                  f"received {v!r}")
         if not isinstance(self.grid, str) or not self.grid:
             raise ConfigError(f"SpeedConfig.grid: expected 'smoke', 'default', 'tiny' or a TOML path, "
                               f"received {self.grid!r}")
@@ -98,7 +129,6 @@ class SpeedConfig:
                               f"received {self.grid!r}")
 
 
-#: what ``--smoke`` changes: every code path, a few states, a tiny grid (well under 30 s)
-SMOKE = dict(n_states=6, repeats=1, peer_states=1, fit_methods=("dmdc", "sindyc"), fit_plants=("cart",),
-             fit_sizes=(100, 300), fit_repeats=1, grid="tiny")
-
+#: what ``--smoke`` changes: every code path, a few states, one pass, the smoke grid
+SMOKE = dict(n_states=8, repeats=1, fit_methods=("dmdc", "sindyc"), fit_plants=("cart",), fit_sizes=(100, 300),
+             fit_repeats=1, grid="smoke")

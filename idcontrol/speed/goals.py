@@ -1,49 +1,63 @@
-"""The goals of the speed work, evaluated on ratios measured in the run (never on absolute times)."""
+"""The goals of the speed work (issue 15), evaluated on ratios measured in the run, never on absolute times."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from .passes import plant_of
 from .records import Goal
 
+#: the linear MPC goal: idcontrol's step at most this many times the bare condensed DAQP solve (median, p95)
+MPC_TARGETS = (2.0, 3.0)
+#: the NMPC goals: the fast mode at least this many times faster than the hand-written IPOPT NLP, do-mpc
+NMPC_TARGETS = (3.0, 5.0)
+#: the benchmark goal: the default grid on 2 workers in at most this many seconds
+GRID_TARGET_S = 180.0
 
-def goal(name, task, measured, target, at_least, detail="") -> Goal:
+
+def goal(name, task, measured, target, at_least, detail="", states="") -> Goal:
     """A :class:`Goal`: ``measured`` against ``target`` (at least / at most); unmeasured when not positive."""
     if measured is None or not np.isfinite(measured) or measured <= 0:
-        return Goal(name, task, None, target, at_least, None, None, detail or "not measured")
+        return Goal(name, task, None, target, at_least, None, None, detail or "not measured", states)
     margin = measured / target if at_least else target / measured
-    return Goal(name, task, float(measured), float(target), at_least, bool(margin >= 1), float(margin), detail)
+    return Goal(name, task, float(measured), float(target), at_least, bool(margin >= 1), float(margin), detail,
+                states)
+
+
+def _states(noise, kind) -> str:
+    return f"{'noise-free' if noise == 0 else f'{noise:.0%} noise'}, {kind}"
 
 
 def goals(extras: dict, grids) -> list[Goal]:
-    """Every goal, from the sections' ratios (``extras``: section -> task -> ratios) and the grid times."""
+    """Every goal, from the sections' ratios (``extras``: section -> (task, noise) -> ratios) and the grid times."""
     found = []
-    for task, e in extras.get("linear", {}).items():
-        found.append(goal("linear MPC step: python-control / idcontrol (median)", task, e["pc_ratio"], 100, True,
-                           f"on the {task} states python-control solved"))
-        found.append(goal("linear MPC step: naive OSQP rebuild / idcontrol (median)", task, e["naive_ratio"], 3,
-                           True))
-        found.append(goal("linear MPC step: idcontrol act / OSQP's own time (median per step)", task,
-                           e["overhead_ratio"], 2, False, f"Python overhead {e['overhead_ms']:.3f} ms a step"))
-    for task, e in extras.get("nmpc", {}).items():
-        if "dompc_ratio" in e:
-            found.append(goal("NMPC step: do-mpc / idcontrol (median)", task, e["dompc_ratio"], 3, True,
-                               "idcontrol's default solver, IPOPT, as do-mpc's"))
-            found.append(goal("NMPC step: do-mpc / idcontrol solver='sqpmethod' (median)", task,
-                               e["dompc_sqp_ratio"], 3, True, "the SQP option"))
-        else:
-            for name in ("NMPC step: do-mpc / idcontrol (median)",
-                         "NMPC step: do-mpc / idcontrol solver='sqpmethod' (median)"):
-                found.append(goal(name, task, None, 3, True, e["dompc_missing"]))
-        if plant_of(task) == "pendulum":
-            found.append(goal("NMPC step p95 / control period", task, e["ipopt_p95_ms"] / e["dt_ms"], 0.25, False,
-                               f"IPOPT: p95 {e['ipopt_p95_ms']:.2f} ms wall ({e['ipopt_cpu_p95_ms']:.2f} ms CPU) "
-                               f"against a {e['dt_ms']:.0f} ms period"))
-    if len(grids) >= 2:
-        base = grids[0]
-        for g in grids[1:]:
-            found.append(goal(f"benchmark grid: {base.workers} / {g.workers} workers (wall)", g.grid,
-                               base.wall_s / g.wall_s, 1.7 if (base.workers, g.workers) == (1, 2) else 1.0, True,
-                               f"{base.wall_s:.1f} s against {g.wall_s:.1f} s, {g.n_computed} cells"))
+    for (task, noise), e in extras.get("linear", {}).items():
+        ref = "bare condensed DAQP (near-limit reference)"
+        for label in [k for k in e if k.startswith("idcontrol mpc")]:
+            for kind in ("transient", "all"):
+                med, p95 = e[label].get(kind, (None, None)) if ref in e else (None, None)
+                why = "" if ref in e else "the bare DAQP solve was not measured (daqp not installed)"
+                for stat, value, target in (("median", med, MPC_TARGETS[0]), ("p95", p95, MPC_TARGETS[1])):
+                    found.append(goal(f"{label} / bare condensed DAQP ({stat})", task, value, target, False, why,
+                                      _states(noise, kind)))
+    for (task, noise), e in extras.get("nmpc", {}).items():
+        table = e["table"]
+        fast = e["fast"]
+        for kind in ("all",):
+            for other, target, what in ((e["hand"], NMPC_TARGETS[0], "hand-written IPOPT NLP"),
+                                        (e["dompc"], NMPC_TARGETS[1], "do-mpc, same options")):
+                for stat, i in (("median", 0), ("p95", 1)):
+                    name = f"NMPC fast mode: {what} / fast mode ({stat})"
+                    if fast is None:
+                        found.append(goal(name, task, None, target, True, "no fast NMPC mode in this build",
+                                          _states(noise, kind)))
+                    elif other is None:
+                        found.append(goal(name, task, None, target, True, e["missing"], _states(noise, kind)))
+                    else:
+                        r = table.get(other, {}).get(kind)
+                        found.append(goal(name, task, None if r is None else r[i], target, True, "",
+                                          _states(noise, kind)))
+    for g in grids:
+        if g.grid == "default" and g.workers == 2:
+            found.append(goal("benchmark default grid on 2 workers, wall [s]", "default grid", g.wall_s, GRID_TARGET_S,
+                              False, f"{g.n_computed} cells computed"))
     return found

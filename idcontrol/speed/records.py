@@ -13,11 +13,20 @@ from .report import render_markdown
 
 @dataclass(frozen=True)
 class Timing:
-    """Per-step times of one controller on one task.
+    """Per-step times of one peer on one kind of state of one closed loop.
 
     Attributes
     ----------
-    section, task, controller : str
+    section, task : str
+    noise : float
+        Measurement noise of the closed loop the states come from (fraction of each
+        state's scale).
+    kind : str
+        The states timed (:data:`~idcontrol.speed.config.STATE_KINDS`): ``"all"``,
+        ``"transient"`` (before the loop first comes near the target), ``"near target"``,
+        ``"bounds active"`` (an input or state bound active in the reference plan).
+    controller : str
+        The peer's label (its options are in :class:`PeerRecord`).
     n : int
         Timed steps (all passes pooled).
     median_ms, p95_ms, max_ms : float
@@ -28,12 +37,16 @@ class Timing:
         The solver's own time for the step (OSQP update + solve + polish; IPOPT
         ``t_wall_total``), median, ms.
     iterations_median, iterations_p95 : float or None
-    build_s : float or None
-        One-off construction time (solver set-up), s.
+    build_ms : float or None
+        Construction time of the peer (median over the passes, each of which builds it
+        afresh), ms.
     fallbacks : int
-        Steps at which idcontrol applied a fallback instead of the solver's answer.
+        Steps of the first timed pass at which idcontrol applied a fallback.
     failures : int
-        Steps at which a peer's solver reported failure.
+        Steps of the first timed pass at which a peer's solver reported failure.
+    parts : tuple of (str, float)
+        Named parts of a step, median ms each (the naive rebuild: Python assembly,
+        OSQP setup + solve).
     note : str
     """
 
@@ -46,18 +59,46 @@ class Timing:
     max_ms: float
     cpu_median_ms: float
     cpu_p95_ms: float
+    noise: float = 0.0
+    kind: str = "all"
     solver_median_ms: float | None = None
     iterations_median: float | None = None
     iterations_p95: float | None = None
-    build_s: float | None = None
+    build_ms: float | None = None
     fallbacks: int = 0
     failures: int = 0
+    parts: tuple = ()
     note: str = ""
 
 
 @dataclass(frozen=True)
+class PeerRecord:
+    """One peer of a section: what it is, the options it got, the objects its passes used.
+
+    Attributes
+    ----------
+    section, task : str
+    noise : float
+    controller : str
+        The label of its rows.
+    options : str
+        Every option it was given, as text (``name=value, ...``).
+    object_ids : tuple of int
+        ``id()`` of the solver object of each pass (warm-up included), all alive until
+        the passes ended: distinct ids are distinct objects, a fresh one per pass.
+    """
+
+    section: str
+    task: str
+    noise: float
+    controller: str
+    options: str
+    object_ids: tuple
+
+
+@dataclass(frozen=True)
 class SameAnswer:
-    """Agreement of two controllers' first inputs on the same states.
+    """Agreement of a peer's first inputs with the reference's on the same states.
 
     ``max_du`` is ``max |u_a - u_b| / (u_max - u_min)`` over the states and inputs;
     ``passed`` when it is at most :data:`SAME_ANSWER_TOL`.
@@ -70,6 +111,40 @@ class SameAnswer:
     n_states: int
     max_du: float
     passed: bool
+    noise: float = 0.0
+
+
+@dataclass(frozen=True)
+class StateKinds:
+    """How many of the states of one closed loop are of each kind (:data:`~idcontrol.speed.config.STATE_KINDS`)."""
+
+    section: str
+    task: str
+    noise: float
+    counts: tuple
+
+
+@dataclass(frozen=True)
+class PhaseTime:
+    """Where a benchmark grid's time goes: one phase, summed over the grid's rows.
+
+    Attributes
+    ----------
+    phase : str
+    seconds : float
+        Summed over the rows (worker time, not wall time of the run).
+    share : float
+        Fraction of the rows' summed wall time.
+    source : str
+        ``"stored"`` (the rows' own ``fit_time``, ``solve_time``, ``wall_time``) or
+        ``"measured"`` (one instrumented re-run of a representative cell per group of
+        cells, scaled to the group's stored wall time).
+    """
+
+    phase: str
+    seconds: float
+    share: float
+    source: str
 
 
 @dataclass(frozen=True)
@@ -94,6 +169,7 @@ class GridTiming:
     wall_s: float
     n_cells: int
     n_computed: int
+    command: str = ""
 
 
 @dataclass(frozen=True)
@@ -113,6 +189,7 @@ class Goal:
     met: bool | None
     margin: float | None
     detail: str = ""
+    states: str = ""
 
     def verdict(self) -> str:
         if self.met is None:
@@ -135,6 +212,10 @@ class SpeedResult:
     goals: tuple[Goal, ...]
     notes: tuple[str, ...]
     wall_time: float
+    peers: tuple[PeerRecord, ...] = ()
+    kinds: tuple[StateKinds, ...] = ()
+    phases: tuple[PhaseTime, ...] = ()
+    command: str = "idcontrol speed"
 
     @property
     def checks_passed(self) -> bool:
@@ -154,26 +235,30 @@ class SpeedResult:
 
 def _stats(x) -> tuple[float, float, float]:
     a = np.asarray(x, dtype=float) * 1e3
+    if not a.size:
+        return float("nan"), float("nan"), float("nan")
     return float(np.median(a)), float(np.percentile(a, 95)), float(np.max(a))
 
 
-def make_timing(section, task, controller, wall, cpu, *, solver=None, iters=None, build=None, fallbacks=0,
-                failures=0, note="") -> Timing:
-    """A :class:`Timing` from the wall-clock and CPU times (s) of the timed steps."""
+def make_timing(section, task, controller, wall, cpu, *, noise=0.0, kind="all", solver=None, iters=None,
+                build=None, fallbacks=0, failures=0, parts=(), note="") -> Timing:
+    """A :class:`Timing` from the wall-clock and CPU times (s) of the timed steps (``build``: s, per pass)."""
     med, p95, mx = _stats(wall)
     cmed, cp95, _ = _stats(cpu)
+    solver = None if solver is None else [v for v in solver if v is not None]
+    iters = None if iters is None else [v for v in iters if v is not None]
     return Timing(section=section, task=task, controller=controller, n=len(wall), median_ms=med, p95_ms=p95,
-                  max_ms=mx, cpu_median_ms=cmed, cpu_p95_ms=cp95,
-                  solver_median_ms=None if solver is None else float(np.median(solver) * 1e3),
-                  iterations_median=None if iters is None else float(np.median(iters)),
-                  iterations_p95=None if iters is None else float(np.percentile(iters, 95)),
-                  build_s=build, fallbacks=int(fallbacks), failures=int(failures), note=note)
+                  max_ms=mx, cpu_median_ms=cmed, cpu_p95_ms=cp95, noise=float(noise), kind=kind,
+                  solver_median_ms=float(np.median(solver) * 1e3) if solver else None,
+                  iterations_median=float(np.median(iters)) if iters else None,
+                  iterations_p95=float(np.percentile(iters, 95)) if iters else None,
+                  build_ms=float(np.median(build) * 1e3) if build else None, fallbacks=int(fallbacks),
+                  failures=int(failures), parts=tuple((k, float(np.median(v) * 1e3)) for k, v in parts), note=note)
 
 
-def same_answer(section, task, a, b, ua, ub, u_range) -> SameAnswer:
+def same_answer(section, task, a, b, ua, ub, u_range, noise=0.0) -> SameAnswer:
     """A :class:`SameAnswer` of the first inputs ``ua`` of ``a`` and ``ub`` of ``b``, scaled by ``u_range``."""
     du = np.abs(np.asarray(ua, dtype=float) - np.asarray(ub, dtype=float)) / u_range
     m = float(np.max(du)) if du.size else float("nan")
     return SameAnswer(section=section, task=task, a=a, b=b, n_states=len(ua), max_du=m,
-                      passed=bool(np.isfinite(m) and m <= SAME_ANSWER_TOL))
-
+                      passed=bool(np.isfinite(m) and m <= SAME_ANSWER_TOL), noise=float(noise))

@@ -1,4 +1,10 @@
-"""The Markdown of a speed run: the per-step times, the same-answer checks, fit and grid times, the goals."""
+"""The Markdown of a speed run (``speed.md``, written to be pasted into the docs as it is).
+
+The command and the machine first; then the goals; the per-step times of each
+controller section (one row per peer and closed loop, columns by kind of state); the
+peers and the options each got; the same-answer checks; where the benchmark grid's
+time goes; fit times; notes.
+"""
 
 from __future__ import annotations
 
@@ -6,53 +12,108 @@ from ..scenarios.common import fmt, table
 from .config import SAME_ANSWER_TOL
 
 
+def _noise(v: float) -> str:
+    return "noise-free" if v == 0 else f"{v:.0%} noise"
+
+
+def _ms(v):
+    return None if v is None else float(v)
+
+
 def render_markdown(r) -> str:
     """The tables and the machine of the :class:`~idcontrol.speed.records.SpeedResult` ``r``, as Markdown."""
     m = r.machine
     v = m.get("versions", {})
-    lines = [f"Machine: {m.get('cpu')}, {m.get('usable_cpus')} usable of {m.get('cpu_count')} CPUs, "
-             f"{m.get('platform')}, Python {m.get('python')}; "
+    lines = ["# Speed against the peers", "",
+             f"Measured with `{r.command}` in {r.wall_time:.0f} s on: {m.get('cpu')}, {m.get('usable_cpus')} usable of "
+             f"{m.get('cpu_count')} CPUs, {m.get('platform')}, Python {m.get('python')}; "
              + ", ".join(f"{k} {v[k]}" for k in v if v[k]) + "."]
     la = (m.get("loadavg") or {}).get("start")
     if la:
-        lines.append(f"Load average at the start: {la[0]:.2f} (1 min), {la[1]:.2f} (5 min) on {m.get('cpu_count')} "
-                     f"CPUs.")
-    if r.timings:
+        lines.append(f"Load average at the start: {la[0]:.2f} (1 min), {la[1]:.2f} (5 min).")
+    lines += ["", "Every pass builds every peer afresh (no solver object is reused across passes); the states "
+              "are those of idcontrol's own closed loop on the true model, noise-free and with measurement noise "
+              "(a fraction of each state's scale), solved in order so that warm starts see what they see in "
+              "closed loop.  Times are wall clock per step (ms) unless marked CPU."]
+    if r.goals:
+        rows = [{"goal": g.name, "task": g.task, "states": g.states, "measured": g.measured,
+                 "target": f"{'>=' if g.at_least else '<='} {fmt(g.target)}", "verdict": g.verdict()} for g in r.goals]
+        lines += ["", "## Goals (ratios from this run)", "",
+                  table(rows, [("goal", "goal"), ("task", "task"), ("states", "states"), ("measured", "measured"),
+                               ("target", "target"), ("verdict", "verdict")])]
+    for section in ("linear MPC", "nonlinear MPC"):
+        ts = [t for t in r.timings if t.section == section]
+        if not ts:
+            continue
+        by = {}
+        for t in ts:
+            by.setdefault((t.task, t.noise, t.controller), {})[t.kind] = t
         rows = []
-        for t in r.timings:
-            rows.append({"section": t.section, "task": t.task, "controller": t.controller, "n": t.n,
-                         "med": t.median_ms, "p95": t.p95_ms, "cpu": t.cpu_median_ms,
-                         "solver": t.solver_median_ms, "it": t.iterations_median, "build": t.build_s,
-                         "fb": t.fallbacks + t.failures})
-        lines += ["", "Per-step times (ms; wall clock unless marked CPU):", "",
-                  table(rows, [("section", "section"), ("task", "task"), ("controller", "controller"),
-                               ("n", "steps"), ("med", "median"), ("p95", "p95"), ("cpu", "CPU median"),
-                               ("solver", "solver's own"), ("it", "iterations"), ("build", "build [s]"),
-                               ("fb", "fallbacks/failures")])]
+        for (task, noise, label), k in by.items():
+            a = k["all"]
+            parts = "; ".join(f"{name} {fmt(ms, 3)}" for name, ms in a.parts)
+            rows.append({"task": task, "states": _noise(noise), "peer": label, "n": a.n,
+                         "med": a.median_ms, "p95": a.p95_ms, "cpu": a.cpu_median_ms,
+                         "tmed": _ms(getattr(k.get("transient"), "median_ms", None)),
+                         "tp95": _ms(getattr(k.get("transient"), "p95_ms", None)),
+                         "near": _ms(getattr(k.get("near target"), "median_ms", None)),
+                         "bnd": _ms(getattr(k.get("bounds active"), "median_ms", None)),
+                         "it": a.iterations_median, "build": a.build_ms, "fail": a.failures, "parts": parts or None})
+        lines += ["", f"## {section}: per-step times (ms)", "",
+                  table(rows, [("task", "task"), ("states", "states"), ("peer", "peer"), ("n", "steps"),
+                               ("med", "median"), ("p95", "p95"), ("cpu", "CPU median"), ("tmed", "transient median"),
+                               ("tp95", "transient p95"), ("near", "near target median"),
+                               ("bnd", "bounds active median"), ("it", "iterations"), ("build", "build [ms]"),
+                               ("fail", "failures"), ("parts", "parts (median ms)")])]
+        counts = [k for k in r.kinds if k.section == section]
+        if counts:
+            lines += ["", "States of each kind: " + "; ".join(
+                f"{k.task} {_noise(k.noise)}: " + ", ".join(f"{name} {c}" for name, c in k.counts) for k in counts)
+                + ".  Transient: before the loop first comes within 5 % of each state's scale of the target; "
+                  "bounds active: an input or state bound active in the reference plan."]
+    if r.peers:
+        seen, rows = set(), []
+        for p in r.peers:
+            key = (p.section, p.controller, p.options)
+            if key not in seen:
+                seen.add(key)
+                rows.append({"section": p.section, "peer": p.controller, "options": p.options})
+        lines += ["", "## The peers and the options each got", "",
+                  table(rows, [("section", "section"), ("peer", "peer"), ("options", "options")])]
     if r.checks:
-        rows = [{"task": c.task, "pair": f"{c.a} vs {c.b}", "n": c.n_states, "du": c.max_du,
-                 "ok": "yes" if c.passed else "NO"} for c in r.checks]
-        lines += ["", f"Same first input (max |du| / input range, must be <= {SAME_ANSWER_TOL:g}):", "",
-                  table(rows, [("task", "task"), ("pair", "compared"), ("n", "states"), ("du", "max |du|/range"),
-                               ("ok", "same")])]
+        bad = [c for c in r.checks if not c.passed]
+        worst = max(r.checks, key=lambda c: c.max_du if c.max_du == c.max_du else float("inf"))
+        lines += ["", f"## Same first input (max |du| / input range, must be <= {SAME_ANSWER_TOL:g})", "",
+                  f"{len(r.checks) - len(bad)} of {len(r.checks)} checks passed; the largest difference is "
+                  f"{fmt(worst.max_du, 3)} ({worst.b} against {worst.a}, {worst.task}, {_noise(worst.noise)})."]
+        rows = [{"task": c.task, "states": _noise(c.noise), "peer": c.a, "reference": c.b, "n": c.n_states,
+                 "du": c.max_du, "ok": "yes" if c.passed else "NO"} for c in r.checks]
+        lines += ["", table(rows, [("task", "task"), ("states", "states"), ("peer", "peer"),
+                                   ("reference", "reference"), ("n", "states solved"), ("du", "max |du|/range"),
+                                   ("ok", "same")])]
+    if r.grids:
+        rows = [{"grid": g.grid, "command": g.command, "workers": g.workers, "wall": g.wall_s, "cells": g.n_computed}
+                for g in r.grids]
+        lines += ["", "## Benchmark grid (fresh store, no report)", "",
+                  table(rows, [("grid", "grid"), ("command", "as"), ("workers", "workers"), ("wall", "wall [s]"),
+                               ("cells", "rows computed")])]
+    if r.phases:
+        g = r.grids[-1]
+        rows = [{"phase": p.phase, "s": p.seconds, "share": f"{p.share:.1%}", "source": p.source} for p in r.phases]
+        lines += ["", f"Where the time of the grid {g.grid!r} on {g.workers} worker(s) goes "
+                      f"({g.workers} x {g.wall_s:.1f} s = {g.workers * g.wall_s:.1f} worker-seconds):", "",
+                  table(rows, [("phase", "phase"), ("s", "worker-seconds"), ("share", "share"), ("source", "from")]),
+                  "", "Stored: the rows' own `fit_time`, per-step `solve_time` and `wall_time`; measured: one "
+                      "instrumented re-run of a cell per (plant, identifier, controller) splits the rest of that "
+                      "group's stored time."]
     if r.fits:
         sizes = sorted({f.n_samples for f in r.fits})
         by = {}
         for f in r.fits:
             by.setdefault((f.plant, f.method), {})[f.n_samples] = f.median_s
         rows = [{"plant": p, "method": mth, **{f"s{s}": d.get(s) for s in sizes}} for (p, mth), d in by.items()]
-        lines += ["", f"Fit time (s, median of {r.fits[0].repeats}; one-off imports excluded):", "",
+        lines += ["", f"## Fit time (s, median of {r.fits[0].repeats}; one-off imports excluded)", "",
                   table(rows, [("plant", "plant"), ("method", "method")] + [(f"s{s}", f"{s} samples") for s in sizes])]
-    if r.grids:
-        rows = [{"grid": g.grid, "workers": g.workers, "wall": g.wall_s, "cells": g.n_computed} for g in r.grids]
-        lines += ["", "Benchmark grid (fresh store, no report):", "",
-                  table(rows, [("grid", "grid"), ("workers", "workers"), ("wall", "wall [s]"), ("cells", "cells")])]
-    if r.goals:
-        rows = [{"goal": g.name, "task": g.task, "measured": g.measured,
-                 "target": f"{'>=' if g.at_least else '<='} {fmt(g.target)}", "verdict": g.verdict()} for g in r.goals]
-        lines += ["", "Goals (ratios from this run):", "",
-                  table(rows, [("goal", "goal"), ("task", "task"), ("measured", "measured"), ("target", "target"),
-                               ("verdict", "verdict")])]
-    for note in r.notes:
-        lines += ["", f"Note: {note}"]
+    if r.notes:
+        lines += ["", "## Notes", ""] + [f"- {note}" for note in r.notes]
     return "\n".join(lines)

@@ -15,10 +15,11 @@ from ..scenarios.common import default_out, write_json
 from .config import SpeedConfig
 from .goals import goals as evaluate_goals
 from .records import SpeedResult
-from .sections import fit_section, grid_section, linear_section, nmpc_section
+from .grid import grid_breakdown, grid_section
+from .sections import fit_section, linear_section, nmpc_section
 
 #: packages whose versions the run records
-_VERSIONED = ("idcontrol", "numpy", "scipy", "osqp", "casadi", "control", "do-mpc", "pysindy", "pykoopman",
+_VERSIONED = ("idcontrol", "numpy", "scipy", "osqp", "casadi", "daqp", "do-mpc", "pysindy", "pykoopman",
               "scikit-learn", "torch", "gymnasium")
 
 
@@ -44,7 +45,7 @@ def _loadavg():
 
 # --- the run -------------------------------------------------------------------------------------
 
-def run_speed(config: SpeedConfig | None = None, out=None, *, log=None) -> SpeedResult:
+def run_speed(config: SpeedConfig | None = None, out=None, *, log=None, command: str = "idcontrol speed") -> SpeedResult:
     """Measure everything ``config`` asks for; write ``speed.json`` and ``speed.md`` to ``out``.
 
     Parameters
@@ -55,6 +56,8 @@ def run_speed(config: SpeedConfig | None = None, out=None, *, log=None) -> Speed
         Output folder (default ``out/speed``); the benchmark runs use sub-folders.
     log : callable, optional
         Progress messages (default: stderr).
+    command : str
+        The command line that ran it, named in ``speed.md``.
 
     Returns
     -------
@@ -67,37 +70,40 @@ def run_speed(config: SpeedConfig | None = None, out=None, *, log=None) -> Speed
     t_start = time.perf_counter()
     machine = machine_description()
     load = {"start": _loadavg()}
-    timings, checks, fits, grids, notes = [], [], [], [], []
+    timings, checks, fits, grids, notes, peers, kinds, phases = [], [], [], [], [], [], [], []
     extras: dict[str, dict] = {"linear": {}, "nmpc": {}}
+    runs = []
+    if "linear" in config.sections:
+        runs += [("linear", linear_section, t) for t in config.linear_tasks]
+    if "nmpc" in config.sections:
+        runs += [("nmpc", nmpc_section, t) for t in config.nmpc_tasks]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")          # fallbacks are counted in the tables instead
-        if "linear" in config.sections:
-            for t in config.tasks:
-                tm, ck, ex = linear_section(config, t, log)
+        for section, fn, task in runs:
+            for noise in config.noise:
+                tm, ck, pr, kd, ratios, nt = fn(config, task, noise, log)
                 timings += tm
                 checks += ck
-                extras["linear"][t] = ex
-        if "nmpc" in config.sections:
-            for t in config.tasks:
-                tm, ck, ex = nmpc_section(config, t, log)
-                timings += tm
-                checks += ck
-                extras["nmpc"][t] = ex
-                if "dompc_missing" in ex and ex["dompc_missing"] not in notes:
-                    notes.append(ex["dompc_missing"])
+                peers += pr
+                kinds += kd
+                extras[section][(task, noise)] = ratios
+                notes += [n for n in nt if n not in notes]
     load["after_controllers"] = _loadavg()
     if "fit" in config.sections:
         fits = fit_section(config, log)
     if "benchmark" in config.sections:
-        grids = grid_section(config, out, log)
+        grids, store = grid_section(config, out, log)
+        phases = grid_breakdown(config, grids[-1], store, log)
     load["end"] = _loadavg()
     machine["loadavg"] = load
     goals = evaluate_goals(extras, grids)
     result = SpeedResult(config=config, machine=machine, timings=tuple(timings), checks=tuple(checks),
                          fits=tuple(fits), grids=tuple(grids), goals=tuple(goals), notes=tuple(notes),
-                         wall_time=time.perf_counter() - t_start)
+                         wall_time=time.perf_counter() - t_start, peers=tuple(peers), kinds=tuple(kinds),
+                         phases=tuple(phases), command=command)
     doc = result.to_dict()
-    doc["ratios"] = extras
+    doc["ratios"] = {sec: {f"{task}@noise={noise:g}": r for (task, noise), r in by.items()}
+                     for sec, by in extras.items()}
     write_json(out / "speed.json", doc)
     (out / "speed.md").write_text(result.markdown() + "\n")
     return result

@@ -1,155 +1,251 @@
-"""The sections of a speed run: linear MPC, nonlinear MPC, fit times, the benchmark grid."""
+"""The controller sections of a speed run (linear MPC, nonlinear MPC) and the fit times.
+
+Each controller section runs, for one task and one noise level: the closed loop whose
+states are solved, an untimed reference pass (the exact answers, and the plans that
+say which states have active bounds), then the timed passes of every peer, each pass
+with freshly built peers (:func:`~idcontrol.speed.passes.passes`).
+"""
 
 from __future__ import annotations
 
-import json
-import shutil
-import subprocess
-import sys
+import dataclasses
 import time
 import warnings
-from pathlib import Path
 
 import numpy as np
 
-from .. import benchmark as bm
-from ..config import load_config
-from ..control import TASKS, make_controller
+from ..control import TASKS, controller_class, make_controller
 from ..control._osqp import osqp_settings
-from ..envs import make_env
 from ..errors import IdcontrolError
 from ..experiment import Experiment, collect_training_data
 from ..models import identify
-from .config import SpeedConfig
-from .passes import act, clock, input_range, no_reset, oracle_states, passes, plant_of
-from .peers import DoMPC, ExactQP, NaiveOSQP, PythonControlMPC, SparseQP, dompc_available
-from .records import FitTiming, GridTiming, make_timing, same_answer
+from .config import STATE_KINDS, SpeedConfig
+from .passes import (IdcontrolPeer, Peer, closed_loop_states, input_range, options_text, passes, plant_of,
+                     state_kinds)
+from .peers import CondensedDAQP, DoMPC, HandNLP, NaiveOSQP, SparseQP, daqp_available, dompc_available, \
+    exact_first_input, ipopt_options
+from .records import FitTiming, PeerRecord, StateKinds, make_timing, same_answer
+
+#: options that make idcontrol's "mpc" its near-limit variant, tried in order (the first the controller has)
+MPC_FAST_CANDIDATES = ({"qp_solver": "daqp"},)
+#: options that make idcontrol's "nmpc" its fast mode (a real-time iteration), tried in order
+NMPC_FAST_CANDIDATES = ({"solver": "rti"}, {"mode": "rti"}, {"rti": True}, {"solver": "sqp_rti"})
+
+
+def supports(kind: str, options: dict) -> bool:
+    """Whether controller ``kind`` has the options ``options`` (fields of its Options dataclass, valid values)."""
+    cls = controller_class(kind)
+    names = {f.name for f in dataclasses.fields(cls.Options)}
+    if not set(options) <= names:
+        return False
+    try:
+        opts = cls.Options(**options)
+        validate = getattr(opts, "_validate", None)
+        if validate is not None:
+            validate("idcontrol speed")
+    except (IdcontrolError, TypeError, ValueError):
+        return False
+    return True
+
+
+def fast_options(kind: str, given: dict | None, candidates) -> tuple[dict | None, str]:
+    """``(options, note)``: the fast variant's options (``given``, else the first supported candidate)."""
+    if given is not None:
+        if not supports(kind, given):
+            raise IdcontrolError(f"idcontrol speed: {kind} options {given!r}: expected options the controller "
+                                 f"has, received ones it rejects")
+        return dict(given), ""
+    for cand in candidates:
+        if supports(kind, cand):
+            return dict(cand), ""
+    tried = " or ".join(options_text(c) for c in candidates)
+    return None, (f"idcontrol {kind!r} has no {tried} option in this build: its fast variant is not timed "
+                  f"(give it with SpeedConfig.{'mpc' if kind == 'mpc' else 'nmpc'}_fast)")
+
+
+def _idcontrol(kind, model, task, opts):
+    return lambda: IdcontrolPeer(make_controller(kind, model, task, **opts))
+
+
+def _same_options(kind, model, task, a: dict, b: dict) -> bool:
+    ca, cb = make_controller(kind, model, task, **a), make_controller(kind, model, task, **b)
+    return ca.options == cb.options
+
+
+def _summaries(sec, task_name, noise, rec, peers, kinds, notes):
+    """Timings (one per peer and kind of state) and the peers' records."""
+    timings, records = [], []
+    for peer in peers:
+        r = rec[peer.label]
+        first = r.steps[0]
+        for kind in STATE_KINDS:
+            mask = kinds[kind]
+            if not mask.any():
+                continue
+            wall, cpu, steps = r.pooled(mask)
+            part_names = [name for name, _ in steps[0].parts] if steps else []
+            parts = [(name, [dict(s.parts)[name] for s in steps]) for name in part_names]
+            timings.append(make_timing(
+                sec, task_name, peer.label, wall, cpu, noise=noise, kind=kind,
+                solver=[s.solver_time for s in steps] if any(s.solver_time for s in steps) else None,
+                iters=[s.iterations for s in steps] if any(s.iterations is not None for s in steps) else None,
+                build=r.build[1:], failures=sum(not s.ok for s in first), parts=parts, note=notes.get(peer.label, "")))
+        records.append(PeerRecord(section=sec, task=task_name, noise=noise, controller=peer.label,
+                                  options=peer.options, object_ids=tuple(r.ids)))
+    return timings, records
+
+
+def _kinds_record(sec, task_name, noise, kinds):
+    return StateKinds(section=sec, task=task_name, noise=noise,
+                      counts=tuple((k, int(kinds[k].sum())) for k in STATE_KINDS))
 
 
 # --- section: linear MPC -------------------------------------------------------------------------------
 
-def linear_section(cfg: SpeedConfig, task_name: str, log):
-    """idcontrol's ``"mpc"`` against the naive OSQP rebuild, python-control and the exact QP on one task.
+def linear_section(cfg: SpeedConfig, task_name: str, noise: float, log):
+    """idcontrol's ``"mpc"`` against the bare condensed DAQP solve and the naive OSQP rebuild, on one task.
 
-    Returns ``(timings, checks, ratios)``.
+    Returns ``(timings, checks, peers, kinds, ratios, notes)``.
     """
     task = TASKS[task_name]()
     plant = plant_of(task_name)
     model = identify("true", plant=plant)
-    X = oracle_states("mpc", model, task, task_name, cfg.n_states, cfg.seed)
+    X = closed_loop_states("mpc", model, task, task_name, cfg.n_states, cfg.seed, noise)
     n = len(X)
-    log(f"linear MPC, {task_name}: {n} oracle states")
-    t0 = time.perf_counter()
-    ctrl = make_controller("mpc", model, task)
-    build_idc = time.perf_counter() - t0
-    qp = SparseQP(ctrl)
-    naive = NaiveOSQP(qp, osqp_settings(ctrl.options, "speed"))
-    exact = ExactQP(qp)
-    dt = float(make_env(plant).unwrapped.dt)
-    t0 = time.perf_counter()
-    pc = PythonControlMPC(ctrl, dt)
-    build_pc = time.perf_counter() - t0
+    log(f"linear MPC, {task_name}, noise {noise:g}: {n} closed-loop states")
+    notes = []
+    osqp_opts = {"qp_solver": "osqp"} if supports("mpc", {"qp_solver": "osqp"}) else {}
+    fast, why = fast_options("mpc", cfg.mpc_fast, MPC_FAST_CANDIDATES)
+    if why:
+        notes.append(why)
 
-    rec = passes({"idc": act(ctrl), "naive": (no_reset, naive.step)}, X, cfg.repeats)
-    idc, nv = rec["idc"], rec["naive"]
-    u_idc, plans = idc.u, [i.predicted_u for i in idc.first]
-    fb = sum(i.fallback is not None for i in idc.first)
-    s_idc = [i.solver_time for i in idc.infos]
-    # exact reference: every state once
-    w_ex, c_ex, u_ex, ex_fail = [], [], [], 0
+    # --- reference pass (untimed): the exact solution of the very QP the sparse OSQP MPC solved
+    ref = make_controller("mpc", model, task, **osqp_opts)
+    u_ex, plans_u, plans_x, ex_fail = [], [], [], 0
     for x in X:
-        a, b = clock()
-        ue, ok = exact.step(x)
-        w_ex.append(time.perf_counter() - a), c_ex.append(time.thread_time() - b), u_ex.append(ue)
+        ref.act(x)
+        ue, ok = exact_first_input(ref.qp_data())
+        u_ex.append(ue), plans_u.append(ref.last_info.predicted_u), plans_x.append(ref.last_info.predicted_x)
         ex_fail += not ok
-    # python-control: a subset, warm-started from idcontrol's plan at the previous state
-    sub = np.unique(np.linspace(1, n - 1, min(cfg.peer_states, n - 1)).round().astype(int))
-    log(f"linear MPC, {task_name}: python-control on {len(sub)} states (seconds each)")
-    w_pc, c_pc, u_pc, pc_fail = [], [], [], 0
-    for k in sub:
-        a, b = clock()
-        up, ok = pc.step(X[k], plans[k - 1])
-        w_pc.append(time.perf_counter() - a), c_pc.append(time.thread_time() - b), u_pc.append(up)
-        pc_fail += not ok
-    idc_sub = [float(np.median(idc.per_state[k])) for k in sub]
+    if ex_fail:
+        notes.append(f"{task_name}: the exact QP solve failed at {ex_fail} of {n} states")
+    kinds = state_kinds(X, plans_u, plans_x, task, plant)
 
+    # --- the peers, each built afresh for every pass
+    default = make_controller("mpc", model, task)
+    peers = [Peer("idcontrol mpc (defaults)", options_text(default.options), _idcontrol("mpc", model, task, {}))]
+    if osqp_opts and not _same_options("mpc", model, task, osqp_opts, {}):
+        o = make_controller("mpc", model, task, **osqp_opts).options
+        peers.append(Peer("idcontrol mpc (qp_solver=osqp)", options_text(o), _idcontrol("mpc", model, task, osqp_opts)))
+    if fast is not None:
+        if _same_options("mpc", model, task, fast, {}):
+            notes.append(f"idcontrol mpc's defaults are its fast variant ({options_text(fast)})")
+        else:
+            o = make_controller("mpc", model, task, **fast).options
+            peers.append(Peer(f"idcontrol mpc ({options_text(fast)})", options_text(o),
+                              _idcontrol("mpc", model, task, fast)))
+    sparse_ctrl = make_controller("mpc", model, task, **osqp_opts)
+    qp = SparseQP(sparse_ctrl)
+    settings = osqp_settings(sparse_ctrl.options, "idcontrol speed")
+    missing = daqp_available()
+    if missing:
+        notes.append(missing)
+    else:
+        peers.append(Peer("bare condensed DAQP (near-limit reference)", CondensedDAQP.describe(),
+                          lambda: CondensedDAQP(qp)))
+    peers.append(Peer("naive OSQP rebuild (assembly + setup + solve every step)",
+                      "OSQP " + options_text(settings), lambda: NaiveOSQP(qp, settings)))
+
+    rec = passes(peers, X, cfg.repeats)
     sec = "linear MPC"
-    timings = [
-        make_timing(sec, task_name, "idcontrol mpc (OSQP, set up once)", idc.wall, idc.cpu, solver=s_idc,
-                iters=[i.iterations for i in idc.infos], build=build_idc, fallbacks=fb),
-        make_timing(sec, task_name, "naive OSQP (build + setup + solve every step)", nv.wall, nv.cpu,
-                iters=[i["iterations"] for i in nv.infos], failures=sum(not i["ok"] for i in nv.first),
-                note="same QP and OSQP settings, built with scipy.sparse each step"),
-        make_timing(sec, task_name, "python-control MPC (OptimalControlProblem)", w_pc, c_pc, build=build_pc,
-                failures=pc_fail, note=f"{len(sub)} of {n} states; warm-started from the shifted previous plan"),
-        make_timing(sec, task_name, "exact QP (DAQP active set, reference)", w_ex, c_ex, failures=ex_fail,
-                note="the same QP via casadi.conic; the reference of the answers"),
-    ]
+    timings, records = _summaries(sec, task_name, noise, rec, peers, kinds, {})
     u_range = input_range(task)
-    checks = [
-        same_answer(sec, task_name, "idcontrol mpc", "naive OSQP", u_idc, nv.u, u_range),
-        same_answer(sec, task_name, "idcontrol mpc", "python-control", [u_idc[k] for k in sub], u_pc, u_range),
-        same_answer(sec, task_name, "idcontrol mpc", "exact QP (DAQP)", u_idc, u_ex, u_range),
-    ]
-    overhead = np.asarray(idc.wall) / np.maximum(np.asarray(s_idc), 1e-12)
-    extra = dict(pc_ratio=float(np.median(w_pc) / np.median(idc_sub)),
-                 naive_ratio=float(np.median(nv.wall) / np.median(idc.wall)),
-                 overhead_ratio=float(np.median(overhead)),
-                 overhead_ms=float(np.median(np.asarray(idc.wall) - np.asarray(s_idc)) * 1e3),
-                 idc_subset_median_ms=float(np.median(idc_sub) * 1e3))
-    return timings, checks, extra
+    checks = [same_answer(sec, task_name, p.label, "exact QP (DAQP)", rec[p.label].u, u_ex, u_range, noise)
+              for p in peers]
+    ratios = _ratios(rec, peers, kinds, "bare condensed DAQP (near-limit reference)")
+    return timings, checks, records, [_kinds_record(sec, task_name, noise, kinds)], ratios, notes
 
 
-def nmpc_section(cfg: SpeedConfig, task_name: str, log):
-    """idcontrol's ``"nmpc"`` (IPOPT and ``sqpmethod``) against do-mpc, when installed, on one task.
+def _ratios(rec, peers, kinds, reference: str) -> dict:
+    """``{label: {kind: (median ratio, p95 ratio)}}`` of every peer's step time to ``reference``'s."""
+    if reference not in rec:
+        return {}
+    out = {}
+    for p in peers:
+        out[p.label] = {}
+        for kind in ("all", "transient"):
+            mask = kinds[kind]
+            if not mask.any():
+                continue
+            a, b = rec[p.label].pooled(mask)[0], rec[reference].pooled(mask)[0]
+            out[p.label][kind] = (float(np.median(a) / np.median(b)),
+                                  float(np.percentile(a, 95) / np.percentile(b, 95)))
+    return out
 
-    Returns ``(timings, checks, ratios)``.
+
+# --- section: nonlinear MPC ----------------------------------------------------------------------------
+
+def nmpc_section(cfg: SpeedConfig, task_name: str, noise: float, log):
+    """idcontrol's ``"nmpc"`` (IPOPT, and its fast mode where it has one) against the same NLP by hand and do-mpc.
+
+    Returns ``(timings, checks, peers, kinds, ratios, notes)``.
     """
     task = TASKS[task_name]()
     plant = plant_of(task_name)
     model = identify("true", plant=plant)
-    X = oracle_states("nmpc", model, task, task_name, cfg.n_states, cfg.seed)
+    X = closed_loop_states("nmpc", model, task, task_name, cfg.n_states, cfg.seed, noise)
     n = len(X)
-    dt = float(make_env(plant).unwrapped.dt)
-    log(f"nonlinear MPC, {task_name}: {n} oracle states")
-    ctrls = {}
-    for label, opts in (("idcontrol nmpc (IPOPT)", {}), ("idcontrol nmpc (sqpmethod)", {"solver": "sqpmethod"})):
-        t0 = time.perf_counter()
-        ctrls[label] = (make_controller("nmpc", model, task, **opts), time.perf_counter() - t0)
+    log(f"nonlinear MPC, {task_name}, noise {noise:g}: {n} closed-loop states")
+    notes = []
+    fast, why = fast_options("nmpc", cfg.nmpc_fast, NMPC_FAST_CANDIDATES)
+    if why:
+        notes.append(why)
+
+    # --- reference pass (untimed): a tightly converged IPOPT solve at every state
+    ref = make_controller("nmpc", model, task, tol=1e-10, max_iter=1000)
+    ref.reset()
+    u_ref, plans_u, plans_x, ref_fail = [], [], [], 0
+    for x in X:
+        u_ref.append(np.asarray(ref.act(x), dtype=float))
+        plans_u.append(ref.last_info.predicted_u), plans_x.append(ref.last_info.predicted_x)
+        ref_fail += ref.last_info.fallback is not None
+    if ref_fail:
+        notes.append(f"{task_name}: the converged reference fell back at {ref_fail} of {n} states")
+    kinds = state_kinds(X, plans_u, plans_x, task, plant)
+
+    default = make_controller("nmpc", model, task)
+    same = ipopt_options(default)
+    peers = [Peer("idcontrol nmpc (defaults, IPOPT)", options_text(default.options), _idcontrol("nmpc", model, task, {}))]
+    fast_label = None
+    if fast is not None:
+        o = make_controller("nmpc", model, task, **fast).options
+        fast_label = f"idcontrol nmpc fast mode ({options_text(fast)})"
+        peers.append(Peer(fast_label, options_text(o), _idcontrol("nmpc", model, task, fast)))
+    peers.append(Peer("hand-written CasADi NLP (nlpsol IPOPT, idcontrol's options)", options_text(same),
+                      lambda: HandNLP(default, same)))
+    dt = float(model.dt)
     missing = dompc_available()
-    dm = None
-    if not missing:
-        t0 = time.perf_counter()
-        dm = DoMPC(ctrls["idcontrol nmpc (IPOPT)"][0], dt, X[0])
-        build_dm = time.perf_counter() - t0
-    runners = {label: act(c) for label, (c, _) in ctrls.items()}
-    if dm is not None:
-        runners["do-mpc"] = (no_reset, dm.step)     # do-mpc has no reset; it warm-starts from its last solution
-    rec = passes(runners, X, cfg.repeats)
-    sec = "nonlinear MPC"
-    timings = [make_timing(sec, task_name, label, rec[label].wall, rec[label].cpu,
-                       solver=[i.solver_time for i in rec[label].infos],
-                       iters=[i.iterations for i in rec[label].infos], build=ctrls[label][1],
-                       fallbacks=sum(i.fallback is not None for i in rec[label].first)) for label in ctrls]
-    u_range = input_range(task)
-    ipopt, sqp = rec["idcontrol nmpc (IPOPT)"], rec["idcontrol nmpc (sqpmethod)"]
-    checks = [same_answer(sec, task_name, "idcontrol nmpc (IPOPT)", "idcontrol nmpc (sqpmethod)", ipopt.u, sqp.u,
-                    u_range)]
-    extra = dict(dt_ms=dt * 1e3, ipopt_p95_ms=float(np.percentile(ipopt.wall, 95) * 1e3),
-                 ipopt_cpu_p95_ms=float(np.percentile(ipopt.cpu, 95) * 1e3),
-                 sqp_ratio=float(np.median(ipopt.wall) / np.median(sqp.wall)),
-                 sqp_p95_ms=float(np.percentile(sqp.wall, 95) * 1e3))
-    if dm is not None:
-        d = rec["do-mpc"]
-        timings.append(make_timing(sec, task_name, "do-mpc MPC (IPOPT)", d.wall, d.cpu, build=build_dm,
-                               failures=sum(not ok for ok in d.first),
-                               note="same discrete model and horizon; do-mpc defaults"))
-        checks.append(same_answer(sec, task_name, "idcontrol nmpc (IPOPT)", "do-mpc", ipopt.u, d.u, u_range))
-        extra["dompc_ratio"] = float(np.median(d.wall) / np.median(ipopt.wall))
-        extra["dompc_sqp_ratio"] = float(np.median(d.wall) / np.median(sqp.wall))
+    if missing:
+        notes.append(missing)
     else:
-        extra["dompc_missing"] = missing
-    return timings, checks, extra
+        peers.append(Peer("do-mpc (idcontrol's IPOPT options, shifted warm start)",
+                          options_text(DoMPC.solver_options(same)) + "; warm start: shifted previous solution",
+                          lambda: DoMPC(default, dt, X[0], same, shifted=True)))
+        peers.append(Peer("do-mpc (its defaults)", options_text(DoMPC.solver_options(None))
+                          + "; warm start: do-mpc's own (previous solution, not shifted)",
+                          lambda: DoMPC(default, dt, X[0], None, shifted=False)))
+    rec = passes(peers, X, cfg.repeats)
+    sec = "nonlinear MPC"
+    timings, records = _summaries(sec, task_name, noise, rec, peers, kinds, {})
+    u_range = input_range(task)
+    checks = [same_answer(sec, task_name, p.label, "converged IPOPT (tol 1e-10)", rec[p.label].u, u_ref, u_range,
+                          noise) for p in peers]
+    ratios = {"fast": fast_label, "hand": "hand-written CasADi NLP (nlpsol IPOPT, idcontrol's options)",
+              "dompc": None if missing else "do-mpc (idcontrol's IPOPT options, shifted warm start)",
+              "missing": missing or "", "table": {}}
+    if fast_label is not None:
+        ratios["table"] = _ratios(rec, peers, kinds, fast_label)
+    return timings, checks, records, [_kinds_record(sec, task_name, noise, kinds)], ratios, notes
 
 
 # --- section: fit times --------------------------------------------------------------------------------
@@ -183,61 +279,3 @@ def fit_section(cfg: SpeedConfig, log):
                                       min_s=float(np.min(times)), repeats=cfg.fit_repeats))
                 log(f"fit {method} on {plant}, {size} samples: {np.median(times):.3g} s")
     return fits
-
-
-# --- section: benchmark grid ---------------------------------------------------------------------------
-
-def grid_config(name: str):
-    """The benchmark grid named by ``SpeedConfig.grid`` ("smoke", "default", "tiny" or a TOML path)."""
-    if name == "smoke":
-        return bm.default_config(smoke=True)
-    if name == "default":
-        return bm.default_config()
-    if name == "tiny":
-        return bm.BenchmarkConfig(name="speed tiny grid", plants=("cart",), identifiers=("sindyc",),
-                                  controllers=("lqr",), seeds=3, conditions=({"name": "nominal", "n_steps": 30,
-                                                                              "n_train": 100},),
-                                  evaluate=False, save_trajectories=False)
-    return load_config(Path(name), bm.BenchmarkConfig)
-
-
-_GRID_CHILD = """
-import json, sys, time
-t0 = time.perf_counter()
-from idcontrol.benchmark import run_benchmark
-from idcontrol.speed.sections import grid_config
-run = run_benchmark(grid_config(sys.argv[1]), sys.argv[2], workers=int(sys.argv[3]), executor="process",
-                    progress=False, report=False, command=sys.argv[4])
-print(json.dumps({"wall_s": time.perf_counter() - t0, "n_cells": run.n_cells, "n_computed": run.n_computed,
-                  "n_failed": run.n_failed}))
-"""
-
-
-def grid_section(cfg: SpeedConfig, out: Path, log):
-    """Each worker count in a fresh Python process, as ``idcontrol benchmark --workers N`` would run.
-
-    In this process every heavy module is already imported by the other sections, and
-    ``run_benchmark`` runs one worker in-process: the 1-worker time would leave out the
-    imports that the 2-worker run pays in each worker.  A fresh process per run makes
-    both pay them, as a user's command does.  The time is ``run_benchmark``'s call in
-    the child (interpreter start-up excluded), with a fresh store so every cell is
-    computed and no report.
-    """
-    grid_config(cfg.grid)                       # a bad TOML grid fails here, with its own message
-    grids = []
-    for w in cfg.workers:
-        where = out / f"benchmark-{w}-workers"
-        if where.exists():
-            shutil.rmtree(where)
-        log(f"benchmark grid {cfg.grid!r} on {w} worker(s), in a fresh process")
-        cmd = [sys.executable, "-c", _GRID_CHILD, cfg.grid, str(where), str(w),
-               f"idcontrol speed (grid {cfg.grid}, {w} workers)"]
-        proc = subprocess.run(cmd, capture_output=True, text=True)
-        if proc.returncode != 0:
-            tail = (proc.stderr.strip().splitlines() or ["(no output)"])[-1]
-            raise IdcontrolError(f"speed: the benchmark run on {w} worker(s) failed: {tail}")
-        doc = json.loads(proc.stdout.strip().splitlines()[-1])
-        grids.append(GridTiming(grid=cfg.grid, workers=w, wall_s=float(doc["wall_s"]), n_cells=int(doc["n_cells"]),
-                                n_computed=int(doc["n_computed"])))
-    return grids
-

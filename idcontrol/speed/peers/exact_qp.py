@@ -1,34 +1,27 @@
-"""Peer: the exact solution of the same QP (active-set DAQP through ``casadi.conic``), the reference."""
+"""The exact solution of the very QP a linear MPC solved (``ctrl.qp_data()``), by DAQP: the reference answer."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from .sparse_qp import SparseQP
+
+def exact_first_input(qp) -> tuple[np.ndarray, bool]:
+    """``(u_0, ok)``: the first input of the exact solution of ``qp`` (a :class:`~idcontrol.control.linear_mpc.QPData`).
+
+    Solved cold by the active-set method DAQP through ``casadi.conic`` (exact up to
+    round-off, unlike a first-order method's tolerance).
+    """
+    import casadi as ca
+    H, A = _dm(qp.P_full()), _dm(qp.A)
+    solver = ca.conic("exact_qp", "daqp", {"h": H.sparsity(), "a": A.sparsity()},
+                      {"error_on_fail": False, "print_time": False})
+    sol = solver(h=H, g=qp.q, a=A, lba=qp.l, uba=qp.u)
+    ok = bool(solver.stats().get("success", False))
+    return qp.first_input(np.asarray(sol["x"], dtype=float).ravel()), ok
 
 
-class ExactQP:
-    """The same QP solved exactly by an active-set method (DAQP through ``casadi.conic``)."""
-
-    def __init__(self, qp: SparseQP):
-        import casadi as ca
-        import scipy.sparse as sp
-        self.qp = qp
-        H, q, A, lo, hi = qp.build(qp.x_s)
-        H_full = H + H.T - sp.diags(H.diagonal())      # conic takes the whole Hessian, OSQP its upper triangle
-        self._H, self._A = self._dm(H_full), self._dm(A)
-        self.solver = ca.conic("exact_qp", "daqp", {"h": self._H.sparsity(), "a": self._A.sparsity()},
-                               {"error_on_fail": False, "print_time": False})
-
-    @staticmethod
-    def _dm(M):
-        import casadi as ca
-        M = M.tocsc()
-        M.sort_indices()
-        return ca.DM(ca.Sparsity(M.shape[0], M.shape[1], M.indptr.tolist(), M.indices.tolist()), M.data)
-
-    def step(self, x):
-        _, q, _, lo, hi = self.qp.build(x)
-        sol = self.solver(h=self._H, g=q, a=self._A, lba=lo, uba=hi)
-        ok = bool(self.solver.stats().get("success", False))
-        return self.qp.first_input(np.asarray(sol["x"]).ravel()), ok
+def _dm(M):
+    import casadi as ca
+    M = M.tocsc()
+    M.sort_indices()
+    return ca.DM(ca.Sparsity(M.shape[0], M.shape[1], M.indptr.tolist(), M.indices.tolist()), M.data)
