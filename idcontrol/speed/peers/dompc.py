@@ -63,7 +63,9 @@ class DoMPC:
         mpc.bounds["upper", "_u", "u"] = task.u_max
         mpc.bounds["lower", "_x", "x"] = task.x_min
         mpc.bounds["upper", "_x", "x"] = task.x_max
-        mpc.setup()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FutureWarning)   # casadi's numpy notice, raised inside do-mpc's setup
+            mpc.setup()
         mpc.x0 = np.asarray(x0, dtype=float).reshape(-1, 1)
         mpc.set_initial_guess()
         self.mpc, self.shifted, self.N, self.n_x = mpc, bool(shifted), task.horizon, task.n_x
@@ -99,15 +101,22 @@ class DoMPC:
                                                                             self.n_x + (src + 1) * per)
         return iw, ig
 
+    def shift_warm_start(self, x) -> None:
+        """Shift do-mpc's last solution and multipliers one step forward, with ``x`` as ``x_0`` (after a first solve)."""
+        mpc = self.mpc
+        if not mpc.flags["initial_run"]:
+            return
+        w = np.asarray(mpc.opt_x_num.cat, dtype=float).ravel()[self._iw]
+        mpc.opt_x_num.master = _dm(w)
+        mpc.opt_x_num["_x", 0, 0, -1] = np.ravel(x) / np.asarray(mpc._x_scaling.cat, dtype=float).ravel()
+        mpc.lam_x_num = _dm(np.asarray(mpc.lam_x_num, dtype=float).ravel()[self._iw])
+        mpc.lam_g_num = _dm(np.asarray(mpc.lam_g_num, dtype=float).ravel()[self._ig])
+
     def step(self, x):
         mpc = self.mpc
         x = np.asarray(x, dtype=float).reshape(-1, 1)
-        if self.shifted and mpc.flags["initial_run"]:
-            w = np.asarray(mpc.opt_x_num.cat, dtype=float).ravel()[self._iw]
-            mpc.opt_x_num.master = _dm(w)
-            mpc.opt_x_num["_x", 0, 0, -1] = x.ravel() / np.asarray(mpc._x_scaling.cat, dtype=float).ravel()
-            mpc.lam_x_num = _dm(np.asarray(mpc.lam_x_num, dtype=float).ravel()[self._iw])
-            mpc.lam_g_num = _dm(np.asarray(mpc.lam_g_num, dtype=float).ravel()[self._ig])
+        if self.shifted:
+            self.shift_warm_start(x)
         u = mpc.make_step(x)
         st = mpc.solver_stats
         return np.asarray(u, dtype=float).ravel(), PeerStep(ok=bool(st.get("success", False)),
