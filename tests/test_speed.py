@@ -50,7 +50,7 @@ def test_smoke_run_measures_every_peer_on_noise_free_and_noisy_states(smoke):
     assert set(cfg["sections"]) == set(SECTIONS) and cfg["noise"] == [0.0, 0.01]
     timings = doc["timings"]
     expected = {("linear MPC", LINEAR_TASK): ("idcontrol mpc (defaults)", "bare condensed DAQP", "naive OSQP rebuild"),
-                ("nonlinear MPC", NMPC_TASK): ("idcontrol nmpc (defaults, IPOPT)", "hand-written CasADi NLP",
+                ("nonlinear MPC", NMPC_TASK): ("idcontrol nmpc (defaults", "hand-written CasADi NLP",
                                                "do-mpc (idcontrol's IPOPT options", "do-mpc (its defaults)")}
     for (section, task), labels in expected.items():
         for noise in cfg["noise"]:
@@ -144,6 +144,7 @@ def test_grid_time_is_split_into_phases_that_add_up(smoke):
 def test_rebuilt_qp_is_the_qp_the_controller_reports(task_name):
     """The naive peer assembles the very QP of LinearMPC (``qp_data()``), not a copy that drifted."""
     import scipy.sparse as sp
+
     from idcontrol.speed.peers import SparseQP
     plant = "cart" if task_name == "cart" else "pendulum"
     ctrl = make_controller("mpc", ic.identify("true", plant=plant), TASKS[task_name](), **_osqp())
@@ -202,6 +203,7 @@ def test_hand_written_nlp_takes_idcontrols_iterations_to_the_same_answer():
 def test_dompc_gets_idcontrols_ipopt_options_and_the_shifted_warm_start():
     pytest.importorskip("do_mpc")
     import casadi as ca
+
     from idcontrol.speed.peers import DoMPC, ipopt_options
     model, task = ic.identify("true", plant="pendulum"), TASKS["pendulum"]()
     X = closed_loop_states("nmpc", model, task, "pendulum", 4, 0, 0.0)
@@ -322,6 +324,7 @@ def test_osqp_loop_matches_the_public_api_and_falls_back_to_it():
     """Solving through the compiled solver gives what OSQP.solve gives, also when it is unavailable."""
     import osqp
     import scipy.sparse as sp
+
     from idcontrol.control._osqp import OSQPLoop, run_osqp
     P = sp.csc_matrix(np.array([[4.0, 1.0], [0.0, 2.0]]))
     A = sp.csc_matrix(np.array([[1.0, 1.0], [1.0, 0.0], [0.0, 1.0]]))

@@ -168,14 +168,15 @@ def grid_breakdown(cfg: SpeedConfig, grid: GridTiming, store: Path, log) -> list
     """Where the grid's time goes, by phase, in worker-seconds (``grid.workers`` x its wall time in all).
 
     From the stored rows of ``store``: the oracles' time, each cell's fit time and its
-    closed loop's controller time (``solve_time``), the failed cells' time, and what
-    lies outside every cell (worker start-up and imports, scheduling, idle workers at
-    the end: the workers' total time less the rows' summed wall time), and the one-off
-    cost a worker's first row carries (imports, first calls: its wall time less the
-    median of the other rows of its group).  The rest of a cell's stored wall time (training data, open-loop evaluation, the controller's
-    construction, the plant side of the closed loop) is split in the proportions that
-    one instrumented re-run of a representative cell of its group (plant, identifier,
-    controller) measures.
+    closed loop's controller time (``solve_time``), the failed cells' time, what lies
+    outside every cell (worker start-up and imports, scheduling, idle workers at the
+    end: the workers' total time less the rows' summed wall time), and the one-off
+    cost of the first row of a kind in each worker (imports, first calls: its wall
+    time less the median of the group's other rows).  The rest of a cell's stored wall
+    time (training data, open-loop evaluation, the controller's construction, the
+    plant side of the closed loop) is split in the proportions that one instrumented
+    re-run of a representative cell of its group (plant, identifier, controller)
+    measures.
     """
     rows = list(read_results(store / "results.jsonl").values())
     sums = dict.fromkeys(PHASES, 0.0)

@@ -14,8 +14,8 @@ from ..provenance import machine_info
 from ..scenarios.common import default_out, write_json
 from .config import SpeedConfig
 from .goals import goals as evaluate_goals
-from .records import SpeedResult
 from .grid import grid_breakdown, grid_section
+from .records import SpeedResult
 from .sections import fit_section, linear_section, nmpc_section
 
 #: packages whose versions the run records
@@ -45,7 +45,8 @@ def _loadavg():
 
 # --- the run -------------------------------------------------------------------------------------
 
-def run_speed(config: SpeedConfig | None = None, out=None, *, log=None, command: str = "idcontrol speed") -> SpeedResult:
+def run_speed(config: SpeedConfig | None = None, out=None, *, log=None,
+              command: str = "idcontrol speed") -> SpeedResult:
     """Measure everything ``config`` asks for; write ``speed.json`` and ``speed.md`` to ``out``.
 
     Parameters

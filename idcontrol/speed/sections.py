@@ -20,10 +20,18 @@ from ..errors import IdcontrolError
 from ..experiment import Experiment, collect_training_data
 from ..models import identify
 from .config import STATE_KINDS, SpeedConfig
-from .passes import (IdcontrolPeer, Peer, closed_loop_states, input_range, options_text, passes, plant_of,
-                     state_kinds)
-from .peers import CondensedDAQP, DoMPC, HandNLP, NaiveOSQP, SparseQP, daqp_available, dompc_available, \
-    exact_first_input, ipopt_options
+from .passes import IdcontrolPeer, Peer, closed_loop_states, input_range, options_text, passes, plant_of, state_kinds
+from .peers import (
+    CondensedDAQP,
+    DoMPC,
+    HandNLP,
+    NaiveOSQP,
+    SparseQP,
+    daqp_available,
+    dompc_available,
+    exact_first_input,
+    ipopt_options,
+)
 from .records import FitTiming, PeerRecord, StateKinds, make_timing, same_answer
 
 #: options that make idcontrol's "mpc" its near-limit variant, tried in order (the first the controller has)
@@ -202,7 +210,7 @@ def nmpc_section(cfg: SpeedConfig, task_name: str, noise: float, log):
         notes.append(why)
 
     # --- reference pass (untimed): a tightly converged IPOPT solve at every state
-    ref = make_controller("nmpc", model, task, tol=1e-10, max_iter=1000)
+    ref = make_controller("nmpc", model, task, solver="ipopt", tol=1e-10, max_iter=1000)
     ref.reset()
     u_ref, plans_u, plans_x, ref_fail = [], [], [], 0
     for x in X:
@@ -214,15 +222,20 @@ def nmpc_section(cfg: SpeedConfig, task_name: str, noise: float, log):
     kinds = state_kinds(X, plans_u, plans_x, task, plant)
 
     default = make_controller("nmpc", model, task)
-    same = ipopt_options(default)
-    peers = [Peer("idcontrol nmpc (defaults, IPOPT)", options_text(default.options), _idcontrol("nmpc", model, task, {}))]
+    ipopt = default if default.options.solver == "ipopt" else make_controller("nmpc", model, task, solver="ipopt")
+    same = ipopt_options(ipopt)          # what idcontrol gives IPOPT: the hand-written NLP and do-mpc get it too
+    peers = [Peer(f"idcontrol nmpc (defaults, {default.options.solver})", options_text(default.options),
+                  _idcontrol("nmpc", model, task, {}))]
+    if ipopt is not default:
+        peers.append(Peer("idcontrol nmpc (solver=ipopt)", options_text(ipopt.options),
+                          _idcontrol("nmpc", model, task, {"solver": "ipopt"})))
     fast_label = None
     if fast is not None:
         o = make_controller("nmpc", model, task, **fast).options
         fast_label = f"idcontrol nmpc fast mode ({options_text(fast)})"
         peers.append(Peer(fast_label, options_text(o), _idcontrol("nmpc", model, task, fast)))
     peers.append(Peer("hand-written CasADi NLP (nlpsol IPOPT, idcontrol's options)", options_text(same),
-                      lambda: HandNLP(default, same)))
+                      lambda: HandNLP(ipopt, same)))
     dt = float(model.dt)
     missing = dompc_available()
     if missing:
@@ -230,10 +243,10 @@ def nmpc_section(cfg: SpeedConfig, task_name: str, noise: float, log):
     else:
         peers.append(Peer("do-mpc (idcontrol's IPOPT options, shifted warm start)",
                           options_text(DoMPC.solver_options(same)) + "; warm start: shifted previous solution",
-                          lambda: DoMPC(default, dt, X[0], same, shifted=True)))
+                          lambda: DoMPC(ipopt, dt, X[0], same, shifted=True)))
         peers.append(Peer("do-mpc (its defaults)", options_text(DoMPC.solver_options(None))
                           + "; warm start: do-mpc's own (previous solution, not shifted)",
-                          lambda: DoMPC(default, dt, X[0], None, shifted=False)))
+                          lambda: DoMPC(ipopt, dt, X[0], None, shifted=False)))
     rec = passes(peers, X, cfg.repeats)
     sec = "nonlinear MPC"
     timings, records = _summaries(sec, task_name, noise, rec, peers, kinds, {})

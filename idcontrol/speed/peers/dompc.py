@@ -102,7 +102,7 @@ class DoMPC:
         return iw, ig
 
     def shift_warm_start(self, x) -> None:
-        """Shift do-mpc's last solution and multipliers one step forward, with ``x`` as ``x_0`` (after a first solve)."""
+        """Shift do-mpc's last solution and multipliers one step forward, ``x`` as ``x_0`` (after a first solve)."""
         mpc = self.mpc
         if not mpc.flags["initial_run"]:
             return

@@ -133,7 +133,8 @@ class HandNLP:
         ok = bool(st.get("success", False))
         w = np.asarray(sol["x"], dtype=float).ravel()
         if ok:
-            self._last = (w, np.asarray(sol["lam_x"], dtype=float).ravel(), np.asarray(sol["lam_g"], dtype=float).ravel())
+            lam_x, lam_g = (np.asarray(sol[k], dtype=float).ravel() for k in ("lam_x", "lam_g"))
+            self._last = (w, lam_x, lam_g)
         u = w[n_x * (N + 1):n_x * (N + 1) + n_u].copy()
         return u, PeerStep(ok=ok, iterations=int(st.get("iter_count", 0)),
                            solver_time=float(st.get("t_wall_total", 0.0)))
