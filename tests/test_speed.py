@@ -138,6 +138,30 @@ def test_grid_time_is_split_into_phases_that_add_up(smoke):
     assert {p["source"] for p in phases} == {"stored", "measured"}
 
 
+def test_a_fast_variant_is_timed_and_judged_when_the_controller_has_its_option(tmp_path):
+    """Stand-ins for the DAQP MPC and the RTI NMPC (options that exist today) go through the same path."""
+    from idcontrol.speed import run_speed
+    cfg = SpeedConfig(linear_tasks=("cart",), nmpc_tasks=("pendulum",), noise=(0.01,), sections=("linear", "nmpc"),
+                      n_states=5, repeats=1, mpc_fast={"max_iter": 4001}, nmpc_fast={"solver": "sqpmethod"})
+    r = run_speed(cfg, tmp_path, log=lambda msg: None)
+    labels = {t.controller for t in r.timings}
+    assert "idcontrol mpc (max_iter=4001)" in labels and "idcontrol nmpc fast mode (solver=sqpmethod)" in labels
+    nmpc = [g for g in r.goals if g.name.startswith("NMPC fast mode")]
+    assert len(nmpc) == 4 and all(g.met is not None and g.measured > 0 for g in nmpc)
+    mpc = [g for g in r.goals if g.name.startswith("idcontrol mpc (max_iter=4001)")]
+    assert len(mpc) == 4 and all(g.met is not None for g in mpc)
+    assert r.checks_passed
+    assert not any("fast variant is not timed" in n for n in r.notes)
+
+
+def test_fast_options_from_the_command_line(capsys):
+    assert cli.main(["speed", "--nmpc-fast", "solver=no-such-mode", "--sections", "nmpc"]) == 2
+    assert "--nmpc-fast" in capsys.readouterr().err
+    assert cli.main(["speed", "--mpc-fast", "qp_solver"]) == 2          # no value
+    err = capsys.readouterr().err
+    assert "--mpc-fast" in err and "qp_solver" in err
+
+
 # --- the peers solve idcontrol's problem ---------------------------------------------------------------
 
 @pytest.mark.parametrize("task_name", ["cart", "pendulum"])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
@@ -9,6 +10,7 @@ from ..errors import ConfigError, IdcontrolError
 from ..scenarios.common import UsageError, _Parser, default_out
 from .config import SECTIONS, SMOKE, SpeedConfig
 from .run import run_speed
+from .sections import supports
 
 
 def _csv(kind, cast=str):
@@ -24,8 +26,25 @@ def _csv(kind, cast=str):
 
 
 def _noise(text):
-    values = _csv("noise", float)(text)
-    return values
+    return _csv("noise", float)(text)
+
+
+def _options(flag):
+    """``KEY=VALUE[,KEY=VALUE]`` -> dict (values as JSON where they parse: numbers, true/false; else text)."""
+    def parse(text):
+        out = {}
+        for item in (v.strip() for v in text.split(",") if v.strip()):
+            key, sep, value = item.partition("=")
+            if not sep or not key.strip():
+                raise UsageError(f"--{flag}: expected KEY=VALUE[,KEY=VALUE], received {text!r}")
+            try:
+                out[key.strip()] = json.loads(value.strip())
+            except ValueError:
+                out[key.strip()] = value.strip()
+        if not out:
+            raise UsageError(f"--{flag}: expected KEY=VALUE[,KEY=VALUE], received {text!r}")
+        return out
+    return parse
 
 
 def main(argv=None) -> int:
@@ -50,6 +69,10 @@ def main(argv=None) -> int:
     p.add_argument("--fit-repeats", type=int, default=None, help="fits per method and size (default 3)")
     p.add_argument("--grid", default=None, help="benchmark grid: default (the default), smoke, tiny or a TOML file")
     p.add_argument("--workers", type=_csv("workers", int), default=None, help="worker counts (default 2)")
+    p.add_argument("--mpc-fast", type=_options("mpc-fast"), default=None,
+                   help="options of mpc's near-limit variant, e.g. qp_solver=daqp (default: found)")
+    p.add_argument("--nmpc-fast", type=_options("nmpc-fast"), default=None,
+                   help="options of nmpc's fast mode, e.g. solver=rti (default: found)")
     try:
         args = p.parse_args(argv)
         overrides = dict(SMOKE) if args.smoke else {}
@@ -58,11 +81,14 @@ def main(argv=None) -> int:
         for flag, name in (("linear_tasks", "linear_tasks"), ("nmpc_tasks", "nmpc_tasks"), ("noise", "noise"),
                            ("sections", "sections"), ("states", "n_states"), ("repeats", "repeats"),
                            ("fit_sizes", "fit_sizes"), ("fit_repeats", "fit_repeats"), ("grid", "grid"),
-                           ("workers", "workers")):
+                           ("workers", "workers"), ("mpc_fast", "mpc_fast"), ("nmpc_fast", "nmpc_fast")):
             value = getattr(args, flag)
             if value is not None:
                 overrides[name] = value
         config = SpeedConfig(**overrides)
+        for kind, opts in (("mpc", config.mpc_fast), ("nmpc", config.nmpc_fast)):
+            if opts is not None and not supports(kind, opts):
+                raise UsageError(f"--{kind}-fast: expected options {kind!r} has, received {opts!r}")
     except (UsageError, ConfigError, IdcontrolError) as exc:
         print(f"idcontrol speed: error: {exc}", file=sys.stderr)
         return 2
