@@ -41,9 +41,10 @@ class Timing:
         Construction time of the peer (median over the passes, each of which builds it
         afresh), ms.
     fallbacks : int
-        Steps of the first timed pass at which idcontrol applied a fallback.
+        Kept for readers of older ``speed.json`` files; 0 (fallbacks count as failures).
     failures : int
-        Steps of the first timed pass at which a peer's solver reported failure.
+        Steps of the first timed pass at which the solver reported failure or
+        idcontrol applied a fallback instead of the solver's answer.
     parts : tuple of (str, float)
         Named parts of a step, median ms each (the naive rebuild: Python assembly,
         OSQP setup + solve).

@@ -85,7 +85,7 @@ def render_markdown(r) -> str:
         worst = max(r.checks, key=lambda c: c.max_du if c.max_du == c.max_du else float("inf"))
         lines += ["", f"## Same first input (max |du| / input range, must be <= {SAME_ANSWER_TOL:g})", "",
                   f"{len(r.checks) - len(bad)} of {len(r.checks)} checks passed; the largest difference is "
-                  f"{fmt(worst.max_du, 3)} ({worst.b} against {worst.a}, {worst.task}, {_noise(worst.noise)})."]
+                  f"{fmt(worst.max_du, 3)} ({worst.a} against {worst.b}, {worst.task}, {_noise(worst.noise)})."]
         rows = [{"task": c.task, "states": _noise(c.noise), "peer": c.a, "reference": c.b, "n": c.n_states,
                  "du": c.max_du, "ok": "yes" if c.passed else "NO"} for c in r.checks]
         lines += ["", table(rows, [("task", "task"), ("states", "states"), ("peer", "peer"),
