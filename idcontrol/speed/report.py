@@ -1,15 +1,15 @@
-"""The Markdown of a speed run (``speed.md``, written to be pasted into the docs as it is).
+"""The Markdown of a speed run: ``speed.md`` is docs/speed.md as it is, the prose included.
 
-The command and the machine first; then the goals; the per-step times of each
-controller section (one row per peer and closed loop, columns by kind of state); the
-peers and the options each got; the same-answer checks; where the benchmark grid's
-time goes; fit times; notes.
+The command and the machine first; what the run measures; then the goals; the
+per-step times of each controller section (one row per peer and closed loop, columns
+by kind of state); the peers and the options each got; the same-answer checks; where
+the benchmark grid's time goes; fit times; notes.
 """
 
 from __future__ import annotations
 
 from ..scenarios.common import fmt, table
-from .config import SAME_ANSWER_TOL
+from .config import NEAR_TARGET, SAME_ANSWER_TOL
 
 
 def _noise(v: float) -> str:
@@ -18,6 +18,42 @@ def _noise(v: float) -> str:
 
 def _ms(v):
     return None if v is None else float(v)
+
+
+def _about(cfg) -> str:
+    """What the run measures and how it keeps the comparison fair (the prose of docs/speed.md)."""
+    levels = " and ".join(_noise(v) for v in cfg.noise)
+    return f"""\
+## What it measures, and how the comparison is kept fair
+
+Every controller solves the same problems: the states at which idcontrol's own controller of that kind, on the
+true model, computed its inputs in closed loop from the task preset's start ({levels}; with noise, the noisy
+measurements it saw), {cfg.n_states} per task.  They are solved in order, so that a warm start sees what it sees
+in closed loop, and each peer is timed over all of them and over three kinds: the *transient* (before the loop
+first comes within {NEAR_TARGET:.0%} of each state's scale of the target), *near the target*, and *bounds active*
+(an input or a state bound active in the reference plan).  Every pass (one untimed warm-up, then {cfg.repeats}
+timed) builds every peer afresh, so that nothing a solver learned in one pass (a warm start, OSQP's adapted step
+size, do-mpc's last solution) helps it in the next; within a pass the peers run one after the other, in
+alternating order from pass to pass.
+
+- **Linear MPC** ({", ".join(cfg.linear_tasks)}): idcontrol's `mpc` (its defaults, and each QP solver it offers)
+  against the **bare condensed DAQP solve** -- the same QP with the states eliminated, `daqp.Model` set up once,
+  linear cost and bounds updated and solved each step from the previous active set, nothing else: the near-limit
+  reference -- and the **naive rebuild**: the sparse QP assembled with scipy.sparse and OSQP set up and solved
+  every step, its Python assembly and its OSQP time reported apart.
+- **Nonlinear MPC** ({", ".join(cfg.nmpc_tasks)}): idcontrol's `nmpc` (IPOPT, and its fast mode where the
+  controller has one) against the **same NLP written by hand** with `casadi.nlpsol` (idcontrol's IPOPT options and
+  its shifted primal-dual warm start), **do-mpc** given those same options and that warm start, and do-mpc with
+  **its own defaults**.
+- **The benchmark grid** on {", ".join(str(w) for w in cfg.workers)} worker(s) in a fresh process, and where its
+  time goes; **fit times** of the identification methods.
+
+Every peer's first input is checked at every state against a reference -- the exact solution of the very QP the
+controller solved (`ctrl.qp_data()`, by DAQP) for linear MPC, a tightly converged IPOPT solve (tol 1e-10) for
+NMPC -- and must agree within {SAME_ANSWER_TOL:.0%} of the input range.  The goals are ratios from this run, never
+absolute times.  python-control's MPC is no longer compared (about 2000 times slower with the same answers: no
+longer a goal).  Times are wall clock per step in ms unless marked CPU; `speed.json` beside this file has every
+number per peer and kind of state."""
 
 
 def render_markdown(r) -> str:
@@ -31,10 +67,7 @@ def render_markdown(r) -> str:
     la = (m.get("loadavg") or {}).get("start")
     if la:
         lines.append(f"Load average at the start: {la[0]:.2f} (1 min), {la[1]:.2f} (5 min).")
-    lines += ["", "Every pass builds every peer afresh (no solver object is reused across passes); the states "
-              "are those of idcontrol's own closed loop on the true model, noise-free and with measurement noise "
-              "(a fraction of each state's scale), solved in order so that warm starts see what they see in "
-              "closed loop.  Times are wall clock per step (ms) unless marked CPU."]
+    lines += ["", _about(r.config)]
     if r.goals:
         rows = [{"goal": g.name, "task": g.task, "states": g.states, "measured": g.measured,
                  "target": f"{'>=' if g.at_least else '<='} {fmt(g.target)}", "verdict": g.verdict()} for g in r.goals]
