@@ -52,8 +52,8 @@ Every peer's first input is checked at every state against a reference -- the ex
 controller solved (`ctrl.qp_data()`, by DAQP) for linear MPC, a tightly converged IPOPT solve (tol 1e-10) for
 NMPC -- and must agree within {SAME_ANSWER_TOL:.0%} of the input range.  The goals are ratios from this run, never
 absolute times.  python-control's MPC is no longer compared (about 2000 times slower with the same answers: no
-longer a goal).  Times are wall clock per step in ms unless marked CPU; `speed.json` beside this file has every
-number per peer and kind of state."""
+longer a goal).  do-mpc and daqp are the optional `peers` extra (`pip install -e \".[peers]\"`).  Times are wall
+clock per step in ms unless marked CPU; the run's `speed.json` has every number per peer and kind of state."""
 
 
 def render_markdown(r) -> str:
