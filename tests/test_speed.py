@@ -110,6 +110,20 @@ def test_smoke_run_compares_the_same_answers(smoke):
     assert doc["checks_passed"] is True
 
 
+def test_ratios_are_the_peers_times_over_the_reference_peers(smoke):
+    _, _, doc = smoke
+    med = {(t["section"], t["task"], t["noise"], t["kind"], t["controller"]): t for t in doc["timings"]}
+    ratios = doc["ratios"]
+    assert {q["reference"] for q in ratios} == {"bare condensed DAQP (near-limit reference)",
+                                               "hand-written CasADi NLP (nlpsol IPOPT, idcontrol's options)"}
+    for q in ratios:
+        assert q["peer"] != q["reference"]
+        a = med[(q["section"], q["task"], q["noise"], q["kind"], q["peer"])]
+        b = med[(q["section"], q["task"], q["noise"], q["kind"], q["reference"])]
+        assert q["median"] == pytest.approx(a["median_ms"] / b["median_ms"])
+        assert q["p95"] == pytest.approx(a["p95_ms"] / b["p95_ms"])
+
+
 def test_goals_are_measured_or_say_why_not(smoke):
     _, _, doc = smoke
     goals = doc["goals"]

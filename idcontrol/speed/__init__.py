@@ -61,5 +61,5 @@ from .report import render_markdown
 from .run import machine_description, run_speed
 
 __all__ = ["SpeedConfig", "SpeedResult", "Timing", "SameAnswer", "FitTiming", "GridTiming", "Goal", "PeerRecord",
-           "PhaseTime", "StateKinds", "run_speed", "main", "SECTIONS", "SAME_ANSWER_TOL", "SMOKE", "STATE_KINDS",
-           "render_markdown", "machine_description"]
+           "PhaseTime", "Ratio", "StateKinds", "run_speed", "main", "SECTIONS", "SAME_ANSWER_TOL", "SMOKE",
+           "STATE_KINDS", "render_markdown", "machine_description"]

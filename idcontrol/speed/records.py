@@ -116,6 +116,23 @@ class SameAnswer:
 
 
 @dataclass(frozen=True)
+class Ratio:
+    """One peer's step time over a reference peer's, on the same states (pooled passes).
+
+    ``median`` is median over median, ``p95`` 95th percentile over 95th percentile.
+    """
+
+    section: str
+    task: str
+    noise: float
+    kind: str
+    peer: str
+    reference: str
+    median: float
+    p95: float
+
+
+@dataclass(frozen=True)
 class StateKinds:
     """How many of the states of one closed loop are of each kind (:data:`~idcontrol.speed.config.STATE_KINDS`)."""
 
@@ -217,6 +234,7 @@ class SpeedResult:
     kinds: tuple[StateKinds, ...] = ()
     phases: tuple[PhaseTime, ...] = ()
     command: str = "idcontrol speed"
+    ratios: tuple[Ratio, ...] = ()
 
     @property
     def checks_passed(self) -> bool:

@@ -104,6 +104,18 @@ def render_markdown(r) -> str:
                 f"{k.task} {_noise(k.noise)}: " + ", ".join(f"{name} {c}" for name, c in k.counts) for k in counts)
                 + ".  Transient: before the loop first comes within 5 % of each state's scale of the target; "
                   "bounds active: an input or state bound active in the reference plan."]
+    if r.ratios:
+        by = {}
+        for q in r.ratios:
+            by.setdefault((q.section, q.task, q.noise, q.peer, q.reference), {})[q.kind] = q
+        rows = [{"section": sec, "task": task, "states": _noise(noise), "peer": peer, "reference": ref,
+                 "m": k.get("all") and k["all"].median, "p": k.get("all") and k["all"].p95,
+                 "tm": k.get("transient") and k["transient"].median, "tp": k.get("transient") and k["transient"].p95}
+                for (sec, task, noise, peer, ref), k in by.items()]
+        lines += ["", "## Step time over the reference peer's (same states)", "",
+                  table(rows, [("section", "section"), ("task", "task"), ("states", "states"), ("peer", "peer"),
+                               ("reference", "over"), ("m", "median"), ("p", "p95"), ("tm", "transient median"),
+                               ("tp", "transient p95")])]
     if r.peers:
         seen, rows = set(), []
         for p in r.peers:

@@ -71,7 +71,7 @@ def run_speed(config: SpeedConfig | None = None, out=None, *, log=None,
     t_start = time.perf_counter()
     machine = machine_description()
     load = {"start": _loadavg()}
-    timings, checks, fits, grids, notes, peers, kinds, phases = [], [], [], [], [], [], [], []
+    timings, checks, fits, grids, notes, peers, kinds, phases, ratio_rows = [], [], [], [], [], [], [], [], []
     extras: dict[str, dict] = {"linear": {}, "nmpc": {}}
     runs = []
     if "linear" in config.sections:
@@ -82,7 +82,8 @@ def run_speed(config: SpeedConfig | None = None, out=None, *, log=None,
         warnings.simplefilter("ignore")          # fallbacks are counted in the tables instead
         for section, fn, task in runs:
             for noise in config.noise:
-                tm, ck, pr, kd, ratios, nt = fn(config, task, noise, log)
+                tm, ck, pr, kd, ratios, rr, nt = fn(config, task, noise, log)
+                ratio_rows += rr
                 timings += tm
                 checks += ck
                 peers += pr
@@ -101,9 +102,9 @@ def run_speed(config: SpeedConfig | None = None, out=None, *, log=None,
     result = SpeedResult(config=config, machine=machine, timings=tuple(timings), checks=tuple(checks),
                          fits=tuple(fits), grids=tuple(grids), goals=tuple(goals), notes=tuple(notes),
                          wall_time=time.perf_counter() - t_start, peers=tuple(peers), kinds=tuple(kinds),
-                         phases=tuple(phases), command=command)
+                         phases=tuple(phases), command=command, ratios=tuple(ratio_rows))
     doc = result.to_dict()
-    doc["ratios"] = {sec: {f"{task}@noise={noise:g}": r for (task, noise), r in by.items()}
+    doc["goal_inputs"] = {sec: {f"{task}@noise={noise:g}": r for (task, noise), r in by.items()}
                      for sec, by in extras.items()}
     write_json(out / "speed.json", doc)
     (out / "speed.md").write_text(result.markdown() + "\n")

@@ -32,7 +32,7 @@ from .peers import (
     exact_first_input,
     ipopt_options,
 )
-from .records import FitTiming, PeerRecord, StateKinds, make_timing, same_answer
+from .records import FitTiming, PeerRecord, Ratio, StateKinds, make_timing, same_answer
 
 #: options that make idcontrol's "mpc" its near-limit variant, tried in order (the first the controller has)
 MPC_FAST_CANDIDATES = ({"qp_solver": "daqp"},)
@@ -113,7 +113,7 @@ def _kinds_record(sec, task_name, noise, kinds):
 def linear_section(cfg: SpeedConfig, task_name: str, noise: float, log):
     """idcontrol's ``"mpc"`` against the bare condensed DAQP solve and the naive OSQP rebuild, on one task.
 
-    Returns ``(timings, checks, peers, kinds, ratios, notes)``.
+    Returns ``(timings, checks, peers, kinds, ratios, ratio records, notes)``.
     """
     task = TASKS[task_name]()
     plant = plant_of(task_name)
@@ -170,8 +170,17 @@ def linear_section(cfg: SpeedConfig, task_name: str, noise: float, log):
     u_range = input_range(task)
     checks = [same_answer(sec, task_name, p.label, "exact QP (DAQP)", rec[p.label].u, u_ex, u_range, noise)
               for p in peers]
-    ratios = _ratios(rec, peers, kinds, "bare condensed DAQP (near-limit reference)")
-    return timings, checks, records, [_kinds_record(sec, task_name, noise, kinds)], ratios, notes
+    bare = "bare condensed DAQP (near-limit reference)"
+    ratios = _ratios(rec, peers, kinds, bare)
+    ratios_rows = ratio_rows(sec, task_name, noise, ratios, bare)
+    return timings, checks, records, [_kinds_record(sec, task_name, noise, kinds)], ratios, ratios_rows, notes
+
+
+def ratio_rows(section, task, noise, table: dict, reference: str) -> list[Ratio]:
+    """The :class:`Ratio` records of a ``_ratios`` table."""
+    return [Ratio(section=section, task=task, noise=noise, kind=kind, peer=label, reference=reference,
+                  median=m, p95=p) for label, by in table.items() if label != reference
+            for kind, (m, p) in by.items()]
 
 
 def _ratios(rec, peers, kinds, reference: str) -> dict:
@@ -196,7 +205,7 @@ def _ratios(rec, peers, kinds, reference: str) -> dict:
 def nmpc_section(cfg: SpeedConfig, task_name: str, noise: float, log):
     """idcontrol's ``"nmpc"`` (IPOPT, and its fast mode where it has one) against the same NLP by hand and do-mpc.
 
-    Returns ``(timings, checks, peers, kinds, ratios, notes)``.
+    Returns ``(timings, checks, peers, kinds, ratios, ratio records, notes)``.
     """
     task = TASKS[task_name]()
     plant = plant_of(task_name)
@@ -253,12 +262,14 @@ def nmpc_section(cfg: SpeedConfig, task_name: str, noise: float, log):
     u_range = input_range(task)
     checks = [same_answer(sec, task_name, p.label, "converged IPOPT (tol 1e-10)", rec[p.label].u, u_ref, u_range,
                           noise) for p in peers]
-    ratios = {"fast": fast_label, "hand": "hand-written CasADi NLP (nlpsol IPOPT, idcontrol's options)",
+    hand = "hand-written CasADi NLP (nlpsol IPOPT, idcontrol's options)"
+    ratios = {"fast": fast_label, "hand": hand,
               "dompc": None if missing else "do-mpc (idcontrol's IPOPT options, shifted warm start)",
               "missing": missing or "", "table": {}}
     if fast_label is not None:
         ratios["table"] = _ratios(rec, peers, kinds, fast_label)
-    return timings, checks, records, [_kinds_record(sec, task_name, noise, kinds)], ratios, notes
+    ratios_rows = ratio_rows(sec, task_name, noise, _ratios(rec, peers, kinds, hand), hand)
+    return timings, checks, records, [_kinds_record(sec, task_name, noise, kinds)], ratios, ratios_rows, notes
 
 
 # --- section: fit times --------------------------------------------------------------------------------
