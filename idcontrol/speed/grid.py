@@ -94,7 +94,7 @@ def _group(row) -> tuple:
     return row.role, row.plant, row.identifier, row.controller
 
 
-def _first_row_excess(rows, field: str = "wall_time") -> dict[str, float]:
+def _first_row_excess(rows, value=lambda r: r.wall_time or 0.0) -> dict[str, float]:
     """``{key: s}``: the one-off cost of the first row of each group in each worker (imports, first calls).
 
     That row's wall time less the median of the group's rows that were not first in
@@ -107,11 +107,11 @@ def _first_row_excess(rows, field: str = "wall_time") -> dict[str, float]:
     later: dict[tuple, list] = {}
     for r in rows:
         if r.key not in first_keys:
-            later.setdefault(_group(r), []).append(getattr(r, field) or 0.0)
+            later.setdefault(_group(r), []).append(value(r))
     excess = {}
     for (_, group), r in firsts.items():
         if later.get(group):
-            excess[r.key] = max((getattr(r, field) or 0.0) - float(np.median(later[group])), 0.0)
+            excess[r.key] = max(value(r) - float(np.median(later[group])), 0.0)
     return excess
 
 
@@ -181,7 +181,16 @@ def grid_breakdown(cfg: SpeedConfig, grid: GridTiming, store: Path, log) -> list
     rows = list(read_results(store / "results.jsonl").values())
     sums = dict.fromkeys(PHASES, 0.0)
     excess = _first_row_excess([r for r in rows if r.ok])
-    fit_excess = _first_row_excess([r for r in rows if r.ok], "fit_time")    # a first fit's imports, in both
+    # the one-off part of a first row's fit and of its closed loop's steps is in its excess already: count it once
+    fit_excess = _first_row_excess([r for r in rows if r.ok], lambda r: r.fit_time or 0.0)
+    act_excess = _first_row_excess([r for r in rows if r.ok], _act_seconds)
+
+    def fit_of(r):
+        return (r.fit_time or 0.0) - min(fit_excess.get(r.key, 0.0), excess.get(r.key, 0.0))
+
+    def act_of(r):
+        left = excess.get(r.key, 0.0) - min(fit_excess.get(r.key, 0.0), excess.get(r.key, 0.0))
+        return _act_seconds(r) - min(act_excess.get(r.key, 0.0), left)
     sums["first cell of a kind in each worker: one-off imports"] = sum(excess.values())
     wall = lambda r: (r.wall_time or 0.0) - excess.get(r.key, 0.0)  # noqa: E731
     sums["oracles"] = sum(wall(r) for r in rows if r.ok and r.role == "oracle")
@@ -193,8 +202,8 @@ def grid_breakdown(cfg: SpeedConfig, grid: GridTiming, store: Path, log) -> list
             groups.setdefault((r.plant, r.identifier, r.controller), []).append(r)
     log(f"grid breakdown: {len(rows)} stored rows, one instrumented cell for each of {len(groups)} groups")
     for members in groups.values():
-        fit = sum((r.fit_time or 0.0) - min(fit_excess.get(r.key, 0.0), excess.get(r.key, 0.0)) for r in members)
-        act = sum(_act_seconds(r) for r in members)
+        fit = sum(fit_of(r) for r in members)
+        act = sum(act_of(r) for r in members)
         rest = max(sum(wall(r) for r in members) - fit - act, 0.0)
         sums["fit"] += fit
         sums["closed loop: controller"] += act
