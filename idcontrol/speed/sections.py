@@ -80,7 +80,7 @@ def _same_options(kind, model, task, a: dict, b: dict) -> bool:
     return ca.options == cb.options
 
 
-def _summaries(sec, task_name, noise, rec, peers, kinds, notes):
+def _summaries(sec, task_name, noise, rec, peers, kinds):
     """Timings (one per peer and kind of state) and the peers' records."""
     timings, records = [], []
     for peer in peers:
@@ -97,7 +97,7 @@ def _summaries(sec, task_name, noise, rec, peers, kinds, notes):
                 sec, task_name, peer.label, wall, cpu, noise=noise, kind=kind,
                 solver=[s.solver_time for s in steps] if any(s.solver_time for s in steps) else None,
                 iters=[s.iterations for s in steps] if any(s.iterations is not None for s in steps) else None,
-                build=r.build[1:], failures=sum(not s.ok for s in first), parts=parts, note=notes.get(peer.label, "")))
+                build=r.build[1:], failures=sum(not s.ok for s, m in zip(first, mask) if m), parts=parts))
         records.append(PeerRecord(section=sec, task=task_name, noise=noise, controller=peer.label,
                                   options=peer.options, object_ids=tuple(r.ids)))
     return timings, records
@@ -166,7 +166,7 @@ def linear_section(cfg: SpeedConfig, task_name: str, noise: float, log):
 
     rec = passes(peers, X, cfg.repeats)
     sec = "linear MPC"
-    timings, records = _summaries(sec, task_name, noise, rec, peers, kinds, {})
+    timings, records = _summaries(sec, task_name, noise, rec, peers, kinds)
     u_range = input_range(task)
     checks = [same_answer(sec, task_name, p.label, "exact QP (DAQP)", rec[p.label].u, u_ex, u_range, noise)
               for p in peers]
@@ -258,7 +258,7 @@ def nmpc_section(cfg: SpeedConfig, task_name: str, noise: float, log):
                           lambda: DoMPC(ipopt, dt, X[0], None, shifted=False)))
     rec = passes(peers, X, cfg.repeats)
     sec = "nonlinear MPC"
-    timings, records = _summaries(sec, task_name, noise, rec, peers, kinds, {})
+    timings, records = _summaries(sec, task_name, noise, rec, peers, kinds)
     u_range = input_range(task)
     checks = [same_answer(sec, task_name, p.label, "converged IPOPT (tol 1e-10)", rec[p.label].u, u_ref, u_range,
                           noise) for p in peers]
