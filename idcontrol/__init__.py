@@ -34,9 +34,15 @@ _SUBMODULES = {"signals", "envs", "data", "models", "evaluation", "control", "cl
 
 # Registering the Gymnasium ids needs only the (light) envs module.
 from . import envs as envs  # noqa: E402
-from .errors import (ConfigError, DataError, IdcontrolError, IncompatibleError, ModelError,  # noqa: E402
-                     OptionError, ShapeError, UnknownNameError)
-from .envs import make_env  # noqa: E402
+from .envs import make_env as make_env  # noqa: E402
+from .errors import ConfigError as ConfigError  # noqa: E402  (re-exported: the public exceptions)
+from .errors import DataError as DataError  # noqa: E402
+from .errors import IdcontrolError as IdcontrolError  # noqa: E402
+from .errors import IncompatibleError as IncompatibleError  # noqa: E402
+from .errors import ModelError as ModelError  # noqa: E402
+from .errors import OptionError as OptionError  # noqa: E402
+from .errors import ShapeError as ShapeError  # noqa: E402
+from .errors import UnknownNameError as UnknownNameError  # noqa: E402
 
 
 def __getattr__(name):

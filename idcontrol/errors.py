@@ -101,7 +101,8 @@ def as_array(name: str, value: Any, *, ndim: int | None = None, shape: tuple | N
             raise ShapeError(f"{name}: expected shape {want}, received shape {arr.shape}")
     if finite and arr.size and not np.all(np.isfinite(arr)):
         bad = np.argwhere(~np.isfinite(arr))[0]
-        raise DataError(f"{name}: expected finite values, received {arr[tuple(bad)]} at index {tuple(int(i) for i in bad)}")
+        index = tuple(int(i) for i in bad)
+        raise DataError(f"{name}: expected finite values, received {arr[tuple(bad)]} at index {index}")
     return arr
 
 

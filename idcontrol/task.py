@@ -61,7 +61,8 @@ def _weight(field: str, value: Any, n: int, *, definite: bool) -> np.ndarray:
     arr = 0.5 * (arr + arr.T)
     eig_min = float(np.linalg.eigvalsh(arr).min())
     if definite and eig_min <= _SYM_TOL * scale:
-        raise DataError(f"Task.{field}: expected a positive definite matrix, received smallest eigenvalue {eig_min:.3g}")
+        raise DataError(f"Task.{field}: expected a positive definite matrix, received smallest eigenvalue "
+                        f"{eig_min:.3g}")
     if not definite and eig_min < -_SYM_TOL * scale:
         raise DataError(f"Task.{field}: expected a positive semidefinite matrix, received smallest eigenvalue "
                         f"{eig_min:.3g}")

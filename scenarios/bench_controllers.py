@@ -1,7 +1,9 @@
 #!/usr/bin/env python
-"""Scenario 'bench_controllers' (same as `idcontrol run bench_controllers`): see idcontrol/scenarios/bench_controllers.py.
+"""Scenario 'bench_controllers' (same as `idcontrol run bench_controllers`):
+see idcontrol/scenarios/bench_controllers.py.
 
-    python scenarios/bench_controllers.py [--config scenarios/bench_controllers.toml] [--controller NAME] [--seed N] [--steps N] [--repeat R] [--quick]
+    python scenarios/bench_controllers.py [--config scenarios/bench_controllers.toml] [--controller NAME] [--seed N]
+        [--steps N] [--repeat R] [--quick]
                            [--out DIR] [--smoke]
 """
 import sys

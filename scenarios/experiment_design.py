@@ -1,7 +1,9 @@
 #!/usr/bin/env python
-"""Scenario 'experiment_design' (same as `idcontrol run experiment_design`): see idcontrol/scenarios/experiment_design.py.
+"""Scenario 'experiment_design' (same as `idcontrol run experiment_design`):
+see idcontrol/scenarios/experiment_design.py.
 
-    python scenarios/experiment_design.py [--config scenarios/experiment_design.toml] [--identifier NAME] [--controller NAME] [--signal NAME] [--seed N] [--workers N]
+    python scenarios/experiment_design.py [--config scenarios/experiment_design.toml] [--identifier NAME]
+        [--controller NAME] [--signal NAME] [--seed N] [--workers N]
                            [--out DIR] [--smoke]
 """
 import sys

@@ -1,7 +1,8 @@
 #!/usr/bin/env python
 """Scenario 'pendulum' (same as `idcontrol run pendulum`): see idcontrol/scenarios/pendulum.py.
 
-    python scenarios/pendulum.py [--config scenarios/pendulum.toml] [--identifier NAME] [--controller NAME] [--signal NAME] [--seed N]
+    python scenarios/pendulum.py [--config scenarios/pendulum.toml] [--identifier NAME] [--controller NAME]
+        [--signal NAME] [--seed N]
                            [--out DIR] [--smoke]
 """
 import sys

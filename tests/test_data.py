@@ -2,8 +2,13 @@ import numpy as np
 import pytest
 
 import idcontrol as ic
-from idcontrol.data import (NotInformativeError, as_trajectories, persistent_excitation_order,
-                            require_informative, stack_transitions)
+from idcontrol.data import (
+    NotInformativeError,
+    as_trajectories,
+    persistent_excitation_order,
+    require_informative,
+    stack_transitions,
+)
 
 
 def _traj(n=20, n_x=2, n_u=1, **kw):

@@ -1,6 +1,5 @@
 """The hard pendulum preset is where linear and nonlinear models part ways (and near upright they do not)."""
 
-import numpy as np
 import pytest
 
 from idcontrol.experiment import Experiment, run_experiment

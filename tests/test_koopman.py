@@ -14,7 +14,6 @@ from idcontrol.errors import DataError, IncompatibleError, OptionError, UnknownN
 from idcontrol.models.koopman import DMDcModel, EDMDcModel, fit_dmdc, fit_edmdc
 from idcontrol.models.spectra import Spectrum, plot_eigenvalues, spectrum
 
-
 # --- data ---------------------------------------------------------------------------------
 
 @pytest.fixture(scope="module")

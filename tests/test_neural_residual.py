@@ -6,7 +6,6 @@ import pytest
 import idcontrol as ic
 from idcontrol.errors import DataError, IncompatibleError, OptionError, UnknownNameError
 
-
 # --- data -------------------------------------------------------------------------------------------
 
 def _cart(seed):
@@ -115,6 +114,7 @@ def test_mlp_other_activations_export_to_casadi(cart_train, activation):
 
 def test_exported_forward_pass_equals_sklearn(cart_train):
     from sklearn.neural_network import MLPRegressor
+
     from idcontrol.models.neural import MLP_DEFAULTS, fit_standardized_mlp
     X, U, Y = ic.data.stack_transitions(cart_train)
     Z, T = np.hstack([X, U]), Y - X
@@ -123,6 +123,7 @@ def test_exported_forward_pass_equals_sklearn(cart_train):
     reg = MLPRegressor(hidden_layer_sizes=(16, 16), activation="tanh", solver="lbfgs", alpha=opts["alpha"],
                        max_iter=100, tol=opts["tol"], random_state=0)
     import warnings
+
     from threadpoolctl import threadpool_limits
     with warnings.catch_warnings(), threadpool_limits(limits=1, user_api="blas"):
         warnings.simplefilter("ignore")

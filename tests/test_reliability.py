@@ -1,6 +1,5 @@
 """Bad input gets a clear error at the entry point; every row of the README's table is a case here."""
 
-import dataclasses
 import re
 from pathlib import Path
 

@@ -90,9 +90,10 @@ def test_sweep_flags_pick_one_value(tmp_path):
 
 
 def test_scenario_toml_files_are_valid():
+    import tomllib
+
     from idcontrol.config import from_mapping
     from idcontrol.scenarios import sweeps
-    import tomllib
     root = ROOT / "scenarios"
     classes = {"signals": sweeps.SignalsConfig, "data_efficiency": sweeps.DataEfficiencyConfig,
                "robustness": sweeps.RobustnessConfig}

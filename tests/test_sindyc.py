@@ -7,7 +7,6 @@ import idcontrol as ic
 from idcontrol.errors import DataError, IncompatibleError, OptionError, UnknownNameError
 from idcontrol.models.sindyc import LIBRARIES, build_library, features_casadi, features_numpy, stlsq
 
-
 # --- data -------------------------------------------------------------------------------------------
 
 @pytest.fixture(scope="module")

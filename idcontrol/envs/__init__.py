@@ -15,9 +15,19 @@ from .base import PlantEnv
 from .cart import CartEnv, CartParams, cart_dynamics, cart_dynamics_casadi
 from .linear import LinearEnv, LinearParams
 from .pendulum import PendulumEnv, PendulumParams, pendulum_dynamics, pendulum_dynamics_casadi
+from .registry import (
+    GYM_IDS,
+    PLANT_DESCRIPTIONS,
+    PLANT_SPECS,
+    PLANTS,
+    TASKS,
+    PlantSpec,
+    default_task,
+    plant_spec,
+    register_plant,
+    unregister_plant,
+)
 from .swingup import RuledTask, SwingUpEnv, SwingUpParams, UprightRule
-from .registry import (GYM_IDS, PLANT_DESCRIPTIONS, PLANT_SPECS, PLANTS, TASKS, PlantSpec, default_task,
-                       plant_spec, register_plant, unregister_plant)
 
 register_plant(cart.PLANT)
 register_plant(pendulum.PLANT)

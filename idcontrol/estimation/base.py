@@ -46,7 +46,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ..errors import (DataError, IncompatibleError, ShapeError, as_array, check_choice, check_options)
+from ..errors import DataError, IncompatibleError, ShapeError, as_array, check_choice, check_options
 from ..models.interop import as_model
 from .covariance import check_covariance, covariances_from_data, default_covariances
 

@@ -6,8 +6,15 @@ parameters), so they live a layer below; this module keeps the old import path.
 
 from __future__ import annotations
 
-from ..models.parametric import (FixedFamily, LinearFamily, ModelFamily, ParametricModel, SINDyCFamily,
-                                 as_parametric, family_of)
+from ..models.parametric import (
+                                 FixedFamily,
+                                 LinearFamily,
+                                 ModelFamily,
+                                 ParametricModel,
+                                 SINDyCFamily,
+                                 as_parametric,
+                                 family_of,
+)
 
 __all__ = ["ModelFamily", "LinearFamily", "SINDyCFamily", "FixedFamily", "ParametricModel", "family_of",
            "as_parametric"]

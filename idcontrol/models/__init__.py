@@ -19,7 +19,8 @@ from .interop import CasadiModel, as_model, to_statespace
 IDENTIFIERS: dict[str, tuple[str, str, str]] = {
     "sindyc": ("sindyc", "fit_sindyc", "SINDy with control (pysindy), continuous time, sparse regression"),
     "dmdc": ("dmdc", "fit_dmdc", "DMD with control (pykoopman): linear (A, B) from snapshot pairs"),
-    "edmdc": ("edmdc", "fit_edmdc", "extended DMDc / Koopman: linear in lifted observables (own lifting, least squares)"),
+    "edmdc": ("edmdc", "fit_edmdc",
+              "extended DMDc / Koopman: linear in lifted observables (own lifting, least squares)"),
     "mlp": ("neural", "fit_mlp", "naive neural network x+ = f(x, u) (scikit-learn MLP), exported to CasADi"),
     "residual": ("residual", "fit_residual", "nominal physics model plus a learned residual"),
     "true": ("true", "fit_true", "the plant's own dynamics (oracle)"),

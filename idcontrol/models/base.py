@@ -149,7 +149,8 @@ class Model(abc.ABC):
             f = self._casadi_expr(x, u)
             self._jac_fn = ca.Function(f"{self.name}_jacobians", [x, u], [ca.jacobian(f, x), ca.jacobian(f, u)])
         A, B = self._jac_fn(x_eq, u_eq)
-        return np.array(A, dtype=float).reshape(self.n_x, self.n_x), np.array(B, dtype=float).reshape(self.n_x, self.n_u)
+        A = np.array(A, dtype=float).reshape(self.n_x, self.n_x)
+        return A, np.array(B, dtype=float).reshape(self.n_x, self.n_u)
 
     def steady_state(self, x_ref, u_ref=None, *, selector=None):
         """Steady state ``(x_s, u_s)`` of the model that realises the reference.

@@ -9,8 +9,17 @@ forward-backward), :mod:`idcontrol.models.edmdc` (the EDMDc fit) and
 from __future__ import annotations
 
 from .base import training_snapshots as _training_data  # noqa: F401  (former private name)
-from .dmdc import (DMDcModel, DMDcOptions, _check_rank, _dmdc_fb, _dmdc_pykoopman, _dmdc_tls,  # noqa: F401
-                   _import_pykoopman, _lstsq_AB, fit_dmdc)
+from .dmdc import (  # noqa: F401
+                   DMDcModel,
+                   DMDcOptions,
+                   _check_rank,
+                   _dmdc_fb,
+                   _dmdc_pykoopman,
+                   _dmdc_tls,
+                   _import_pykoopman,
+                   _lstsq_AB,
+                   fit_dmdc,
+)
 from .edmdc import EDMDcModel, EDMDcOptions, _ridge_AB, fit_edmdc  # noqa: F401
 from .observables import FeatureGroup, Lifting, build_lifting  # noqa: F401
 

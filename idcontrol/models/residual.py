@@ -17,8 +17,16 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ..data import as_trajectories, require_informative, stack_transitions
-from ..errors import (DataError, IncompatibleError, OptionError, check_bool, check_int, check_name, check_options,
-                      check_positive)
+from ..errors import (
+    DataError,
+    IncompatibleError,
+    OptionError,
+    check_bool,
+    check_int,
+    check_name,
+    check_options,
+    check_positive,
+)
 from .base import LinearModel, Model
 from .neural import MLP_DEFAULTS, MLP_OPTIONS, fit_standardized_mlp, validate_mlp_options
 from .sindy_library import build_library, check_custom_terms, features_casadi, features_numpy

@@ -241,8 +241,8 @@ def build_library(library, state_names, input_names, *, degree=2, include_bias=T
         elif _is_custom_term(part):
             new = [Term(part[0], (), part[1], part[2])]
         else:
-            raise DataError(f"identify('sindyc'): library entry: expected a name ({', '.join(LIBRARIES)}) or a custom term "
-                            f"(name, numpy_fn, casadi_fn), received {part!r}")
+            raise DataError(f"identify('sindyc'): library entry: expected a name ({', '.join(LIBRARIES)}) or a custom "
+                            f"term (name, numpy_fn, casadi_fn), received {part!r}")
         for t in new:
             if t.key not in seen:
                 seen.add(t.key)

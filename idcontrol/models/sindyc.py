@@ -57,8 +57,15 @@ import numpy as np
 from ..data import as_trajectories, require_informative
 from ..errors import DataError, IncompatibleError, check_name, check_options
 from .base import Model
-from .sindy_library import (LIBRARIES, Term, _check_custom_terms, build_denominator, build_library,  # noqa: F401
-                            features_casadi, features_numpy)
+from .sindy_library import (  # noqa: F401
+    LIBRARIES,
+    Term,
+    _check_custom_terms,
+    build_denominator,
+    build_library,
+    features_casadi,
+    features_numpy,
+)
 
 DIFFERENTIATIONS = ("finite_difference", "smoothed")
 
@@ -93,8 +100,9 @@ class SINDyCModel(Model):
         super().__init__(**kwargs)
         self.denominator_terms = list(denominator_terms)
         n_den = len(self.denominator_terms)
-        self.denominator_coefficients_ = (np.zeros((self.n_x, n_den)) if denominator_coefficients is None
-                                          else np.asarray(denominator_coefficients, dtype=float).reshape(self.n_x, n_den))
+        if denominator_coefficients is None:
+            denominator_coefficients = np.zeros((self.n_x, n_den))
+        self.denominator_coefficients_ = np.asarray(denominator_coefficients, dtype=float).reshape(self.n_x, n_den)
         self.denominator_names_ = [t.name for t in self.denominator_terms]
         self._den_active = np.flatnonzero(np.any(self.denominator_coefficients_ != 0, axis=0))
         self._den_terms = [self.denominator_terms[i] for i in self._den_active]
@@ -554,6 +562,7 @@ def _sparse_fit(theta, Y, threshold, opts, passthrough) -> np.ndarray:
     else:
         import copy
         import warnings
+
         import pysindy as ps
         if opt is None:
             opt = ps.STLSQ(threshold=threshold, alpha=opts["alpha"], max_iter=opts["max_iter"],

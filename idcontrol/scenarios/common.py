@@ -18,8 +18,8 @@ import dataclasses
 import json
 import math
 import sys
-from pathlib import Path
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Callable, Sequence
 
 from ..config import from_mapping, read_toml

@@ -22,8 +22,19 @@ from ..learning import EpisodicResult, learn_episodic
 from ..learning.plots import plot_cost_ratios
 from ..plotting import plot_closed_loop
 from ._learning import fmt_changes, fmt_signal, x0_of
-from .common import (check_names, check_plant_params, check_positive_ints, check_signal_options, check_workers,
-                     cli_main, fmt, prepare_out, save_figure, table, write_json)
+from .common import (
+    check_names,
+    check_plant_params,
+    check_positive_ints,
+    check_signal_options,
+    check_workers,
+    cli_main,
+    fmt,
+    prepare_out,
+    save_figure,
+    table,
+    write_json,
+)
 
 NAME = "episodic"
 DESCRIPTION = "learning between episodes: refit on all data so far, rebuild, run again (poor data; mismatch)"

@@ -23,8 +23,17 @@ from ..learning.design import CRITERIA, Candidate, candidate_grid, design_excita
 from ..learning.plots import plot_informativity
 from ..models import identify
 from ._learning import STATE_SCALES, x0_of
-from .common import (check_names, check_positive_ints, check_signal_options, cli_main, fmt, prepare_out, save_figure,
-                     table, write_json)
+from .common import (
+    check_names,
+    check_positive_ints,
+    check_signal_options,
+    cli_main,
+    fmt,
+    prepare_out,
+    save_figure,
+    table,
+    write_json,
+)
 
 NAME = "experiment_design"
 DESCRIPTION = "excitation chosen by informativity for a fixed budget and bound, judged in closed loop"

@@ -56,8 +56,18 @@ from __future__ import annotations
 
 from .cli import main
 from .config import SAME_ANSWER_TOL, SECTIONS, SMOKE, STATE_KINDS, SpeedConfig
-from .records import (FitTiming, Goal, GridTiming, PeerRecord, PhaseTime, Ratio, SameAnswer, SpeedResult, StateKinds,
-                      Timing)
+from .records import (
+                      FitTiming,
+                      Goal,
+                      GridTiming,
+                      PeerRecord,
+                      PhaseTime,
+                      Ratio,
+                      SameAnswer,
+                      SpeedResult,
+                      StateKinds,
+                      Timing,
+)
 from .report import render_markdown
 from .run import machine_description, run_speed
 
