@@ -8,6 +8,7 @@ import numpy as np
 from gymnasium import spaces
 
 from ..errors import DataError
+from ..reference import Reference
 from ..task import Task
 from .base import PlantEnv, make_params
 from .registry import PlantSpec
@@ -220,11 +221,36 @@ def cart_task(goal_position: float = 29.0, max_position: float = 30.0, *, wall_m
     )
 
 
+def cart_tracking_task(amplitude: float = 2.5, period: float = 5.5, *, horizon: int = 60, **options) -> Task:
+    """The cart follows ``x_ref(t) = amplitude cos(2 pi t / period)`` (and its velocity), from rest at ``amplitude``.
+
+    A tracking task that can see a model error: the reference needs at most
+    ``amplitude (2 pi / period)^2`` = 3.3 N of force (mass 1 kg) against the 10 N bound,
+    so the input does not saturate and the feed-forward the controller computes from
+    its model decides the cost -- a wrong mass is a wrong feed-forward at every step
+    (on the ``cart`` task any model with the right sign gives the same bang-bang input).
+    The start ``PLANT.task_x0["cart_tracking"] = (amplitude, 0)`` is on the reference.
+
+    * Weights: ``Q = diag(1, 0.1)``, ``R = 0.01``: a tracking error of 0.1 m costs as
+      much as 1 N of force.
+    * Bounds: those of :func:`cart_task` (force 10 N, position 0.25 m inside the walls).
+    * Horizon: 60 steps (2 s, a third of the period) of reference preview.
+
+    Other keyword options go to :func:`cart_task` (``Q``, ``R``, ``max_force``, ...).
+    """
+    options.setdefault("Q", np.diag([1.0, 0.1]))
+    options.setdefault("R", np.array([[0.01]]))
+    base = cart_task(0.0, horizon=horizon, **options)
+    reference = Reference.sines([0.0, 0.0], [amplitude, 0.0], period, phase=[np.pi / 2, 0.0], rates={0: 1})
+    return base.with_(x_ref=reference.at(0.0), reference=reference, name="cart_tracking")
+
+
 #: the cart's registry entry (registered in :mod:`idcontrol.envs`)
 PLANT = PlantSpec(
     name="cart", env_class=CartEnv, gym_id="idcontrol/Cart-v0",
     description="frictionless double integrator between walls, dt = 1/30 s",
-    tasks={"cart": cart_task}, default_task="cart", task_x0={"cart": (0.0, 0.0)},
+    tasks={"cart": cart_task, "cart_tracking": cart_tracking_task}, default_task="cart",
+    task_x0={"cart": (0.0, 0.0), "cart_tracking": (2.5, 0.0)},
     # the half-range a task allows, per state
     state_scales=(30.0, 10.0),
     # open loop on the (stable) cart

@@ -9,6 +9,7 @@ import numpy as np
 from gymnasium import spaces
 
 from ..errors import DataError
+from ..reference import Reference
 from ..task import Task
 from .base import PlantEnv, make_params
 from .registry import PlantSpec
@@ -229,12 +230,36 @@ def pendulum_hard_task(x_target: float = 2.5, **options) -> Task:
     return task.with_(name="pendulum_hard")
 
 
+def pendulum_tracking_task(amplitude: float = 0.5, period: float = 3.0, *, horizon: int = 100, **options) -> Task:
+    """Keep the pole up while the cart follows ``x = amplitude cos(2 pi t / period)``.
+
+    Like safe-control-gym's cart-pole tracking task: the cart position (and its
+    velocity) follow a sinusoid, the pole angle and rate are held at 0.  Start
+    ``PLANT.task_x0["pendulum_tracking"] = (amplitude, 0, 0, 0)``, on the reference.
+    The weights and bounds are those of :func:`pendulum_task`
+    (``Q = diag(10, 1, 10, 1)``, ``R = 0.1``, position 2.7 m, angle 21.6 degrees).
+
+    * Horizon: 100 steps (2 s, two thirds of the period).  The oracle must be close to
+      optimal for its verdict to mean anything: at a 0.8 s horizon a model with a wrong
+      cart mass can beat the true model, at 2 s every 30 % error in the cart mass costs
+      more than the oracle.
+
+    Other keyword options go to :func:`pendulum_task`.
+    """
+    base = pendulum_task(0.0, horizon=horizon, **options)
+    reference = Reference.sines([0.0, 0.0, 0.0, 0.0], [amplitude, 0.0, 0.0, 0.0], period,
+                                phase=[np.pi / 2, 0.0, 0.0, 0.0], rates={0: 1})
+    return base.with_(x_ref=reference.at(0.0), reference=reference, name="pendulum_tracking")
+
+
 #: the cart-pole's registry entry (registered in :mod:`idcontrol.envs`)
 PLANT = PlantSpec(
     name="pendulum", env_class=PendulumEnv, gym_id="idcontrol/InvertedPendulum-v0",
     description="inverted pendulum on a cart, continuous force, dt = 0.02 s",
-    tasks={"pendulum": pendulum_task, "pendulum_hard": pendulum_hard_task}, default_task="pendulum_hard",
-    task_x0={"pendulum": (0.0, 0.0, 0.1, 0.0), "pendulum_hard": (0.0, 0.0, 0.3, 0.0)},
+    tasks={"pendulum": pendulum_task, "pendulum_hard": pendulum_hard_task,
+           "pendulum_tracking": pendulum_tracking_task}, default_task="pendulum_hard",
+    task_x0={"pendulum": (0.0, 0.0, 0.1, 0.0), "pendulum_hard": (0.0, 0.0, 0.3, 0.0),
+             "pendulum_tracking": (0.5, 0.0, 0.0, 0.0)},
     # the half-range a task allows, per state
     state_scales=(3.0, 2.0, 0.42, 2.0),
     # closed loop on the (unstable) pendulum: the signal is a dither on a stabilising feedback
