@@ -93,15 +93,59 @@ class TrueOptions:
         an idcontrol env, or a plant's params dataclass (``CartParams``, ...).
     saturate : bool
         Keep the plant's limits in the model (default False: the smooth dynamics).
+    plant_params : dict
+        Parameters set to these values (names of the plant's params dataclass):
+        ``{"mass": 1.3}``.  With :attr:`param_scale`, a *ruler*: the true model with
+        deliberately wrong parameters, whose cost ratio says what a known parameter
+        error costs in closed loop.
+    param_scale : dict
+        Parameters multiplied by these factors: ``{"mass": 1.3}`` is the cart's mass
+        30 % too high, whatever the plant's own mass (applied after ``plant_params``).
     """
 
     where: ClassVar[str] = "identify('true')"
 
     plant: Any = None
     saturate: bool = False
+    plant_params: dict = dataclasses.field(default_factory=dict)
+    param_scale: dict = dataclasses.field(default_factory=dict)
 
     def __post_init__(self):
         check_bool(self.where, "saturate", self.saturate, error=DataError)
+        for name in ("plant_params", "param_scale"):
+            table = getattr(self, name)
+            if not isinstance(table, dict):
+                raise DataError(f"{self.where}: {name}: expected a table parameter -> number, received {table!r}")
+            for key, value in table.items():
+                if not isinstance(key, str) or isinstance(value, bool) or not isinstance(value, (int, float)) \
+                        or not np.isfinite(value) or (name == "param_scale" and value <= 0):
+                    raise DataError(f"{self.where}: {name}: expected parameter name -> finite number"
+                                    f"{' > 0' if name == 'param_scale' else ''}, received {key!r}: {value!r}")
+
+
+def wrong_params(params, plant_params: dict, param_scale: dict, where: str = "identify('true')"):
+    """``params`` with some fields set (``plant_params``) and then scaled (``param_scale``), validated.
+
+    Raises
+    ------
+    DataError
+        A name that is not a field of the params dataclass (listing the valid ones), or
+        a value the dataclass refuses.
+    """
+    if not plant_params and not param_scale:
+        return params
+    fields = [f.name for f in dataclasses.fields(params)]
+    for name in (*plant_params, *param_scale):
+        if name not in fields:
+            raise DataError(f"{where}: expected a parameter of {type(params).__name__} ({', '.join(fields)}), "
+                            f"received {name!r}")
+    changes = dict(plant_params)
+    for name, factor in param_scale.items():
+        changes[name] = changes.get(name, getattr(params, name)) * factor
+    try:
+        return dataclasses.replace(params, **changes)
+    except (ValueError, TypeError) as exc:
+        raise DataError(f"{where}: the changed parameters are not valid: {exc}") from None
 
 
 def fit_true(data=None, **options) -> TrueModel:
@@ -143,6 +187,7 @@ def fit_true(data=None, **options) -> TrueModel:
         params = cls(**{k: v for k, v in meta["params"].items() if k in fields})
     else:
         raise DataError("identify('true'): expected data recorded by idcontrol.collect or plant=, received neither")
+    params = wrong_params(params, opts.plant_params, opts.param_scale)
     model = TrueModel(name, params, saturate=opts.saturate)
     model.fit_time = time.perf_counter() - t0
     return model
