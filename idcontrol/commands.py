@@ -24,6 +24,10 @@ def benchmark(argv) -> int:
     p.add_argument("--scheduler-address", default=None, help="Dask scheduler to connect to (default: a local cluster)")
     p.add_argument("--out", type=Path, default=None, help="results folder (default out/benchmark[-smoke])")
     p.add_argument("--no-progress", action="store_true", help="no progress line on stderr")
+    p.add_argument("--reuse-stale", dest="stale", action="store_const", const="reuse", default="refuse",
+                   help="reuse stored rows that other code computed (default: refuse to run)")
+    p.add_argument("--recompute-stale", dest="stale", action="store_const", const="recompute",
+                   help="compute stored rows that other code computed again")
     args = p.parse_args(argv)
     from . import benchmark as bm
     cfg = load_config(args.config, bm.BenchmarkConfig) if args.config else bm.default_config(smoke=args.smoke)
@@ -34,7 +38,7 @@ def benchmark(argv) -> int:
     from .report import write_report
     run = bm.run_benchmark(cfg, out, workers=args.workers, executor=args.executor, smoke=args.smoke,
                            progress=not args.no_progress, scheduler_address=args.scheduler_address,
-                           command=command, report=write_report)
+                           command=command, report=write_report, stale=args.stale)
     print(run.summary() if hasattr(run, "summary") else run)
     return 0
 

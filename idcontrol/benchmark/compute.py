@@ -14,6 +14,7 @@ import numpy as np
 
 from ..evaluation import ModelScores
 from ..experiment import run_experiment
+from ..provenance import current_provenance
 from ..results import CellResult, SolveTimeStats
 from .executors import limit_threads
 from .grid import Cell
@@ -70,7 +71,8 @@ def compute_cell(cell: Cell, oracle: OracleSummary | None, evaluate: bool, traje
         key=cell.key, role=cell.role, condition=cell.condition, oracle_key=cell.oracle_key, experiment=exp,
         status="ok" if res.ok else "failed", error=res.error, fit_time=res.fit_time, wall_time=res.wall_time,
         cpu_time=time.process_time() - cpu0, started=started, finished=time.time(),
-        worker=f"{socket.gethostname()}:{os.getpid()}", warnings=_unique_warnings(caught))
+        worker=f"{socket.gethostname()}:{os.getpid()}", warnings=_unique_warnings(caught),
+        provenance=current_provenance())
     arrays = None
     if res.ok:
         r = res.result
@@ -78,7 +80,7 @@ def compute_cell(cell: Cell, oracle: OracleSummary | None, evaluate: bool, traje
         if ratio is not None and isinstance(ratio, float) and math.isnan(ratio):
             ratio = None
         fields.update(cost=float(r.cost), terminated=bool(r.terminated), metrics=r.metrics,
-                      cost_ratio=1.0 if exp.identifier == "true" else ratio,
+                      cost_ratio={"oracle": 1.0, "horizon_check": None}.get(cell.role, ratio),
                       solve_time=SolveTimeStats.from_times(r.solve_times, r.dt), scores=_scores(res.scores))
         if trajectories:
             arrays = {"x": r.x, "u": r.u, "y": r.y, "x_ref": r.x_ref, "u_ref": r.u_ref,

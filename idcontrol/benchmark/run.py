@@ -21,9 +21,9 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError, OptionError, check_name
-from ..provenance import library_versions, machine_info
+from ..provenance import current_provenance, library_versions, machine_info
 from ..results import (RESULTS_FILE, RUN_FILE, CellResult, GridEntry, RunRecord, SkippedCombination,
-                       load_results, to_json_value)
+                       StaleResultsError, load_results, to_json_value)
 from ..storage import atomic_write_text
 from .compute import ComputedCell, OracleSummary, compute_cell
 from .config import BenchmarkConfig, default_config
@@ -32,7 +32,7 @@ from .grid import Cell, expand_grid
 from .progress import Progress
 from .store import ResultStore, save_arrays
 
-__all__ = ["BenchmarkRun", "run_benchmark", "CONFIG_FILE", "TRAJECTORY_DIR"]
+__all__ = ["BenchmarkRun", "run_benchmark", "CONFIG_FILE", "TRAJECTORY_DIR", "STALE_CHOICES"]
 
 CONFIG_FILE = "config.toml"
 TRAJECTORY_DIR = "trajectories"
@@ -99,7 +99,7 @@ class BenchmarkRun:
 def run_benchmark(config: BenchmarkConfig | None, out, workers: int = 2, executor: str = "process",
                   smoke: bool = False, progress: bool = True, *, scheduler_address: str | None = None,
                   report: Callable[[Path], Any] | None = None, command: str | None = None,
-                  max_cells: int | None = None) -> BenchmarkRun:
+                  max_cells: int | None = None, stale: str = "refuse") -> BenchmarkRun:
     """Run (or resume) a benchmark grid.
 
     Parameters
@@ -133,10 +133,22 @@ def run_benchmark(config: BenchmarkConfig | None, out, workers: int = 2, executo
         process's command line when it is the ``idcontrol`` command).
     max_cells : int, optional
         Stop after this many cells were computed (the store then resumes the rest).
+    stale : {"refuse", "recompute", "reuse"}
+        What to do with stored rows of this grid that other code produced (another
+        idcontrol version or other package sources, :class:`~idcontrol.provenance.Provenance`;
+        rows written before provenance was recorded count as other code): refuse to run
+        (default, :class:`~idcontrol.results.StaleResultsError` naming the options),
+        compute them again (the new row replaces the old), or reuse them as they are
+        (``idcontrol benchmark --recompute-stale`` / ``--reuse-stale``).
 
     Returns
     -------
     BenchmarkRun
+
+    Raises
+    ------
+    StaleResultsError
+        With ``stale="refuse"``, when the store holds rows of this grid from other code.
     """
     t_start = time.perf_counter()
     if config is None:
@@ -154,6 +166,7 @@ def run_benchmark(config: BenchmarkConfig | None, out, workers: int = 2, executo
         raise OptionError(f"run_benchmark: report: expected a function of the output directory (such as "
                           f"idcontrol.report.write_report) or None, received {report!r}; the benchmark does not "
                           f"import the report")
+    check_name("stale", stale, STALE_CHOICES)
     if scheduler_address is not None and executor != "dask":
         raise OptionError(f"run_benchmark: scheduler_address is for executor 'dask', received executor {executor!r}")
     out = Path(out)
@@ -162,10 +175,15 @@ def run_benchmark(config: BenchmarkConfig | None, out, workers: int = 2, executo
     store = ResultStore(out / RESULTS_FILE)
     store.repair()
     stored = store.load()
+    here = current_provenance()
+    old = [c.key for c in grid.all if c.key in stored and not here.same_code(stored[c.key].provenance)]
+    if old and stale == "refuse":
+        raise StaleResultsError(_stale_message(old, stored, here, out))
+    recompute = set(old) if stale == "recompute" else set()
 
     def finished(key):
         row = stored.get(key)
-        return row is not None and (row.ok or not config.retry_failed)
+        return row is not None and key not in recompute and (row.ok or not config.retry_failed)
 
     record = _run_record(config, grid, out, workers, executor, smoke, command, scheduler_address)
     atomic_write_text(out / CONFIG_FILE, config.to_toml())
@@ -212,7 +230,7 @@ def run_benchmark(config: BenchmarkConfig | None, out, workers: int = 2, executo
                         continue
                     computed = ComputedCell(CellResult(
                         key=cell.key, role=cell.role, condition=cell.condition, oracle_key=cell.oracle_key,
-                        experiment=cell.experiment, status="failed",
+                        experiment=cell.experiment, status="failed", provenance=current_provenance(),
                         error=f"worker crashed {_MAX_CRASHES} times with this cell in flight: "
                               f"{type(exc).__name__}: {exc}"))
                 row = _finish_row(computed, cell, out)
@@ -248,6 +266,23 @@ def run_benchmark(config: BenchmarkConfig | None, out, workers: int = 2, executo
                         n_skipped=len(grid.skipped), wall_time=wall, complete=complete)
 
 
+#: what run_benchmark may do with rows from other code (its ``stale`` option)
+STALE_CHOICES = ("refuse", "recompute", "reuse")
+
+
+def _stale_message(keys, stored, here, out) -> str:
+    versions: dict[str, int] = {}
+    for k in keys:
+        p = stored[k].provenance
+        label = p.label if p is not None else "unrecorded (written before rows carried their code version)"
+        versions[label] = versions.get(label, 0) + 1
+    listed = "; ".join(f"{n} row(s) from {v}" for v, n in sorted(versions.items(), key=lambda kv: -kv[1]))
+    return (f"run_benchmark: {len(keys)} stored row(s) of this grid in {str(out)!r} were computed by other code "
+            f"({listed}); this is {here.label}. Expected rows from this code: pass --recompute-stale "
+            f"(stale='recompute') to compute them again, --reuse-stale (stale='reuse') to keep them as they are, "
+            f"or choose a fresh --out")
+
+
 #: a cell in flight during this many worker crashes is recorded as failed (and not tried again)
 _MAX_CRASHES = 3
 
@@ -264,7 +299,7 @@ def _estimated_cost(cell: Cell) -> float:
 
 
 def _oracle_summary(stored: dict[str, CellResult], cell: Cell) -> OracleSummary | None:
-    if cell.role == "oracle":
+    if cell.role != "cell":
         return None
     row = stored[cell.oracle_key]
     if not row.ok:
