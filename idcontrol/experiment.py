@@ -21,7 +21,7 @@ from . import signals
 from .closed_loop import run_closed_loop
 from .control import CONTROLLERS, TASKS, make_controller
 from .data import collect
-from .envs import PLANTS, make_env
+from .envs import PLANT_SPECS, PLANTS, make_env
 from .errors import ConfigError, IdcontrolError, IncompatibleError, check_name
 from .evaluation import evaluate_model
 from .models import IDENTIFIERS, identify
@@ -53,7 +53,10 @@ class Experiment:
     ----------
     plant : {"cart", "pendulum"}
     task : str
-        Task preset name (``ic.control.TASKS``): "cart", "pendulum", "pendulum_hard".
+        Task preset name (``ic.control.TASKS``): "cart", "pendulum", "pendulum_hard",
+        "cart_tracking", "pendulum_tracking", ...
+    task_options : dict
+        Keyword options of the task preset (``{"horizon": 80}``).
     signal : str
         Excitation signal name (``ic.signals.SIGNALS``); on the pendulum it is the
         dither of a closed-loop excitation.
@@ -95,10 +98,14 @@ class Experiment:
     noise: float = 0.0
     mismatch: dict = field(default_factory=dict)
     seed: int = 0
+    task_options: dict = field(default_factory=dict)
 
     def __post_init__(self):
         check_name("plant", self.plant, PLANTS)
         check_name("task", self.task, TASKS)
+        if not isinstance(self.task_options, dict):
+            raise ConfigError(f"task_options: expected a table of the task preset's options, received "
+                              f"{self.task_options!r}")
         check_name("signal", self.signal, SIGNALS)
         check_name("identifier", self.identifier, IDENTIFIERS)
         check_name("controller", self.controller, CONTROLLERS)
@@ -113,8 +120,15 @@ class Experiment:
         check_compatible(self.identifier, self.controller)
 
     def key(self) -> str:
-        """A stable identifier of this experiment (used by the benchmark store)."""
-        doc = json.dumps(dataclasses.asdict(self), sort_keys=True, default=str)
+        """A stable identifier of this experiment (used by the benchmark store).
+
+        Empty ``task_options`` are left out of the hash, so that experiments keep the
+        keys they had before the field existed.
+        """
+        fields = dataclasses.asdict(self)
+        if not fields["task_options"]:
+            del fields["task_options"]
+        doc = json.dumps(fields, sort_keys=True, default=str)
         return hashlib.sha1(doc.encode()).hexdigest()[:16]
 
     def oracle(self) -> "Experiment":
@@ -154,8 +168,21 @@ class ExperimentResult:
         return self.error is None
 
 
+def identifier_label(exp: Experiment) -> str:
+    """The identifier as a report shows it: ``"true (mass ×1.3)"`` for a ruler (the true model with
+    wrong parameters), ``"true"`` for the oracle, else the identifier's name."""
+    if exp.identifier != "true" or not exp.identifier_options:
+        return exp.identifier
+    opts = exp.identifier_options
+    parts = [f"{k} = {v:g}" for k, v in sorted(opts.get("plant_params", {}).items())]
+    parts += [f"{k} ×{v:g}" for k, v in sorted(opts.get("param_scale", {}).items())]
+    parts += [f"{k} = {v}" for k, v in sorted(opts.items()) if k not in ("plant_params", "param_scale")]
+    return f"true ({', '.join(parts)})"
+
+
 def make_task(exp: Experiment):
-    return TASKS[exp.task]()
+    """The task of ``exp``: its preset called with its ``task_options``."""
+    return TASKS[exp.task](**exp.task_options)
 
 
 def _scales(plant: str, n_x: int) -> np.ndarray:
@@ -207,15 +234,17 @@ def run_experiment(exp: Experiment, *, oracle=None, evaluate: bool = True, catch
     t0 = time.perf_counter()
     try:
         data = collect_training_data(exp) if exp.identifier != "true" else None
+        # the oracle knows the closed loop's plant, mismatch included; a ruler is that model with
+        # deliberately wrong parameters (its identifier_options)
         model = identify(exp.identifier, data, **exp.identifier_options) if data is not None else \
-            identify("true", plant=make_env(exp.plant, **exp.mismatch))
+            identify("true", plant=make_env(exp.plant, **exp.mismatch), **exp.identifier_options)
         scores = None
         if evaluate and exp.identifier != "true":
             scores = evaluate_model(model, collect_validation_data(exp))
         task = make_task(exp)
         ctrl = make_controller(exp.controller, model, task, **exp.controller_options)
         res = _closed_loop(exp, ctrl, task)
-        if oracle is None and exp.identifier != "true":
+        if oracle is None and (exp.identifier != "true" or exp.identifier_options):
             oracle = run_experiment(exp.oracle(), evaluate=False, catch=False).result
         if oracle is not None:
             res = res.with_oracle(oracle)
@@ -232,9 +261,20 @@ def run_experiment(exp: Experiment, *, oracle=None, evaluate: bool = True, catch
         return ExperimentResult(experiment=exp, error=reason, wall_time=time.perf_counter() - t0)
 
 
+def task_x0(task: str):
+    """The closed-loop start of a task preset: :data:`TASK_X0`, else its plant's ``PlantSpec.task_x0``
+    (None: the plant's own reset)."""
+    if task in TASK_X0:
+        return TASK_X0[task]
+    for spec in PLANT_SPECS.values():
+        if task in spec.task_x0:
+            return spec.task_x0[task]
+    return None
+
+
 def _closed_loop(exp: Experiment, ctrl, task):
     env = make_env(exp.plant, **exp.mismatch, max_steps=max(exp.n_steps, 1))
-    x0 = exp.x0 if exp.x0 is not None else TASK_X0.get(exp.task, None)
+    x0 = exp.x0 if exp.x0 is not None else task_x0(exp.task)
     n_x = env.unwrapped.n_x
     return run_closed_loop(env, ctrl, task, n_steps=exp.n_steps, seed=exp.seed, x0=x0,
                            measurement_noise=exp.noise * _scales(exp.plant, n_x),

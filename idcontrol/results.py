@@ -42,18 +42,20 @@ import numpy as np
 from .closed_loop import ClosedLoopMetrics
 from .errors import DataError
 from .evaluation import ModelScores
-from .experiment import Experiment
+from .experiment import Experiment, identifier_label
+from .provenance import Provenance
 
-__all__ = ["CellResult", "SolveTimeStats", "RunRecord", "GridEntry", "GridSummary", "SkippedCombination",
-           "ResultsError", "load_results", "read_results", "read_run", "to_json_value", "RESULTS_FILE", "RUN_FILE",
+__all__ = ["CellResult", "SolveTimeStats", "Provenance", "with_absolute_ratios", "closed_loop_group", "RunRecord", "GridEntry", "GridSummary", "SkippedCombination",
+           "ResultsError", "StaleResultsError", "load_results", "read_results", "read_run", "to_json_value", "RESULTS_FILE", "RUN_FILE",
            "ROLES", "STATUSES"]
 
 #: file names inside a benchmark's output directory
 RESULTS_FILE = "results.jsonl"
 RUN_FILE = "run.json"
 
-#: a cell is compared with its oracle (the same controller kind on the true model)
-ROLES = ("cell", "oracle")
+#: a cell is compared with its oracle (the same controller kind on the true model); a "horizon_check" row
+#: is an oracle run again with its horizon doubled (how close to optimal the oracle is)
+ROLES = ("cell", "oracle", "horizon_check")
 STATUSES = ("ok", "failed")
 
 _NON_FINITE = {"inf": math.inf, "-inf": -math.inf, "nan": math.nan}
@@ -61,6 +63,10 @@ _NON_FINITE = {"inf": math.inf, "-inf": -math.inf, "nan": math.nan}
 
 class ResultsError(DataError):
     """A stored result that does not follow the schema (names the field, the file and the line)."""
+
+
+class StaleResultsError(ResultsError):
+    """Stored rows computed by other code than the running one (names the options that reuse or recompute them)."""
 
 
 # --- JSON values -------------------------------------------------------------------------------------
@@ -269,6 +275,12 @@ def _as_list(value, where: str, path: str) -> list:
 #: the Experiment's fields: on disk they sit at the top level of a row
 _EXPERIMENT_FIELDS = tuple(f.name for f in dataclasses.fields(Experiment))
 
+#: Experiment fields added after rows were first written (a row without one gets the default)
+_EXPERIMENT_ADDED = ("task_options",)
+
+#: fields computed from the other rows when a store is loaded, never written
+_DERIVED = ("absolute_ratio", "absolute_oracle")
+
 #: a row that ran (status "ok") has these
 _REQUIRED_WHEN_OK = ("cost", "terminated", "metrics", "solve_time")
 
@@ -322,6 +334,17 @@ class CellResult:
     trajectory : str or None
         Path of the stored closed-loop trajectory (``.npz``), relative to the store's
         folder.
+    provenance : Provenance or None
+        The code that computed the row (idcontrol version, code fingerprint, library
+        versions); None in rows written before it was recorded.
+    absolute_ratio : float or None
+        ``cost`` divided by the cost of the best controller on the true model for the
+        same task and closed-loop conditions (the cheapest oracle of the grid that kept
+        every bound; :func:`with_absolute_ratios`, which :func:`load_results` applies);
+        inf when the cell failed or its plant terminated; None when there is no such
+        oracle.  Not stored: it depends on the other rows of the grid.
+    absolute_oracle : str or None
+        The controller kind of that best oracle.
     """
 
     key: str
@@ -348,6 +371,9 @@ class CellResult:
     oracle_terminated: bool | None = None
     oracle_error: str | None = None
     trajectory: str | None = None
+    provenance: Provenance | None = None
+    absolute_ratio: float | None = dataclasses.field(default=None, compare=False)
+    absolute_oracle: str | None = dataclasses.field(default=None, compare=False)
 
     def __post_init__(self):
         if self.role not in ROLES:
@@ -373,6 +399,16 @@ class CellResult:
     @property
     def plant(self) -> str:
         return self.experiment.plant
+
+    @property
+    def identifier_label(self) -> str:
+        """The identifier as reports show it: ``"true (mass ×1.3)"`` for a ruler, else the name."""
+        return identifier_label(self.experiment)
+
+    @property
+    def is_ruler(self) -> bool:
+        """The true model with deliberately wrong parameters (a cell, not an oracle)."""
+        return self.role == "cell" and self.experiment.identifier == "true"
 
     @property
     def task(self) -> str:
@@ -428,6 +464,9 @@ class CellResult:
         Floats stay floats (inf and NaN included); :func:`to_json_value` makes it strict JSON.
         """
         exp = dataclasses.asdict(self.experiment)
+        for name in _EXPERIMENT_ADDED:
+            if not exp[name]:
+                del exp[name]  # written only when set, as rows had it before the field existed
         return {
             "key": self.key, "role": self.role, "condition": self.condition, "oracle_key": self.oracle_key, **exp,
             "trajectory": self.trajectory, "status": self.status, "error": self.error, "fit_time": self.fit_time,
@@ -440,6 +479,7 @@ class CellResult:
             "scores": None if self.scores is None else self.scores.to_dict(),
             "oracle_cost": self.oracle_cost, "oracle_terminated": self.oracle_terminated,
             "oracle_error": self.oracle_error,
+            "provenance": None if self.provenance is None else self.provenance.to_dict(),
         }
 
     def to_json(self) -> str:
@@ -464,12 +504,12 @@ class CellResult:
             A field missing, unknown or of the wrong type (the message names it and
             ``where``).
         """
-        own = [f.name for f in dataclasses.fields(cls) if f.name != "experiment"]
+        own = [f.name for f in dataclasses.fields(cls) if f.name not in ("experiment",) + _DERIVED]
         _check_keys(doc, own + list(_EXPERIMENT_FIELDS), where, "", ("key", "role", "status"))
         hints = typing.get_type_hints(cls)
         plain = {}
         for name in own:
-            if name in ("metrics", "solve_time", "scores") or name not in doc:
+            if name in ("metrics", "solve_time", "scores", "provenance") or name not in doc:
                 continue
             plain[name] = _as_hint(doc[name], hints[name], where, name)
         if plain.get("role") == "oracle":
@@ -492,6 +532,8 @@ class CellResult:
             nested["solve_time"] = SolveTimeStats.from_dict(doc["solve_time"], where)
         if doc.get("scores") is not None:
             nested["scores"] = _scores_from_dict(doc["scores"], where)
+        if doc.get("provenance") is not None:
+            nested["provenance"] = _read_dataclass(Provenance, doc["provenance"], where, "provenance")
         return cls(experiment=_experiment_from_dict(doc, where), **plain, **nested)
 
 
@@ -499,6 +541,8 @@ def _experiment_from_dict(doc: dict, where: str) -> Experiment:
     hints = typing.get_type_hints(Experiment)
     fields = {}
     for name in _EXPERIMENT_FIELDS:
+        if name in _EXPERIMENT_ADDED and name not in doc:
+            continue  # a row written before the field existed: its default
         if name not in doc:
             raise ResultsError(f"{where}: {name}: missing field (the cell's experiment)")
         fields[name] = _as_hint(doc[name], hints[name], where, name)
@@ -506,6 +550,49 @@ def _experiment_from_dict(doc: dict, where: str) -> Experiment:
         return Experiment(**fields)
     except (ValueError, TypeError) as exc:
         raise ResultsError(f"{where}: the cell's experiment is not valid: {exc}") from None
+
+
+# --- the second ratio: to the best controller on the true model --------------------------------------
+
+def closed_loop_group(exp: Experiment) -> tuple:
+    """What two runs must share to be compared in closed loop, the controller aside.
+
+    The plant, task, initial state, closed-loop noise, plant mismatch, number of steps
+    and seed: a cell and every oracle with the same group ran the same closed loop.
+    """
+    return (exp.plant, exp.task, exp.x0, float(exp.noise), json.dumps(exp.mismatch, sort_keys=True),
+            exp.n_steps, exp.seed)
+
+
+def with_absolute_ratios(rows: list[CellResult]) -> list[CellResult]:
+    """The rows with :attr:`CellResult.absolute_ratio` filled in from the oracles among them.
+
+    For each closed-loop group (:func:`closed_loop_group`) the reference is the cheapest
+    oracle (a controller kind on the true model) that ran, did not terminate and kept
+    every state bound; a row's absolute ratio is its cost divided by that oracle's
+    (``inf`` for a row that failed or terminated; None when the group has no such
+    oracle).  Horizon-check rows are left as they are.
+    """
+    best: dict[tuple, CellResult] = {}
+    for r in rows:
+        if r.role == "oracle" and r.ok and not r.terminated and r.success and np.isfinite(r.cost):
+            g = closed_loop_group(r.experiment)
+            if g not in best or r.cost < best[g].cost:
+                best[g] = r
+    out = []
+    for r in rows:
+        if r.role == "horizon_check":
+            out.append(r)
+            continue
+        b = best.get(closed_loop_group(r.experiment))
+        if b is None:
+            value = None
+        elif not r.ok or r.terminated:
+            value = math.inf
+        else:
+            value = float(r.cost) / float(b.cost) if b.cost > 0 else math.nan
+        out.append(dataclasses.replace(r, absolute_ratio=value, absolute_oracle=None if b is None else b.controller))
+    return out
 
 
 # --- run.json ----------------------------------------------------------------------------------------
@@ -532,7 +619,7 @@ class SkippedCombination:
 
 #: the grid settings a report lists beyond the axes, in this order
 GRID_SETTINGS = ("plant_options", "signal_options", "identifier_options", "controller_options", "n_train",
-                 "train_noise", "noise", "mismatch", "exclude")
+                 "train_noise", "noise", "mismatch", "rulers", "check_horizon", "exclude")
 
 
 @dataclass(frozen=True)
@@ -543,8 +630,8 @@ class GridSummary:
     ----------
     name : str
         Title of the report.
-    plants, signals, identifiers, controllers : tuple of str
-        The grid's axes, in their configured order.
+    plants, signals, identifiers, controllers, tasks : tuple of str
+        The grid's axes, in their configured order (``tasks`` empty: one task per plant).
     conditions : tuple of dict
         The conditions, each with its ``name`` and its Experiment overrides.
     settings : dict
@@ -558,6 +645,7 @@ class GridSummary:
     controllers: tuple[str, ...] = ()
     conditions: tuple[dict, ...] = ()
     settings: dict = field(default_factory=dict)
+    tasks: tuple[str, ...] = ()
 
     @property
     def condition_names(self) -> tuple[str, ...]:
@@ -588,7 +676,7 @@ class GridSummary:
             raise _bad(where, "config.conditions", "a list of tables with a name", conditions)
         name = config.get("name", cls.name)
         return cls(name=_as_str(name, where, "config.name"), plants=names("plants"), signals=names("signals"),
-                   identifiers=names("identifiers"), controllers=names("controllers"),
+                   identifiers=names("identifiers"), controllers=names("controllers"), tasks=names("tasks"),
                    conditions=tuple(conditions), settings={k: config[k] for k in GRID_SETTINGS if config.get(k)})
 
 
@@ -734,7 +822,8 @@ def load_results(path, *, grid_only: bool = True) -> list[CellResult]:
     Returns
     -------
     list of CellResult
-        One per cell, in the grid's order when known.
+        One per cell, in the grid's order when known, with their absolute ratios
+        (:func:`with_absolute_ratios`).
 
     Raises
     ------
@@ -756,5 +845,5 @@ def load_results(path, *, grid_only: bool = True) -> list[CellResult]:
             row = rows.get(entry.key)
             if row is not None:
                 out.append(dataclasses.replace(row, role=entry.role, condition=entry.condition))
-        return out
-    return list(rows.values())
+        return with_absolute_ratios(out)
+    return with_absolute_ratios(list(rows.values()))

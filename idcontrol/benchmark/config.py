@@ -12,6 +12,7 @@ import tomli_w
 
 from ..control import CONTROLLERS, TASKS
 from ..envs import PLANTS
+from ..envs.registry import TASK_PLANTS
 from ..errors import ConfigError, check_name
 from ..models import IDENTIFIERS
 from ..signals import SIGNALS
@@ -19,7 +20,7 @@ from ..signals import SIGNALS
 __all__ = ["BenchmarkConfig", "default_config", "default_task"]
 
 #: Experiment fields a condition, a plant's options or an axis may set
-EXPERIMENT_OVERRIDES = ("task", "signal", "signal_options", "n_train", "n_episodes", "train_noise",
+EXPERIMENT_OVERRIDES = ("task", "task_options", "signal", "signal_options", "n_train", "n_episodes", "train_noise",
                         "identifier_options", "controller_options", "n_steps", "x0", "noise", "mismatch")
 #: options given per name (signal / identifier / controller name -> options)
 PER_NAME_OPTIONS = {"signal_options": "signal", "identifier_options": "identifier",
@@ -52,6 +53,21 @@ class BenchmarkConfig:
         oracle rows to the leaderboard (they are computed anyway).
     controllers : tuple of str
         Controllers (``ic.control.CONTROLLERS``).
+    tasks : tuple of str
+        Optional axis of task presets (``ic.control.TASKS``), each run on the plant it
+        belongs to (which must be in ``plants``): ``("cart_tracking",
+        "pendulum_tracking", "pendulum_hard")``.  A plant without a task here gets its
+        ``plant_options`` task or its default one.
+    rulers : dict
+        Plant -> list of parameter factors, ``{"cart": [{"mass": 0.7}, {"mass": 1.3}]}``:
+        each is a *ruler*, the true model with those parameters multiplied (identifier
+        ``"true"`` with ``identifier_options = {"param_scale": ...}``, shown as
+        ``true (mass ×1.3)``), run like an identified model in every condition and with
+        every controller, so the report shows what a known parameter error costs.
+    check_horizon : bool
+        Run each oracle of the first seed (noise-free, nominal plant) again with its
+        horizon doubled (role ``"horizon_check"``): the report states how much the
+        oracle's cost changes, i.e. how close to optimal the verdict's yardstick is.
     seeds : int or tuple of int
         A count (seeds 0 .. n-1) or the seeds themselves.
     conditions : tuple of dict
@@ -92,6 +108,9 @@ class BenchmarkConfig:
     signals: tuple[str, ...] = ("prbs",)
     identifiers: tuple[str, ...] = ("sindyc", "dmdc", "edmdc", "mlp", "residual")
     controllers: tuple[str, ...] = ("lqr", "mpc", "nmpc", "koopman_mpc")
+    tasks: tuple[str, ...] = ()
+    rulers: dict = field(default_factory=dict)
+    check_horizon: bool = False
     seeds: int | tuple[int, ...] = 5
     conditions: tuple[dict, ...] = ({"name": "nominal"},)
     n_train: tuple[int, ...] = ()
@@ -108,8 +127,8 @@ class BenchmarkConfig:
     retry_failed: bool = False
 
     def __post_init__(self):
-        for fname in ("plants", "signals", "identifiers", "controllers", "conditions", "n_train", "train_noise",
-                      "noise", "mismatch", "exclude"):
+        for fname in ("plants", "signals", "identifiers", "controllers", "tasks", "conditions", "n_train",
+                      "train_noise", "noise", "mismatch", "exclude"):
             value = getattr(self, fname)
             if isinstance(value, (str, dict)) or not isinstance(value, (list, tuple)):
                 raise ConfigError(f"BenchmarkConfig.{fname}: expected a list, received {value!r}")
@@ -123,6 +142,13 @@ class BenchmarkConfig:
             for v in values:
                 _config_name(f"BenchmarkConfig.{fname}", kind, v, valid)
             _no_duplicates(f"BenchmarkConfig.{fname}", values)
+        for task in self.tasks:
+            _config_name("BenchmarkConfig.tasks", "task", task, TASKS)
+            if TASK_PLANTS.get(task) not in self.plants:
+                raise ConfigError(f"BenchmarkConfig.tasks: task {task!r} runs on plant {TASK_PLANTS.get(task)!r}: "
+                                  f"expected it among the plants {list(self.plants)}, received it missing")
+        _no_duplicates("BenchmarkConfig.tasks", self.tasks)
+        _check_rulers(self.rulers, self.plants)
         seeds = self.seeds
         if isinstance(seeds, bool) or not isinstance(seeds, (int, list, tuple)):
             raise ConfigError(f"BenchmarkConfig.seeds: expected a count >= 1 or a list of ints, received {seeds!r}")
@@ -170,7 +196,7 @@ class BenchmarkConfig:
             unknown = sorted(set(ex) - set(MATCH_FIELDS))
             if unknown:
                 raise ConfigError(f"{where}: unknown key {unknown[0]!r}; valid keys: {', '.join(MATCH_FIELDS)}")
-        for fname in ("evaluate", "save_trajectories", "retry_failed"):
+        for fname in ("evaluate", "save_trajectories", "retry_failed", "check_horizon"):
             if not isinstance(getattr(self, fname), bool):
                 raise ConfigError(f"BenchmarkConfig.{fname}: expected true or false, received {getattr(self, fname)!r}")
         if not isinstance(self.name, str):
@@ -191,6 +217,10 @@ class BenchmarkConfig:
             self, seeds=seeds if not isinstance(self.seeds, int) else len(seeds), signals=self.signals[:2],
             n_train=self.n_train[:2], train_noise=self.train_noise[:2], noise=self.noise[:2],
             mismatch=self.mismatch[:2])
+
+    def tasks_of(self, plant: str) -> tuple[str, ...]:
+        """The task presets the grid runs on ``plant`` (empty: its plant_options task or its default)."""
+        return tuple(t for t in self.tasks if TASK_PLANTS.get(t) == plant)
 
     def to_toml(self) -> str:
         """This configuration as TOML text that ``load_config`` reads back to an equal config."""
@@ -238,6 +268,10 @@ def _check_field_value(where, name, value):
         if value is not None and (not isinstance(value, (list, tuple)) or not all(
                 isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
             raise ConfigError(f"{where}: x0: expected a list of numbers, received {value!r}")
+    elif name == "task_options":
+        if not isinstance(value, dict):
+            raise ConfigError(f"{where}: task_options: expected a table of the task preset's options, "
+                              f"received {value!r}")
     elif name in ("task", "signal"):
         if not isinstance(value, str):
             raise ConfigError(f"{where}: {name}: expected a str, received {value!r}")
@@ -258,6 +292,32 @@ def _check_overrides(where, overrides):
         _config_name(f"{where}.task", "task", overrides["task"], TASKS)
     if "signal" in overrides:
         _config_name(f"{where}.signal", "signal", overrides["signal"], SIGNALS)
+
+
+def _check_rulers(rulers, plants) -> None:
+    where = "BenchmarkConfig.rulers"
+    if not isinstance(rulers, dict):
+        raise ConfigError(f"{where}: expected a table plant -> list of {{parameter = factor}}, received {rulers!r}")
+    for plant, entries in rulers.items():
+        _config_name(where, "plant", plant, PLANTS)
+        if plant not in plants:
+            raise ConfigError(f"{where}: expected plants among {list(plants)}, received {plant!r}")
+        if not isinstance(entries, (list, tuple)) or not entries:
+            raise ConfigError(f"{where}.{plant}: expected a non-empty list of {{parameter = factor}}, "
+                              f"received {entries!r}")
+        params_class = getattr(PLANTS[plant], "params_class", None)
+        names = [f.name for f in dataclasses.fields(params_class)] if params_class is not None else None
+        for entry in entries:
+            if not isinstance(entry, dict) or not entry:
+                raise ConfigError(f"{where}.{plant}: expected a table parameter = factor, received {entry!r}")
+            for name, factor in entry.items():
+                if names is not None and name not in names:
+                    raise ConfigError(f"{where}.{plant}: expected a parameter of {params_class.__name__} "
+                                      f"({', '.join(names)}), received {name!r}")
+                if isinstance(factor, bool) or not isinstance(factor, (int, float)) or not math.isfinite(factor) \
+                        or factor <= 0:
+                    raise ConfigError(f"{where}.{plant}.{name}: expected a factor > 0, received {factor!r}")
+        _no_duplicates(f"{where}.{plant}", entries)
 
 
 def _check_per_name(where, kind, value):

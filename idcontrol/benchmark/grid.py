@@ -15,7 +15,7 @@ import itertools
 from dataclasses import dataclass
 
 from ..errors import ConfigError, IncompatibleError
-from ..experiment import Experiment, check_compatible
+from ..experiment import Experiment, check_compatible, make_task
 from .config import PER_NAME_OPTIONS, BenchmarkConfig, default_task
 
 __all__ = ["Cell", "Grid", "expand_grid"]
@@ -30,7 +30,8 @@ class Cell:
     key : str
         ``experiment.key()``: the cell's name in the store.
     experiment : Experiment
-    role : {"cell", "oracle"}
+    role : {"cell", "oracle", "horizon_check"}
+        A horizon check is an oracle run again with its task's horizon doubled.
     condition : str
         Name of the condition the cell belongs to ("" for an oracle shared by several).
     oracle_key : str or None
@@ -51,6 +52,7 @@ class Grid:
     Attributes
     ----------
     oracles, cells : tuple of Cell
+        (The horizon checks are among the oracles: they depend on nothing.)
     skipped : tuple of dict
         ``{"plant", "identifier", "controller", "reason"}`` for each combination the
         experiment refuses (one entry per combination, not per seed).
@@ -125,17 +127,17 @@ def expand_grid(config: BenchmarkConfig) -> Grid:
     cells: dict[str, Cell] = {}
     skipped: dict[tuple, dict] = {}
     n_excluded = 0
-    for plant in config.plants:
-        plant_layer = dict(config.plant_options.get(plant, {}))
-        plant_layer.setdefault("task", default_task(plant))
+    for plant, plant_layer in _plant_layers(config):
         for cond in config.conditions:
             cond_name = cond["name"]
             cond_layer = {k: v for k, v in cond.items() if k != "name"}
             for axis_values in axis_products:
                 axis_layer = dict(zip(axis_names, axis_values))
                 ov = _merge_overrides(global_opts, plant_layer, axis_layer, cond_layer)
-                for signal, identifier, controller, seed in itertools.product(
-                        config.signals, config.identifiers, config.controllers, config.seed_list):
+                identifiers = [(i, {}) for i in config.identifiers] + [
+                    ("true", {"param_scale": dict(scale)}) for scale in config.rulers.get(plant, ())]
+                for signal, (identifier, ruler), controller, seed in itertools.product(
+                        config.signals, identifiers, config.controllers, config.seed_list):
                     sig = ov.get("signal", signal)
                     try:
                         check_compatible(identifier, controller)
@@ -148,7 +150,7 @@ def expand_grid(config: BenchmarkConfig) -> Grid:
                     fields.update(
                         plant=plant, signal=sig, identifier=identifier, controller=controller, seed=seed,
                         signal_options=dict(ov.get("signal_options", {}).get(sig, {})),
-                        identifier_options=dict(ov.get("identifier_options", {}).get(identifier, {})),
+                        identifier_options=ruler or dict(ov.get("identifier_options", {}).get(identifier, {})),
                         controller_options=dict(ov.get("controller_options", {}).get(controller, {})))
                     attrs = {**base, **fields, "condition": cond_name}
                     if any(_matches(ex, attrs) for ex in config.exclude):
@@ -160,13 +162,42 @@ def expand_grid(config: BenchmarkConfig) -> Grid:
                     okey = oracle.key()
                     if okey not in oracles:
                         oracles[okey] = Cell(key=okey, experiment=oracle, role="oracle", condition="")
-                    if identifier == "true":
+                    if identifier == "true" and not ruler:
                         continue  # the oracle itself: computed once as an oracle, shown as a "true" row
                     key = exp.key()
                     if key not in cells:
                         cells[key] = Cell(key=key, experiment=exp, role="cell", condition=cond_name, oracle_key=okey)
-    return Grid(oracles=tuple(oracles.values()), cells=tuple(cells.values()), skipped=tuple(skipped.values()),
-                n_excluded=n_excluded)
+    checks = _horizon_checks(list(oracles.values()), config) if config.check_horizon else []
+    return Grid(oracles=tuple(oracles.values()) + tuple(checks), cells=tuple(cells.values()),
+                skipped=tuple(skipped.values()), n_excluded=n_excluded)
+
+
+def _plant_layers(config: BenchmarkConfig):
+    """(plant, overrides) for each plant x task the grid runs: the ``tasks`` axis, else the plant's task."""
+    for plant in config.plants:
+        layer = dict(config.plant_options.get(plant, {}))
+        layer.setdefault("task", default_task(plant))
+        for task in config.tasks_of(plant) or (layer["task"],):
+            yield plant, {**layer, "task": task}
+
+
+def _horizon_checks(oracles: list[Cell], config: BenchmarkConfig) -> list[Cell]:
+    """One oracle per task x controller kind (first seed, no noise, nominal plant) again at twice its horizon."""
+    first = config.seed_list[0]
+    out: dict[str, Cell] = {}
+    for o in oracles:
+        e = o.experiment
+        if e.seed != first or e.noise or e.mismatch or "horizon" in e.task_options:
+            continue
+        horizon = _task_horizon(e)
+        check = dataclasses.replace(e, task_options={**e.task_options, "horizon": 2 * horizon})
+        key = check.key()
+        out.setdefault(key, Cell(key=key, experiment=check, role="horizon_check", condition="", oracle_key=o.key))
+    return list(out.values())
+
+
+def _task_horizon(exp: Experiment) -> int:
+    return make_task(exp).horizon
 
 
 def _experiment(where: str, fields: dict) -> Experiment:
