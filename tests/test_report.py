@@ -136,8 +136,10 @@ def test_leaderboard_counts_failures_and_falls_as_infinitely_expensive():
             _row("e", 1.02, n_viol=4),
             _row("f", 1.5, ident="sindyc"), _row("g", 1.6, ident="sindyc")]
     board = leaderboard(rows, "cart")
-    assert [b.identifier for b in board] == ["dmdc", "sindyc"]  # 2 of 5 dmdc cells are inf: median 1.03
-    d = board[0]
+    # 2 of 5 dmdc cells are inf: median 1.03; ranked rows (every cell succeeded) come first (issue 14)
+    assert [b.identifier for b in board] == ["sindyc", "dmdc"]
+    assert board[0].ranked and not board[1].ranked
+    d = board[1]
     assert d.n == 5 and d.n_failed == 1 and d.median_ratio == pytest.approx(1.03)
     assert d.ratio_p25 == pytest.approx(1.02) and math.isinf(d.ratio_p75)
     assert d.success_rate == pytest.approx(3 / 5)

@@ -16,10 +16,16 @@ The package: :mod:`.tables` (leaderboards and number formats), :mod:`.figures`,
 sections together.
 
 Conventions of the tables: the cost ratio is ``cost / oracle cost`` of a cell (the
-oracle is the same controller kind on the true model, same closed-loop conditions);
-a cell whose plant terminated early (fallen pole) or that failed counts as infinite
-(∞), so a method that breaks is never cheap.  The spread is the interquartile range
-over the cells of a row (seeds).
+oracle is the same controller kind on the true model, same closed-loop conditions:
+the model regret); the absolute ratio divides by the best controller on the true model
+for the task.  A cell whose plant terminated early (fallen pole) or that failed counts
+as infinite (∞), so a method that breaks is never cheap.  The spread is the
+interquartile range over the cells of a row (seeds).  Sections are per task preset.
+Headlines rank only rows whose every cell kept every bound and did not terminate
+(:mod:`.tables`), never call a ratio below 1 best, and say whether the best two
+identified models differ by more than their spread.  The report also states, per task
+and controller kind, how much doubling the oracle's horizon changes its cost (when the
+grid ran the horizon checks) and which code versions produced its rows.
 """
 
 from __future__ import annotations
@@ -38,8 +44,8 @@ from ..results import RESULTS_FILE, RUN_FILE, CellResult, GridSummary, RunRecord
 from ..storage import atomic_write_text
 from . import figures as fig
 from .html import Doc, to_html, to_markdown
-from .tables import (MPC_KINDS, LeaderboardRow, fit_score, fmt, fmt_ratio, leaderboard, leaderboard_table, ratio,
-                     row_stats)
+from .tables import (MPC_KINDS, LeaderboardRow, best_rows, distinguishable, fit_score, fmt, fmt_ratio, leaderboard,
+                     leaderboard_table, ratio, row_stats)
 
 __all__ = ["ReportPaths", "write_report", "leaderboard", "LeaderboardRow", "fit_score"]
 
@@ -88,12 +94,28 @@ class _Context:
     cells: list[CellResult]
     oracles: list[CellResult]
     plants: list[str]
+    tasks: list[str]
     identifiers: list[str]
     controllers: list[str]
     conditions: list[str]
     signals: list[str]
     skipped: set
     show_true: bool
+    checks: list[CellResult]
+
+    @property
+    def task_plant(self) -> dict[str, str]:
+        return {r.task: r.plant for r in self.rows}
+
+    def panel(self, task: str) -> str:
+        """A task's name in figure files: its plant's when the plant runs only this task (``heatmap_cart``)."""
+        plant = self.task_plant[task]
+        return plant if sum(1 for p in self.task_plant.values() if p == plant) == 1 else task
+
+    @property
+    def skipped_by_task(self) -> set:
+        """The skipped (task, identifier, controller) combinations."""
+        return {(t, i, k) for t, p in self.task_plant.items() for (sp, i, k) in self.skipped if sp == p}
 
     @property
     def oracles_by_key(self) -> dict[str, CellResult]:
@@ -127,17 +149,20 @@ def _context(results_path, fig_dir: Path) -> _Context:
     run_file = results.parent / RUN_FILE
     run = read_run(run_file) if run_file.exists() else RunRecord(status="")
     grid = run.grid
+    checks = [r for r in rows if r.role == "horizon_check"]
+    rows = [r for r in rows if r.role != "horizon_check"]
     cells = [r for r in rows if r.role == "cell"]
     return _Context(
         rows=rows, run=run, grid=grid, base=results.parent, fig_dir=fig_dir, cells=cells,
         oracles=[r for r in rows if r.role == "oracle"],
         plants=_order([r.plant for r in rows], grid.plants),
-        identifiers=_order([r.identifier for r in cells], grid.identifiers),
+        tasks=_order([r.task for r in rows], grid.tasks),
+        identifiers=_order([r.identifier_label for r in cells], grid.identifiers),
         controllers=_order([r.controller for r in rows], grid.controllers),
         conditions=_order([r.condition for r in cells], grid.condition_names),
         signals=_order([r.signal for r in cells], grid.signals),
         skipped={(s.plant, s.identifier, s.controller) for s in run.skipped},
-        show_true="true" in grid.identifiers)
+        show_true="true" in grid.identifiers, checks=checks)
 
 
 # --- sections ----------------------------------------------------------------------------------------
@@ -159,50 +184,78 @@ def _overview(doc: Doc, c: _Context) -> None:
           "counts as ∞. Spreads are interquartile ranges over seeds.")
 
 
-def _headline(plant: str, cond: str, board: list[LeaderboardRow], sig_note: str) -> str:
-    b = board[0]
-    text = (f"**{plant}, {cond}**{sig_note}: best {b.identifier} + {b.controller}, median cost ratio "
-            f"{fmt_ratio(b.median_ratio)} (IQR {fmt_ratio(b.ratio_p25)} – {fmt_ratio(b.ratio_p75)}, "
-            f"success {100 * b.success_rate:.0f} %)")
-    if b.violations:
-        text += f", {fmt(b.violations)} steps outside a bound on average"
-    # an MPC that also kept every bound in every seed (a wall hit can be cheap on the cart)
-    mpc = [m for m in board if m.controller in MPC_KINDS and m.violations == 0 and m.success_rate == 1]
+def _describe_row(b: LeaderboardRow) -> str:
+    return (f"{b.identifier} + {b.controller}, median cost ratio {fmt_ratio(b.median_ratio)} "
+            f"(IQR {fmt_ratio(b.ratio_p25)} – {fmt_ratio(b.ratio_p75)}; absolute {fmt_ratio(b.median_absolute)})")
+
+
+def _headline(task: str, cond: str, board: list[LeaderboardRow], sig_note: str) -> str:
+    """One task x condition: the best ranked identified model, whether it stands out, what was not ranked."""
+    text = f"**{task}, {cond}**{sig_note}: "
+    best = best_rows(board)
+    if best:
+        text += f"best {_describe_row(best[0])}"
+        if len(best) > 1:
+            second = best[1]
+            if distinguishable(best[0], second):
+                text += (f"; it differs from the second, {second.identifier} + {second.controller} "
+                         f"({fmt_ratio(second.median_ratio)}), by more than their spread over seeds")
+            else:
+                text += (f"; the second, {second.identifier} + {second.controller} ({fmt_ratio(second.median_ratio)}),"
+                         f" is within their spread over seeds: the two are not told apart")
+    else:
+        text += "no identified model kept every bound in every seed without terminating"
+    beat = [b for b in board if b.identified and b.below_one]
+    if beat:
+        text += "; below 1 (beat their oracle, never called best): " + ", ".join(
+            f"{b.identifier} + {b.controller} {fmt_ratio(b.median_ratio)} with {fmt(b.violations)} violating steps "
+            f"on average, success {100 * b.success_rate:.0f} %" for b in beat[:3])
+    unranked = [b for b in board if b.identified and not b.ranked and not b.below_one]
+    if unranked:
+        text += f"; {len(unranked)} identifier + controller pair(s) not ranked (a seed failed, terminated or broke a " \
+                f"bound)"
+    rulers = [b for b in board if b.ruler]
+    if rulers:
+        text += "; rulers: " + ", ".join(f"{b.identifier} + {b.controller} {fmt_ratio(b.median_ratio)}"
+                                         + ("" if b.ranked else f" (success {100 * b.success_rate:.0f} %)")
+                                         for b in rulers)
+    mpc = [m for m in best if m.controller in MPC_KINDS]
     if mpc:
         m = mpc[0]
         within = "within" if m.median_ratio <= 1.02 else "not within"
-        text += (f"; best MPC keeping every bound: {m.identifier} + {m.controller}, "
-                 f"{fmt_ratio(m.median_ratio)} ({within} 2 % of the oracle)")
-    elif any(m.controller in MPC_KINDS for m in board):
-        text += "; no MPC kept every bound in every seed"
+        text += f"; best MPC: {m.identifier} + {m.controller} ({within} 2 % of its oracle)"
     return text
 
 
 def _headlines(doc: Doc, c: _Context) -> None:
-    """The best identified model per plant and condition, on the main signal."""
+    """The best identified model per task and condition, on the main signal."""
     doc.h(2, "Headlines")
+    doc.p("Ranked: identifier + controller pairs whose every seed ran, kept every state bound and did not terminate; "
+          "best: the lowest median cost ratio among them that is not below 1 (a ratio below 1 beat its oracle: the "
+          "oracle is not optimal there, luck is not skill). Rulers are the true model with deliberately wrong "
+          "parameters: what a known error costs.")
     items = []
-    for plant in c.plants:
+    for task in c.tasks:
         for cond in c.conditions:
-            board = [b for b in leaderboard(c.on_main, plant, cond) if not math.isnan(b.median_ratio)]
+            board = [b for b in leaderboard(c.on_main, None, cond, task=task) if not math.isnan(b.median_ratio)]
             if board:
-                items.append(_headline(plant, cond, board, c.sig_note))
+                items.append(_headline(task, cond, board, c.sig_note))
     doc.bullets(items)
 
 
 def _by_condition_table(doc: Doc, c: _Context, plant: str) -> None:
-    """One row per identifier x controller, one column per condition: the median cost ratio."""
+    """One row per identifier x controller, one column per condition: the median cost ratio (``plant``: a task)."""
     on_main = c.on_main
     head = ["identifier", "controller"] + [f"{cond}" for cond in c.conditions]
-    combos = sorted({(r.identifier, r.controller) for r in on_main if r.plant == plant},
+    combos = sorted({(r.identifier_label, r.controller) for r in on_main if r.task == plant},
                     key=lambda ic: (c.identifiers.index(ic[0]) if ic[0] in c.identifiers else 99,
                                     c.controllers.index(ic[1]) if ic[1] in c.controllers else 99))
     body = []
     for ident, ctrl in combos:
         line = [ident, ctrl]
         for cond in c.conditions:
-            g = [r for r in on_main if r.plant == plant and r.condition == cond
-                 and r.identifier == ident and r.controller == ctrl]
+            g = [r for r in on_main if r.task == plant and r.condition == cond
+                 and r.identifier_label == ident and r.controller == ctrl]
             if not g:
                 line.append("–")
                 continue
@@ -217,45 +270,88 @@ def _by_condition_table(doc: Doc, c: _Context, plant: str) -> None:
 
 
 def _leaderboards(doc: Doc, c: _Context, figures: dict[str, Path]) -> None:
-    for plant in c.plants:
-        doc.h(2, f"Leaderboard: {plant}")
-        task = next((r.task for r in c.rows if r.plant == plant), "?")
-        n_steps = sorted({r.n_steps for r in c.rows if r.plant == plant})
-        doc.p(f"Task preset `{task}`, {', '.join(map(str, n_steps))} closed-loop steps. Rows sorted by median cost "
-              f"ratio; solve times are medians over cells of each cell's p50/p95 of `act()`; fit time is the "
-              f"identification time; violations: steps outside a state bound of the task.")
+    for task in c.tasks:
+        plant = c.task_plant[task]
+        doc.h(2, f"Leaderboard: {task}")
+        n_steps = sorted({r.n_steps for r in c.rows if r.task == task})
+        doc.p(f"Task preset `{task}` on the {plant}, {', '.join(map(str, n_steps))} closed-loop steps. Ranked rows "
+              f"(#) first, by median cost ratio, then the rows not ranked (some seed failed, terminated or broke a "
+              f"bound); the absolute ratio is to the best controller on the true model for the task; solve times "
+              f"are medians over cells of each cell's p50/p95 of `act()`; fit time is the identification time; "
+              f"violations: steps outside a state bound of the task.")
+        _oracle_table(doc, c, task)
         if len(c.conditions) > 1:
-            _by_condition_table(doc, c, plant)
-        name = f"heatmap_{plant}"
-        figures[name] = fig.heatmap(c.on_main, plant, c.conditions, c.identifiers, c.controllers, c.skipped,
+            _by_condition_table(doc, c, task)
+        name = f"heatmap_{c.panel(task)}"
+        identifiers = [i for i in c.identifiers if any(r.identifier_label == i for r in c.cells if r.task == task)]
+        figures[name] = fig.heatmap(c.on_main, task, c.conditions, identifiers, c.controllers, c.skipped_by_task,
                                     c.fig_dir / f"{name}.png")
-        doc.figure(f"heat map {plant}", figures[name],
-                   f"{plant}: median cost ratio per identification method and controller, one panel per condition"
+        doc.figure(f"heat map {task}", figures[name],
+                   f"{task}: median cost ratio per identification method and controller, one panel per condition"
                    f"{c.sig_note} (grey n/a: combination not applicable or not in the grid).")
         for cond in c.conditions:
-            in_cond = [r for r in c.cells if r.plant == plant and r.condition == cond]
+            in_cond = [r for r in c.cells if r.task == task and r.condition == cond]
             split = len({r.signal for r in in_cond}) > 1
-            board = leaderboard(c.cells, plant, cond, oracles=c.oracles if c.show_true else None, by_signal=split)
+            board = leaderboard(c.cells, None, cond, oracles=c.oracles if c.show_true else None, by_signal=split,
+                                task=task)
             if not board:
                 continue
             head, body = leaderboard_table(board, with_signal=split)
             spec = c.grid.condition(cond)
             desc = ", ".join(f"{k} = {v}" for k, v in spec.items()) if spec is not None else ""
-            doc.fold(f"{plant} · condition {cond}" + (f" ({desc})" if desc else " (the defaults)"))
+            doc.fold(f"{task} · condition {cond}" + (f" ({desc})" if desc else " (the defaults)"))
             doc.table(head, body)
             doc.end_fold()
 
 
+def _oracle_table(doc: Doc, c: _Context, task: str) -> None:
+    """The oracles of a task: each controller kind on the true model, its absolute ratio, and its horizon check."""
+    kinds = [k for k in c.controllers if any(o.task == task and o.controller == k for o in c.oracles)]
+    if not kinds:
+        return
+    body = []
+    for kind in kinds:
+        mine = [o for o in c.oracles if o.task == task and o.controller == kind]
+        st = row_stats("true", kind, mine, oracle=True)
+        check = _horizon_figure(c, task, kind)
+        body.append([kind, f"{len(mine)}", f"{100 * st.success_rate:.0f} %", fmt(st.violations),
+                     fmt_ratio(st.median_absolute), check])
+    doc.table(["oracle (true model +)", "runs", "success", "violations [steps]", "absolute ratio",
+               "cost change at twice the horizon"], body,
+              note="The absolute ratio of an oracle compares controller kinds on the true model (1: the best kind "
+                   "for the task). The last column is |cost(2N) − cost(N)| / cost(N) of the oracle run again with "
+                   "its horizon N doubled (first seed, nominal conditions): below 1 % the oracle is near-optimal "
+                   "and a cost ratio measures the model, not the horizon (– when the grid did not check).")
+
+
+def _horizon_figure(c: _Context, task: str, kind: str) -> str:
+    """``"0.12 % (N = 60 → 120)"`` for the task's oracle of ``kind``, from the grid's horizon checks."""
+    by_key = c.oracles_by_key
+    figures = []
+    for chk in c.checks:
+        o = by_key.get(chk.oracle_key)
+        if o is None or chk.task != task or chk.controller != kind:
+            continue
+        if not (chk.ok and o.ok) or chk.terminated or o.terminated:
+            figures.append("no figure (a run failed or terminated)")
+            continue
+        change = abs(chk.cost - o.cost) / o.cost
+        n2 = chk.experiment.task_options.get("horizon")
+        verdict = "" if change < 0.01 else ", NOT near-optimal"
+        figures.append(f"{100 * change:.2g} % (N = {n2 // 2} → {n2}){verdict}")
+    return "; ".join(figures) or "–"
+
+
 def _figures(doc: Doc, c: _Context, figures: dict[str, Path]) -> None:
     doc.h(2, "Figures")
-    figures["data_efficiency"] = fig.data_efficiency(c.on_main, c.plants, c.controllers, c.identifiers,
+    figures["data_efficiency"] = fig.data_efficiency(c.on_main, c.tasks, c.controllers, c.identifiers,
                                                      c.fig_dir / "data_efficiency.png")
     doc.figure("data efficiency", figures["data_efficiency"],
                f"Excess cost over the oracle, 100 (cost ratio − 1) %, against the number of training samples, per "
                f"controller: median over seeds with the interquartile range (bars and band), noise-free data"
                f"{c.sig_note} only; the methods are drawn side by side around each length. The axis is linear "
                f"within ±0.1 % and logarithmic beyond; dashed: the oracle.")
-    path, rhos = fig.fit_vs_cost(c.cells, c.plants, c.identifiers, c.controllers, c.fig_dir / "fit_vs_cost.png")
+    path, rhos = fig.fit_vs_cost(c.cells, c.tasks, c.identifiers, c.controllers, c.fig_dir / "fit_vs_cost.png")
     figures["fit_vs_cost"] = path
     rho_text = "; ".join(f"{p}: ρ = {fmt(v)}" for p, v in rhos.items())
     doc.figure("open-loop fit against closed-loop cost", path,
@@ -266,22 +362,22 @@ def _figures(doc: Doc, c: _Context, figures: dict[str, Path]) -> None:
     # compare signals only where every signal ran, so that no signal gets the harder conditions
     multi = [cond for cond in c.conditions
              if len({r.signal for r in c.cells if r.condition == cond}) > 1] or c.conditions
-    figures["signal_vs_cost"] = fig.signal_vs_cost([r for r in c.cells if r.condition in multi], c.plants, c.signals,
+    figures["signal_vs_cost"] = fig.signal_vs_cost([r for r in c.cells if r.condition in multi], c.tasks, c.signals,
                                                    c.identifiers, c.fig_dir / "signal_vs_cost.png")
     doc.figure("excitation signal against closed-loop cost", figures["signal_vs_cost"],
                f"Excess cost over the oracle per excitation signal of the training data, per identification "
                f"method (boxes: quartiles over seeds and controllers), all controllers "
                f"pooled; condition {', '.join(multi)} (where every signal ran).")
-    figures["solve_times"] = fig.solve_times(c.cells + c.oracles, c.plants, c.controllers, c.identifiers, c.base,
+    figures["solve_times"] = fig.solve_times(c.cells + c.oracles, c.tasks, c.controllers, c.identifiers, c.base,
                                              c.fig_dir / "solve_times.png")
     doc.figure("solve-time distributions", figures["solve_times"],
                "Wall time of each controller step; the dashed red line is the sampling period (real-time budget).")
-    for plant in c.plants:
+    for plant in c.tasks:
         path, best, worst = fig.best_worst(c.cells, c.oracles_by_key, plant, c.base,
-                                           c.fig_dir / f"best_worst_{plant}.png")
+                                           c.fig_dir / f"best_worst_{c.panel(plant)}.png")
         if path is None:
             continue
-        figures[f"best_worst_{plant}"] = path
+        figures[f"best_worst_{c.panel(plant)}"] = path
         doc.figure(f"best and worst cell {plant}", path,
                    f"{plant}: closed-loop trajectories of the best cell among those that kept every bound "
                    f"({fig.describe(best)}, ratio {fmt_ratio(ratio(best))}, left) and of the worst cell "
@@ -350,11 +446,35 @@ def _reproduce(doc: Doc, c: _Context) -> None:
     if settings:
         doc.p("Settings of the grid beyond the plants, signals, methods, controllers, conditions and seeds above:")
         doc.table(["setting", "value"], settings)
+    _code_versions(doc, c)
     versions = run.versions or library_versions()
-    doc.table(["library", "version"], [[k, v or "not installed"] for k, v in versions.items()])
+    doc.table(["library", "version"], [[k, v or "not installed"] for k, v in versions.items()],
+              note="Library versions of the last run on this store.")
     machine = run.machine or machine_info()
     doc.table(["machine", ""], [[k, str(v)] for k, v in machine.items()],
               note=None if run.machine else "(this machine: the run recorded none)")
+
+
+def _code_versions(doc: Doc, c: _Context) -> None:
+    """Which code produced the rows: one line per idcontrol version and code fingerprint, with its rows."""
+    groups: dict[tuple, list[CellResult]] = defaultdict(list)
+    for r in c.rows + c.checks:
+        p = r.provenance
+        groups[(p.idcontrol, p.fingerprint, p.source_hash) if p is not None else (None, None, None)].append(r)
+    body = []
+    for (version, fingerprint, source), rs in sorted(groups.items(), key=lambda kv: -len(kv[1])):
+        if fingerprint is None:
+            body.append(["not recorded", "(rows written before rows carried their code version)", "–",
+                         str(len(rs))])
+        else:
+            libs = rs[0].provenance.libraries
+            lib_text = ", ".join(f"{k} {v}" for k, v in libs.items() if v and k in ("numpy", "scipy", "osqp",
+                                                                                     "casadi", "pysindy"))
+            body.append([str(version), fingerprint, lib_text or "–", str(len(rs))])
+    doc.p("The code that produced the rows (idcontrol version, code fingerprint: the git commit of a clean "
+          "checkout, else a hash of the package's sources):" if len(body) == 1 else
+          f"**The rows come from {len(body)} code versions** (a store resumed with `--reuse-stale`):")
+    doc.table(["idcontrol", "code fingerprint", "libraries", "rows"], body)
 
 
 def write_report(results_path, out_dir=None) -> ReportPaths:

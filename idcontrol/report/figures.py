@@ -4,6 +4,10 @@ Cost-ratio heat maps, data-efficiency curves, open-loop fit against closed-loop 
 excitation signal against cost, solve-time distributions, and the closed-loop
 trajectories of the best and the worst cell.  Each function takes the rows it draws
 and the path to write, and returns the path.
+
+The panels are task presets (a row's ``task``; the parameters keep their historical
+name ``plant``/``plants``: on a grid with one task per plant the two coincide), and
+the identifiers are the rows' labels (``true (mass ×1.3)`` for a ruler).
 """
 
 from __future__ import annotations
@@ -75,7 +79,7 @@ def heatmap(cells: list[CellResult], plant: str, conditions: list[str], identifi
                              squeeze=False, sharey=True, layout="constrained")
     for ax in axes.ravel()[n:]:
         ax.set_visible(False)
-    finite = [v for r in cells if r.plant == plant for v in [ratio(r)] if np.isfinite(v) and v > 0]
+    finite = [v for r in cells if r.task == plant for v in [ratio(r)] if np.isfinite(v) and v > 0]
     vmin = min([1.0] + finite)
     vmax = max(1.05, min(RATIO_CAP, max(finite, default=1.05)))
     norm = LogNorm(vmin=vmin * 0.999, vmax=vmax)
@@ -86,7 +90,7 @@ def heatmap(cells: list[CellResult], plant: str, conditions: list[str], identifi
         text = [["" for _ in controllers] for _ in identifiers]
         for i, ident in enumerate(identifiers):
             for j, ctrl in enumerate(controllers):
-                g = [r for r in cells if r.plant == plant and r.condition == cond and r.identifier == ident
+                g = [r for r in cells if r.task == plant and r.condition == cond and r.identifier_label == ident
                      and r.controller == ctrl]
                 if (plant, ident, ctrl) in skipped or not g:
                     text[i][j] = "n/a"
@@ -184,7 +188,7 @@ def data_efficiency(cells: list[CellResult], plants, controllers, identifiers, p
             for ii, ident in enumerate(identifiers):
                 by_n: dict[int, list[float]] = defaultdict(list)
                 for r in cells:
-                    if (r.plant == plant and r.controller == ctrl and r.identifier == ident and _clean(r)
+                    if (r.task == plant and r.controller == ctrl and r.identifier_label == ident and _clean(r)
                             and float(r.experiment.train_noise) == 0.0):
                         v = ratio(r)
                         if not math.isnan(v):
@@ -258,7 +262,7 @@ def fit_vs_cost(cells: list[CellResult], plants, identifiers, controllers, path:
             for ctrl in controllers:
                 pts = []
                 for r in cells:
-                    if r.plant != plant or r.identifier != ident or r.controller != ctrl:
+                    if r.task != plant or r.identifier_label != ident or r.controller != ctrl:
                         continue
                     s, name = fit_score(r)
                     v = ratio(r)
@@ -309,8 +313,8 @@ def signal_vs_cost(cells: list[CellResult], plants, signals, identifiers, path: 
         shown = []
         for si, sig in enumerate(signals):
             for ii, ident in enumerate(identifiers):
-                vals = [_excess(v) for r in cells if r.plant == plant and r.signal == sig
-                        and r.identifier == ident and _clean(r) and float(r.experiment.train_noise) == 0
+                vals = [_excess(v) for r in cells if r.task == plant and r.signal == sig
+                        and r.identifier_label == ident and _clean(r) and float(r.experiment.train_noise) == 0
                         for v in [ratio(r)] if not math.isnan(v)]
                 if not vals:
                     continue
@@ -356,9 +360,9 @@ def solve_times(rows: list[CellResult], plants, controllers, identifiers, base: 
         groups: dict[tuple[str, str], list[np.ndarray]] = defaultdict(list)
         dt = None
         for r in rows:
-            if r.plant != plant or not r.ok:
+            if r.task != plant or not r.ok:
                 continue
-            groups[(r.controller, r.identifier)].append(_solve_samples(r, base))
+            groups[(r.controller, r.identifier_label)].append(_solve_samples(r, base))
             dt = dt or r.solve_time.dt
         rank = {c: i for i, c in enumerate(controllers)} | {"true": -1}
         irank = {c: i for i, c in enumerate(identifiers)} | {"true": -1}
@@ -426,13 +430,13 @@ def _load_run(row: CellResult, base: Path) -> _StoredRun | None:
 
 def describe(r: CellResult) -> str:
     """``identifier + controller, condition, signal, n_train, seed`` of a cell."""
-    return f"{r.identifier} + {r.controller}, {r.condition}, signal {r.signal}, n_train {r.n_train}, seed {r.seed}"
+    return f"{r.identifier_label} + {r.controller}, {r.condition}, signal {r.signal}, n_train {r.n_train}, seed {r.seed}"
 
 
 def best_worst(cells: list[CellResult], oracles_by_key: dict[str, CellResult], plant: str, base: Path, path: Path):
     """Best cell (left) and worst cell (right) of a plant, each against its oracle, one row per signal."""
     plt = _plt()
-    cand = [r for r in cells if r.plant == plant and r.ok and r.trajectory
+    cand = [r for r in cells if r.task == plant and r.ok and r.trajectory
             and not math.isnan(ratio(r)) and (base / r.trajectory).exists()]
     if not cand:
         return None, None, None
@@ -451,7 +455,7 @@ def best_worst(cells: list[CellResult], oracles_by_key: dict[str, CellResult], p
     fig, axes = plt.subplots(n_rows, 2, figsize=(12, 1.65 * n_rows + 1.2), sharex="col", squeeze=False,
                              layout="constrained")
     for col, (tag, (r, run, ora)) in enumerate(zip(("best", "worst"), runs)):
-        curves = [(f"{r.identifier} + {r.controller}", run, "C0", "-")]
+        curves = [(f"{r.identifier_label} + {r.controller}", run, "C0", "-")]
         if ora is not None:
             curves.append(("oracle (true model)", ora, "C1", "--"))
         for name, res, color, ls in curves:
@@ -475,7 +479,7 @@ def best_worst(cells: list[CellResult], oracles_by_key: dict[str, CellResult], p
             ax.grid(alpha=0.3)
         axes[-1, col].set_xlabel("time [s]")
         fell = ", terminated early (red dotted line)" if run.terminated else ""
-        axes[0, col].set_title(f"{tag}: {r.identifier} + {r.controller}, {r.condition}, seed {r.seed}\n"
+        axes[0, col].set_title(f"{tag}: {r.identifier_label} + {r.controller}, {r.condition}, seed {r.seed}\n"
                                f"cost ratio {fmt_ratio(ratio(r))}{fell}", fontsize=10)
         axes[0, col].legend(loc="best", fontsize=8)
     fig.suptitle(f"{plant}: closed-loop trajectories of the best and the worst cell, each with its oracle "

@@ -1,10 +1,17 @@
 """The report's numbers: leaderboards over seeds, the open-loop fit score, and how numbers are printed.
 
 Conventions: the cost ratio is ``cost / oracle cost`` of a cell (the oracle is the same
-controller kind on the true model, same closed-loop conditions); a cell whose plant
-terminated early (fallen pole) or that failed counts as infinite (∞), so a method that
-breaks is never cheap.  The spread is the interquartile range over the cells of a row
-(seeds).
+controller kind on the true model, same closed-loop conditions: the *model regret*);
+the absolute ratio divides by the best controller on the true model for the task
+(:attr:`~idcontrol.results.CellResult.absolute_ratio`).  A cell whose plant terminated
+early (fallen pole) or that failed counts as infinite (∞), so a method that breaks is
+never cheap.  The spread is the interquartile range over the cells of a row (seeds).
+
+Ranking rules: a leaderboard row is *ranked* only when every one of its cells ran, kept
+every state bound and did not terminate (success in every seed); the rows that are not
+are listed after the ranked ones, with their violations.  A median ratio below 1
+(beyond :data:`BELOW_ONE`) means the cell beat its oracle -- the oracle is not optimal
+there, or the cell broke a bound -- and is never called best (:func:`best_rows`).
 """
 
 from __future__ import annotations
@@ -18,7 +25,10 @@ import numpy as np
 from ..results import CellResult
 
 __all__ = ["LeaderboardRow", "leaderboard", "leaderboard_table", "row_stats", "fit_score", "ratio", "fmt",
-           "fmt_ratio", "MPC_KINDS"]
+           "fmt_ratio", "MPC_KINDS", "BELOW_ONE", "best_rows", "distinguishable"]
+
+#: a median cost ratio below ``1 - BELOW_ONE`` beat its oracle (closer to 1 is the same cost, to rounding)
+BELOW_ONE = 1e-4
 
 #: controllers that plan over a horizon (for the "MPC within 2 % of the oracle" headline)
 MPC_KINDS = ("mpc", "nmpc", "koopman_mpc")
@@ -48,6 +58,12 @@ class LeaderboardRow:
         Cells that raised (see the failures table).
     signal : str or None
         The excitation signal, when the leaderboard is split by signal.
+    median_absolute : float
+        Median absolute ratio (to the best controller on the true model for the task).
+    ruler : bool
+        The row is a ruler (the true model with deliberately wrong parameters).
+    oracle : bool
+        The row is the oracle itself (``identifier = "true"``).
     """
 
     identifier: str
@@ -63,6 +79,24 @@ class LeaderboardRow:
     fit_ms: float
     n_failed: int
     signal: str | None = None
+    median_absolute: float = math.nan
+    ruler: bool = False
+    oracle: bool = False
+
+    @property
+    def ranked(self) -> bool:
+        """Every cell ran, kept every bound and did not terminate: the row may be ranked."""
+        return self.n > 0 and self.success_rate == 1.0
+
+    @property
+    def below_one(self) -> bool:
+        """The median ratio is below 1 (beyond :data:`BELOW_ONE`): the row beat its oracle."""
+        return self.median_ratio < 1.0 - BELOW_ONE
+
+    @property
+    def identified(self) -> bool:
+        """An identified model (not the oracle, not a ruler)."""
+        return not (self.ruler or self.oracle)
 
 
 def ratio(row: CellResult) -> float:
@@ -108,7 +142,8 @@ def _quartiles(values: np.ndarray) -> tuple[float, float, float]:
     return tuple(math.inf if v > top else float(v) for v in q)
 
 
-def row_stats(identifier: str, controller: str, rows: list[CellResult], signal: str | None = None) -> LeaderboardRow:
+def row_stats(identifier: str, controller: str, rows: list[CellResult], signal: str | None = None,
+              *, oracle: bool = False) -> LeaderboardRow:
     """The statistics of one leaderboard row over its cells (seeds)."""
     ratios = np.array([ratio(r) for r in rows], float)
     known = ratios[~np.isnan(ratios)]
@@ -122,25 +157,45 @@ def row_stats(identifier: str, controller: str, rows: list[CellResult], signal: 
         solve_p50_ms=1e3 * _median([r.solve_time.p50 for r in ran]),
         solve_p95_ms=1e3 * _median([r.solve_time.p95 for r in ran]),
         fit_ms=1e3 * _median([r.fit_time for r in ran]),
-        n_failed=sum(1 for r in rows if not r.ok), signal=signal)
+        n_failed=sum(1 for r in rows if not r.ok), signal=signal,
+        median_absolute=_quartiles_or_nan([_absolute(r) for r in rows])[1],
+        ruler=any(r.is_ruler for r in rows), oracle=oracle)
+
+
+def _absolute(row: CellResult) -> float:
+    if not row.ok:
+        return math.inf
+    return math.nan if row.absolute_ratio is None else float(row.absolute_ratio)
+
+
+def _quartiles_or_nan(values) -> tuple[float, float, float]:
+    v = np.asarray(values, float)
+    v = v[~np.isnan(v)]
+    return _quartiles(v) if v.size else (math.nan,) * 3
 
 
 def _sort_key(row: LeaderboardRow):
     med = row.median_ratio if not math.isnan(row.median_ratio) else math.inf
     p75 = row.ratio_p75 if not math.isnan(row.ratio_p75) else math.inf
-    return (med, p75, -row.success_rate, row.identifier, row.controller)
+    return (not row.ranked, med, p75, -row.success_rate, row.identifier, row.controller)
 
 
-def leaderboard(rows: list[CellResult], plant: str, condition: str | None = None, *,
+def leaderboard(rows: list[CellResult], plant: str | None = None, condition: str | None = None, *,
                 oracles: list[CellResult] | None = None, by_signal: bool = False,
-                signal: str | None = None) -> list[LeaderboardRow]:
-    """Leaderboard of one plant: a row per identification method x controller, best first.
+                signal: str | None = None, task: str | None = None) -> list[LeaderboardRow]:
+    """Leaderboard of one plant or task: a row per identification method x controller, ranked rows first.
+
+    The ranked rows (every cell succeeded: ran, kept every bound, did not terminate)
+    come first, by median cost ratio; then the others, by median cost ratio.  A ruler
+    is a row of its own (``true (mass ×1.3)``).
 
     Parameters
     ----------
     rows : list of CellResult
-        Result rows (``load_results``); only the plant's cells (and condition) are used.
-    plant : str
+        Result rows (``load_results``); only the plant's (task's) cells (and condition)
+        are used.
+    plant : str, optional
+        Only this plant's cells.
     condition : str, optional
         Only this condition (default: all conditions pooled).
     oracles : list of CellResult, optional
@@ -149,22 +204,35 @@ def leaderboard(rows: list[CellResult], plant: str, condition: str | None = None
         A row per identification method x controller x excitation signal.
     signal : str, optional
         Only cells whose training data used this signal.
+    task : str, optional
+        Only this task preset's cells.
     """
     groups: dict[tuple, list[CellResult]] = defaultdict(list)
     for r in rows:
-        if r.role != "cell" or r.plant != plant:
+        if r.role != "cell" or (plant is not None and r.plant != plant) or (task is not None and r.task != task):
             continue
         if (condition is not None and r.condition != condition) or (signal is not None and r.signal != signal):
             continue
-        groups[(r.identifier, r.controller, r.signal if by_signal else None)].append(r)
+        groups[(r.identifier_label, r.controller, r.signal if by_signal else None)].append(r)
     out = [row_stats(i, c, g, s) for (i, c, s), g in groups.items()]
     if oracles:
         og: dict[str, list[CellResult]] = defaultdict(list)
         for r in oracles:
-            if r.plant == plant:
+            if r.role == "oracle" and (plant is None or r.plant == plant) and (task is None or r.task == task):
                 og[r.controller].append(r)
-        out += [row_stats("true", c, g) for c, g in og.items()]
+        out += [row_stats("true", c, g, oracle=True) for c, g in og.items()]
     return sorted(out, key=_sort_key)
+
+
+def best_rows(board: list[LeaderboardRow]) -> list[LeaderboardRow]:
+    """The identified rows that may be called best, best first: ranked, with a median ratio not below 1."""
+    return sorted([b for b in board if b.identified and b.ranked and not b.below_one
+                   and not math.isnan(b.median_ratio)], key=_sort_key)
+
+
+def distinguishable(first: LeaderboardRow, second: LeaderboardRow) -> bool:
+    """The two rows differ by more than their spread over seeds: their interquartile ranges do not overlap."""
+    return first.ratio_p75 < second.ratio_p25
 
 
 def fmt_ratio(v: float) -> str:
@@ -191,15 +259,24 @@ def fmt(v: float) -> str:
 
 
 def leaderboard_table(board: list[LeaderboardRow], with_signal: bool = False) -> tuple[list[str], list[list[str]]]:
+    """The table of a leaderboard: "rank" among the ranked rows, or why a row is not ranked (some cell failed,
+    terminated or broke a bound; a ratio below 1 beat its oracle and is shown with its violations)."""
     head = ["identifier", "controller"] + (["signal"] if with_signal else []) + [
-        "cells", "median cost ratio", "IQR over seeds", "success", "violations [steps]", "solve p50 [ms]",
-        "solve p95 [ms]", "fit [ms]"]
+        "cells", "median cost ratio", "IQR over seeds", "rank", "absolute ratio", "success", "violations [steps]",
+        "solve p50 [ms]", "solve p95 [ms]", "fit [ms]"]
     body = []
+    rank = 0
     for r in board:
         spread = "–" if math.isnan(r.ratio_p25) else f"{fmt_ratio(r.ratio_p25)} – {fmt_ratio(r.ratio_p75)}"
-        ident = "true (oracle)" if r.identifier == "true" else r.identifier
+        ident = "true (oracle)" if r.oracle else r.identifier
         fails = f" ({r.n_failed} failed)" if r.n_failed else ""
+        if r.ranked:
+            rank += 1
+        place = str(rank) if r.ranked else "not ranked"
+        if r.below_one:
+            place += " · below 1: beat its oracle"
         body.append([ident, r.controller] + ([r.signal or "–"] if with_signal else []) + [
-            f"{r.n}", fmt_ratio(r.median_ratio), spread, f"{100 * r.success_rate:.0f} %{fails}", fmt(r.violations),
-            fmt(r.solve_p50_ms), fmt(r.solve_p95_ms), fmt(r.fit_ms)])
+            f"{r.n}", fmt_ratio(r.median_ratio), spread, place, fmt_ratio(r.median_absolute),
+            f"{100 * r.success_rate:.0f} %{fails}", fmt(r.violations), fmt(r.solve_p50_ms), fmt(r.solve_p95_ms),
+            fmt(r.fit_ms)])
     return head, body
