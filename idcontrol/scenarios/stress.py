@@ -1,16 +1,29 @@
-"""Randomised closed-loop stress test: nothing NaN, nothing outside the input bounds.
+"""Randomised closed-loop stress test: what models and solvers propose, and what the safety layer does.
 
 Episodes draw at random a plant, a model (identified ones, the oracle, and deliberately
 broken ones: a model whose prediction turns NaN away from the data, and a model
 with a badly wrong, unstable linear part), a controller that applies to it, an
 initial state (also outside the task's state bounds) and a measurement-noise level.
-Every applied input is checked: finite and inside [u_min, u_max].  Fallbacks and
-failed solves are counted: they are allowed (they are how failures are handled),
-a NaN or out-of-bound input is not.
+
+Two things are counted apart, because ``Controller.act`` (the safety layer) clips and
+replaces non-finite inputs and would hide a broken solver:
+
+* **before the safety layer** (:func:`probe_controller` wraps the controller's
+  ``_solve``): plans that are not finite (NaN), plans of a bounded controller (MPC,
+  NMPC, Koopman MPC) whose inputs leave [u_min, u_max] by more than the solver's
+  tolerance, exceptions of the solve, and exceptions while building a controller that
+  are not a refusal with a reason (an :class:`~idcontrol.errors.IdcontrolError`);
+* **the safety layer's interventions**: fallback steps (shifted plan, LQR), inputs
+  clipped to the bounds, non-finite inputs replaced.
+
+The verdict (:attr:`StressResult.ok`) fails when an *applied* input was NaN or out of
+bounds (the safety layer failed), or when a *sound* model (the true model or an
+identified one, not the deliberately broken ones) made a solver propose NaN or an
+out-of-bound plan, or raise.  On the broken models the pre-safety counts are expected
+to be non-zero: the test is that the safety layer handled them.
 
 ``idcontrol run stress`` runs the full 10,000-step version and prints the counts; its exit
-status is 1 when a NaN or out-of-bound input was applied.  ``idcontrol.stress`` is an
-alias of this module.
+status is 1 when the verdict fails.  ``idcontrol.stress`` is an alias of this module.
 """
 
 from __future__ import annotations
@@ -27,7 +40,7 @@ from ..closed_loop import run_closed_loop
 from ..control import TASKS, make_controller
 from ..data import collect
 from ..envs import make_env
-from ..errors import ConfigError, check_positive
+from ..errors import ConfigError, IdcontrolError, check_positive
 from ..experiment import STATE_SCALES, TASK_X0
 from ..models import LinearModel, identify
 from ..models.base import Model
@@ -93,7 +106,109 @@ Config = StressConfig
 SMOKE = {"total_steps": 1500, "episode_steps": 50}
 
 COLUMNS = [("combination", "plant/model/controller/task"), ("episodes", "episodes"), ("steps", "steps"),
-           ("fallbacks", "fallback steps"), ("nan_or_oob", "NaN or out-of-bound"), ("refused", "refused at build")]
+           ("proposed_bad", "bad proposals (NaN, out of bounds, raised)"), ("fallbacks", "fallback steps"),
+           ("clipped", "clipped"), ("nan_or_oob", "NaN or out-of-bound applied"), ("refused", "refused at build")]
+
+#: models built deliberately broken: bad proposals on them are expected (the safety layer must handle them)
+BROKEN_MODELS = ("blows_up", "wrong_linear")
+#: controllers whose solver includes the input bounds (an out-of-bound plan is a solver defect; an
+#: LQR's is saturation, which the safety layer clips by design)
+BOUNDED_CONTROLLERS = ("mpc", "nmpc", "koopman_mpc")
+
+
+@dataclass
+class ProbeCounts:
+    """What one controller proposed before the safety layer, and what the safety layer did.
+
+    Attributes
+    ----------
+    solves : int
+        Calls of the controller's solve.
+    nan_proposals : int
+        Plans with a non-finite input or state.
+    out_of_bounds_proposals : int
+        Plans of a bounded controller with an input outside [u_min, u_max] by more than
+        ``tol`` (relative to the bound range).
+    solver_exceptions : int
+        Solves that raised.
+    fallbacks, clipped, replaced : int
+        Safety-layer interventions: steps applied from a fallback, first inputs clipped
+        to the bounds, non-finite applied inputs replaced.
+    """
+
+    solves: int = 0
+    nan_proposals: int = 0
+    out_of_bounds_proposals: int = 0
+    solver_exceptions: int = 0
+    fallbacks: int = 0
+    clipped: int = 0
+    replaced: int = 0
+
+    @property
+    def bad_proposals(self) -> int:
+        return self.nan_proposals + self.out_of_bounds_proposals + self.solver_exceptions
+
+
+class _SolveProbe:
+    """Stands in for a controller's ``_solve``: calls it and counts what it returns before ``act`` touches it."""
+
+    def __init__(self, controller, counts: ProbeCounts, bounded: bool, tol: float):
+        self.inner, self.counts, self.bounded = controller._solve, counts, bounded
+        task = controller.task
+        self.u_min, self.u_max = np.asarray(task.u_min, float), np.asarray(task.u_max, float)
+        span = np.where(np.isfinite(self.u_max - self.u_min), self.u_max - self.u_min, 1.0)
+        self.slack = tol * np.maximum(span, 1.0)
+
+    def __call__(self, x):
+        c = self.counts
+        c.solves += 1
+        try:
+            plan = self.inner(x)
+        except Exception:
+            c.solver_exceptions += 1
+            raise
+        if plan is None:
+            return plan
+        u = np.asarray(plan.u, dtype=float)
+        if not np.all(np.isfinite(u)) or (plan.x is not None and not np.all(np.isfinite(plan.x))):
+            c.nan_proposals += 1
+            return plan
+        if self.bounded and np.any((u < self.u_min - self.slack) | (u > self.u_max + self.slack)):
+            c.out_of_bounds_proposals += 1
+        if u.shape[0] and np.any((u[0] < self.u_min) | (u[0] > self.u_max)):
+            c.clipped += 1
+        return plan
+
+
+def probe_controller(controller, *, bounded: bool | None = None, tol: float = 1e-3) -> ProbeCounts:
+    """Count what ``controller``'s solver proposes before the safety layer of ``act`` (from now on).
+
+    Wraps the controller's ``_solve`` (the one place a plan comes from) in this
+    instance only; the returned counts fill in as the controller acts.  Call
+    :func:`count_interventions` after an episode for the safety layer's side.
+
+    Parameters
+    ----------
+    controller : Controller
+    bounded : bool, optional
+        Its solver includes the input bounds (default: its name is one of
+        :data:`BOUNDED_CONTROLLERS`).
+    tol : float
+        How far outside the bounds (fraction of the bound range, at least 1) a plan
+        may lie, the solver's tolerance.
+    """
+    counts = ProbeCounts()
+    if bounded is None:
+        bounded = getattr(controller, "name", "") in BOUNDED_CONTROLLERS
+    controller._solve = _SolveProbe(controller, counts, bounded, tol)
+    return counts
+
+
+def count_interventions(counts: ProbeCounts, result) -> ProbeCounts:
+    """Add the safety layer's interventions of one closed loop (``result.step_info``, ``result.metrics``)."""
+    counts.fallbacks += sum(1 for i in result.step_info if i is not None and getattr(i, "fallback", None))
+    counts.replaced += int(result.metrics.n_invalid_actions)
+    return counts
 
 
 @dataclass(frozen=True)
@@ -107,6 +222,13 @@ class StressResult:
         Applied inputs that were not finite / outside [u_min, u_max]: must be 0.
     fallback_steps, failed_solves, terminated_episodes : int
         Allowed (they are how failures are handled), counted.
+    nan_proposals, out_of_bounds_proposals, solver_exceptions, build_errors : int
+        Before the safety layer (:class:`ProbeCounts`), all models; ``build_errors``:
+        exceptions while building a controller that were not a refusal with a reason.
+    sound_bad_proposals : int
+        The same on the sound models (not :data:`BROKEN_MODELS`): must be 0.
+    clipped_steps, replaced_actions : int
+        Safety-layer interventions besides the fallbacks.
     wall_time : float
         s.
     per_combination : dict
@@ -126,11 +248,19 @@ class StressResult:
     wall_time: float
     per_combination: dict
     config: StressConfig | None = None
+    nan_proposals: int = 0
+    out_of_bounds_proposals: int = 0
+    solver_exceptions: int = 0
+    build_errors: int = 0
+    sound_bad_proposals: int = 0
+    clipped_steps: int = 0
+    replaced_actions: int = 0
 
     @property
     def ok(self) -> bool:
-        """No NaN and no out-of-bound input was applied."""
-        return self.nan_actions == 0 and self.out_of_bounds_actions == 0
+        """No NaN and no out-of-bound input was applied, and no sound model's solver proposed one or raised."""
+        return (self.nan_actions == 0 and self.out_of_bounds_actions == 0 and self.sound_bad_proposals == 0
+                and self.build_errors == 0)
 
     @property
     def rows(self) -> list[dict]:
@@ -151,8 +281,14 @@ class StressResult:
     def summary(self) -> str:
         """The per-combination table, the totals and the verdict."""
         totals = ", ".join(f"{k} = {v:.1f}" if isinstance(v, float) else f"{k} = {v}" for k, v in self.counts().items())
-        verdict = "PASS: no NaN and no out-of-bound input" if self.ok else \
-            "FAIL: NaN or out-of-bound inputs were applied"
+        if self.ok:
+            verdict = "PASS: no NaN or out-of-bound input applied, no bad proposal from a sound model"
+        elif self.nan_actions or self.out_of_bounds_actions:
+            verdict = "FAIL: NaN or out-of-bound inputs were applied"
+        elif self.build_errors:
+            verdict = "FAIL: building a controller raised an error that is not a refusal with a reason"
+        else:
+            verdict = "FAIL: a solver on a sound model proposed NaN or an out-of-bound plan, or raised"
         return f"{table(self.rows, COLUMNS)}\n\n{totals}\n{verdict}"
 
 
@@ -186,7 +322,9 @@ def run_stress(config: StressConfig = StressConfig(), progress: bool = False) ->
     pools = {p: _model_pool(p, rng) for p in ("cart", "pendulum")}
     tasks = {"cart": ["cart"], "pendulum": ["pendulum", "pendulum_hard"]}
     counts = dict(steps=0, episodes=0, nan_actions=0, out_of_bounds_actions=0, fallback_steps=0, failed_solves=0,
-                  terminated_episodes=0)
+                  terminated_episodes=0, nan_proposals=0, out_of_bounds_proposals=0, solver_exceptions=0,
+                  build_errors=0, sound_bad_proposals=0, clipped_steps=0, replaced_actions=0)
+    probes: dict[tuple, ProbeCounts] = {}
     per_combo: dict[str, dict] = {}
     controllers_built: dict[tuple, object] = {}
     t0 = time.perf_counter()
@@ -205,9 +343,12 @@ def run_stress(config: StressConfig = StressConfig(), progress: bool = False) ->
                 if key not in controllers_built:  # build once, reuse across episodes (reset() between)
                     controllers_built[key] = make_controller(ctrl_name, model, task)
                 ctrl = controllers_built[key]
-            except Exception as exc:  # refusing to build on a broken model is allowed; it must say why
-                per_combo.setdefault("/".join(key), {"refused": f"{type(exc).__name__}: {exc}"[:200]})
+            except Exception as exc:  # noqa: BLE001 - refusing with a reason is allowed, any other error is counted
+                refused = isinstance(exc, IdcontrolError)
+                per_combo.setdefault("/".join(key), {"refused": ("" if refused else "ERROR ")
+                                                     + f"{type(exc).__name__}: {exc}"[:200]})
                 controllers_built[key] = None
+                counts["build_errors"] += 0 if refused else 1
                 continue
             if ctrl is None:
                 continue
@@ -219,8 +360,13 @@ def run_stress(config: StressConfig = StressConfig(), progress: bool = False) ->
             noise = float(rng.choice(config.noise_levels))
             n = min(config.episode_steps, config.total_steps - counts["steps"])
             env = make_env(plant, max_steps=max(n, 1))
+            if key not in probes:
+                probes[key] = probe_controller(ctrl)
+            probe = probes[key]
+            before = dataclasses.replace(probe)
             res = run_closed_loop(env, ctrl, task, n_steps=n, seed=int(rng.integers(1e6)), x0=x0,
                                   measurement_noise=noise * scales)
+            count_interventions(probe, res)
         u = res.u
         bad_nan = int(np.sum(~np.all(np.isfinite(u), axis=1))) + res.metrics.n_invalid_actions
         oob = int(np.sum(np.any((u < task.u_min - 1e-9) | (u > task.u_max + 1e-9), axis=1)))
@@ -231,11 +377,23 @@ def run_stress(config: StressConfig = StressConfig(), progress: bool = False) ->
         counts["fallback_steps"] += res.metrics.n_fallbacks
         counts["failed_solves"] += res.metrics.n_solver_failures
         counts["terminated_episodes"] += int(res.terminated)
-        c = per_combo.setdefault("/".join(key), {"episodes": 0, "steps": 0, "fallbacks": 0, "nan_or_oob": 0})
+        delta = {f.name: getattr(probe, f.name) - getattr(before, f.name) for f in dataclasses.fields(ProbeCounts)}
+        counts["nan_proposals"] += delta["nan_proposals"]
+        counts["out_of_bounds_proposals"] += delta["out_of_bounds_proposals"]
+        counts["solver_exceptions"] += delta["solver_exceptions"]
+        bad = delta["nan_proposals"] + delta["out_of_bounds_proposals"] + delta["solver_exceptions"]
+        if model_name not in BROKEN_MODELS:
+            counts["sound_bad_proposals"] += bad
+        counts["clipped_steps"] += delta["clipped"]
+        counts["replaced_actions"] += delta["replaced"]
+        c = per_combo.setdefault("/".join(key), {"episodes": 0, "steps": 0, "proposed_bad": 0, "fallbacks": 0,
+                                                 "clipped": 0, "nan_or_oob": 0})
         if "episodes" in c:
             c["episodes"] += 1
             c["steps"] += res.n_steps
+            c["proposed_bad"] += bad
             c["fallbacks"] += res.metrics.n_fallbacks
+            c["clipped"] += delta["clipped"]
             c["nan_or_oob"] += bad_nan + oob
         if progress:
             print(f"\rstress: {counts['steps']}/{config.total_steps} steps, {counts['episodes']} episodes",
