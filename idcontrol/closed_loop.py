@@ -10,6 +10,14 @@ learner fed every measured transition, whose new model goes to
 ``controller.update_model``), a ``reference`` schedule (handed to
 ``controller.set_reference`` when it changes; the cost is taken about the reference in
 force at each step) and an ``on_step`` callback (for per-step records).
+
+A tracking task (``task.reference``) is scored about the reference at each step: the
+stage cost is ``(x_k - r_k)' Q (x_k - r_k) + (u_k - u_r,k)' R (u_k - u_r,k)`` with
+``r_k = task.reference.at(k dt)`` and ``u_r,k`` the **true plant's** steady-state input
+at ``r_k`` (for an idcontrol plant; the task's ``u_ref`` for another env).  The input
+reference comes from the plant, not from the controller's model, so that every model is
+scored about the same references (a model with a wrong mass would otherwise be
+charged about its own, wrong, feed-forward).
 :func:`idcontrol.learning.run_online` is this loop with those hooks.
 """
 
@@ -26,7 +34,9 @@ import gymnasium as gym
 import numpy as np
 
 from .data import _check_box_env, _env_dt
+from .control.tracking import SteadyStates
 from .envs import make_env
+from .envs.registry import PLANTS
 from .errors import DataError, IdcontrolError, ShapeError, as_array, check_options
 from .storage import atomic_write_text, json_default
 
@@ -268,8 +278,13 @@ class ClosedLoopResult:
         Controller, model, plant names and run options.
     references : ndarray, shape (n + 1, n_x), or None
         With a ``reference`` schedule: the reference in force at every step (the last
-        row repeats the last step's); the cost and metrics are taken about it.  None
-        for a run about the task's constant ``x_ref``.
+        row repeats the last step's); on a tracking task (``task.reference``, no
+        schedule): ``task.reference.at(k dt)``, k = 0..n.  The cost and metrics are
+        taken about it.  None for a run about the task's constant ``x_ref``.
+    u_references : ndarray, shape (n, n_u), or None
+        On a tracking task: the input reference of each step's stage cost, the true
+        plant's steady-state input at ``references[k]`` (the task's ``u_ref`` for an env
+        that is not an idcontrol plant).  None otherwise (the cost uses ``u_ref``).
     update_times : ndarray, shape (n,), or None
         With a ``model_update``: wall time of each step's model update (the learner's
         ``update`` plus the controller's ``update_model``), s, apart from
@@ -301,6 +316,7 @@ class ClosedLoopResult:
     references: np.ndarray | None = None
     update_times: np.ndarray | None = None
     updated: np.ndarray | None = None
+    u_references: np.ndarray | None = None
 
     @property
     def t(self) -> np.ndarray:
@@ -361,7 +377,7 @@ class ClosedLoopResult:
 
 
 #: arrays of a ClosedLoopResult that may be None (not written then; None when read back from a file without them)
-_OPTIONAL_ARRAYS = ("x_min", "x_max", "u_min", "u_max", "references", "update_times", "updated")
+_OPTIONAL_ARRAYS = ("x_min", "x_max", "u_min", "u_max", "references", "update_times", "updated", "u_references")
 
 
 def cost_ratio(result: ClosedLoopResult, oracle: ClosedLoopResult) -> float:
@@ -416,7 +432,10 @@ def run_closed_loop(env, controller, task, n_steps: int = 300, seed: int | None 
         ``controller.set_reference(x_ref)`` is called at step 0 and whenever it changes
         (the controller must have it), and the cost, RMSE, settling time and overshoot
         are taken about the reference in force at each step (``references``) instead
-        of ``task.x_ref``.  ``u_ref`` stays the task's.
+        of ``task.x_ref``.  ``u_ref`` stays the task's.  Without a schedule, a tracking
+        task (``task.reference``) is scored about ``task.reference.at(k dt)`` and the
+        true plant's steady-state input there (``u_references``; see the module
+        docstring); the controller sees the reference itself, over its horizon.
     on_step : callable, optional
         ``on_step(k, controller)``, called after ``controller.reset()`` with ``k = 0``
         and after each step (model update included) with the number of steps done,
@@ -535,12 +554,16 @@ def run_closed_loop(env, controller, task, n_steps: int = 300, seed: int | None 
     ys.append(y)
     X, Y, U = np.array(xs), np.array(ys), np.array(us)
     R = None if reference is None else np.array(refs + refs[-1:])
+    U_ref = None
+    if reference is None and task.reference is not None:
+        R = np.asarray(task.reference.at(dt * np.arange(X.shape[0])), dtype=float)
+        U_ref = _plant_steady_inputs(unwrapped, task, R[:U.shape[0]])
     labels = {"controller": getattr(controller, "name", type(controller).__name__),
               "model": getattr(getattr(controller, "model", None), "name", "?"),
               "plant": getattr(unwrapped, "plant_name", getattr(getattr(env, "spec", None), "id", "?")),
               "seed": seed, **dict(options.get("labels") or {})}
     metrics = compute_metrics(X, U, dt, task, np.array(times), infos, terminated, invalid,
-                              settle_band=float(options.get("settle_band", 0.02)), x_ref=R)
+                              settle_band=float(options.get("settle_band", 0.02)), x_ref=R, u_ref=U_ref)
     result = ClosedLoopResult(x=X, y=Y, u=U, dt=dt, x_ref=task.x_ref, u_ref=task.u_ref, cost=metrics.cost,
                               terminated=bool(terminated), constraint_violations=metrics.n_violations,
                               solve_times=np.array(times), metrics=metrics, step_info=tuple(infos),
@@ -551,7 +574,8 @@ def run_closed_loop(env, controller, task, n_steps: int = 300, seed: int | None 
                                   f"u{i}" for i in range(n_u)),
                               labels=labels, references=R,
                               update_times=None if model_update is None else np.array(update_times),
-                              updated=None if model_update is None else np.array(updated, dtype=bool))
+                              updated=None if model_update is None else np.array(updated, dtype=bool),
+                              u_references=U_ref)
     if options.get("oracle") is not None:
         result = result.with_oracle(options["oracle"])
     return result
@@ -584,6 +608,16 @@ def _check_hooks(controller, task, model_update, reference, on_step):
                         f"{type(on_step).__name__}")
 
 
+def _plant_steady_inputs(plant, task, refs: np.ndarray) -> np.ndarray:
+    """The true plant's steady-state input at each reference point (n, n_u); ``task.u_ref`` repeated
+    for an env that is not an idcontrol plant."""
+    from .models.true import TrueModel
+    name = getattr(plant, "plant_name", None)
+    if name not in PLANTS or not hasattr(plant, "params"):
+        return np.tile(task.u_ref, (refs.shape[0], 1))
+    return SteadyStates(TrueModel(name, plant.params), task, where="run_closed_loop: the plant")(refs)[1]
+
+
 def _with_params(env, plant_params):
     if not plant_params:
         return env
@@ -596,8 +630,8 @@ def _with_params(env, plant_params):
                     measurement_noise=unwrapped.measurement_noise, noise_seed=unwrapped.noise_seed, **params)
 
 
-def stage_costs(task, x, u, x_ref=None) -> np.ndarray:
-    """Per-step cost ``(x_k - r_k)' Q (x_k - r_k) + (u_k - u_ref)' R (u_k - u_ref)``.
+def stage_costs(task, x, u, x_ref=None, u_ref=None) -> np.ndarray:
+    """Per-step cost ``(x_k - r_k)' Q (x_k - r_k) + (u_k - u_r,k)' R (u_k - u_r,k)``.
 
     Parameters
     ----------
@@ -608,23 +642,28 @@ def stage_costs(task, x, u, x_ref=None) -> np.ndarray:
         Applied inputs.
     x_ref : ndarray, shape (n, n_x), or None
         Reference in force at each step; None: the task's constant ``x_ref``.
+    u_ref : ndarray, shape (n, n_u), or None
+        Input reference at each step; None: the task's constant ``u_ref``.
 
     Returns
     -------
     ndarray, shape (n,)
     """
-    if x_ref is None:
+    if x_ref is None and u_ref is None:
         return np.asarray(task.stage_cost(x, u), dtype=float).reshape(len(x))
-    dx, du = np.asarray(x, dtype=float) - x_ref, np.asarray(u, dtype=float) - task.u_ref
+    x_ref = task.x_ref if x_ref is None else x_ref
+    u_ref = task.u_ref if u_ref is None else u_ref
+    dx, du = np.asarray(x, dtype=float) - x_ref, np.asarray(u, dtype=float) - u_ref
     return np.einsum("ki,ij,kj->k", dx, task.Q, dx) + np.einsum("ki,ij,kj->k", du, task.R, du)
 
 
 def compute_metrics(X, U, dt, task, solve_times, infos=(), terminated=False, invalid=0,
-                    settle_band: float = 0.02, x_ref=None) -> ClosedLoopMetrics:
+                    settle_band: float = 0.02, x_ref=None, u_ref=None) -> ClosedLoopMetrics:
     """Metrics of a run from true states ``X`` (n+1, n_x) and applied inputs ``U`` (n, n_u).
 
-    ``x_ref`` (n+1, n_x) is the reference in force at each step (a reference schedule);
-    None: the task's ``x_ref`` throughout.  The settling time and the overshoot are
+    ``x_ref`` (n+1, n_x) is the reference in force at each step (a reference schedule,
+    a tracking task); None: the task's ``x_ref`` throughout.  ``u_ref`` (n, n_u) is the
+    input reference of each step's cost; None: the task's ``u_ref``.  The settling time and the overshoot are
     those of the last reference step: from the initial state to ``x_ref`` without a
     schedule; with one, the last change of the reference, judged from its switching
     time on (the settling time still counted from t = 0).
@@ -633,7 +672,7 @@ def compute_metrics(X, U, dt, task, solve_times, infos=(), terminated=False, inv
     refs = np.broadcast_to(task.x_ref, X.shape) if x_ref is None else np.asarray(x_ref, dtype=float)
     if refs.shape != X.shape:
         raise ShapeError(f"compute_metrics: x_ref: expected shape {X.shape}, received {refs.shape}")
-    cost = float(np.sum(stage_costs(task, X[:n], U, None if x_ref is None else refs[:n]))) if n else 0.0
+    cost = float(np.sum(stage_costs(task, X[:n], U, None if x_ref is None else refs[:n], u_ref))) if n else 0.0
     err = X - refs
     rmse = tuple(float(v) for v in np.sqrt(np.mean(err**2, axis=0)))
     # settling and overshoot on the tracked components whose (last) reference is a real step

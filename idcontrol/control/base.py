@@ -8,6 +8,11 @@ parts that do not depend on the solver:
   reference (``model.steady_state``); controllers regulate the deviation from it,
   which removes the steady offset a model with a slightly wrong equilibrium or gain
   would otherwise leave (offset-free with respect to the model);
+* the **preview** of a tracking task (``task.reference``): the controller counts its
+  steps since :meth:`Controller.reset` (``step_index``), so ``act(x)`` at step k sees the
+  reference ``task.reference.window(k dt, N, dt)`` over its horizon and, through
+  :class:`~idcontrol.control.tracking.SteadyStates`, the model's target state and
+  steady-state input at each of those points (:meth:`Controller._preview`);
 * the **step record** :class:`StepInfo` of every ``act`` (status, iterations, wall
   and solver time, fallback, predictions) kept in ``history``;
 * the **fallbacks**: a failed, inaccurate or non-finite solve is never silent and
@@ -48,6 +53,7 @@ from ..errors import (ControllerWarning, DataError, IdcontrolError, Incompatible
                       check_bool, check_choice, check_int, check_options, check_positive)  # noqa: F401 (re-exported)
 from .riccati import RiccatiSolution, riccati, riccati_update
 from .task import Task
+from .tracking import SteadyStates
 
 __all__ = ["Controller", "StepInfo", "Plan", "ControllerWarning", "FALLBACKS", "Shift", "shift_blocks", "shift_index"]
 
@@ -306,7 +312,19 @@ class Controller(abc.ABC):
             backup = riccati_update(A_s, B_s, Q_reg, task.R, previous, where=self._where)
             if backup is None:
                 raise ModelError(f"{self._where}: no finite Riccati solution for the model's linearisation")
-        return x_s, u_s, z_s, float(res), A_s, B_s, backup
+        along = None
+        if task.reference is not None:
+            try:
+                along = self._tracking_for(model, task, x_s, u_s, A_s, B_s)
+            except _NUMERICAL_ERRORS as exc:
+                raise ModelError(f"{self._where}: the model's steady states along the reference could not be "
+                                 f"computed ({type(exc).__name__}: {exc})") from exc
+        return x_s, u_s, z_s, float(res), A_s, B_s, backup, along
+
+    def _tracking_for(self, model, task: Task, x_s, u_s, A_s, B_s) -> SteadyStates:
+        """The targets along ``task.reference`` (:class:`~idcontrol.control.tracking.SteadyStates` of the model;
+        a linear MPC overrides it with those of its prediction model)."""
+        return SteadyStates(model, task, where=self._where)
 
     def _same_riccati_problem(self, model, A_s, B_s, task: Task) -> bool:
         """True when ``(A_s, B_s)``, the weights and (lifted) ``C`` are those of the solution in use."""
@@ -315,12 +333,37 @@ class Controller(abc.ABC):
                 and (not self.lifted or np.array_equal(np.asarray(model.C), np.asarray(self.model.C))))
 
     def _apply_target(self, target) -> None:
-        x_s, u_s, z_s, res, A_s, B_s, backup = target
+        x_s, u_s, z_s, res, A_s, B_s, backup, along = target
         self.x_s, self.u_s, self.z_s, self.steady_residual = _readonly(x_s), _readonly(u_s), _readonly(z_s), res
-        self.A_s, self.B_s, self._backup = A_s, B_s, backup
+        self.A_s, self.B_s, self._backup, self._along = A_s, B_s, backup, along
 
     def _saved_target(self):
-        return (self.x_s, self.u_s, self.z_s, self.steady_residual, self.A_s, self.B_s, self._backup)
+        return (self.x_s, self.u_s, self.z_s, self.steady_residual, self.A_s, self.B_s, self._backup, self._along)
+
+    # --- the reference over the horizon (tracking tasks) ---------------------------------------
+    @property
+    def step_index(self) -> int:
+        """Steps taken since :meth:`reset`: ``act`` at step k plans from ``t = k dt``."""
+        return self._k
+
+    @property
+    def tracking(self) -> bool:
+        """True for a tracking task (``task.reference`` set): the target moves along the reference."""
+        return self._along is not None
+
+    def _preview(self, n: int):
+        """``(refs (n+1, n_x), X_t (n+1, n_x), U_t (n+1, n_u))`` over the ``n`` steps from now, or None.
+
+        ``refs`` is ``task.reference.window(k dt, n, dt)`` at the current step k;
+        ``X_t``, ``U_t`` are the model's targets there (the steady states with the
+        tracked components on the reference).  None for a regulation task.
+        """
+        if self._along is None:
+            return None
+        dt = float(self.model.dt)
+        refs = self.task.reference.window(self._k * dt, n, dt)
+        X, U = self._along(refs)
+        return refs, X, U
 
     # --- a model or a reference that changes in the loop ---------------------------------------
     def update_model(self, model) -> bool:
@@ -411,8 +454,16 @@ class Controller(abc.ABC):
         return x
 
     def _lqr_input(self, x: np.ndarray) -> np.ndarray:
-        """LQR about the target (saturated by the caller): the last fallback."""
-        return self.u_s - self._backup.K @ (self._regulated_state(x) - self.z_s)
+        """LQR about the target (saturated by the caller): the last fallback.
+
+        On a tracking task the target is the current one, with its feed-forward:
+        ``u = u_t(t) - K (z - z_t(t))``.
+        """
+        pre = self._preview(0)
+        if pre is None:
+            return self.u_s - self._backup.K @ (self._regulated_state(x) - self.z_s)
+        _, X, U = pre
+        return U[0] - self._backup.K @ (self._regulated_state(x) - self._regulated_state(X[0]))
 
     def _clip(self, u: np.ndarray) -> np.ndarray:
         return np.clip(u, self.task.u_min, self.task.u_max)
@@ -424,6 +475,7 @@ class Controller(abc.ABC):
         self._plan: Plan | None = None     # the plan the shifted-plan fallback uses
         self._warm = None                  # Plan.warm of the last accepted solve
         self._age = 0                      # steps since that solve
+        self._k = 0                        # steps since reset: the time of the preview
         self._warned = False
         self._reset()
 
@@ -504,6 +556,7 @@ class Controller(abc.ABC):
             status=status, success=bool(ok), iterations=int(plan.iterations) if plan is not None else 0,
             solve_time=time.perf_counter() - t0, solver_time=float(plan.solver_time) if plan is not None else 0.0,
             fallback=fallback, predicted_x=pred_x, predicted_u=pred_u, message=message))
+        self._k += 1
         return u.copy()
 
     def _solver_errors(self) -> tuple[type[BaseException], ...]:

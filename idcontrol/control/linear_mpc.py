@@ -11,7 +11,20 @@ model, see :mod:`idcontrol.control.koopman_mpc`)::
           u_min - u_s <= du_k <= u_max - u_s                (hard)
           x_min - x_s - s_k <= C dz_k <= x_max - x_s + s_k,  s_k >= 0,  k = 1..N   (soft)
 
-``C = I`` outside the lifted space.  There is one builder, :class:`LinearMPC`: it
+``C = I`` outside the lifted space.
+
+On a tracking task (``task.reference``) the stage costs are about the targets of the
+preview instead, ``(C dz_k - dx_t,k)' Q (C dz_k - dx_t,k) + (du_k - du_t,k)' R (du_k - du_t,k)``
+and ``(dz_N - dz_t,N)' P (dz_N - dz_t,N)``, with ``x_t,k``, ``u_t,k`` the steady states of
+the prediction model along ``task.reference.window(k dt, N, dt)`` (tracked components
+on the reference; :class:`~idcontrol.control.tracking.SteadyStates`: an affine map of the
+reference, computed once, for the linearisation; per point and cached for a nonlinear
+lifted model) and ``dz_t,N = lift(x_t,N) - z_s`` in the lifted space.  The deviations
+stay about the nominal ``(z_s, u_s)``, so only the linear cost ``q`` changes from step
+to step (condensed: ``q = q_0 + F dz_0 + T' q_ref``): the matrices and the bounds are
+those of the regulation problem.
+
+There is one builder, :class:`LinearMPC`: it
 assembles this problem with states, inputs and slacks as decision variables
 (*sparse*: the KKT matrix grows linearly with the horizon) and, for a subclass with
 ``condensed = True``, eliminates the states through the dynamics rows (*condensed*:
@@ -41,6 +54,7 @@ import numpy as np
 from ..errors import ModelError, check_fraction
 from ._osqp import OSQPLoop, OSQPOptions, FixedPattern, PatternedMatrix, osqp_settings
 from .base import Controller, Plan, Shift, check_bool, soft_bounded, terminal_weight
+from .tracking import AffineModel, SteadyStates
 
 __all__ = ["LinearMPC", "MPCOptions", "LinearMPCOptions", "QPData"]
 
@@ -240,6 +254,7 @@ class LinearMPC(Controller):
         self._rows = dict(r_dyn=r_dyn, r_u=r_u, r_up=r_up, r_lo=r_lo, r_s=r_s, m=m)
         self._l, self._u = np.zeros(m), np.zeros(m)
         self._q = q
+        self._reference_weights()
         self._fill_bounds()
         Hm, Am = H.build(), Acon.build()
         self._steady_values = Acon.values.copy()
@@ -265,6 +280,43 @@ class LinearMPC(Controller):
         self._loop = OSQPLoop(self.solver)
         if opts.polishing and opts.refine > 0:
             self._loop.set_refine((opts.eps_abs, opts.eps_rel), (opts.eps_abs * opts.refine, opts.eps_rel * opts.refine))
+
+    def _tracking_for(self, model, task, x_s, u_s, A_s, B_s) -> SteadyStates:
+        """Targets along the reference: those of the QP's own prediction model.
+
+        Outside the lifted space that is the affine model ``x_s + A_s dx + B_s du + c``
+        (the linearisation at the nominal target), whose steady states are an affine map
+        of the reference computed once; in the lifted space, the model's own (affine for
+        DMDc, per point and cached for EDMDc).
+        """
+        if self.lifted:
+            return super()._tracking_for(model, task, x_s, u_s, A_s, B_s)
+        c = np.asarray(model.predict(x_s, u_s), dtype=float) - x_s
+        return SteadyStates(AffineModel(A_s, B_s, x_s, u_s, c), task, linear=True, where=self._where)
+
+    def _reference_weights(self) -> None:
+        """The matrices of the tracking term of the linear cost (from the current model and P)."""
+        C = self._output_matrix()
+        self._QC2 = 2.0 * (self.task.Q if C is None else self.task.Q @ C)
+        self._R2, self._P2 = 2.0 * self.task.R, 2.0 * self.P
+        self._q_ref = np.zeros(self._layout["n_w"])
+
+    def _reference_cost(self, pre) -> np.ndarray:
+        """``q_ref`` (n_w,): the linear cost that puts the stage costs about the preview's targets.
+
+        OSQP's ``1/2 w'Hw + q'w`` with ``H = 2 blockdiag(C'QC, ..., P, R, ...)``: the quadratic
+        ``(C dz - dx_t)' Q (C dz - dx_t)`` adds ``-2 C'Q dx_t`` to ``q`` (its constant drops out).
+        """
+        L = self._layout
+        N, n_z, ix, iu, is_ = L["N"], L["n_z"], L["ix"], L["iu"], L["is_"]
+        _, X, U = pre
+        dX = X - self.x_s
+        q = self._q_ref
+        q[ix:ix + N * n_z] = -(dX[:N] @ self._QC2).ravel()
+        dz_N = dX[N] if not self.lifted else np.asarray(self.model.lift(X[N]), dtype=float).reshape(-1) - self.z_s
+        q[ix + N * n_z:iu] = -self._P2 @ dz_N
+        q[iu:is_] = -((U[:N] - self.u_s) @ self._R2).ravel()
+        return q
 
     def _output_matrix(self):
         """``C`` of the lifted space (n_x, n_z), or None for the identity."""
@@ -388,6 +440,7 @@ class LinearMPC(Controller):
         if self._relin:      # the relinearisation follows the new model
             self._lin_map = self._linearisation_map(N)
         self._fill_bounds()
+        self._reference_weights()
         if self.condensed:
             self._condense()
             Px, Ax = self._pat_P.data(self._Hc), self._pat_A.data(self._Ac)
@@ -456,9 +509,14 @@ class LinearMPC(Controller):
         dz0 = self._regulated_state(x) - self.z_s
         if not np.all(np.isfinite(dz0)):
             raise ArithmeticError(f"{self.name}: the regulated state is not finite at x = {x.tolist()}")
+        pre = self._preview(N)
+        q_ref = None if pre is None else self._reference_cost(pre)
         if self.condensed:
             np.matmul(self._F, dz0, out=self._qc)
             self._qc += self._qc0
+            if q_ref is not None:
+                iu = L["iu"]
+                self._qc += self._ZV.T @ q_ref[:iu] + q_ref[iu:]
             shift = self._G @ dz0
             np.subtract(self._lc0, shift, out=self._lc)
             np.subtract(self._uc0, shift, out=self._uc)
@@ -467,6 +525,9 @@ class LinearMPC(Controller):
         else:
             self._l[:n_z] = self._u[:n_z] = dz0
             update = dict(l=self._l, u=self._u)
+            q = self._q
+            if q_ref is not None:
+                q = update["q"] = self._q + q_ref
             if self._relin:
                 points = self._shifted_plan(x)
                 if points is not None:
@@ -477,7 +538,7 @@ class LinearMPC(Controller):
                     update["Ax"] = self._Acon.csc_data()
                 if "Ax" in update:
                     self._qp_last = (self._qp_last[0], update["Ax"])
-            self._qp_vectors = (self._q.copy(), self._l.copy(), self._u.copy())
+            self._qp_vectors = (q.copy(), self._l.copy(), self._u.copy())
         self._loop.update(**update)
         warm = self._warm_start()
         if warm is not None:

@@ -1,9 +1,10 @@
 """Nonlinear MPC with CasADi: multiple shooting over the model's one-step map.
 
-The optimal control problem (the model's own steady state ``(x_s, u_s)`` as target)::
+The optimal control problem (the model's own steady state ``(x_s, u_s)`` as target;
+on a tracking task, the targets ``(x_t,k, u_t,k)`` along the reference's preview)::
 
-    min   sum_{k<N} (x_k - x_s)' Q (x_k - x_s) + (u_k - u_s)' R (u_k - u_s)
-          + (x_N - x_s)' P (x_N - x_s) + sum_k l1 s_k + l2 s_k^2
+    min   sum_{k<N} (x_k - x_t,k)' Q (x_k - x_t,k) + (u_k - u_t,k)' R (u_k - u_t,k)
+          + (x_N - x_t,N)' P (x_N - x_t,N) + sum_k l1 s_k + l2 s_k^2
     s.t.  x_0 = x,   x_{k+1} = f(x_k, u_k)            (model.casadi_step(), multiple shooting)
           u_min <= u_k <= u_max                       (hard)
           x_min - s_k <= x_k <= x_max + s_k, s_k >= 0, k = 1..N   (soft)
@@ -17,12 +18,19 @@ over its library -- and ``theta`` is a parameter of the NLP, so
 :meth:`~idcontrol.control.base.Controller.update_model` writes a refit's
 coefficients into the same solver (a larger NLP: about twice the time a step).
 
-The NLP is built once (``__init__``) with the measured state, the target, the
-terminal weight and ``theta`` as parameters, so ``act`` only sets parameter values
+The NLP is built once (``__init__``) with the measured state, the target of every
+stage, the terminal weight and ``theta`` as parameters, so ``act`` only sets parameter values
 and the initial guess: the previous solution shifted one step, primal and dual
 (IPOPT ``warm_start_init_point``).  The first guess is the backup LQR's rollout on
 the model.  ``P`` is the Riccati solution of the linearisation at the target (or
 ``task.P``).
+
+Tracking: the targets are ``x_t,k = x_s(r_k)`` (tracked components on ``r_k``) and
+``u_t,k = u_s(r_k)`` at the preview points ``r_k`` of ``task.reference.window(k dt, N, dt)``,
+the model's steady states (:class:`~idcontrol.control.tracking.SteadyStates`: an affine
+map computed once for a linear model; ``model.steady_state`` per point and cached for a
+nonlinear one, one new point a step as the window slides), passed as parameter values.
+For a regulation task every stage's target is ``(x_s, u_s)``.
 """
 
 from __future__ import annotations
@@ -168,11 +176,15 @@ class NonlinearMPC(Controller):
         U = ca.SX.sym("U", n_u, N)          # inputs u_0..u_{N-1}
         S = ca.SX.sym("S", n_b, N)          # slacks of the soft bounds on x_1..x_N
         w = ca.vertcat(ca.vec(X), ca.vec(U), ca.vec(S))
-        # --- parameters: measured state, target state and input, terminal weight, model coefficients
-        p = ca.SX.sym("p", 2 * n_x + n_u + n_x * n_x + n_th)
-        x_meas, x_s, u_s = p[:n_x], p[n_x:2 * n_x], p[2 * n_x:2 * n_x + n_u]
-        P = ca.reshape(p[2 * n_x + n_u:2 * n_x + n_u + n_x * n_x], n_x, n_x)
-        theta = p[2 * n_x + n_u + n_x * n_x:]
+        # --- parameters: measured state, target state (N + 1) and input (N) of every stage,
+        #     terminal weight, model coefficients
+        n_t = n_x * (N + 1) + n_u * N
+        p = ca.SX.sym("p", n_x + n_t + n_x * n_x + n_th)
+        x_meas = p[:n_x]
+        x_s = ca.reshape(p[n_x:n_x + n_x * (N + 1)], n_x, N + 1)
+        u_s = ca.reshape(p[n_x + n_x * (N + 1):n_x + n_t], n_u, N)
+        P = ca.reshape(p[n_x + n_t:n_x + n_t + n_x * n_x], n_x, n_x)
+        theta = p[n_x + n_t + n_x * n_x:]
 
         # --- objective
         J = tracking_objective(X, U, S if n_b else None, x_s, u_s, task.Q, task.R, P, opts.slack_l1, opts.slack_l2)
@@ -256,14 +268,24 @@ class NonlinearMPC(Controller):
 
     def _write(self) -> None:
         """The parameter values after a new model or reference (the solver stays)."""
-        self._p_rest = np.concatenate([self.x_s, self.u_s, self.P.T.ravel(), self._theta()])
+        N = self._dims[0]
+        self._p_tail = np.concatenate([self.P.T.ravel(), self._theta()])
+        self._p_rest = np.concatenate([np.tile(self.x_s, N + 1), np.tile(self.u_s, N), self._p_tail])
+
+    def _parameters(self, x: np.ndarray) -> np.ndarray:
+        """The NLP's parameter vector at measured state ``x``: with the preview's targets on a tracking task."""
+        pre = self._preview(self._dims[0])
+        if pre is None:
+            return np.concatenate([x, self._p_rest])
+        _, X, U = pre
+        return np.concatenate([x, X.ravel(), U[:-1].ravel(), self._p_tail])
 
     def _initial_guess(self, x: np.ndarray):
         return lqr_rollout_guess(self, x)
 
     def _solve(self, x: np.ndarray) -> Plan:
         N, n_x, n_u, _ = self._dims
-        args = dict(p=np.concatenate([x, self._p_rest]), **self._bounds_dm)
+        args = dict(p=self._parameters(x), **self._bounds_dm)
         warm = self._warm_start()
         if warm is not None:
             w0, lam_x0, lam_g0 = self._shift_warm(warm[1])(*warm[0], x)
@@ -327,16 +349,19 @@ def tracking_objective(X, U, S, x_s, u_s, Q, R, P, slack_l1: float, slack_l2: fl
 
     ``X`` (n_x, N+1) and ``U`` (n_u, N) are CasADi decision variables, ``S`` the slacks
     of the soft state bounds (or None), ``P`` a numeric matrix or a CasADi expression
-    (a solver parameter, when the terminal cost is updated online).
+    (a solver parameter, when the terminal cost is updated online).  ``x_s`` is one
+    target (n_x, 1) or one per stage (n_x, N+1), ``u_s`` one (n_u, 1) or one per stage (n_u, N).
     """
     import casadi as ca
     Q, R = ca.DM(Q), ca.DM(R)
     N = U.shape[1]
+    xt = (lambda k: x_s[:, k]) if x_s.shape[1] > 1 else (lambda k: x_s)
+    ut = (lambda k: u_s[:, k]) if u_s.shape[1] > 1 else (lambda k: u_s)
     J = 0
     for k in range(N):
-        dx, du = X[:, k] - x_s, U[:, k] - u_s
+        dx, du = X[:, k] - xt(k), U[:, k] - ut(k)
         J += ca.bilin(Q, dx, dx) + ca.bilin(R, du, du)
-    dxN = X[:, N] - x_s
+    dxN = X[:, N] - xt(N)
     J += ca.bilin(P, dxN, dxN)
     if S is not None:
         J += slack_l1 * ca.sum1(ca.vec(S)) + slack_l2 * ca.sumsqr(S)

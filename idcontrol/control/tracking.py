@@ -1,0 +1,113 @@
+"""Steady states along a time-varying reference: what a tracking controller aims at, stage by stage.
+
+A tracking task (``Task.reference``) asks the state to follow ``x_ref(t)``.  At each
+preview point ``r_k = x_ref(t_k)`` the controllers aim at the *target*
+
+* ``x_t(r_k)``: the model's steady state for ``r_k`` (:func:`idcontrol.models.steady.steady_state`)
+  with the tracked components set to ``r_k`` itself, so that the stage cost is taken about
+  the reference (a moving reference is not an equilibrium: the cart's velocity reference
+  of a sinusoidal position is not zero, the steady state's is);
+* ``u_t(r_k)``: the model's steady-state input there (the feed-forward).
+
+:class:`SteadyStates` computes them for a whole preview window at once:
+
+* for a **linear** model (``model.is_linear``, or the affine prediction model of a linear
+  MPC) the weighted least-squares steady state is affine in the reference, so the map
+  ``r -> (x_s, u_s)`` is computed once, from ``n_x + 1`` steady-state solves, and a window
+  costs one matrix product;
+* for a **nonlinear** model each point is solved by ``model.steady_state`` and cached: a
+  window slides one step per sample, so a step costs one new solve (a periodic reference
+  sampled on the control grid costs none after its first period).  Solving for the
+  steady state inside the NMPC's NLP instead would add ``(N + 1)(n_x + n_u)`` variables
+  and equality constraints to every solve for values that do not depend on the measured
+  state; the cache keeps the NLP as it is.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import ModelError
+from ..models.steady import steady_state
+
+__all__ = ["SteadyStates", "AffineModel"]
+
+# A nonlinear model's cache is emptied when it holds this many points (a long non-periodic run).
+_CACHE_SIZE = 20000
+
+
+class AffineModel:
+    """``f(x, u) = x_0 + A (x - x_0) + B (u - u_0) + c``: a linearisation, as a model for ``steady_state``."""
+
+    is_linear = True
+
+    def __init__(self, A, B, x0, u0, c):
+        self.A, self.B = np.asarray(A, dtype=float), np.asarray(B, dtype=float)
+        self.x0, self.u0, self.c = (np.asarray(v, dtype=float) for v in (x0, u0, c))
+        self.n_x, self.n_u = self.B.shape
+
+    def predict(self, x, u):
+        return self.x0 + self.A @ (np.asarray(x) - self.x0) + self.B @ (np.asarray(u) - self.u0) + self.c
+
+    def linearize(self, x, u):
+        return self.A, self.B
+
+
+class SteadyStates:
+    """The targets ``(x_t, u_t)`` of a model along reference points.
+
+    Parameters
+    ----------
+    model : Model
+        Anything ``steady_state`` takes (``n_x``, ``n_u``, ``predict``, ``linearize``).
+    task : Task
+        Gives ``u_ref`` (the input the steady state is drawn towards), ``tracked`` and
+        the nominal ``x_ref`` the affine map is expanded about.
+    linear : bool, optional
+        Use the affine map; default ``model.is_linear``.
+    where : str
+        Prefix of error messages.
+    """
+
+    def __init__(self, model, task, *, linear: bool | None = None, where: str = "steady state"):
+        self.model, self.task, self._where = model, task, where
+        self.linear = bool(getattr(model, "is_linear", False)) if linear is None else bool(linear)
+        self._tracked = np.asarray(task.tracked, dtype=bool)
+        self._cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+        if self.linear:
+            r0 = np.asarray(task.x_ref, dtype=float)
+            x0, u0 = self._solve(r0)
+            n_x = r0.shape[0]
+            Mx, Mu = np.zeros((x0.size, n_x)), np.zeros((u0.size, n_x))
+            for i in range(n_x):
+                xi, ui = self._solve(r0 + np.eye(n_x)[i])
+                Mx[:, i], Mu[:, i] = xi - x0, ui - u0
+            self._affine = (r0, x0, u0, Mx, Mu)
+
+    def _solve(self, r: np.ndarray):
+        x_s, u_s, res = steady_state(self.model, r, self.task.u_ref, selector=self.task.tracked)
+        x_s, u_s = np.asarray(x_s, dtype=float), np.asarray(u_s, dtype=float)
+        if not (np.all(np.isfinite(x_s)) and np.all(np.isfinite(u_s)) and np.isfinite(res)):
+            raise ModelError(f"{self._where}: the model has no finite steady state near the reference "
+                             f"{np.round(r, 6).tolist()}")
+        return x_s, u_s
+
+    def __call__(self, refs) -> tuple[np.ndarray, np.ndarray]:
+        """``(X_t (n, n_x), U_t (n, n_u))`` for reference points ``refs`` (n, n_x)."""
+        refs = np.atleast_2d(np.asarray(refs, dtype=float))
+        if self.linear:
+            r0, x0, u0, Mx, Mu = self._affine
+            d = refs - r0
+            X, U = x0 + d @ Mx.T, u0 + d @ Mu.T
+        else:
+            if len(self._cache) > _CACHE_SIZE:
+                self._cache.clear()
+            X, U = np.empty((refs.shape[0], self.model.n_x)), np.empty((refs.shape[0], self.model.n_u))
+            for k, r in enumerate(refs):
+                key = r.tobytes()
+                hit = self._cache.get(key)
+                if hit is None:
+                    hit = self._cache[key] = self._solve(r)
+                X[k], U[k] = hit
+        X[:, self._tracked] = refs[:, self._tracked]
+        return X, U
