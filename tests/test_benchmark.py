@@ -19,6 +19,7 @@ from idcontrol.benchmark import (RESULTS_FILE, BenchmarkConfig, ResultStore, def
 from idcontrol.benchmark.progress import Progress
 from idcontrol.config import from_mapping, load_config
 from idcontrol.errors import ConfigError, OptionError
+from idcontrol.experiment import make_task
 from idcontrol.results import read_results
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -47,24 +48,43 @@ def test_scenario_files_are_the_built_in_grids(smoke, name):
 
 
 def test_default_grid_covers_what_the_issue_asks():
+    """Issue 14's second edition: the tracking presets and the hard pendulum, four conditions, the rulers,
+    at least 5 seeds, a horizon check per task and controller kind."""
     cfg = default_config()
     grid = expand_grid(cfg)
     assert set(cfg.plants) == {"cart", "pendulum"}
-    assert {"sindyc", "dmdc", "edmdc", "mlp", "residual"} <= set(cfg.identifiers)
-    assert {"lqr", "mpc", "nmpc", "koopman_mpc"} <= set(cfg.controllers)
+    assert {"sindyc", "dmdc"} <= set(cfg.identifiers)
     assert len(cfg.seed_list) >= 5
     names = [c["name"] for c in cfg.conditions]
-    assert "low-data" in names and "noisy" in names
-    pendulum_tasks = {c.experiment.task for c in grid.cells if c.experiment.plant == "pendulum"}
-    from idcontrol.control import TASKS
-    assert pendulum_tasks == ({"pendulum_hard"} if "pendulum_hard" in TASKS else {"pendulum"})
-    # every applicable identifier x controller pair is a cell on both plants
-    pairs = {(c.experiment.plant, c.experiment.identifier, c.experiment.controller) for c in grid.cells}
-    for plant in cfg.plants:
-        for ident in cfg.identifiers:
-            for ctrl in cfg.controllers:
-                applicable = ctrl != "koopman_mpc" or ident in ("dmdc", "edmdc")
-                assert ((plant, ident, ctrl) in pairs) == applicable, (plant, ident, ctrl)
+    assert {"nominal", "low-data", "noisy", "mismatch"} <= set(names)
+    tasks = {c.experiment.task for c in grid.cells}
+    assert tasks == {"cart_tracking", "pendulum_tracking", "pendulum_hard"}
+    # every task has both rulers (cart mass x0.7 and x1.3) with every controller it runs, nominal and mismatch
+    for task in tasks:
+        ctrls = {c.experiment.controller for c in grid.cells if c.experiment.task == task}
+        rulers = {(c.experiment.controller, c.condition, json.dumps(c.experiment.identifier_options, sort_keys=True))
+                  for c in grid.cells if c.experiment.task == task and c.experiment.identifier == "true"}
+        param = "mass" if task.startswith("cart") else "masscart"
+        for ctrl in ctrls:
+            for cond in ("nominal", "mismatch"):
+                for f in (0.7, 1.3):
+                    assert (ctrl, cond, json.dumps({"param_scale": {param: f}})) in rulers, (task, ctrl, cond, f)
+        # identified models in every condition
+        for ident in ("sindyc", "dmdc"):
+            assert {c.condition for c in grid.cells if c.experiment.task == task and c.experiment.identifier == ident
+                    } == set(names)
+    # a ruler is compared with the same controller kind on the true model, not with itself
+    ruler = next(c for c in grid.cells if c.experiment.identifier == "true")
+    oracle = next(o for o in grid.oracles if o.key == ruler.oracle_key)
+    assert oracle.role == "oracle" and oracle.experiment.identifier_options == {}
+    assert oracle.experiment.controller == ruler.experiment.controller
+    # one horizon check per task x controller kind, at twice the horizon
+    checks = [c for c in grid.oracles if c.role == "horizon_check"]
+    assert {(c.experiment.task, c.experiment.controller) for c in checks} == {
+        (c.experiment.task, c.experiment.controller) for c in grid.oracles if c.role == "oracle"}
+    for c in checks:
+        base = next(o for o in grid.oracles if o.key == c.oracle_key)
+        assert c.experiment.task_options["horizon"] == 2 * make_task(base.experiment).horizon
 
 
 def test_smoke_config_is_a_fixpoint_and_to_toml_round_trips(tmp_path):

@@ -65,14 +65,15 @@ class BenchmarkConfig:
         ``true (mass ×1.3)``), run like an identified model in every condition and with
         every controller, so the report shows what a known parameter error costs.
     check_horizon : bool
-        Run each oracle of the first seed (noise-free, nominal plant) again with its
-        horizon doubled (role ``"horizon_check"``): the report states how much the
+        Run each oracle of the first seed (noise-free, nominal plant; not LQR, whose
+        horizon is infinite) again with its horizon doubled (role ``"horizon_check"``): the report states how much the
         oracle's cost changes, i.e. how close to optimal the verdict's yardstick is.
     seeds : int or tuple of int
         A count (seeds 0 .. n-1) or the seeds themselves.
     conditions : tuple of dict
         Named sets of Experiment overrides, each with a ``name``:
-        ``{"name": "low-data", "n_train": 100}``.  Settable: task, signal,
+        ``{"name": "low-data", "n_train": 100}``; a ``mismatch`` may be given per plant,
+        ``{"cart": {"mass": 1.15}, "pendulum": {"masspole": 0.13}}``.  Settable: task, task_options, signal,
         signal_options, n_train, n_episodes, train_noise, identifier_options,
         controller_options, n_steps, x0, noise, mismatch.
     n_train, train_noise, noise : tuple
@@ -261,9 +262,19 @@ def _check_field_value(where, name, value):
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
             raise ConfigError(f"{where}: {name}: expected a number >= 0, received {value!r}")
     elif name == "mismatch":
-        if not isinstance(value, dict) or not all(
-                isinstance(v, (int, float)) and not isinstance(v, bool) for v in value.values()):
-            raise ConfigError(f"{where}: mismatch: expected a table of plant parameter = number, received {value!r}")
+        def numbers(table):
+            return isinstance(table, dict) and all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                                   for v in table.values())
+        per_plant = isinstance(value, dict) and value and all(isinstance(v, dict) for v in value.values())
+        if per_plant:
+            for plant, table in value.items():
+                _config_name(f"{where}: mismatch", "plant", plant, PLANTS)
+                if not numbers(table):
+                    raise ConfigError(f"{where}: mismatch.{plant}: expected a table of plant parameter = number, "
+                                      f"received {table!r}")
+        elif not numbers(value):
+            raise ConfigError(f"{where}: mismatch: expected a table of plant parameter = number (or plant -> "
+                              f"such a table), received {value!r}")
     elif name == "x0":
         if value is not None and (not isinstance(value, (list, tuple)) or not all(
                 isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
@@ -340,16 +351,22 @@ def default_task(plant: str) -> str:
 def default_config(smoke: bool = False) -> BenchmarkConfig:
     """The default benchmark (``scenarios/benchmark_default.toml``) or the smoke grid (``benchmark_smoke.toml``).
 
-    The default grid: both plants (the pendulum with the hard task preset), every
-    identification method, every controller that applies to it, four conditions
-    (nominal 500 samples, 250, 100, and 2 % measurement noise on the training data),
-    PRBS and (nominal only) Schroeder excitation, 5 seeds: 810 cells and 30 oracles,
-    The smoke grid: 40 runs.
+    The default grid (second edition): the tasks ``cart_tracking``,
+    ``pendulum_tracking`` and ``pendulum_hard``; SINDYc, DMDc and EDMDc and the rulers
+    (the true model with the cart mass x0.7 and x1.3); MPC and NMPC (not on the linear
+    cart); four conditions (nominal 500 samples, 100 samples, 2 % measurement noise on
+    the training data, a changed plant in closed loop); 5 seeds; horizon checks: 340
+    cells, 50 oracles and 5 horizon checks.  Left out to fit the time budget: MLP and
+    residual models, LQR and Koopman MPC, the Schroeder signal (all still available in
+    a configuration), NMPC and the rulers where only the training data changes.
+    The smoke grid: 40 runs and 2 horizon checks.
     """
     if smoke:
         return BenchmarkConfig(
             name="idcontrol benchmark (smoke)",
             plants=("cart", "pendulum"),
+            tasks=("cart_tracking", "pendulum_hard"),
+            check_horizon=True,
             signals=("prbs",),
             identifiers=("dmdc", "sindyc"),
             controllers=("lqr", "mpc"),
@@ -365,16 +382,17 @@ def default_config(smoke: bool = False) -> BenchmarkConfig:
 _DEFAULT_GRID: dict[str, Any] = dict(
     name="idcontrol benchmark",
     plants=("cart", "pendulum"),
-    signals=("prbs", "schroeder"),
-    identifiers=("sindyc", "dmdc", "edmdc", "mlp", "residual"),
-    controllers=("lqr", "mpc", "nmpc", "koopman_mpc"),
+    tasks=("cart_tracking", "pendulum_tracking", "pendulum_hard"),
+    signals=("prbs",),
+    identifiers=("sindyc", "dmdc", "edmdc"),
+    controllers=("mpc", "nmpc"),
+    rulers={"cart": [{"mass": 0.7}, {"mass": 1.3}], "pendulum": [{"masscart": 0.7}, {"masscart": 1.3}]},
+    check_horizon=True,
     seeds=5,
-    conditions=({"name": "nominal"}, {"name": "medium-data", "n_train": 250}, {"name": "low-data", "n_train": 100},
-                {"name": "noisy", "train_noise": 0.02}),
-    identifier_options={"mlp": {"hidden_layer_sizes": [32, 32]}},
-    plant_options={"cart": {"n_steps": 200, "signal_options": {"schroeder": {"power": 25.0, "n_harmonics": 10}}},
-                   "pendulum": {"n_steps": 200, "signal_options": {"schroeder": {"power": 4.0, "n_harmonics": 10}}}},
-    exclude=({"signal": "schroeder", "condition": ["medium-data", "low-data", "noisy"]},
-             {"identifier": "mlp", "controller": "nmpc", "condition": ["medium-data", "low-data", "noisy"]},
-             {"identifier": "mlp", "controller": "nmpc", "signal": "schroeder"}),
+    conditions=({"name": "nominal"}, {"name": "low-data", "n_train": 100}, {"name": "noisy", "train_noise": 0.02},
+                {"name": "mismatch", "mismatch": {"cart": {"mass": 1.15}, "pendulum": {"masspole": 0.13}}}),
+    plant_options={"cart": {"n_steps": 200}, "pendulum": {"n_steps": 200}},
+    exclude=({"task": "cart_tracking", "controller": "nmpc"},
+             {"identifier": "true", "condition": ["low-data", "noisy"]},
+             {"controller": "nmpc", "condition": ["low-data", "noisy"]}),
 )

@@ -134,6 +134,9 @@ def expand_grid(config: BenchmarkConfig) -> Grid:
             for axis_values in axis_products:
                 axis_layer = dict(zip(axis_names, axis_values))
                 ov = _merge_overrides(global_opts, plant_layer, axis_layer, cond_layer)
+                mm = ov.get("mismatch")
+                if isinstance(mm, dict) and mm and all(isinstance(v, dict) for v in mm.values()):
+                    ov["mismatch"] = dict(mm.get(plant, {}))  # a mismatch given per plant
                 identifiers = [(i, {}) for i in config.identifiers] + [
                     ("true", {"param_scale": dict(scale)}) for scale in config.rulers.get(plant, ())]
                 for signal, (identifier, ruler), controller, seed in itertools.product(
@@ -187,13 +190,17 @@ def _horizon_checks(oracles: list[Cell], config: BenchmarkConfig) -> list[Cell]:
     out: dict[str, Cell] = {}
     for o in oracles:
         e = o.experiment
-        if e.seed != first or e.noise or e.mismatch or "horizon" in e.task_options:
+        if e.seed != first or e.noise or e.mismatch or "horizon" in e.task_options or e.controller in _NO_HORIZON:
             continue
         horizon = _task_horizon(e)
         check = dataclasses.replace(e, task_options={**e.task_options, "horizon": 2 * horizon})
         key = check.key()
         out.setdefault(key, Cell(key=key, experiment=check, role="horizon_check", condition="", oracle_key=o.key))
     return list(out.values())
+
+
+#: controllers that do not plan over the task's horizon (LQR: an infinite horizon)
+_NO_HORIZON = ("lqr",)
 
 
 def _task_horizon(exp: Experiment) -> int:

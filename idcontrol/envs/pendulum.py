@@ -230,7 +230,7 @@ def pendulum_hard_task(x_target: float = 2.5, **options) -> Task:
     return task.with_(name="pendulum_hard")
 
 
-def pendulum_tracking_task(amplitude: float = 0.5, period: float = 3.0, *, horizon: int = 100, **options) -> Task:
+def pendulum_tracking_task(amplitude: float = 0.5, period: float = 2.0, *, horizon: int = 100, **options) -> Task:
     """Keep the pole up while the cart follows ``x = amplitude cos(2 pi t / period)``.
 
     Like safe-control-gym's cart-pole tracking task: the cart position (and its
@@ -239,10 +239,13 @@ def pendulum_tracking_task(amplitude: float = 0.5, period: float = 3.0, *, horiz
     The weights and bounds are those of :func:`pendulum_task`
     (``Q = diag(10, 1, 10, 1)``, ``R = 0.1``, position 2.7 m, angle 21.6 degrees).
 
-    * Horizon: 100 steps (2 s, two thirds of the period).  The oracle must be close to
-      optimal for its verdict to mean anything: at a 0.8 s horizon a model with a wrong
-      cart mass can beat the true model, at 2 s every 30 % error in the cart mass costs
-      more than the oracle.
+    * Reference: 0.5 m at a period of 2 s, fast enough that the cart mass matters:
+      at 3 s a cart mass 30 % too high costs only 4 % more than the oracle.
+    * Horizon: 100 steps (2 s, one period).  The oracle must be close to optimal for
+      its verdict to mean anything: at a 0.8 s horizon a model with a wrong cart mass
+      can beat the true model; at 2 s doubling the horizon changes the oracle's cost
+      by less than 0.2 % (MPC and NMPC, 200 steps; the benchmark's horizon checks
+      report the figure).
 
     Other keyword options go to :func:`pendulum_task`.
     """
