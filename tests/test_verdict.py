@@ -173,3 +173,30 @@ def test_only_rows_that_kept_every_bound_are_ranked_and_a_ratio_below_one_is_nev
     # nothing ranked: the headline says so rather than naming a best
     bad = leaderboard(rows[:3], "cart", "nominal")
     assert "no identified model kept every bound" in _headline("cart_tracking", "nominal", bad, "")
+
+
+# --- the report of a grid with rulers ------------------------------------------------------------------
+
+def test_a_grid_with_rulers_reports_what_a_known_error_costs_and_how_near_optimal_the_oracle_is(tmp_path):
+    from idcontrol.benchmark import BenchmarkConfig, run_benchmark
+    from idcontrol.config import from_mapping
+    from idcontrol.report import write_report
+    cfg = from_mapping(BenchmarkConfig, dict(
+        plants=["cart"], tasks=["cart_tracking"], identifiers=["dmdc"], controllers=["mpc"], seeds=1,
+        rulers={"cart": [{"mass": 0.7}, {"mass": 1.3}]}, check_horizon=True, evaluate=False,
+        plant_options={"cart": {"n_steps": 200}}))
+    run = run_benchmark(cfg, tmp_path, workers=1, executor="serial", progress=False, report=write_report)
+    assert run.complete and run.n_cells == 5  # oracle, horizon check, dmdc, two rulers
+    rows = load_results(tmp_path)
+    rulers = {r.identifier_label: r for r in rows if r.is_ruler}
+    assert set(rulers) == {"true (mass ×0.7)", "true (mass ×1.3)"}
+    assert all(r.cost_ratio >= 1.05 and r.absolute_ratio == pytest.approx(r.cost_ratio) for r in rulers.values())
+    md = run.report.markdown.read_text()
+    headline = next(line for line in md.splitlines() if line.startswith("- **cart_tracking, nominal**"))
+    assert "best dmdc + mpc" in headline
+    assert "rulers: " in headline and "true (mass ×0.7) + mpc 1.1" in headline and "true (mass ×1.3) + mpc 1.1" in headline
+    assert "| true (mass ×1.3) | mpc | 1 |" in md
+    check = next(r for r in rows if r.role == "horizon_check")
+    oracle = next(r for r in rows if r.role == "oracle")
+    change = abs(check.cost - oracle.cost) / oracle.cost
+    assert change < 0.01 and f"{100 * change:.2g} % (N = 60 → 120)" in md

@@ -180,8 +180,10 @@ def _overview(doc: Doc, c: _Context) -> None:
           + (f"; run status: **{run.status}**" if run.status else "") + ".")
     doc.p("The **cost ratio** of a cell is its closed-loop cost on the true plant divided by the cost of the same "
           "controller kind built on the true model (the oracle), under the same closed-loop conditions and seed: "
-          "1 is as good as knowing the plant. A cell that failed or whose plant terminated early (a fallen pole) "
-          "counts as ∞. Spreads are interquartile ranges over seeds.")
+          "1 is as good as knowing the plant (the model regret). The **absolute ratio** divides by the best "
+          "controller on the true model for the task (the cheapest oracle that kept every bound), so controller "
+          "kinds are comparable. A cell that failed or whose plant terminated early (a fallen pole) counts as ∞. "
+          "Spreads are interquartile ranges over seeds.")
 
 
 def _describe_row(b: LeaderboardRow) -> str:
@@ -195,8 +197,11 @@ def _headline(task: str, cond: str, board: list[LeaderboardRow], sig_note: str) 
     best = best_rows(board)
     if best:
         text += f"best {_describe_row(best[0])}"
-        if len(best) > 1:
-            second = best[1]
+        # the second-best identified *model*: another identifier, with the same controller kind if there is one
+        others = [b for b in best[1:] if b.identifier != best[0].identifier]
+        others = [b for b in others if b.controller == best[0].controller] or others
+        if others:
+            second = others[0]
             if distinguishable(best[0], second):
                 text += (f"; it differs from the second, {second.identifier} + {second.controller} "
                          f"({fmt_ratio(second.median_ratio)}), by more than their spread over seeds")
@@ -275,7 +280,7 @@ def _leaderboards(doc: Doc, c: _Context, figures: dict[str, Path]) -> None:
         doc.h(2, f"Leaderboard: {task}")
         n_steps = sorted({r.n_steps for r in c.rows if r.task == task})
         doc.p(f"Task preset `{task}` on the {plant}, {', '.join(map(str, n_steps))} closed-loop steps. Ranked rows "
-              f"(#) first, by median cost ratio, then the rows not ranked (some seed failed, terminated or broke a "
+              f"(a rank) first, by median cost ratio, then the rows not ranked (some seed failed, terminated or broke a "
               f"bound); the absolute ratio is to the best controller on the true model for the task; solve times "
               f"are medians over cells of each cell's p50/p95 of `act()`; fit time is the identification time; "
               f"violations: steps outside a state bound of the task.")

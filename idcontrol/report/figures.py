@@ -118,7 +118,7 @@ def heatmap(cells: list[CellResult], plant: str, conditions: list[str], identifi
     cb.ax.yaxis.set_minor_locator(NullLocator())
     cb.ax.set_yticklabels([f"{t:g}" for t in ticks])
     cb.set_label("median cost ratio to oracle")
-    fig.suptitle(f"{plant}: median cost ratio over seeds (1 = as good as the true model; ∞ = fell or failed; "
+    fig.suptitle(f"{plant}: median cost ratio over seeds\n(1 = as good as the true model; ∞ = fell or failed; "
                  f"colours saturate at {vmax:.3g})", fontsize=10)
     return _save(fig, path)
 

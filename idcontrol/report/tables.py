@@ -231,8 +231,9 @@ def best_rows(board: list[LeaderboardRow]) -> list[LeaderboardRow]:
 
 
 def distinguishable(first: LeaderboardRow, second: LeaderboardRow) -> bool:
-    """The two rows differ by more than their spread over seeds: their interquartile ranges do not overlap."""
-    return first.ratio_p75 < second.ratio_p25
+    """The two rows differ by more than their spread over seeds: their interquartile ranges are apart by more
+    than :data:`BELOW_ONE` (the tables' resolution)."""
+    return second.ratio_p25 - first.ratio_p75 > BELOW_ONE
 
 
 def fmt_ratio(v: float) -> str:
