@@ -521,4 +521,4 @@ def write_report(results_path, out_dir=None) -> ReportPaths:
     _reproduce(doc, c)
     md_path = atomic_write_text(out / REPORT_MD, to_markdown(doc, out))
     html_path = atomic_write_text(out / REPORT_HTML, to_html(doc, c.grid.name or "idcontrol benchmark"))
-    return ReportPaths(markdown=md_path, html=html_path, figures=figures, n_rows=len(c.rows))
+    return ReportPaths(markdown=md_path, html=html_path, figures=figures, n_rows=len(c.rows) + len(c.checks))
