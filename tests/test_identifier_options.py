@@ -28,7 +28,7 @@ def test_unknown_option_message_is_exactly_the_documented_one():
                                           r"centers, degree, keep_clipped, n_centers, observables"):
         ic.identify("edmdc", _TRAJ, n_centres=3)
     with pytest.raises(OptionError, match=r"identify\('true'\) got unknown option\(s\) 'saturated'; valid options: "
-                                          r"plant, saturate$"):
+                                          r"param_scale, plant, plant_params, saturate$"):
         ic.identify("true", _TRAJ, saturated=True)
 
 

@@ -147,7 +147,7 @@ def test_pendulum_preset_is_inside_the_termination_thresholds():
 
 
 def test_tasks_registry():
-    assert set(TASKS) == {"cart", "pendulum", "pendulum_hard"}
+    assert set(TASKS) == {"cart", "cart_tracking", "pendulum", "pendulum_hard", "pendulum_tracking"}
     for name, fn in TASKS.items():
         assert fn().name == name
     assert ic.Task is Task
