@@ -45,9 +45,9 @@ from .evaluation import ModelScores
 from .experiment import Experiment, identifier_label
 from .provenance import Provenance
 
-__all__ = ["CellResult", "SolveTimeStats", "Provenance", "with_absolute_ratios", "closed_loop_group", "RunRecord", "GridEntry", "GridSummary", "SkippedCombination",
-           "ResultsError", "StaleResultsError", "load_results", "read_results", "read_run", "to_json_value", "RESULTS_FILE", "RUN_FILE",
-           "ROLES", "STATUSES"]
+__all__ = ["CellResult", "SolveTimeStats", "Provenance", "with_absolute_ratios", "closed_loop_group", "RunRecord",
+           "GridEntry", "GridSummary", "SkippedCombination", "ResultsError", "StaleResultsError", "load_results",
+           "read_results", "read_run", "to_json_value", "RESULTS_FILE", "RUN_FILE", "ROLES", "STATUSES"]
 
 #: file names inside a benchmark's output directory
 RESULTS_FILE = "results.jsonl"

@@ -14,8 +14,15 @@ from pathlib import Path
 
 import pytest
 
-from idcontrol.benchmark import (RESULTS_FILE, BenchmarkConfig, ResultStore, default_config, expand_grid,
-                                 load_results, run_benchmark)
+from idcontrol.benchmark import (
+    RESULTS_FILE,
+    BenchmarkConfig,
+    ResultStore,
+    default_config,
+    expand_grid,
+    load_results,
+    run_benchmark,
+)
 from idcontrol.benchmark.progress import Progress
 from idcontrol.config import from_mapping, load_config
 from idcontrol.errors import ConfigError, OptionError

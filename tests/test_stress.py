@@ -4,7 +4,6 @@ import dataclasses
 import warnings
 
 import numpy as np
-import pytest
 
 import idcontrol as ic
 from idcontrol.control.base import Plan

@@ -194,7 +194,8 @@ def test_a_grid_with_rulers_reports_what_a_known_error_costs_and_how_near_optima
     md = run.report.markdown.read_text()
     headline = next(line for line in md.splitlines() if line.startswith("- **cart_tracking, nominal**"))
     assert "best dmdc + mpc" in headline
-    assert "rulers: " in headline and "true (mass ×0.7) + mpc 1.1" in headline and "true (mass ×1.3) + mpc 1.1" in headline
+    assert "rulers: " in headline
+    assert "true (mass ×0.7) + mpc 1.1" in headline and "true (mass ×1.3) + mpc 1.1" in headline
     assert "| true (mass ×1.3) | mpc | 1 |" in md
     check = next(r for r in rows if r.role == "horizon_check")
     oracle = next(r for r in rows if r.role == "oracle")

@@ -22,8 +22,17 @@ import numpy as np
 
 from ..errors import ConfigError, OptionError, check_name
 from ..provenance import current_provenance, library_versions, machine_info
-from ..results import (RESULTS_FILE, RUN_FILE, CellResult, GridEntry, RunRecord, SkippedCombination,
-                       StaleResultsError, load_results, to_json_value)
+from ..results import (
+    RESULTS_FILE,
+    RUN_FILE,
+    CellResult,
+    GridEntry,
+    RunRecord,
+    SkippedCombination,
+    StaleResultsError,
+    load_results,
+    to_json_value,
+)
 from ..storage import atomic_write_text
 from .compute import ComputedCell, OracleSummary, compute_cell
 from .config import BenchmarkConfig, default_config

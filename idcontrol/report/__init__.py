@@ -44,8 +44,19 @@ from ..results import RESULTS_FILE, RUN_FILE, CellResult, GridSummary, RunRecord
 from ..storage import atomic_write_text
 from . import figures as fig
 from .html import Doc, to_html, to_markdown
-from .tables import (MPC_KINDS, LeaderboardRow, best_rows, distinguishable, fit_score, fmt, fmt_ratio, leaderboard,
-                     leaderboard_table, ratio, row_stats)
+from .tables import (
+    MPC_KINDS,
+    LeaderboardRow,
+    best_rows,
+    distinguishable,
+    fit_score,
+    fmt,
+    fmt_ratio,
+    leaderboard,
+    leaderboard_table,
+    ratio,
+    row_stats,
+)
 
 __all__ = ["ReportPaths", "write_report", "leaderboard", "LeaderboardRow", "fit_score"]
 
@@ -279,11 +290,12 @@ def _leaderboards(doc: Doc, c: _Context, figures: dict[str, Path]) -> None:
         plant = c.task_plant[task]
         doc.h(2, f"Leaderboard: {task}")
         n_steps = sorted({r.n_steps for r in c.rows if r.task == task})
-        doc.p(f"Task preset `{task}` on the {plant}, {', '.join(map(str, n_steps))} closed-loop steps. Ranked rows "
-              f"(a rank) first, by median cost ratio, then the rows not ranked (some seed failed, terminated or broke a "
-              f"bound); the absolute ratio is to the best controller on the true model for the task; solve times "
-              f"are medians over cells of each cell's p50/p95 of `act()`; fit time is the identification time; "
-              f"violations: steps outside a state bound of the task.")
+        steps = ", ".join(map(str, n_steps))
+        doc.p(f"Task preset `{task}` on the {plant}, {steps} closed-loop steps. Ranked rows (a rank) first, by "
+              f"median cost ratio, then the rows not ranked (some seed failed, terminated or broke a bound); the "
+              f"absolute ratio is to the best controller on the true model for the task; solve times are medians "
+              f"over cells of each cell's p50/p95 of `act()`; fit time is the identification time; violations: "
+              f"steps outside a state bound of the task.")
         _oracle_table(doc, c, task)
         if len(c.conditions) > 1:
             _by_condition_table(doc, c, task)

@@ -430,7 +430,8 @@ def _load_run(row: CellResult, base: Path) -> _StoredRun | None:
 
 def describe(r: CellResult) -> str:
     """``identifier + controller, condition, signal, n_train, seed`` of a cell."""
-    return f"{r.identifier_label} + {r.controller}, {r.condition}, signal {r.signal}, n_train {r.n_train}, seed {r.seed}"
+    return (f"{r.identifier_label} + {r.controller}, {r.condition}, signal {r.signal}, n_train {r.n_train}, "
+            f"seed {r.seed}")
 
 
 def best_worst(cells: list[CellResult], oracles_by_key: dict[str, CellResult], plant: str, base: Path, path: Path):
