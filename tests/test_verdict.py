@@ -201,3 +201,22 @@ def test_a_grid_with_rulers_reports_what_a_known_error_costs_and_how_near_optima
     oracle = next(r for r in rows if r.role == "oracle")
     change = abs(check.cost - oracle.cost) / oracle.cost
     assert change < 0.01 and f"{100 * change:.2g} % (N = 60 → 120)" in md
+
+
+def test_the_grids_new_settings_are_validated_naming_the_field():
+    from idcontrol.benchmark import BenchmarkConfig
+    from idcontrol.config import from_mapping
+    from idcontrol.errors import ConfigError
+    cases = [(dict(rulers={"cart": [{"masscart": 1.3}]}), r"rulers\.cart: expected a parameter of CartParams"),
+             (dict(rulers={"cart": [{"mass": 0}]}), r"rulers\.cart\.mass: expected a factor > 0, received 0"),
+             (dict(rulers={"cart": []}), r"rulers\.cart: expected a non-empty list"),
+             (dict(plants=["cart"], tasks=["pendulum_tracking"]),
+              r"tasks: task 'pendulum_tracking' runs on plant 'pendulum': expected that plant in "
+              r"BenchmarkConfig\.plants, received \['cart'\]"),
+             (dict(tasks=["nope"]), r"tasks: unknown task 'nope'"),
+             (dict(conditions=[{"name": "m", "mismatch": {"cart": {"mass": "x"}}}]),
+              r"mismatch\.cart: expected a table of plant parameter = number"),
+             (dict(check_horizon="yes"), r"check_horizon: expected bool, received .yes.")]
+    for fields, message in cases:
+        with pytest.raises(ConfigError, match=message):
+            from_mapping(BenchmarkConfig, fields)

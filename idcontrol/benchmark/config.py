@@ -147,7 +147,7 @@ class BenchmarkConfig:
             _config_name("BenchmarkConfig.tasks", "task", task, TASKS)
             if TASK_PLANTS.get(task) not in self.plants:
                 raise ConfigError(f"BenchmarkConfig.tasks: task {task!r} runs on plant {TASK_PLANTS.get(task)!r}: "
-                                  f"expected it among the plants {list(self.plants)}, received it missing")
+                                  f"expected that plant in BenchmarkConfig.plants, received {list(self.plants)}")
         _no_duplicates("BenchmarkConfig.tasks", self.tasks)
         _check_rulers(self.rulers, self.plants)
         seeds = self.seeds
