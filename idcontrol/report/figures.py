@@ -74,7 +74,7 @@ def heatmap(cells: list[CellResult], plant: str, conditions: list[str], identifi
     # at most two panels side by side, so that the numbers stay legible on a page
     ncols = min(n, 2)
     nrows = math.ceil(n / ncols)
-    fig, axes = plt.subplots(nrows, ncols, figsize=(1.8 + (0.95 * len(controllers) + 0.6) * ncols,
+    fig, axes = plt.subplots(nrows, ncols, figsize=(max(6.4, 1.8 + (0.95 * len(controllers) + 0.6) * ncols),
                                                     (0.5 * len(identifiers) + 1.6) * nrows + 0.6),
                              squeeze=False, sharey=True, layout="constrained")
     for ax in axes.ravel()[n:]:
