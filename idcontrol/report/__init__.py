@@ -361,7 +361,10 @@ def _horizon_figure(c: _Context, task: str, kind: str) -> str:
 
 def _figures(doc: Doc, c: _Context, figures: dict[str, Path]) -> None:
     doc.h(2, "Figures")
-    figures["data_efficiency"] = fig.data_efficiency(c.on_main, c.tasks, c.controllers, c.identifiers,
+    # a ruler has no training data: it has no place on the data or signal axes
+    trained = [i for i in c.identifiers if not i.startswith("true (")]
+    figures["data_efficiency"] = fig.data_efficiency([r for r in c.on_main if not r.is_ruler], c.tasks,
+                                                     c.controllers, trained,
                                                      c.fig_dir / "data_efficiency.png")
     doc.figure("data efficiency", figures["data_efficiency"],
                f"Excess cost over the oracle, 100 (cost ratio − 1) %, against the number of training samples, per "
@@ -379,8 +382,8 @@ def _figures(doc: Doc, c: _Context, figures: dict[str, Path]) -> None:
     # compare signals only where every signal ran, so that no signal gets the harder conditions
     multi = [cond for cond in c.conditions
              if len({r.signal for r in c.cells if r.condition == cond}) > 1] or c.conditions
-    figures["signal_vs_cost"] = fig.signal_vs_cost([r for r in c.cells if r.condition in multi], c.tasks, c.signals,
-                                                   c.identifiers, c.fig_dir / "signal_vs_cost.png")
+    figures["signal_vs_cost"] = fig.signal_vs_cost([r for r in c.cells if r.condition in multi and not r.is_ruler],
+                                                   c.tasks, c.signals, trained, c.fig_dir / "signal_vs_cost.png")
     doc.figure("excitation signal against closed-loop cost", figures["signal_vs_cost"],
                f"Excess cost over the oracle per excitation signal of the training data, per identification "
                f"method (boxes: quartiles over seeds and controllers), all controllers "
