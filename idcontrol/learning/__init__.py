@@ -38,14 +38,14 @@ from .adaptive import AdaptiveMPC, ParametricNMPC
 from .design import (Candidate, DesignResult, candidate_grid, design_excitation, evaluate_excitation,
                      informativity_score, regression_matrix)
 from .episodic import Dithered, EpisodeRecord, EpisodicResult, learn_episodic
-from .estimators import KnownModels, RecursiveDMDc, SlidingWindowSINDYc
+from .estimators import GateDecision, GatedUpdate, KnownModels, RecursiveDMDc, SlidingWindowSINDYc, prediction_error
 from .online import OnlineResult, ParameterChange, ReferenceSchedule, Switched, run_online
 from .parametric import (FixedFamily, LinearFamily, ModelFamily, ParametricModel, SINDyCFamily, as_parametric,
                          family_of)
 
 __all__ = ["learn_episodic", "EpisodicResult", "EpisodeRecord", "Dithered",
            "run_online", "OnlineResult", "ParameterChange", "ReferenceSchedule", "Switched",
-           "RecursiveDMDc", "SlidingWindowSINDYc", "KnownModels",
+           "RecursiveDMDc", "SlidingWindowSINDYc", "KnownModels", "GatedUpdate", "GateDecision", "prediction_error",
            "AdaptiveMPC", "ParametricNMPC",
            "ModelFamily", "LinearFamily", "SINDyCFamily", "FixedFamily", "ParametricModel", "as_parametric",
            "family_of",

@@ -14,18 +14,29 @@ exponential forgetting; :class:`SlidingWindowSINDYc` refits SINDYc's coefficient
 the last ``window`` transitions every ``every`` steps; :class:`KnownModels` is the
 oracle's "estimator": it switches to the true model of the changed plant at the
 step the change happens.
+
+:class:`GatedUpdate` wraps any of them (any object with the protocol) so that an
+update can never make things worse by the one measure available in the loop: the
+learner is fed every transition ``holdout`` steps late, so the most recent
+``holdout`` transitions are data its fit has never seen, and a new model is handed
+on only when its ``horizon``-step prediction error on them is at least a fraction
+``margin`` below that of the model in use.
 """
 
 from __future__ import annotations
 
+from collections import deque
+from dataclasses import dataclass
+
 import numpy as np
 
 from ..data import as_trajectories, stack_transitions
-from ..errors import DataError, IncompatibleError, as_array, check_fraction, check_int
+from ..errors import DataError, IncompatibleError, as_array, check_bool, check_fraction, check_int, check_positive
 from ..models.sindyc import stlsq
 from .parametric import LinearFamily, ParametricModel, SINDyCFamily, as_parametric
 
-__all__ = ["RecursiveDMDc", "SlidingWindowSINDYc", "KnownModels"]
+__all__ = ["RecursiveDMDc", "SlidingWindowSINDYc", "KnownModels", "GatedUpdate", "GateDecision",
+           "prediction_error"]
 
 
 def _check_fraction(where, name, value, low, high, *, low_open=True):
@@ -255,3 +266,275 @@ class KnownModels:
             self._model = self.schedule[self._k]
             return True
         return False
+
+
+# --- the gate ------------------------------------------------------------------------------------------
+
+def prediction_error(model, x, u, x_next, horizon: int, weights=None) -> float:
+    """Mean weighted squared ``1 .. horizon``-step prediction error of ``model`` on a run of transitions.
+
+    From every transition ``i`` at which ``horizon`` consecutive transitions start
+    (``x_next[j] == x[j + 1]`` within them), the model is run ``horizon`` steps on the
+    recorded inputs; the error is the mean over those starts, over the steps ahead
+    ``1 .. horizon`` and over the states of ``w * (x_hat - x_true)**2``.
+
+    Parameters
+    ----------
+    model : Model
+        Anything with a batched ``predict(x, u)``.
+    x, u, x_next : ndarray, shapes (m, n_x), (m, n_u), (m, n_x)
+        The transitions, oldest first.
+    horizon : int
+        Steps ahead (1: the one-step error).
+    weights : ndarray (n_x,) or None
+        Per-state weights; default the inverse variance of each state over ``x_next``
+        (floored at ``1e-9`` of the largest variance), so that every state counts in
+        its own units.
+
+    Returns
+    -------
+    float
+        ``inf`` when the prediction is not finite or no start has ``horizon``
+        consecutive transitions after it.
+    """
+    x, u, x_next = (np.asarray(a, dtype=float) for a in (x, u, x_next))
+    m = x.shape[0]
+    if weights is None:
+        var = np.var(x_next, axis=0)
+        weights = 1.0 / np.maximum(var, 1e-9 * max(float(var.max()), 1e-300))
+    breaks = np.r_[0, np.cumsum(np.any(x_next[:-1] != x[1:], axis=1))]     # breaks before transition j
+    starts = np.arange(m - horizon + 1)
+    starts = starts[breaks[starts + horizon - 1] == breaks[starts]]
+    if starts.size == 0:
+        return float("inf")
+    xh, total = x[starts], 0.0
+    with np.errstate(all="ignore"):
+        for j in range(horizon):
+            xh = np.asarray(model.predict(xh, u[starts + j]), dtype=float).reshape(xh.shape)
+            err = float(np.mean(weights * (xh - x_next[starts + j]) ** 2))
+            if not np.isfinite(err):
+                return float("inf")
+            total += err
+    return total / horizon
+
+
+@dataclass(frozen=True)
+class GateDecision:
+    """One candidate model judged by a :class:`GatedUpdate`.
+
+    Attributes
+    ----------
+    step : int
+        Transitions the gate had received when it judged (the candidate was fitted on
+        the first ``step - holdout``).
+    error_current, error_candidate, error_initial : float
+        :func:`prediction_error` of the model in use, of the learner's candidate and
+        of the initial model on the held-back transitions (``error_initial`` is nan
+        when the initial model is the one in use or is not kept).
+    outcome : str
+        ``"accepted"``: the candidate is the best of the three, its error is at most
+        ``(1 - margin) * error_current`` and at most the tolerance, and so is its
+        ``error_reference``; ``"reverted"``: the initial model is the best and beats the
+        model in use by the margin; ``"rejected"``: the model in use stays.
+    error_reference : float
+        The candidate's error on the gate's reference data (nan when not computed: no
+        reference data, or the candidate already lost on the held-back data).
+    """
+
+    step: int
+    error_current: float
+    error_candidate: float
+    error_initial: float
+    outcome: str
+    error_reference: float = float("nan")
+
+    @property
+    def accepted(self) -> bool:
+        """The candidate replaced the model in use."""
+        return self.outcome == "accepted"
+
+    @property
+    def changed(self) -> bool:
+        """The model in use changed (accepted or reverted)."""
+        return self.outcome != "rejected"
+
+
+class GatedUpdate:
+    """Hand a learner's new model on only when it predicts recent, held-back data better (and well).
+
+    A safeguard for any online learner (:class:`RecursiveDMDc`,
+    :class:`SlidingWindowSINDYc`, :class:`KnownModels` or any object with
+    ``update(x, u, x_next) -> bool`` and ``model``), used in its place::
+
+        gate = GatedUpdate(SlidingWindowSINDYc(model, data=data), holdout=50, horizon=30, margin=0.2,
+                           reference=data)
+        run_online(env, ctrl, task, n, estimator=gate)
+
+    **Held-back data.**  The gate keeps the last ``holdout`` transitions and feeds the
+    learner each one only once it has left that window, so the learner's fits never
+    contain them: they are a validation set drawn from the plant as it is now.  The
+    price is that the learner's information is ``holdout`` steps old.
+
+    **The test.**  Whenever the learner reports a new model, the gate computes the
+    ``horizon``-step :func:`prediction_error` of the candidate and of the model in use
+    on the held-back transitions, and accepts the candidate only when its error is at
+    most ``(1 - margin)`` times the current one *and* at most ``tolerance`` (a
+    rejected candidate changes nothing; the learner goes on, and its next model is
+    judged afresh).  Several steps ahead, because a model for a controller that looks
+    ahead must be right beyond one step; a margin, because a candidate that is better
+    by less than the noise of the comparison is not worth a change of the controller;
+    a tolerance, because a candidate that is merely less wrong than a model that no
+    longer fits the plant is not yet one to control with.  With the default weights
+    the error is in units of each state's variance over the window, so the default
+    ``tolerance`` of 1 is the error of predicting every state by its mean.
+
+    **Reverting.**  Closed-loop data excites only the directions the loop moves in: a
+    candidate fitted and validated on it can predict it well and still be wrong
+    elsewhere, and the controller built on it then takes the plant there.  With
+    ``keep_initial`` (the default) the initial model stays in the comparison: when it
+    predicts the held-back data better (by the margin) than both the model in use and
+    the candidate, the gate goes back to it.  The model in use is therefore never one
+    that the newest data shows to be worse than the one the run started with.
+
+    **Reference data.**  Reverting comes late: the plant is already where the model
+    is wrong.  Given ``reference`` data (typically the well-excited data the initial
+    model was fitted on), a candidate must also still predict it: its error there, in
+    units of that data's own variance, at most ``tolerance``.  This keeps a model of a
+    changed plant (which predicts the old data imperfectly) and refuses one that has
+    lost the dynamics outside the closed loop's narrow data (its prediction of the
+    well-excited data diverges).
+
+    None of this proves that the controller will do better with the candidate
+    (prediction error is not closed-loop cost); it keeps out the candidates the data
+    at hand shows to be wrong.
+
+    Parameters
+    ----------
+    learner : object with ``update(x, u, x_next) -> bool`` and ``model``
+    holdout : int
+        Held-back transitions (at least ``horizon``).
+    horizon : int
+        Steps ahead of the prediction error.
+    margin : float in [0, 1)
+        Relative improvement a candidate must show.
+    weights : array-like (n_x,) or None
+        Per-state weights of the error (default: inverse variance over the window).
+    keep_initial : bool
+        Keep the learner's initial model as a fall-back (see "Reverting").
+    reference : Trajectory, list of Trajectory, or None
+        Data a candidate must still predict (see "Reference data").
+    tolerance : float
+        Largest error a candidate may have on the held-back data and on ``reference``
+        (default weights: in units of the data's variance).
+
+    Attributes
+    ----------
+    decisions : list of GateDecision
+        Every candidate judged, in order.
+    n_accepted, n_rejected, n_reverted : int
+    """
+
+    def __init__(self, learner, *, holdout: int = 50, horizon: int = 30, margin: float = 0.2, weights=None,
+                 keep_initial: bool = True, reference=None, tolerance: float = 1.0):
+        where = "GatedUpdate"
+        if not (callable(getattr(learner, "update", None)) and hasattr(learner, "model")):
+            raise DataError(f"{where}: learner: expected an object with update(x, u, x_next) -> bool and .model, "
+                            f"received {type(learner).__name__}")
+        self.learner = learner
+        self.horizon = _check_int(where, "horizon", horizon, 1)
+        self.holdout = _check_int(where, "holdout", holdout, self.horizon)
+        self.margin = check_fraction(where, "margin", margin, 0.0, 1.0, low_open=False, error=DataError)
+        if self.margin >= 1.0:
+            raise DataError(f"{where}: margin: expected a number in [0, 1), received {margin!r}")
+        self.weights = None if weights is None else as_array(f"{where}: weights", weights, ndim=1)
+        if self.weights is not None and not (np.all(np.isfinite(self.weights)) and np.all(self.weights >= 0)):
+            raise DataError(f"{where}: weights: expected finite numbers >= 0, received {self.weights!r}")
+        self.keep_initial = check_bool(where, "keep_initial", keep_initial, error=DataError)
+        self.tolerance = check_positive(where, "tolerance", tolerance, error=DataError)
+        self._reference = None
+        if reference is not None:
+            X, U, Xn = stack_transitions(reference)
+            if X.shape[0] < self.horizon:
+                raise DataError(f"{where}: reference: expected at least horizon = {self.horizon} transitions, "
+                                f"received {X.shape[0]}")
+            self._reference = (X, U, Xn)
+        self._model = self._initial = learner.model
+        self._window = deque()
+        self._k = 0
+        self.decisions: list[GateDecision] = []
+
+    @property
+    def model(self):
+        """The model in use: the last accepted one (the learner's initial model at first)."""
+        return self._model
+
+    @property
+    def theta(self) -> np.ndarray:
+        return np.asarray(getattr(self._model, "theta", np.zeros(0)), dtype=float)
+
+    @property
+    def n_accepted(self) -> int:
+        return sum(d.outcome == "accepted" for d in self.decisions)
+
+    @property
+    def n_rejected(self) -> int:
+        return sum(d.outcome == "rejected" for d in self.decisions)
+
+    @property
+    def n_reverted(self) -> int:
+        return sum(d.outcome == "reverted" for d in self.decisions)
+
+    def held_back(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The held-back transitions ``(x, u, x_next)``, oldest first."""
+        if not self._window:
+            return np.zeros((0, 0)), np.zeros((0, 0)), np.zeros((0, 0))
+        x, u, x_next = (np.array(a) for a in zip(*self._window))
+        return x, u, x_next
+
+    def judge(self, candidate) -> GateDecision:
+        """Compare ``candidate`` (and the initial model) with the model in use on the held-back data.
+
+        Changes nothing; :meth:`update` acts on the returned decision.
+        """
+        x, u, x_next = self.held_back()
+
+        def error(model):
+            return prediction_error(model, x, u, x_next, self.horizon, self.weights)
+
+        e_cur, e_new = error(self._model), error(candidate)
+        e_init = error(self._initial) if self.keep_initial and self._model is not self._initial else float("nan")
+        # the best challenger, the candidate on a tie; it must beat the model in use by the margin
+        outcome, best = ("reverted", e_init) if e_init < e_new else ("accepted", e_new)
+        if not (np.isfinite(best) and (best <= (1.0 - self.margin) * e_cur or not np.isfinite(e_cur))):
+            outcome = "rejected"
+        if outcome == "accepted" and not e_new <= self.tolerance:
+            outcome = "rejected"
+        e_ref = float("nan")
+        if outcome == "accepted" and self._reference is not None:
+            e_ref = prediction_error(candidate, *self._reference, self.horizon)
+            if not e_ref <= self.tolerance:
+                outcome = "rejected"
+        return GateDecision(step=self._k, error_current=e_cur, error_candidate=e_new, error_initial=e_init,
+                            outcome=outcome, error_reference=e_ref)
+
+    def update(self, x, u, x_next) -> bool:
+        """Hold the transition back, feed the learner the one leaving the window.
+
+        Returns True when the model in use changed (a candidate accepted, or a reversion).
+        """
+        x, u, x_next = (np.asarray(a, dtype=float).ravel().copy() for a in (x, u, x_next))
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(u)) and np.all(np.isfinite(x_next))):
+            return False
+        self._k += 1
+        self._window.append((x, u, x_next))
+        if len(self._window) <= self.holdout:
+            return False
+        if not self.learner.update(*self._window.popleft()):
+            return False
+        decision = self.judge(self.learner.model)
+        self.decisions.append(decision)
+        if decision.outcome == "accepted":
+            self._model = self.learner.model
+        elif decision.outcome == "reverted":
+            self._model = self._initial
+        return decision.changed

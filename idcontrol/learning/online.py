@@ -19,6 +19,12 @@ and replaces some of its parameters at a given step (the plant reads its paramet
 every step).  Every step's controller time (``solve_times``) and model-update time
 (``update_times``: the estimator's update plus the controller's
 ``update_model``) are recorded separately.
+
+With a :class:`~idcontrol.learning.GatedUpdate` as the estimator, a learner's new
+model reaches the controller only when it predicts recent held-back data better than
+the model in use; the result counts the candidates accepted (``n_accepted``) and
+rejected (``n_rejected``, the steps in ``rejected``), the returns to the initial
+model (``n_reverted``), and keeps every decision (``decisions``).
 """
 
 from __future__ import annotations
@@ -30,6 +36,7 @@ import numpy as np
 from ..closed_loop import ParameterChange, ReferenceSchedule, run_closed_loop, stage_costs
 from ..errors import DataError, as_array, check_options
 from .episodic import Dithered
+from .estimators import GateDecision
 
 __all__ = ["ParameterChange", "ReferenceSchedule", "run_online", "OnlineResult", "Switched"]
 
@@ -103,6 +110,11 @@ class OnlineResult:
     dt : float
     state_names, input_names : tuple of str
     labels : dict
+    rejected : ndarray of bool, shape (n,)
+        Steps after which a gate (:class:`~idcontrol.learning.GatedUpdate`) rejected a
+        candidate model (all False without a gate).
+    decisions : tuple of GateDecision
+        The gate's decisions in this run, in order (empty without a gate).
     """
 
     x: np.ndarray
@@ -120,6 +132,25 @@ class OnlineResult:
     state_names: tuple = ()
     input_names: tuple = ()
     labels: dict = field(default_factory=dict)
+    rejected: np.ndarray | None = None
+    decisions: tuple[GateDecision, ...] = ()
+
+    @property
+    def n_accepted(self) -> int:
+        """New models the learner produced that the controller received (with a gate: the ones it accepted)."""
+        if self.decisions:
+            return sum(d.outcome == "accepted" for d in self.decisions)
+        return int(np.sum(self.updated))
+
+    @property
+    def n_rejected(self) -> int:
+        """Candidate models a gate rejected (0 without one)."""
+        return 0 if self.rejected is None else int(np.sum(self.rejected))
+
+    @property
+    def n_reverted(self) -> int:
+        """Times a gate went back to the initial model (0 without one)."""
+        return sum(d.outcome == "reverted" for d in self.decisions)
 
     @property
     def t(self) -> np.ndarray:
@@ -177,8 +208,9 @@ def run_online(env, controller, task, n_steps: int, seed: int | None = 0, **opti
 
     Other Parameters
     ----------------
-    estimator : RecursiveDMDc, SlidingWindowSINDYc, KnownModels or None
-        Fed every measured transition; its new model goes to the controller.
+    estimator : RecursiveDMDc, SlidingWindowSINDYc, KnownModels, GatedUpdate or None
+        Fed every measured transition; its new model goes to the controller.  A
+        :class:`~idcontrol.learning.GatedUpdate`'s decisions are counted in the result.
     reference : ReferenceSchedule or None
     dither : ndarray, shape (n_steps, n_u), or None
         Added to the controller's input at each step.
@@ -210,17 +242,25 @@ def run_online(env, controller, task, n_steps: int, seed: int | None = 0, **opti
     low, high = env.action_space.low.astype(float), env.action_space.high.astype(float)
     x_lin, u_lin = options.get("linearize_at") or (np.zeros(n_x), np.zeros(n_u))
     x_lin, u_lin = np.asarray(x_lin, dtype=float), np.asarray(u_lin, dtype=float)
-    thetas, lins = [], []
+    thetas, lins, rejected = [], [], []
+    decisions = getattr(estimator, "decisions", None)           # a GatedUpdate's record
+    first = len(decisions) if decisions is not None else 0      # (it may have been used before)
+    seen = [first]
 
     def readout(k, ctrl):
         A, B = controller.model.linearize(x_lin, u_lin)
         lins.append(np.hstack([A, B]))
         thetas.append(np.array(estimator.theta, dtype=float) if estimator is not None else np.zeros(0))
+        if k > 0 and decisions is not None:                     # a gate judges at most once per step
+            rejected.append(len(decisions) > seen[0] and not decisions[-1].changed)
+            seen[0] = len(decisions)
 
     res = run_closed_loop(env, Dithered(controller, dither, low, high), task, n_steps, seed,
                           model_update=estimator, reference=reference, on_step=readout,
                           x0=options.get("x0"))
     n = res.n_steps
+    mine = tuple(decisions[first:]) if decisions is not None else ()
+    rejected = np.array(rejected, dtype=bool) if decisions is not None else np.zeros(n, dtype=bool)
     refs = res.references if reference is not None else np.tile(np.asarray(task.x_ref, dtype=float), (n + 1, 1))
     stage = stage_costs(task, res.x[:n], res.u, refs[:n])
     labels = {"controller": getattr(controller, "name", type(controller).__name__),
@@ -233,4 +273,5 @@ def run_online(env, controller, task, n_steps: int, seed: int | None = 0, **opti
                         updated=res.updated if estimator is not None else np.zeros(n, dtype=bool),
                         theta=np.array(thetas), linearization=np.array(lins), dt=res.dt,
                         state_names=tuple(getattr(env.unwrapped, "state_names", ())),
-                        input_names=tuple(getattr(env.unwrapped, "input_names", ())), labels=labels)
+                        input_names=tuple(getattr(env.unwrapped, "input_names", ())), labels=labels,
+                        rejected=rejected, decisions=mine)

@@ -4,6 +4,13 @@ Recursive least squares for DMDc with forgetting + linear MPC updated in place, 
 SINDYc refitted on a sliding window + NMPC with the coefficients as solver parameters,
 on a repetitive task (the cart shuttles between positions) while the pole changes in
 the middle of the run; against the fixed model and an oracle that knows the plant.
+Each learner's updates go through a :class:`~idcontrol.learning.GatedUpdate`
+(``gate = true``, the default): a new model reaches the controller only when it
+predicts the most recent, held-back transitions better than the model in use, and the
+table counts the updates accepted and rejected.  ``compare_ungated = true`` adds the
+same learner without the gate; ``max_excess`` states the goal "online never worse
+than the fixed model by more than this" (ratio after the change), which the exit
+status reports.
 
 This module is the *scenario*; the closed loop with model updates it runs is the
 library function :func:`idcontrol.learning.run_online`.
@@ -22,8 +29,8 @@ from .. import signals
 from ..control import TASKS
 from ..data import collect
 from ..envs import make_env
-from ..errors import ConfigError, check_fraction
-from ..learning import (AdaptiveMPC, OnlineResult, ParameterChange, ParametricNMPC, RecursiveDMDc,
+from ..errors import ConfigError, check_bool, check_fraction, check_positive
+from ..learning import (AdaptiveMPC, GatedUpdate, OnlineResult, ParameterChange, ParametricNMPC, RecursiveDMDc,
                         ReferenceSchedule, SlidingWindowSINDYc, Switched, as_parametric, run_online)
 from ..learning.plots import plot_online_parameters, plot_online_runs
 from ..models import identify
@@ -71,6 +78,19 @@ class Config:
         Recursive least squares: forgetting factor and covariance cap (times the initial trace).
     window, every
         Sliding-window SINDYc: transitions per window and steps between refits.
+    gate : bool
+        Updates through a :class:`~idcontrol.learning.GatedUpdate`: accepted only when the
+        new model predicts the last ``holdout`` transitions (held back from the learner)
+        with a ``gate_horizon``-step error at least ``margin`` (a fraction) below the
+        current model's.
+    holdout, gate_horizon, margin, tolerance
+        The gate's settings (:class:`~idcontrol.learning.GatedUpdate`); its reference
+        data is the initial data set.
+    compare_ungated : bool
+        With the gate, also run the learner without it (row "online, ungated").
+    max_excess : float or None
+        Goal: the online run's ratio after the change at most the fixed model's plus
+        this; :attr:`Result.ok` (and the exit status) says whether it held.
     x0 : list
     seed : int
     """
@@ -90,6 +110,13 @@ class Config:
     max_trace: float = 10.0
     window: int = 250
     every: int = 10
+    gate: bool = True
+    holdout: int = 50
+    gate_horizon: int = 30
+    margin: float = 0.2
+    tolerance: float = 1.0
+    compare_ungated: bool = False
+    max_excess: float | None = None
     x0: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])
     seed: int = 0
 
@@ -110,18 +137,34 @@ class Config:
             check_signal_options("dither_options", "prbs", self.dither_options)
         check_plant_params("changes", self.changes)
         check_fraction("Config", "forgetting", self.forgetting, 0.0, 1.0, error=ConfigError)
+        check_bool("Config", "gate", self.gate, error=ConfigError)
+        check_bool("Config", "compare_ungated", self.compare_ungated, error=ConfigError)
+        check_positive_ints(self, "holdout", "gate_horizon")
+        if self.gate_horizon > self.holdout:
+            raise ConfigError(f"gate_horizon: expected at most holdout = {self.holdout}, "
+                              f"received {self.gate_horizon!r}")
+        check_fraction("Config", "margin", self.margin, 0.0, 1.0, low_open=False, error=ConfigError)
+        if self.margin >= 1.0:
+            raise ConfigError(f"margin: expected a number in [0, 1), received {self.margin!r}")
+        check_positive("Config", "tolerance", self.tolerance, error=ConfigError)
+        if self.compare_ungated and not self.gate:
+            raise ConfigError("compare_ungated: expected false when gate is false (the online run is then ungated)")
+        if self.max_excess is not None:
+            check_positive("Config", "max_excess", self.max_excess, allow_zero=True, error=ConfigError)
 
 
 SMOKE = {"identifiers": ["dmdc"], "duration": 8.0, "change_time": 2.0, "period": 2.0, "n_initial": 300}
 
 COLUMNS = [("variant", "model + controller"), ("run", "run"), ("pole_fell", "pole fell"),
            ("cost_before", "cost before"), ("cost_after", "cost after"), ("ratio_after", "ratio after"),
-           ("ratio_last", "ratio last third"), ("n_updates", "updates"), ("update_p50_ms", "update p50 [ms]"),
+           ("ratio_last", "ratio last third"), ("n_updates", "updates"), ("n_rejected", "rejected"),
+           ("update_p50_ms", "update p50 [ms]"),
            ("update_p95_ms", "update p95 [ms]"), ("solve_p50_ms", "solve p50 [ms]"),
            ("solve_p95_ms", "solve p95 [ms]")]
 
 ORACLE, FIXED, ONLINE = "oracle (knows the change)", "fixed model", "online updates"
-_RUN_COLORS = {ORACLE: "C0", FIXED: "C1", ONLINE: "C2"}
+UNGATED = "online, ungated"
+_RUN_COLORS = {ORACLE: "C0", FIXED: "C1", ONLINE: "C2", UNGATED: "C3"}
 
 # entries of the discrete [A B] at the upright that the pole's mass and length change
 _PARAMETER_ENTRIES = [(1, 2, "A[x_dot, theta]"), (3, 2, "A[theta_dot, theta]"), (1, 4, "B[x_dot]"),
@@ -136,8 +179,10 @@ class Result:
     ----------
     config : Config
     rows : list of dict
-        One row per variant and run (oracle, fixed model, online updates): pole fell,
-        cost before and after the change, ratios to the oracle, update and solve times.
+        One row per variant and run (oracle, fixed model, online updates, and with
+        ``compare_ungated`` online ungated): pole fell, cost before and after the
+        change, ratios to the oracle, updates accepted (``n_updates``) and rejected
+        (``n_rejected``), update and solve times.
     true_linearization : dict
         ``{"before": [A B], "after": [A B]}`` of the true plant at the upright.
     wall_time : float
@@ -152,6 +197,18 @@ class Result:
     wall_time: float
     runs: dict[str, dict[str, OnlineResult]] = field(default_factory=dict, repr=False, compare=False)
 
+    @property
+    def excess(self) -> dict[str, float]:
+        """Identifier -> online ratio after the change minus the fixed model's (> 0: online is worse)."""
+        return {ident: self.row(ONLINE, ident)["ratio_after"] - self.row(FIXED, ident)["ratio_after"]
+                for ident in self.config.identifiers}
+
+    @property
+    def ok(self) -> bool:
+        """The ``max_excess`` goal held for every identifier (True without a goal)."""
+        cfg = self.config
+        return cfg.max_excess is None or all(e <= cfg.max_excess for e in self.excess.values())
+
     def row(self, run: str, identifier: str | None = None) -> dict:
         """The row of ``run`` (of the first variant, or of ``identifier``'s)."""
         ident = identifier or self.config.identifiers[0]
@@ -161,18 +218,24 @@ class Result:
     def to_dict(self) -> dict:
         """What ``results.json`` holds."""
         return {"config": dataclasses.asdict(self.config), "rows": self.rows, "wall_time": self.wall_time,
-                "true_linearization": self.true_linearization}
+                "true_linearization": self.true_linearization, "excess": self.excess, "ok": self.ok}
 
     def summary(self) -> str:
         cfg = self.config
+        gate = (f"; updates gated: accepted only when the new model's {cfg.gate_horizon}-step prediction error on "
+                f"the last {cfg.holdout} transitions (held back from the learner) is at least {cfg.margin:.0%} "
+                f"below the current model's" if cfg.gate else "; updates not gated")
+        goal = "" if cfg.max_excess is None else (
+            "\ngoal: online ratio after <= fixed + " + f"{cfg.max_excess:g}: "
+            + ", ".join(f"{k} {v:+.4f}" for k, v in self.excess.items()) + (" (met)" if self.ok else " (NOT met)"))
         return (f"online: pendulum, task {cfg.task!r} weights, the cart shuttling between {cfg.positions} m every "
                 f"{cfg.period:g} s for {cfg.duration:g} s; at t = {cfg.change_time:g} s the plant changes "
                 f"({fmt_changes(cfg.changes)}).  Initial model from {cfg.n_initial} samples of the nominal plant; "
                 f"dither {cfg.dither_options or 'none'} on every run.  'ratio' = cost / oracle cost over the same "
-                f"window (after the change; last third of the run)\n\n" + table(self.rows, COLUMNS)
+                f"window (after the change; last third of the run){gate}\n\n" + table(self.rows, COLUMNS)
                 + "\n\nupdate time = the estimator's update plus the controller's update_model (new values into the "
                   "same solver), per step that changed the model; solve time = controller.act"
-                + f"\nwall time {self.wall_time:.1f} s")
+                + goal + f"\nwall time {self.wall_time:.1f} s")
 
 
 def run(config: Config = Config(), *, out=None, workers: int = 1) -> Result:
@@ -212,10 +275,15 @@ def run(config: Config = Config(), *, out=None, workers: int = 1) -> Result:
         Ctrl = AdaptiveMPC if ident == "dmdc" else ParametricNMPC
         kind = f"{ident} + {Ctrl.__name__}"
 
-        def estimator():
+        def estimator(gated: bool):
             if ident == "dmdc":
-                return RecursiveDMDc(m0, forgetting=cfg.forgetting, max_trace=cfg.max_trace, data=data)
-            return SlidingWindowSINDYc(m0, window=cfg.window, every=cfg.every, data=data)
+                learner = RecursiveDMDc(m0, forgetting=cfg.forgetting, max_trace=cfg.max_trace, data=data)
+            else:
+                learner = SlidingWindowSINDYc(m0, window=cfg.window, every=cfg.every, data=data)
+            if not gated:
+                return learner
+            return GatedUpdate(learner, holdout=cfg.holdout, horizon=cfg.gate_horizon, margin=cfg.margin,
+                               reference=data, tolerance=cfg.tolerance)
 
         variant = {}
         run_kw = dict(reference=reference, dither=dither, x0=cfg.x0, seed=cfg.seed)
@@ -225,8 +293,11 @@ def run(config: Config = Config(), *, out=None, workers: int = 1) -> Result:
             variant[ORACLE] = run_online(plant(), oracle_ctrl, task, n, **run_kw, labels={"run": "oracle"})
             variant[FIXED] = run_online(plant(), Ctrl(as_parametric(m0), task), task, n, **run_kw,
                                         labels={"run": "fixed"})
-            variant[ONLINE] = run_online(plant(), Ctrl(as_parametric(m0), task), task, n, estimator=estimator(),
-                                         **run_kw, labels={"run": "online"})
+            variant[ONLINE] = run_online(plant(), Ctrl(as_parametric(m0), task), task, n,
+                                         estimator=estimator(cfg.gate), **run_kw, labels={"run": "online"})
+            if cfg.compare_ungated:
+                variant[UNGATED] = run_online(plant(), Ctrl(as_parametric(m0), task), task, n,
+                                              estimator=estimator(False), **run_kw, labels={"run": "ungated"})
         oracle = variant[ORACLE]
         t_last = cfg.change_time + 2.0 / 3.0 * (cfg.duration - cfg.change_time)
         for run_name, r in variant.items():
@@ -236,7 +307,8 @@ def run(config: Config = Config(), *, out=None, workers: int = 1) -> Result:
                          "cost_after": r.window_cost(cfg.change_time),
                          "ratio_after": ratio(r.window_cost(cfg.change_time), oracle.window_cost(cfg.change_time)),
                          "ratio_last": ratio(r.window_cost(t_last), oracle.window_cost(t_last)),
-                         "n_updates": ut["n"], "update_p50_ms": 1e3 * ut["median"] if ut["n"] else None,
+                         "n_updates": ut["n"], "n_rejected": r.n_rejected,
+                         "update_p50_ms": 1e3 * ut["median"] if ut["n"] else None,
                          "update_p95_ms": 1e3 * ut["p95"] if ut["n"] else None,
                          "solve_p50_ms": 1e3 * st["median"], "solve_p95_ms": 1e3 * st["p95"], "steps": r.n_steps})
         runs[ident] = variant
