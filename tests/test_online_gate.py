@@ -291,9 +291,8 @@ def test_gate_keeps_a_broken_update_out_of_the_closed_loop(dmdc_model, pendulum_
 
 
 @pytest.mark.slow
-def test_gate_prevents_the_degradation_of_sliding_window_sindyc(pendulum_data):
-    """The heavier-cart case, reduced (6 s, seed 3): ungated SINDYc refits bring the pole down; gated they do not."""
-    from idcontrol.learning import ParametricNMPC, ReferenceSchedule
+def test_gate_prevents_the_degradation_of_sliding_window_sindyc():
+    """The heavier-cart case, reduced (SINDYc only, 8 s, seed 3): ungated refits bring the pole down, gated not."""
     from idcontrol.scenarios import online
     cfg = online.Config(**{**_case(), "identifiers": ["sindyc"], "duration": 8.0, "seed": 3})
     res = online.run(cfg)

@@ -17,7 +17,12 @@ informative.  This package does all three:
   parameters change mid-run.  The loop itself is :func:`idcontrol.run_closed_loop`
   with its ``model_update=`` and ``reference=`` hooks (``run_online`` sets them and
   records the controller's model at every step); an estimator can be handed to
-  ``run_closed_loop`` directly.
+  ``run_closed_loop`` directly.  :class:`GatedUpdate` wraps any estimator so that a new model reaches the
+  controller only when it predicts recent transitions, held back from the
+  estimator, better than the model in use (and well in absolute terms, and still
+  predicts reference data); otherwise it is rejected, or the gate goes back to the
+  initial model when the newest data favours it.  The online result counts the
+  decisions (``n_accepted``, ``n_rejected``, ``n_reverted``).
 * :func:`design_excitation` (:mod:`.design`): score candidate excitations for a fixed
   data budget and input bound by an informativity criterion (log-determinant of the
   information matrix of the identifier's regression, ...), then

@@ -332,13 +332,14 @@ class GateDecision:
         of the initial model on the held-back transitions (``error_initial`` is nan
         when the initial model is the one in use or is not kept).
     outcome : str
-        ``"accepted"``: the candidate is the best of the three, its error is at most
-        ``(1 - margin) * error_current`` and at most the tolerance, and so is its
-        ``error_reference``; ``"reverted"``: the initial model is the best and beats the
-        model in use by the margin; ``"rejected"``: the model in use stays.
+        ``"accepted"``: the candidate's error is at most ``(1 - margin) *
+        error_current`` and at most the tolerance, so is its ``error_reference``, and
+        the initial model does not predict better; ``"reverted"``: the initial model's
+        error is at most ``(1 - margin) * error_current`` and the candidate is not
+        accepted; ``"rejected"``: the model in use stays.
     error_reference : float
         The candidate's error on the gate's reference data (nan when not computed: no
-        reference data, or the candidate already lost on the held-back data).
+        reference data, or the candidate already failed on the held-back data).
     """
 
     step: int
@@ -392,8 +393,9 @@ class GatedUpdate:
     candidate fitted and validated on it can predict it well and still be wrong
     elsewhere, and the controller built on it then takes the plant there.  With
     ``keep_initial`` (the default) the initial model stays in the comparison: when it
-    predicts the held-back data better (by the margin) than both the model in use and
-    the candidate, the gate goes back to it.  The model in use is therefore never one
+    predicts the held-back data better (by the margin) than the model in use, and
+    better than the candidate or the candidate fails the test, the gate goes back to
+    it.  The model in use is therefore never one
     that the newest data shows to be worse than the one the run started with.
 
     **Reference data.**  Reverting comes late: the plant is already where the model
@@ -501,19 +503,23 @@ class GatedUpdate:
         def error(model):
             return prediction_error(model, x, u, x_next, self.horizon, self.weights)
 
+        def beats_current(e):
+            return bool(np.isfinite(e) and (e <= (1.0 - self.margin) * e_cur or not np.isfinite(e_cur)))
+
         e_cur, e_new = error(self._model), error(candidate)
         e_init = error(self._initial) if self.keep_initial and self._model is not self._initial else float("nan")
-        # the best challenger, the candidate on a tie; it must beat the model in use by the margin
-        outcome, best = ("reverted", e_init) if e_init < e_new else ("accepted", e_new)
-        if not (np.isfinite(best) and (best <= (1.0 - self.margin) * e_cur or not np.isfinite(e_cur))):
-            outcome = "rejected"
-        if outcome == "accepted" and not e_new <= self.tolerance:
-            outcome = "rejected"
+        candidate_ok = beats_current(e_new) and e_new <= self.tolerance
         e_ref = float("nan")
-        if outcome == "accepted" and self._reference is not None:
+        if candidate_ok and self._reference is not None:
             e_ref = prediction_error(candidate, *self._reference, self.horizon)
-            if not e_ref <= self.tolerance:
-                outcome = "rejected"
+            candidate_ok = bool(e_ref <= self.tolerance)
+        initial_ok = beats_current(e_init)          # the fall-back needs only to be better than what is in use
+        if candidate_ok and not (initial_ok and e_init < e_new):
+            outcome = "accepted"
+        elif initial_ok:
+            outcome = "reverted"
+        else:
+            outcome = "rejected"
         return GateDecision(step=self._k, error_current=e_cur, error_candidate=e_new, error_initial=e_init,
                             outcome=outcome, error_reference=e_ref)
 
