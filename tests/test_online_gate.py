@@ -95,6 +95,13 @@ def test_prediction_error_chains_only_contiguous_transitions_and_reports_diverge
     assert prediction_error(_linear(A_TRUE, B_TRUE), x, u, xn, 7) == np.inf      # no chain that long
     exploding = _linear(1e200 * np.eye(2), B_TRUE)
     assert prediction_error(exploding, x1, u1, xn1, 3) == np.inf
+    # at most max_starts starts, evenly spaced: the first and last start are kept
+    xl, ul, xnl = _transitions(A_TRUE, B_TRUE, 40, 9)
+    wrong = _linear(A_TRUE + 0.02, B_TRUE)
+    sub = prediction_error(wrong, xl, ul, xnl, 2, [1.0, 1.0], max_starts=2)
+    ends = np.r_[0, 38]
+    assert sub == pytest.approx(np.mean([prediction_error(wrong, xl[i:i + 2], ul[i:i + 2], xnl[i:i + 2], 2,
+                                                          [1.0, 1.0]) for i in ends]), rel=1e-12)
 
 
 # --- the gate on a linear plant ------------------------------------------------------------------------
@@ -148,16 +155,21 @@ def test_gate_refuses_a_candidate_that_is_only_less_wrong():
     assert loose.decisions[0].accepted and loose.model is less_bad
 
 
+def _unexcited_second_state(a1, n, seed):
+    """Transitions of ``x1+ = a1 x1 + 0.1 u``, ``x2+ = 0.95 x2`` with x2 at rest, and a rich run moving x2."""
+    A, B = np.array([[a1, 0.0], [0.0, 0.95]]), np.array([[0.1], [0.0]])
+    x, u, xn = _transitions(A, B, n, seed, x0=(0.5, 0.0))
+    xr = np.zeros((41, 2))
+    xr[0] = (0.5, 1.0)
+    for k in range(40):
+        xr[k + 1] = A @ xr[k]
+    return (x, u, xn), ic.Trajectory(x=xr, u=np.zeros((40, 1)), dt=0.1), A, B
+
+
 def test_gate_refuses_a_candidate_that_diverges_on_the_reference_data():
     # held-back data in which the second state never moves: a candidate unstable in it predicts
     # that data exactly, and the well-excited reference data shows what it is
-    A, B = np.array([[0.9, 0.0], [0.0, 0.95]]), np.array([[0.1], [0.0]])
-    x, u, xn = _transitions(A, B, 60, 6, x0=(0.5, 0.0))
-    rich = ic.Trajectory(x=np.vstack([[0.5, 1.0], np.zeros((40, 2))]), u=np.zeros((40, 1)), dt=0.1)
-    xr = rich.x.copy()
-    for k in range(40):
-        xr[k + 1] = A @ xr[k]
-    rich = ic.Trajectory(x=xr, u=np.zeros((40, 1)), dt=0.1)
+    (x, u, xn), rich, A, B = _unexcited_second_state(0.9, 60, 6)
     initial = _linear(np.array([[0.8, 0.0], [0.0, 0.95]]), B)
     unstable = _linear(np.array([[0.9, 0.0], [0.0, 1.3]]), B)
     gate = GatedUpdate(Scripted(initial, [unstable]), holdout=20, horizon=10, reference=rich)
@@ -168,6 +180,24 @@ def test_gate_refuses_a_candidate_that_diverges_on_the_reference_data():
     without = GatedUpdate(Scripted(initial, [unstable]), holdout=20, horizon=10)
     _feed(without, x, u, xn)
     assert without.model is unstable and np.isnan(without.decisions[0].error_reference)
+
+
+def test_gate_reverts_when_the_candidate_that_fits_best_fails_the_reference_test():
+    # the initial model is plant P0's; the plant is P1 for a while (its model is accepted), then P0
+    # again, where the learner's candidate fits as well as the initial model but is unstable in the
+    # unexcited state: the gate goes back to the initial model rather than keep P1's
+    (x1, u1, xn1), _, A1, B = _unexcited_second_state(0.8, 40, 7)
+    (x0, u0, xn0), rich, A0, _ = _unexcited_second_state(0.9, 60, 8)
+    initial, model_p1 = _linear(A0, B), _linear(A1, B)
+    unstable = _linear(np.array([[0.9, 0.0], [0.0, 1.3]]), B)
+    gate = GatedUpdate(Scripted(initial, [model_p1, unstable]), holdout=15, horizon=5, margin=0.1, tolerance=5.0,
+                       reference=rich)
+    _feed(gate, x1, u1, xn1)
+    assert gate.model is model_p1 and gate.decisions[0].accepted
+    _feed(gate, x0, u0, xn0)
+    assert gate.model is initial and gate.n_reverted == 1
+    reverted = next(d for d in gate.decisions if d.outcome == "reverted")
+    assert reverted.error_reference > gate.tolerance                   # the candidate failed the reference test
 
 
 def test_gate_reverts_to_the_initial_model_when_the_newest_data_favours_it():
@@ -269,7 +299,7 @@ def test_run_online_records_the_gate_decisions(dmdc_model, pendulum_data):
 
 
 def test_gate_keeps_a_broken_update_out_of_the_closed_loop(dmdc_model, pendulum_data):
-    """A broken learner (its models' input sign flipped) brings the pole down ungated; gated, the run is the fixed one."""
+    """A broken learner (its models' input sign flipped) brings the pole down ungated; gated, the run is fixed."""
     task = ic.control.pendulum_task()
     n = 150
 

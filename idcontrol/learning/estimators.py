@@ -270,7 +270,7 @@ class KnownModels:
 
 # --- the gate ------------------------------------------------------------------------------------------
 
-def prediction_error(model, x, u, x_next, horizon: int, weights=None) -> float:
+def prediction_error(model, x, u, x_next, horizon: int, weights=None, *, max_starts: int | None = None) -> float:
     """Mean weighted squared ``1 .. horizon``-step prediction error of ``model`` on a run of transitions.
 
     From every transition ``i`` at which ``horizon`` consecutive transitions start
@@ -290,6 +290,8 @@ def prediction_error(model, x, u, x_next, horizon: int, weights=None) -> float:
         Per-state weights; default the inverse variance of each state over ``x_next``
         (floored at ``1e-9`` of the largest variance), so that every state counts in
         its own units.
+    max_starts : int or None
+        At most this many starts, evenly spaced (bounds the cost on a long data set).
 
     Returns
     -------
@@ -307,6 +309,8 @@ def prediction_error(model, x, u, x_next, horizon: int, weights=None) -> float:
     starts = starts[breaks[starts + horizon - 1] == breaks[starts]]
     if starts.size == 0:
         return float("inf")
+    if max_starts is not None and starts.size > max_starts:
+        starts = starts[np.linspace(0, starts.size - 1, max_starts).round().astype(int)]
     xh, total = x[starts], 0.0
     with np.errstate(all="ignore"):
         for j in range(horizon):
@@ -316,6 +320,11 @@ def prediction_error(model, x, u, x_next, horizon: int, weights=None) -> float:
                 return float("inf")
             total += err
     return total / horizon
+
+
+#: starts of the k-step prediction on the gate's reference data (evenly spaced): keeps a judgement within
+#: a fraction of a sampling period on a data set of any length
+_REFERENCE_STARTS = 100
 
 
 @dataclass(frozen=True)
@@ -401,7 +410,8 @@ class GatedUpdate:
     **Reference data.**  Reverting comes late: the plant is already where the model
     is wrong.  Given ``reference`` data (typically the well-excited data the initial
     model was fitted on), a candidate must also still predict it: its error there, in
-    units of that data's own variance, at most ``tolerance``.  This keeps a model of a
+    units of that data's own variance, at most ``tolerance`` (on at most 100 evenly
+    spaced starts).  This keeps a model of a
     changed plant (which predicts the old data imperfectly) and refuses one that has
     lost the dynamics outside the closed loop's narrow data (its prediction of the
     well-excited data diverges).
@@ -511,7 +521,7 @@ class GatedUpdate:
         candidate_ok = beats_current(e_new) and e_new <= self.tolerance
         e_ref = float("nan")
         if candidate_ok and self._reference is not None:
-            e_ref = prediction_error(candidate, *self._reference, self.horizon)
+            e_ref = prediction_error(candidate, *self._reference, self.horizon, max_starts=_REFERENCE_STARTS)
             candidate_ok = bool(e_ref <= self.tolerance)
         initial_ok = beats_current(e_init)          # the fall-back needs only to be better than what is in use
         if candidate_ok and not (initial_ok and e_init < e_new):

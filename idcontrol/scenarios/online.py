@@ -158,6 +158,7 @@ SMOKE = {"identifiers": ["dmdc"], "duration": 8.0, "change_time": 2.0, "period":
 COLUMNS = [("variant", "model + controller"), ("run", "run"), ("pole_fell", "pole fell"),
            ("cost_before", "cost before"), ("cost_after", "cost after"), ("ratio_after", "ratio after"),
            ("ratio_last", "ratio last third"), ("n_updates", "updates"), ("n_rejected", "rejected"),
+           ("n_reverted", "reverted"),
            ("update_p50_ms", "update p50 [ms]"),
            ("update_p95_ms", "update p95 [ms]"), ("solve_p50_ms", "solve p50 [ms]"),
            ("solve_p95_ms", "solve p95 [ms]")]
@@ -224,7 +225,9 @@ class Result:
         cfg = self.config
         gate = (f"; updates gated: accepted only when the new model's {cfg.gate_horizon}-step prediction error on "
                 f"the last {cfg.holdout} transitions (held back from the learner) is at least {cfg.margin:.0%} "
-                f"below the current model's" if cfg.gate else "; updates not gated")
+                f"below the current model's and at most {cfg.tolerance:g} (in units of the data's variance), and "
+                f"so is its error on the initial data; 'reverted' = back to the initial model"
+                if cfg.gate else "; updates not gated")
         goal = "" if cfg.max_excess is None else (
             "\ngoal: online ratio after <= fixed + " + f"{cfg.max_excess:g}: "
             + ", ".join(f"{k} {v:+.4f}" for k, v in self.excess.items()) + (" (met)" if self.ok else " (NOT met)"))
@@ -307,7 +310,7 @@ def run(config: Config = Config(), *, out=None, workers: int = 1) -> Result:
                          "cost_after": r.window_cost(cfg.change_time),
                          "ratio_after": ratio(r.window_cost(cfg.change_time), oracle.window_cost(cfg.change_time)),
                          "ratio_last": ratio(r.window_cost(t_last), oracle.window_cost(t_last)),
-                         "n_updates": ut["n"], "n_rejected": r.n_rejected,
+                         "n_updates": ut["n"], "n_rejected": r.n_rejected, "n_reverted": r.n_reverted,
                          "update_p50_ms": 1e3 * ut["median"] if ut["n"] else None,
                          "update_p95_ms": 1e3 * ut["p95"] if ut["n"] else None,
                          "solve_p50_ms": 1e3 * st["median"], "solve_p95_ms": 1e3 * st["p95"], "steps": r.n_steps})
