@@ -376,7 +376,7 @@ class GatedUpdate:
     :class:`SlidingWindowSINDYc`, :class:`KnownModels` or any object with
     ``update(x, u, x_next) -> bool`` and ``model``), used in its place::
 
-        gate = GatedUpdate(SlidingWindowSINDYc(model, data=data), holdout=50, horizon=30, margin=0.2,
+        gate = GatedUpdate(SlidingWindowSINDYc(model, data=data), holdout=30, horizon=30, margin=0.2,
                            reference=data)
         run_online(env, ctrl, task, n, estimator=gate)
 
@@ -396,7 +396,9 @@ class GatedUpdate:
     a tolerance, because a candidate that is merely less wrong than a model that no
     longer fits the plant is not yet one to control with.  With the default weights
     the error is in units of each state's variance over the window, so the default
-    ``tolerance`` of 1 is the error of predicting every state by its mean.
+    ``tolerance`` of 1 is the error of predicting every state by its mean.  With
+    ``holdout == horizon`` (the default) the error is that of one free-run simulation
+    over the whole window: the longest look ahead for the shortest delay.
 
     **Reverting.**  Closed-loop data excites only the directions the loop moves in: a
     candidate fitted and validated on it can predict it well and still be wrong
@@ -446,7 +448,7 @@ class GatedUpdate:
     n_accepted, n_rejected, n_reverted : int
     """
 
-    def __init__(self, learner, *, holdout: int = 50, horizon: int = 30, margin: float = 0.2, weights=None,
+    def __init__(self, learner, *, holdout: int = 30, horizon: int = 30, margin: float = 0.2, weights=None,
                  keep_initial: bool = True, reference=None, tolerance: float = 1.0):
         where = "GatedUpdate"
         if not (callable(getattr(learner, "update", None)) and hasattr(learner, "model")):

@@ -111,7 +111,7 @@ class Config:
     window: int = 250
     every: int = 10
     gate: bool = True
-    holdout: int = 50
+    holdout: int = 30
     gate_horizon: int = 30
     margin: float = 0.2
     tolerance: float = 1.0
