@@ -22,8 +22,7 @@ from idcontrol import signals
 from idcontrol.config import from_mapping
 from idcontrol.errors import ConfigError, DataError
 from idcontrol.learning import (AdaptiveMPC, GateDecision, GatedUpdate, LinearFamily, ParameterChange,
-                                ParametricModel, RecursiveDMDc, SlidingWindowSINDYc, as_parametric,
-                                prediction_error, run_online)
+                                ParametricModel, RecursiveDMDc, as_parametric, prediction_error, run_online)
 
 ROOT = Path(__file__).resolve().parents[1]
 
