@@ -8,8 +8,19 @@ from pathlib import Path
 
 import pytest
 
-from idcontrol.results import (RESULTS_FILE, RUN_FILE, CellResult, GridEntry, ResultsError, RunRecord,
-                               SolveTimeStats, load_results, read_results, read_run)
+from idcontrol.closed_loop import ClosedLoopMetrics
+from idcontrol.results import (
+    RESULTS_FILE,
+    RUN_FILE,
+    CellResult,
+    GridEntry,
+    ResultsError,
+    RunRecord,
+    SolveTimeStats,
+    load_results,
+    read_results,
+    read_run,
+)
 
 HERE = Path(__file__).resolve().parent
 PACKAGE = HERE.parent / "idcontrol"
@@ -30,7 +41,15 @@ def test_rows_written_before_the_schema_load_and_are_written_back_unchanged():
     assert failed.cost is None and failed.metrics is None and "svd_rnak" in failed.error
     for doc, row in zip(_docs(), rows):
         again = json.loads(row.to_json())
-        assert {k: again[k] for k in doc} == doc  # every old field written back as it was
+        # every old field written back as it was; metrics added since (with defaults) are written at their defaults
+        assert {k: again[k] for k in doc if k != "metrics"} == {k: v for k, v in doc.items() if k != "metrics"}
+        if doc.get("metrics") is not None:
+            old_m, new_m = doc["metrics"], again["metrics"]
+            assert {k: new_m[k] for k in old_m} == old_m
+            defaults = {f.name: f.default for f in dataclasses.fields(ClosedLoopMetrics)
+                        if f.default is not dataclasses.MISSING}
+            assert set(new_m) - set(old_m) <= set(defaults)
+            assert all(new_m[k] == defaults[k] for k in set(new_m) - set(old_m))
         # the fields an old row left out (a failed row has no cost) are written as null
         assert all(again[k] in (None, []) for k in set(again) - set(doc))
         assert CellResult.from_dict(again) == row
