@@ -111,7 +111,7 @@ def test_qp_size_does_not_grow_with_the_lift(cart):
     large = make_controller("koopman_mpc", ic.identify("edmdc", traj, observables="polynomial", degree=3), task)
     assert large.model.n_z > small.model.n_z
     n_b = 1  # cart_task bounds the position only
-    assert small.solver.n == large.solver.n == task.horizon * (task.n_u + n_b)
+    assert small.qp_data().P.shape[0] == large.qp_data().P.shape[0] == task.horizon * (task.n_u + n_b)
     assert small.H.shape == large.H.shape == (task.horizon, task.horizon)
 
 

@@ -158,7 +158,7 @@ def test_soft_state_bound_is_met_when_it_can_be(cart):
 def test_solver_is_set_up_once_and_only_updated(cart, monkeypatch):
     import osqp
     env, traj, task = cart
-    ctrl = make_controller("mpc", ic.identify("true", traj), task)
+    ctrl = make_controller("mpc", ic.identify("true", traj), task, qp_solver="osqp")
     calls = {"setup": 0, "update": 0}
     orig_update = osqp.OSQP.update
 
@@ -176,11 +176,43 @@ def test_solver_is_set_up_once_and_only_updated(cart, monkeypatch):
     assert calls == {"setup": 0, "update": 20}
 
 
+def test_daqp_is_set_up_once_and_only_updated(cart):
+    """The DAQP path: one setup at construction, then per step one update of the linear term
+    and bounds (no matrices, no active set while the previous plan is one step old) and one solve."""
+    env, traj, task = cart
+    ctrl = make_controller("mpc", ic.identify("true", traj), task, qp_solver="daqp")
+    assert ctrl.qp_solver == "daqp" and ctrl.condensed
+
+    class Counting:
+        def __init__(self, model):
+            self.model, self.calls = model, {"setup": 0, "update": 0, "solve": 0, "sense": 0}
+
+        def setup(self, *a, **k):
+            self.calls["setup"] += 1
+
+        def update(self, **k):
+            assert set(k) <= {"f", "bupper", "blower", "sense"}, sorted(k)
+            self.calls["update"] += 1
+            self.calls["sense"] += "sense" in k
+            return self.model.update(**k)
+
+        def solve(self):
+            self.calls["solve"] += 1
+            return self.model.solve()
+
+    counting = ctrl._dloop.model = Counting(ctrl._dloop.model)
+    rollout(env, ctrl, task, [0.0, 0.0], 20)
+    # the first step starts cold (an explicit empty active set), the others from DAQP's own
+    assert counting.calls == {"setup": 0, "update": 20, "solve": 20, "sense": 1}
+    assert all(h.success for h in ctrl.history)
+
+
 def test_inputs_stay_in_bounds_and_reset_clears_history(cart):
     env, traj, task = cart
     ctrl = make_controller("mpc", ic.identify("true", traj), task)
     res = rollout(env, ctrl, task, [-20.0, 5.0], 60)
-    assert np.all(res.u <= task.u_max) and np.all(res.u >= task.u_min) and np.any(np.abs(res.u) == 10.0)
+    # saturated somewhere (DAQP's active bound is met to ~1e-12, not bit-exactly)
+    assert np.all(res.u <= task.u_max) and np.all(res.u >= task.u_min) and np.any(np.abs(res.u) >= 10.0 - 1e-9)
     info = ctrl.last_info
     assert info.predicted_x.shape == (task.horizon + 1, 2) and info.predicted_u.shape == (task.horizon, 1)
     np.testing.assert_allclose(info.predicted_x[0], res.x[-2])
@@ -197,14 +229,14 @@ def test_osqp_failure_is_recorded_and_the_fallbacks_used(cart):
     model = ic.identify("true", traj)
     x = np.array([5.0, 1.0])
     # no previous plan: saturated LQR
-    ctrl = make_controller("mpc", model, task, max_iter=1)
+    ctrl = make_controller("mpc", model, task, max_iter=1, qp_solver="osqp")
     with pytest.warns(ic.control.ControllerWarning, match="fallback 'lqr'"):
         u = ctrl.act(x)
     info = ctrl.last_info
     assert not info.success and info.fallback == "lqr" and "maximum iterations" in info.status
     np.testing.assert_allclose(u, np.clip(ctrl.u_s - ctrl._backup.K @ (x - ctrl.x_s), -10, 10))
     # with a previous plan: its next input, while it lasts
-    ctrl = make_controller("mpc", model, task)
+    ctrl = make_controller("mpc", model, task, qp_solver="osqp")
     ctrl.act(x)
     plan = ctrl.last_info.predicted_u
     ctrl.solver.update_settings(max_iter=1)
@@ -216,6 +248,37 @@ def test_osqp_failure_is_recorded_and_the_fallbacks_used(cart):
         u = ctrl.act(x)
     assert ctrl.last_info.fallback == "lqr"        # the plan has run out
     assert np.all(np.isfinite(u)) and abs(u[0]) <= 10
+
+
+def test_daqp_failure_is_recorded_and_the_fallbacks_used(cart):
+    """DAQP at its iteration limit is a failed solve: the shifted plan, then after a cold start
+    (no plan) the saturated LQR; with the limit lifted the next solve is accepted again."""
+    env, traj, task = cart
+    model = ic.identify("true", traj)
+    x = np.array([5.0, 1.0])
+    ctrl = make_controller("mpc", model, task, qp_solver="daqp", daqp_settings={"iter_limit": 1})
+    with pytest.warns(ic.control.ControllerWarning, match="fallback 'lqr'"):
+        u = ctrl.act(x)          # cold: the saturated bounds of this state take tens of iterations
+    assert not ctrl.last_info.success and ctrl.last_info.status == "iteration limit"
+    np.testing.assert_allclose(u, np.clip(ctrl.u_s - ctrl._backup.K @ (x - ctrl.x_s), -10, 10))
+    ok = make_controller("mpc", model, task, qp_solver="daqp")
+    ok.act(x)
+    plan = ok.last_info.predicted_u
+    ok.solver.settings = {"iter_limit": 1}
+    with pytest.warns(ic.control.ControllerWarning, match="fallback 'shifted_plan'"):
+        ok.act(np.array([-20.0, 5.0]))     # far from the plan: its active set is wrong
+    assert ok.last_info.fallback == "shifted_plan"
+    np.testing.assert_allclose(ok.last_info.predicted_u, plan[1:])
+    ok.solver.settings = {"iter_limit": 2000}
+    ok.act(x)
+    assert ok.last_info.success and ok.last_info.fallback is None
+    with pytest.raises(ic.errors.OptionError, match="unknown DAQP setting"):
+        make_controller("mpc", model, task, qp_solver="daqp", daqp_settings={"iterations": 5})
+    with pytest.raises(ic.errors.OptionError, match="relinearize=True needs qp_solver='osqp'"):
+        make_controller("mpc", ic.identify("true", plant="pendulum"), ic.control.pendulum_task(), qp_solver="daqp",
+                        relinearize=True)
+    auto = make_controller("mpc", ic.identify("true", plant="pendulum"), ic.control.pendulum_task(), relinearize=True)
+    assert auto.qp_solver == "osqp" and not auto.condensed
 
 
 class _NaNModel(Model):

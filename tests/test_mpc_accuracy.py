@@ -1,8 +1,9 @@
 """The accuracy contract of the linear MPCs, checked against an exact QP solution.
 
 Every linear MPC (``"mpc"``, sparse; ``"koopman_mpc"``, condensed; ``AdaptiveMPC``,
-with its model replaced in the loop) exposes the QP OSQP solved at its last step
-(``qp_data()``).  Along closed loops on the true plant of the ``cart``, ``pendulum`` and
+with its model replaced in the loop), with either QP solver (``qp_solver="osqp"`` on
+its own formulation, ``"daqp"`` on the condensed one), exposes the QP it solved at its
+last step (``qp_data()``).  Along closed loops on the true plant of the ``cart``, ``pendulum`` and
 ``pendulum_hard`` tasks the very same QP is solved exactly by DAQP (an active-set
 method, bundled with CasADi as a ``conic`` plugin), and the controller's first input
 must be within 1 % of the input range of the exact one at every step.  The loops start
@@ -100,33 +101,48 @@ def _closed_loop_errors(ctrl, task: Task, plant: str, x0, n_steps: int, on_step=
     return np.array(errors)
 
 
+@pytest.mark.parametrize("qp_solver", ["osqp", "daqp"])
 @pytest.mark.parametrize("task_name", list(LOOPS))
-def test_mpc_first_input_is_the_exact_qp_solution(task_name):
+def test_mpc_first_input_is_the_exact_qp_solution(task_name, qp_solver):
     plant, x0, n = LOOPS[task_name]
     task = ic.control.TASKS[task_name]()
-    ctrl = make_controller("mpc", ic.identify("true", plant=plant), task)
+    ctrl = make_controller("mpc", ic.identify("true", plant=plant), task, qp_solver=qp_solver)
+    assert ctrl.qp_solver == qp_solver and ctrl.condensed == (qp_solver == "daqp")
     err = _closed_loop_errors(ctrl, task, plant, x0, n)
     assert err.max() <= TOL, (int(err.argmax()), err.max())
 
 
+@pytest.mark.parametrize("qp_solver", ["osqp", "daqp"])
 @pytest.mark.parametrize("task_name, identifier", [("cart", "edmdc"), ("pendulum", "dmdc"),
                                                    ("pendulum_hard", "edmdc"), ("pendulum_hard", "dmdc")])
-def test_koopman_mpc_first_input_is_the_exact_qp_solution(data, task_name, identifier):
+def test_koopman_mpc_first_input_is_the_exact_qp_solution(data, task_name, identifier, qp_solver):
     plant, x0, n = LOOPS[task_name]
     task = ic.control.TASKS[task_name]()
-    ctrl = make_controller("koopman_mpc", ic.identify(identifier, data[plant]), task)
+    ctrl = make_controller("koopman_mpc", ic.identify(identifier, data[plant]), task, qp_solver=qp_solver)
     err = _closed_loop_errors(ctrl, task, plant, x0, n)
     assert err.max() <= TOL, (int(err.argmax()), err.max())
 
 
+def test_daqp_meets_the_soft_bound_exactly_from_a_start_outside_it():
+    """The cart started 0.2 m beyond its position bound: the exact penalty brings it back and
+    DAQP's first inputs are the exact QP's (the slack is active at the start)."""
+    task = ic.control.cart_task()
+    x0 = [task.x_max[0] + 0.2, 0.0]
+    ctrl = make_controller("mpc", ic.identify("true", plant="cart"), task, qp_solver="daqp")
+    err = _closed_loop_errors(ctrl, task, "cart", x0, 30)
+    assert err.max() <= 1e-6, (int(err.argmax()), err.max())
+    assert ctrl.history[0].predicted_x[0, 0] > task.x_max[0]
+
+
+@pytest.mark.parametrize("qp_solver", ["osqp", "daqp"])
 @pytest.mark.parametrize("task_name", list(LOOPS))
-def test_adaptive_mpc_stays_exact_while_its_model_is_replaced(data, task_name):
+def test_adaptive_mpc_stays_exact_while_its_model_is_replaced(data, task_name, qp_solver):
     """Every 10 steps a model fitted on another stretch of data is written into the same QP."""
     plant, x0, n = LOOPS[task_name]
     task = ic.control.TASKS[task_name]()
     traj = data[plant]
     models = [ic.identify("dmdc", traj.segment(0, 250)), ic.identify("dmdc", traj.segment(150, 400))]
-    ctrl = AdaptiveMPC(models[0], task)
+    ctrl = AdaptiveMPC(models[0], task, qp_solver=qp_solver)
     solver = ctrl.solver
 
     def swap(k, c):
@@ -146,12 +162,12 @@ def test_qp_data_is_the_qp_of_the_current_model(data):
     task = ic.control.pendulum_task()
     a, b = ic.identify("dmdc", data["pendulum"].segment(0, 200)), ic.identify("dmdc", data["pendulum"])
     x = np.array([0.2, 0.0, 0.08, -0.1])
-    for name in ("mpc", "koopman_mpc"):
-        ctrl = make_controller(name, a, task)
+    for name, qp_solver in (("mpc", "osqp"), ("koopman_mpc", "osqp"), ("mpc", "daqp"), ("koopman_mpc", "daqp")):
+        ctrl = make_controller(name, a, task, qp_solver=qp_solver)
         ctrl.act(x)
         assert ctrl.update_model(b)
         ctrl.act(x)
-        fresh = make_controller(name, b, task)
+        fresh = make_controller(name, b, task, qp_solver=qp_solver)
         fresh.act(x)
         q1, q2 = ctrl.qp_data(), fresh.qp_data()
         assert abs(q1.P - q2.P).max() < 1e-9 * abs(q2.P).max() and abs(q1.A - q2.A).max() < 1e-9
@@ -159,14 +175,16 @@ def test_qp_data_is_the_qp_of_the_current_model(data):
         np.testing.assert_allclose(ExactQP().first_input(q1), ExactQP().first_input(q2), atol=1e-7)
 
 
+@pytest.mark.parametrize("qp_solver, tol", [("osqp", 1e-4), ("daqp", 1e-9)])
 @pytest.mark.parametrize("seed", range(4))
-def test_unconstrained_mpc_equals_dlqr_at_the_default_settings(seed):
+def test_unconstrained_mpc_equals_dlqr_at_the_default_settings(seed, qp_solver, tol):
     """Without active bounds the Riccati terminal cost makes the first input dlqr's.
 
     At the default settings OSQP skips polishing when it finds no active bound, so the
     answer is then only as exact as eps = 1e-4 makes it.  Measured as |u - u_lqr| /
     max(1, |u_lqr|) over 12 seeds of these systems: sparse 2e-14, condensed 4e-5; over
-    the systems of test_lqr_mpc.py, sparse 9e-6 (there, at eps 1e-10, 2e-11)."""
+    the systems of test_lqr_mpc.py, sparse 9e-6 (there, at eps 1e-10, 2e-11).  DAQP
+    (the default for these sizes) solves the unconstrained QP by one factorisation."""
     import control
     rng = np.random.default_rng(seed)
     n_x = 3
@@ -179,11 +197,11 @@ def test_unconstrained_mpc_equals_dlqr_at_the_default_settings(seed):
     for name in ("mpc", "koopman_mpc"):
         model = ic.LinearModel(A, B, dt=0.1) if name == "mpc" else IdentityLift(A, B, np.eye(n_x), dt=0.1, n_x=n_x,
                                                                                 n_u=1)
-        ctrl = make_controller(name, model, task)
+        ctrl = make_controller(name, model, task, qp_solver=qp_solver)
         for _ in range(3):
             x0 = rng.normal(size=n_x)
             u, u_lqr = ctrl.act(x0), -K @ x0
-            assert np.max(np.abs(u - u_lqr)) <= 1e-4 * max(1.0, np.max(np.abs(u_lqr))), (name, u, u_lqr)
+            assert np.max(np.abs(u - u_lqr)) <= tol * max(1.0, np.max(np.abs(u_lqr))), (name, u, u_lqr)
 
 
 def test_refinement_is_what_meets_the_contract_on_the_hard_pendulum():
@@ -192,8 +210,8 @@ def test_refinement_is_what_meets_the_contract_on_the_hard_pendulum():
     plant, x0, _ = LOOPS["pendulum_hard"]
     task = ic.control.pendulum_hard_task()
     model = ic.identify("true", plant=plant)
-    plain = _closed_loop_errors(make_controller("mpc", model, task, refine=0.0), task, plant, x0, 8)
-    refined = _closed_loop_errors(make_controller("mpc", model, task), task, plant, x0, 8)
+    plain = _closed_loop_errors(make_controller("mpc", model, task, refine=0.0, qp_solver="osqp"), task, plant, x0, 8)
+    refined = _closed_loop_errors(make_controller("mpc", model, task, qp_solver="osqp"), task, plant, x0, 8)
     assert plain.max() > TOL and refined.max() < 1e-4
     with pytest.raises(ic.errors.OptionError, match="refine"):
         make_controller("mpc", model, task, refine=2.0)

@@ -87,7 +87,7 @@ def test_rebuilt_qp_is_the_controllers_qp(task_name):
     from idcontrol.control import TASKS, make_controller
     from idcontrol.speed.peers import SparseQP
     plant = "cart" if task_name == "cart" else "pendulum"
-    ctrl = make_controller("mpc", ic.identify("true", plant=plant), TASKS[task_name]())
+    ctrl = make_controller("mpc", ic.identify("true", plant=plant), TASKS[task_name](), qp_solver="osqp")
     x = np.array([3.0, 1.0]) if plant == "cart" else np.array([0.2, 0.1, 0.05, -0.1])
     ctrl.act(x)
     H, q, A, lo, hi = SparseQP(ctrl).build(x)

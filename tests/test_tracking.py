@@ -83,12 +83,13 @@ def _spring_task(**changes):
     return Task(**fields)
 
 
+@pytest.mark.parametrize("qp_solver", ["osqp", "daqp"])
 @pytest.mark.parametrize("name", ["mpc", "koopman_mpc"])
-def test_unconstrained_tracking_mpc_is_the_lq_tracking_solution(name):
+def test_unconstrained_tracking_mpc_is_the_lq_tracking_solution(name, qp_solver):
     A, B = _spring()
     task = _spring_task()
     model = LinearModel(A, B, dt=DT) if name == "mpc" else IdentityLift(A, B, np.eye(2), dt=DT, n_x=2, n_u=1)
-    ctrl = make_controller(name, model, task, **TIGHT)
+    ctrl = make_controller(name, model, task, qp_solver=qp_solver, **TIGHT)
     rng = np.random.default_rng(0)
     x = np.array([0.3, -0.2])
     N = task.horizon
@@ -101,7 +102,7 @@ def test_unconstrained_tracking_mpc_is_the_lq_tracking_solution(name):
         np.testing.assert_allclose(u, u_lq, atol=1e-6, err_msg=f"step {k}")
         x = A @ x + B @ u + 0.05 * rng.standard_normal(2)
     # the preview matters: the regulation problem about the nominal point gives another input
-    regulation = make_controller(name, model, task.with_(reference=None), **TIGHT)
+    regulation = make_controller(name, model, task.with_(reference=None), qp_solver=qp_solver, **TIGHT)
     assert np.max(np.abs(regulation.act(x) - u_lq)) > 0.1
     # reset() starts the preview again at t = 0
     ctrl.reset()
@@ -115,14 +116,16 @@ def test_nmpc_on_a_linear_model_equals_mpc_with_a_reference():
     A, B = _spring()
     task = _spring_task(u_min=[-1.2], u_max=[1.2])   # the feed-forward 2 r(t) needs up to 2: saturates
     model = LinearModel(A, B, dt=DT)
-    mpc = make_controller("mpc", model, task, **TIGHT)
+    mpc = make_controller("mpc", model, task, qp_solver="osqp", **TIGHT)
     nmpc = make_controller("nmpc", model, task, tol=1e-10, warm_start=False)
+    exact = make_controller("mpc", model, task, qp_solver="daqp")
     x = np.array([0.8, 0.5])
     saturated = 0
     for k in range(30):
         u_m, u_n = mpc.act(x), nmpc.act(x)
         assert nmpc.last_info.success and mpc.last_info.success
         np.testing.assert_allclose(u_n, u_m, atol=1e-5 * 2.4, err_msg=f"step {k}")
+        np.testing.assert_allclose(exact.act(x), u_m, atol=1e-5 * 2.4, err_msg=f"step {k}")
         saturated += int(abs(u_m[0]) > 1.2 - 1e-6)
         x = A @ x + B @ u_m
     assert saturated >= 2        # the bounds were active along the loop

@@ -24,10 +24,10 @@ from .task import TASKS, Task, cart_task, pendulum_hard_task, pendulum_task
 #: name -> ("module", "class", one-line description)
 CONTROLLERS: dict[str, tuple[str, str, str]] = {
     "lqr": ("lqr", "LQR", "saturated discrete LQR about the model's steady state (python-control)"),
-    "mpc": ("linear_mpc", "LinearMPC", "linear MPC on the model's linearisation, sparse QP (OSQP)"),
+    "mpc": ("linear_mpc", "LinearMPC", "linear MPC on the model's linearisation, condensed QP (DAQP) or sparse (OSQP)"),
     "nmpc": ("nonlinear_mpc", "NonlinearMPC", "nonlinear MPC, multiple shooting on the model (CasADi/IPOPT)"),
     "koopman_mpc": ("koopman_mpc", "KoopmanMPC",
-                    "linear MPC in the lifted space of a DMDc/EDMDc model, condensed QP (OSQP)"),
+                    "linear MPC in the lifted space of a DMDc/EDMDc model, condensed QP (DAQP or OSQP)"),
 }
 
 

@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import abc
 import dataclasses
+import math
 import time
 import warnings
 from dataclasses import dataclass
@@ -68,9 +69,19 @@ _NUMERICAL_ERRORS: tuple[type[BaseException], ...] = (ArithmeticError, ValueErro
 _STEADY_TOL = 1e-6
 
 
+def _all_finite(a: np.ndarray) -> bool:
+    """True when every entry of the float array ``a`` is finite.
+
+    A sum is finite when every term is, unless it overflows: one reduction decides the
+    common case, ``isfinite`` the rest (a third of the time on the small arrays of a step)."""
+    return math.isfinite(a.sum()) or bool(np.isfinite(a).all())
+
+
 def _readonly(a):
     if a is None:
         return None
+    if isinstance(a, np.ndarray) and a.dtype == np.float64 and not a.flags.writeable:
+        return a            # already a frozen float array (act freezes its plans): no copy
     a = np.array(a, dtype=float)
     a.setflags(write=False)
     return a
@@ -118,6 +129,18 @@ class StepInfo:
     def __post_init__(self):
         object.__setattr__(self, "predicted_x", _readonly(self.predicted_x))
         object.__setattr__(self, "predicted_u", _readonly(self.predicted_u))
+
+    @classmethod
+    def _record(cls, status, success, iterations, solve_time, solver_time, fallback, predicted_x, predicted_u,
+                message) -> "StepInfo":
+        """The record ``act`` keeps, built without the frozen dataclass's per-field ``object.__setattr__``
+        (a third of the bookkeeping of a microsecond-scale step); the predictions must already
+        be frozen float arrays (or None), as ``act`` makes them."""
+        info = object.__new__(cls)
+        info.__dict__.update(status=status, success=success, iterations=iterations, solve_time=solve_time,
+                             solver_time=solver_time, fallback=fallback, predicted_x=predicted_x,
+                             predicted_u=predicted_u, message=message)
+        return info
 
 
 @dataclass
@@ -466,7 +489,8 @@ class Controller(abc.ABC):
         return U[0] - self._backup.K @ (self._regulated_state(x) - self._regulated_state(X[0]))
 
     def _clip(self, u: np.ndarray) -> np.ndarray:
-        return np.clip(u, self.task.u_min, self.task.u_max)
+        # two ufuncs: np.clip's Python dispatch costs more than the clip on these small arrays
+        return np.minimum(np.maximum(u, self.task.u_min), self.task.u_max)
 
     # --- the loop --------------------------------------------------------------------------
     def reset(self) -> None:
@@ -485,10 +509,12 @@ class Controller(abc.ABC):
         return self.history[-1] if self.history else None
 
     def _check_state(self, x) -> np.ndarray:
-        x = as_array(f"{self.name}.act: x", x, finite=False).reshape(-1)
+        if not (isinstance(x, np.ndarray) and x.dtype == np.float64):
+            x = as_array(f"{self.name}.act: x", x, finite=False)
+        x = x.reshape(-1)
         if x.shape != (self.task.n_x,):
             raise ShapeError(f"{self.name}.act: x: expected shape ({self.task.n_x},), received shape {x.shape}")
-        if not np.all(np.isfinite(x)):
+        if not _all_finite(x):
             raise DataError(f"{self.name}.act: x: expected a finite measured state, received {x.tolist()}")
         return x
 
@@ -517,17 +543,20 @@ class Controller(abc.ABC):
         if plan is not None:
             # Solvers meet the bounds and x_0 = x only to their tolerance: the record (and a
             # later shifted-plan fallback) uses inputs inside the bounds and the measured x_0.
+            # Both are new arrays, frozen: the record shares them instead of copying.
             plan.u = self._clip(np.asarray(plan.u, dtype=float))
+            plan.u.setflags(write=False)
             if plan.x is not None:
-                plan.x = np.array(plan.x, dtype=float)
-                plan.x[0] = x
-        ok = plan is not None and plan.success and np.all(np.isfinite(plan.u)) \
-            and (plan.x is None or np.all(np.isfinite(plan.x)))
+                px = np.asarray(plan.x, dtype=float)
+                plan.x = px = px if px.flags.writeable else px.copy()
+                px[0] = x
+                plan.x.setflags(write=False)
+        ok = plan is not None and plan.success and _all_finite(plan.u) and (plan.x is None or _all_finite(plan.x))
         if plan is not None and not ok and not message:
             message = "non-finite plan" if plan.success else f"solver status {plan.status!r}"
         fallback, pred_x, pred_u = None, None, None
         if ok:
-            u = plan.u[0]
+            u = plan.u[0].reshape(self.task.n_u).copy()      # clipped and finite already
             self._plan, self._age = plan, 0
             if plan.warm is not None:
                 self._warm = plan.warm
@@ -543,21 +572,22 @@ class Controller(abc.ABC):
             self._plan = None
             u = self._lqr_input(x)
             fallback = "lqr"
-        if not np.all(np.isfinite(u)):
-            u = self.u_s.copy()
-        u = self._clip(np.asarray(u, dtype=float).reshape(self.task.n_u))
+        if fallback is not None:
+            if not np.isfinite(u).all():
+                u = self.u_s.copy()
+            u = self._clip(np.asarray(u, dtype=float).reshape(self.task.n_u))
         if fallback is not None and not self._warned:
             self._warned = True
             warnings.warn(f"{self.name}: solve failed at step {len(self.history)} ({message}); using fallback "
                           f"{fallback!r} (recorded in history; warned once per episode)", ControllerWarning,
                           stacklevel=2)
         status = plan.status if plan is not None else f"error: {message}"
-        self.history.append(StepInfo(
-            status=status, success=bool(ok), iterations=int(plan.iterations) if plan is not None else 0,
-            solve_time=time.perf_counter() - t0, solver_time=float(plan.solver_time) if plan is not None else 0.0,
-            fallback=fallback, predicted_x=pred_x, predicted_u=pred_u, message=message))
+        self.history.append(StepInfo._record(
+            status, bool(ok), int(plan.iterations) if plan is not None else 0, time.perf_counter() - t0,
+            float(plan.solver_time) if plan is not None else 0.0, fallback, _readonly(pred_x), _readonly(pred_u),
+            message))
         self._k += 1
-        return u.copy()
+        return u
 
     def _solver_errors(self) -> tuple[type[BaseException], ...]:
         """Exceptions of ``_solve`` that mean "this solve failed" (subclasses add solver-specific ones)."""

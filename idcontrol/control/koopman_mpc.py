@@ -16,7 +16,8 @@ so the QP has only the inputs (and the slacks of the soft state bounds) as varia
          x_min - x_s - s_k <= C dz_k <= x_max - x_s + s_k      (soft, k = 1..N)
 
 ``H`` (N n_u x N n_u) is dense and fixed; an ``act`` costs one lift, a few products
-with ``dz_0`` and an OSQP solve whose size does not depend on the lift dimension.
+with ``dz_0`` and a QP solve (DAQP by default, or OSQP: option ``qp_solver``) whose
+size does not depend on the lift dimension.
 Stage cost on the outputs ``C z``, terminal cost ``dz_N' P_z dz_N`` with ``P_z`` the
 Riccati solution for ``(A, B, C'QC, R)`` (or ``C' task.P C``).
 """
@@ -48,7 +49,8 @@ class KoopmanMPC(LinearMPC):
         Terminal weight on the lifted state.
     H : ndarray, shape (N n_u, N n_u)
         Hessian of the condensed QP in the inputs (without the factor 2).
-    solver : osqp.OSQP
+    solver : daqp.Model or osqp.OSQP
+        The QP solver in use (``qp_solver``).
     """
 
     name = "koopman_mpc"

@@ -1,4 +1,4 @@
-"""Linear MPC with OSQP, built once and only updated in the loop: sparse, or condensed.
+"""Linear MPC, built once and only updated in the loop: sparse or condensed, solved by DAQP or OSQP.
 
 The optimal control problem, in deviations ``dz = z - z_s``, ``du = u - u_s`` from the
 model's steady state (offset-free with respect to the model; ``z = x`` for a model
@@ -42,21 +42,42 @@ and :meth:`~idcontrol.control.base.Controller.set_reference` write a new model o
 target into the same OSQP problem (``OSQP.update(Px=, Ax=, l=, u=)``), and
 :meth:`LinearMPC.qp_data` returns the QP as OSQP saw it at the last step (so a test
 can solve the very same QP exactly).
+
+The QP solver (option ``qp_solver``): **DAQP** (a dual active-set method, the default
+for condensed problems of up to :data:`DAQP_MAX_VARIABLES` variables) solves the
+condensed QP -- for ``"mpc"`` too -- exactly, set up once with the dense condensed
+Hessian and rows, then per step updated with the linear term and the bounds and
+started from the previous solve's active set (:mod:`idcontrol.control.daqp_qp`);
+**OSQP** (ADMM) solves the controller's own formulation (sparse for ``"mpc"``) with the
+accuracy settings of :class:`LinearMPCOptions`, and is the one that takes
+``relinearize=True`` and large problems.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import ClassVar
 
 import numpy as np
 
-from ..errors import ModelError, check_fraction
+from ..errors import ModelError, OptionError, check_choice, check_fraction
 from ._osqp import OSQPLoop, OSQPOptions, FixedPattern, PatternedMatrix, osqp_settings
 from .base import Controller, Plan, Shift, check_bool, soft_bounded, terminal_weight
+from .daqp_qp import DAQP_WARM_STARTS, DAQPLoop, active_set, daqp_settings
 from .tracking import AffineModel, SteadyStates
 
-__all__ = ["LinearMPC", "MPCOptions", "LinearMPCOptions", "QPData"]
+__all__ = ["LinearMPC", "MPCOptions", "LinearMPCOptions", "QPData", "QP_SOLVERS", "DAQP_MAX_VARIABLES"]
+
+#: values of the option ``qp_solver``
+QP_SOLVERS = ("auto", "osqp", "daqp")
+
+#: ``qp_solver="auto"`` takes DAQP up to this many condensed variables, OSQP above.  DAQP
+#: factorises the dense condensed Hessian (n^3 at setup and after a model change, up to n^2
+#: per change of the active set).  Measured per ``act`` on the presets (90-120 variables) and
+#: on pendulum_hard with horizons 100 and 150 (300, 450 variables), DAQP was the faster at
+#: every size; above this bound the sparse OSQP problem,
+#: whose cost grows linearly with the horizon, is the safer default.
+DAQP_MAX_VARIABLES = 500
 
 # The slack columns are scaled: the QP's variable is s / _SLACK_SCALE, so its linear cost
 # is slack_l1 * _SLACK_SCALE (1e3, not 1e4).  Same problem, same solution; but OSQP's
@@ -94,16 +115,43 @@ class LinearMPCOptions(OSQPOptions):
         When polishing fails (OSQP's guess of the active set was wrong), solve on from
         the iterate with the tolerances ``eps * refine`` and polish again; 0 turns it
         off.  Costs iterations only at those steps.
+    qp_solver : {"auto", "osqp", "daqp"}
+        ``"daqp"``: the condensed QP (inputs and slacks only) solved by DAQP, a dual
+        active-set method, set up once and warm-started from the previous plan's active
+        set shifted one step: exact (no tolerance settings), and on small problems
+        several times faster than OSQP.  ``"osqp"``: OSQP on the formulation of the
+        controller (sparse for ``"mpc"``, condensed for ``"koopman_mpc"``), with the
+        settings above.  ``"auto"`` (default): DAQP when the condensed QP has at most
+        ``DAQP_MAX_VARIABLES`` variables (``horizon * (n_u + number of bounded states)``)
+        and the model is not relinearised (``relinearize=True`` needs OSQP), else OSQP.
+        The OSQP settings (``eps_*``, ``polishing``, ``refine``, ``osqp_settings``,
+        ``max_iter``, ``adaptive_rho_interval``) do not apply to DAQP.
+    daqp_settings : dict
+        DAQP settings by DAQP's names (for example ``{"primal_tol": 1e-8}``); default
+        DAQP's, with ``iter_limit`` 2000.
+    daqp_warm_start : {"previous", "shifted"}
+        The active set DAQP starts from (with ``warm_start=True``): the last solve's,
+        kept in DAQP's workspace with its factorisation (default), or the last plan's
+        shifted one step (factorised anew every step); see
+        :mod:`idcontrol.control.daqp_qp`.  After a fallback (a plan more than one step
+        old) the shifted one is used either way; after :meth:`reset`, none (a cold start).
     """
 
     eps_abs: float = 1e-4
     eps_rel: float = 1e-4
     polishing: bool = True
     refine: float = 1e-2
+    qp_solver: str = "auto"
+    daqp_settings: dict = field(default_factory=dict)
+    daqp_warm_start: str = "previous"
 
     def _validate(self, where: str) -> None:
         super()._validate(where)
         check_fraction(where, "refine", self.refine, 0.0, 1.0, low_open=False)
+        check_choice(where, "qp_solver", self.qp_solver, QP_SOLVERS)
+        check_choice(where, "daqp_warm_start", self.daqp_warm_start, DAQP_WARM_STARTS)
+        if not isinstance(self.daqp_settings, dict):
+            raise OptionError(f"{where}: daqp_settings: expected a dict, received {type(self.daqp_settings).__name__}")
 
 
 @dataclass(frozen=True)
@@ -162,17 +210,19 @@ class QPData:
 
 
 class LinearMPC(Controller):
-    """Linear MPC (OSQP).  See the module docstring for the problem solved.
+    """Linear MPC (DAQP or OSQP).  See the module docstring for the problem solved.
 
     Attributes
     ----------
     P : ndarray, shape (n_z, n_z)
         Terminal weight in use.
-    solver : osqp.OSQP
-        The solver, set up once.
+    solver : daqp.Model or osqp.OSQP
+        The QP solver, set up once.
+    qp_solver : {"daqp", "osqp"}
+        The solver in use (the option ``qp_solver`` with ``"auto"`` resolved).
     condensed : bool
-        Class attribute: the states are eliminated (``"koopman_mpc"``), or kept as
-        variables (``"mpc"``).
+        The states are eliminated (``"koopman_mpc"``, and any controller solved by
+        DAQP), or kept as variables (``"mpc"`` with OSQP).
     """
 
     name = "mpc"
@@ -180,8 +230,17 @@ class LinearMPC(Controller):
     condensed: ClassVar[bool] = False
 
     def _solver_errors(self):
-        import osqp
-        return super()._solver_errors() + (osqp.OSQPException,)
+        return self._errors
+
+    def _choose_solver(self, n_v: int) -> str:
+        """The QP solver in use: the option, with ``"auto"`` resolved by the problem's size."""
+        opts = self.options
+        if opts.qp_solver == "daqp" and self._relin:
+            raise OptionError(f"{self._where}: qp_solver='daqp' solves the condensed QP of one linearisation; "
+                              f"relinearize=True needs qp_solver='osqp' (or 'auto')")
+        if opts.qp_solver != "auto":
+            return opts.qp_solver
+        return "daqp" if n_v <= DAQP_MAX_VARIABLES and not self._relin else "osqp"
 
     @property
     def P(self) -> np.ndarray:
@@ -197,6 +256,11 @@ class LinearMPC(Controller):
         n_b = bidx.size
         self._relin = bool(getattr(opts, "relinearize", False)) and not self.lifted \
             and not bool(getattr(self.model, "is_linear", False))
+        self.qp_solver = self._choose_solver(N * (n_u + n_b))
+        # DAQP solves the condensed QP: "mpc" with DAQP condenses too (an instance attribute
+        # over the class's default formulation)
+        self.condensed = type(self).condensed or self.qp_solver == "daqp"
+        self._errors = Controller._solver_errors(self) + (osqp.OSQPException,)
 
         # decision variables: w = [dz_0..dz_N, du_0..du_{N-1}, s_1..s_N]
         ix, iu = 0, (N + 1) * n_z
@@ -259,6 +323,11 @@ class LinearMPC(Controller):
         Hm, Am = H.build(), Acon.build()
         self._steady_values = Acon.values.copy()
 
+        self._qp_vectors = None
+        if self.qp_solver == "daqp":
+            self._condense()
+            self._setup_daqp()
+            return
         settings = osqp_settings(opts, self._where)
         self.solver = osqp.OSQP()
         if self.condensed:
@@ -281,6 +350,79 @@ class LinearMPC(Controller):
         if opts.polishing and opts.refine > 0:
             self._loop.set_refine((opts.eps_abs, opts.eps_rel), (opts.eps_abs * opts.refine, opts.eps_rel * opts.refine))
 
+    # --- DAQP on the condensed QP ------------------------------------------------------------
+    def _setup_daqp(self) -> None:
+        """The condensed QP in DAQP's row order (simple bounds of ``v = [du, s]`` first), set up once.
+
+        The builder's condensed rows are ``[inputs | soft upper | soft lower | slacks >= 0]``;
+        the input and slack rows are the identity on ``du`` and ``s``, so they become DAQP's
+        simple bounds and the soft rows its general rows.  ``G``, the bounds of setup and
+        the warm-start shift are kept in that order, so a step permutes nothing.
+        """
+        L = self._layout
+        N, n_u, n_b = L["N"], L["n_u"], L["n_b"]
+        nU, nS = N * n_u, N * n_b
+        n_v = nU + nS
+        self._dperm = np.concatenate([np.arange(nU), np.arange(nU + 2 * nS, nU + 3 * nS), np.arange(nU, nU + 2 * nS)])
+        self._daqp_rows()
+        self._dloop = DAQPLoop(self._Hc, self._dA, self._qc0, self._dl0, self._du0,
+                               daqp_settings(self.options.daqp_settings, self._where))
+        self.solver = self._dloop.model
+        blocks = [(0, N, n_u), (nU, N, n_b), (nU + nS, N, n_b), (nU + 2 * nS, N, n_b)]
+        self._shift = Shift((blocks[:2], n_v), (blocks, nU + 3 * nS))
+        self._dcold = np.zeros(nU + 3 * nS, dtype=np.int32)
+        self._daqp_previous = self.options.daqp_warm_start == "previous"
+        self._qp_last = (self._pat_P.data(self._Hc), self._pat_A.data(self._Ac))
+
+    def _daqp_rows(self) -> None:
+        """``G``, bounds and general rows of the condensed QP permuted into DAQP's order."""
+        perm, n_v = self._dperm, self._Hc.shape[0]
+        simple = self._Ac[perm[:n_v]]
+        if not np.array_equal(simple, np.eye(n_v)):
+            raise ModelError(f"{self._where}: the condensed input and slack rows are not the identity "
+                             f"(max deviation {np.max(np.abs(simple - np.eye(n_v))):.3g})")
+        self._dA = np.ascontiguousarray(self._Ac[perm[n_v:]])
+        L = self._layout
+        self._dims_daqp = (L["N"], L["n_z"], L["n_u"])
+        self._zc_abs = self._zc + np.tile(self.z_s, L["N"] + 1)
+        # C-ordered copies for the products of every step (the condensing leaves strided views:
+        # a matrix-vector product on them takes several times as long)
+        self._dF, self._dZV, self._dZ0 = (np.ascontiguousarray(M) for M in (self._F, self._ZV, self._Z0))
+        self._dG = np.ascontiguousarray(self._G[perm])
+        self._dl0, self._du0 = self._lc0[perm], self._uc0[perm]
+
+    def _solve_daqp(self, x: np.ndarray) -> Plan:
+        N, n_z, n_u = self._dims_daqp
+        if self.lifted:
+            dz0 = self._regulated_state(x) - self.z_s
+            if not np.isfinite(dz0).all():
+                raise ArithmeticError(f"{self.name}: the lifted state is not finite at x = {x.tolist()}")
+        else:
+            dz0 = x - self.z_s      # x is finite (act checked it)
+        f = self._dF @ dz0
+        f += self._qc0
+        pre = self._preview(N)
+        if pre is not None:
+            q_ref = self._reference_cost(pre)
+            iu = self._layout["iu"]
+            f += self._dZV.T @ q_ref[:iu] + q_ref[iu:]
+        shift = self._dG @ dz0
+        warm = self._warm_start()
+        if warm is None:
+            sense = self._dcold         # an empty active set, not the one DAQP kept from the last episode
+        else:
+            (_, lam), steps = warm
+            sense = None if steps == 1 and self._daqp_previous else active_set(lam)[self._shift.index(steps)[1]]
+        v, lam, success, status, iters, t_solver = self._dloop.solve(f, self._dl0 - shift, self._du0 - shift, sense)
+        self._qp_vectors = (dz0, f)
+        Z = self._dZV @ v
+        Z += self._dZ0 @ dz0
+        Z += self._zc_abs           # zc + z_s: the absolute (lifted) states of the plan
+        Z = Z.reshape(N + 1, n_z)
+        X = Z if not self.lifted else (Z - self.z_s) @ self._C_out.T + self.x_s
+        return Plan(u=self.u_s + v[:N * n_u].reshape(N, n_u), x=X, status=status, success=success,
+                    iterations=iters, solver_time=t_solver, warm=(v, lam))
+
     def _tracking_for(self, model, task, x_s, u_s, A_s, B_s) -> SteadyStates:
         """Targets along the reference: those of the QP's own prediction model.
 
@@ -297,6 +439,7 @@ class LinearMPC(Controller):
     def _reference_weights(self) -> None:
         """The matrices of the tracking term of the linear cost (from the current model and P)."""
         C = self._output_matrix()
+        self._C_out = C
         self._QC2 = 2.0 * (self.task.Q if C is None else self.task.Q @ C)
         self._R2, self._P2 = 2.0 * self.task.R, 2.0 * self.P
         self._q_ref = np.zeros(self._layout["n_w"])
@@ -441,6 +584,12 @@ class LinearMPC(Controller):
             self._lin_map = self._linearisation_map(N)
         self._fill_bounds()
         self._reference_weights()
+        if self.qp_solver == "daqp":
+            self._condense()
+            self._daqp_rows()
+            self._dloop.set_matrices(self._Hc, self._dA)
+            self._qp_last = (self._pat_P.data(self._Hc), self._pat_A.data(self._Ac))
+            return
         if self.condensed:
             self._condense()
             Px, Ax = self._pat_P.data(self._Hc), self._pat_A.data(self._Ac)
@@ -504,6 +653,8 @@ class LinearMPC(Controller):
 
     # --- every step --------------------------------------------------------------------------
     def _solve(self, x: np.ndarray) -> Plan:
+        if self.qp_solver == "daqp":
+            return self._solve_daqp(x)
         L = self._layout
         N, n_z, n_u = L["N"], L["n_z"], L["n_u"]
         dz0 = self._regulated_state(x) - self.z_s
@@ -556,12 +707,20 @@ class LinearMPC(Controller):
                     iterations=iters, solver_time=t_solver, warm=(w, y))
 
     def qp_data(self) -> QPData:
-        """The QP OSQP solved at the last ``act`` (before the first: the QP of setup at ``z = z_s``).
+        """The QP solved at the last ``act`` (before the first: the QP of setup at ``z = z_s``).
+
+        With DAQP it is the condensed QP in the builder's row order (DAQP sees the same
+        rows permuted, the input and slack rows as simple bounds).
 
         Solving it exactly (e.g. with DAQP) and taking :meth:`QPData.first_input` gives
         the first input this controller should have applied, up to clipping.
         """
-        if self._qp_vectors is None:
+        if self.qp_solver == "daqp":
+            # the step kept only dz_0 and the linear term; the bounds follow from them
+            dz0, f = self._qp_vectors if self._qp_vectors is not None else (np.zeros(self._F.shape[1]), self._qc0)
+            shift = self._G @ dz0
+            vecs = (f, self._lc0 - shift, self._uc0 - shift)
+        elif self._qp_vectors is None:
             if self.condensed:
                 vecs = (self._qc0.copy(), self._lc0.copy(), self._uc0.copy())
             else:

@@ -1,0 +1,124 @@
+"""DAQP plumbing of the condensed linear MPC: the dense QP set up once, updated and warm-started each step.
+
+DAQP (Arnström, Bemporad & Axehill 2022) is a dual active-set solver for dense QPs
+``min 1/2 v'Hv + f'v  s.t.  bl <= [I; A] v <= bu``: its first rows are simple bounds
+on the variables, the others general rows.  On the small condensed MPC problems (a
+few hundred variables at most) it solves exactly (to its primal tolerance 1e-6, with
+the active set identified) in a few microseconds when it starts from the right active
+set, which the previous plan shifted one step usually is.
+
+:class:`DAQPLoop` holds one ``daqp.Model`` and the row permutation between the
+builder's condensed rows (inputs, soft upper, soft lower, slacks; see
+:class:`~idcontrol.control.linear_mpc.LinearMPC`) and DAQP's order (simple bounds of
+``v = [du, s]`` first).  Per step it takes the new linear term and bounds, already in
+DAQP's order (the controller maps them once at setup), and starts from an active set:
+
+* ``"previous"`` (the controller's default): the active set of the last solve, as
+  DAQP's workspace holds it *with its factorisation*, so a step whose active set has
+  not changed costs one update and one iteration;
+* ``"shifted"``: the previous plan's active set shifted one step forward (``sense``
+  flags: 1 = active at the upper bound, 3 = at the lower bound), shifted by the
+  controller's :class:`~idcontrol.control.base.Shift`.  DAQP then factorises that
+  active set anew at every step.
+
+On the cart transient (the input saturated over most of the horizon, 45 active
+bounds) both start from nearly the right set and need the same iterations (median 1),
+so the refactorisation of ``"shifted"`` is pure cost, several times the solve itself.
+The controller uses the shifted active set where the previous one is stale:
+after a fallback (the plan is more than one step old).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ..errors import OptionError
+
+__all__ = ["DAQPLoop", "daqp_settings", "active_set", "DAQP_EXITFLAGS", "DAQP_WARM_STARTS"]
+
+#: values of the option ``daqp_warm_start``
+DAQP_WARM_STARTS = ("previous", "shifted")
+
+#: DAQP exit flags (daqp's documentation) -> status strings
+DAQP_EXITFLAGS = {1: "solved", 2: "soft_optimal", -1: "infeasible", -2: "cycling", -3: "unbounded",
+                  -4: "iteration limit", -5: "nonconvex", -6: "overdetermined initial active set"}
+
+# sense flags of DAQP: ACTIVE = 1, LOWER = 2
+_ACTIVE_UPPER, _ACTIVE_LOWER = 1, 3
+
+
+def daqp_settings(extra: dict[str, Any], where: str) -> dict[str, Any]:
+    """DAQP settings: ``iter_limit`` high enough for a cold start, plus ``extra`` (unknown keys raise)."""
+    import daqp
+    valid = set(daqp.Model().settings)
+    unknown = sorted(set(extra) - valid)
+    if unknown:
+        raise OptionError(f"{where}: daqp_settings: unknown DAQP setting(s) {unknown}; valid: {sorted(valid)}")
+    return {"iter_limit": 2000, **extra}
+
+
+class DAQPLoop:
+    """A dense QP in DAQP, set up once; per step new ``f``, bounds and warm-start active set.
+
+    Parameters
+    ----------
+    H : ndarray, shape (n, n)
+        Hessian (symmetric positive definite).
+    A : ndarray, shape (m, n)
+        The general rows (after the ``n`` simple bounds).
+    f, bl, bu : ndarray, shapes (n,), (n + m,), (n + m,)
+        Linear term and bounds (simple bounds first).
+    settings : dict
+        DAQP settings (:func:`daqp_settings`).
+
+    The arrays passed to :meth:`solve` are read by DAQP as they are; the caller owns them.
+    """
+
+    def __init__(self, H, A, f, bl, bu, settings: dict[str, Any]):
+        import daqp
+        self.model = daqp.Model()
+        self.model.settings = settings
+        self._A = np.ascontiguousarray(A, dtype=float)
+        self._n = int(np.shape(H)[0])
+        self._sense = np.zeros(np.shape(bu)[0], dtype=np.int32)
+        flag, _ = self.model.setup(np.ascontiguousarray(H, dtype=float), np.asarray(f, dtype=float),
+                                   self._A, np.asarray(bu, dtype=float), np.asarray(bl, dtype=float),
+                                   self._sense.copy())
+        if flag < 0:
+            raise ValueError(f"DAQP setup failed (exit flag {flag}: {DAQP_EXITFLAGS.get(flag, 'unknown')}); "
+                             "expected a positive definite condensed Hessian")
+
+    def set_matrices(self, H, A) -> None:
+        """New Hessian and general rows (a new model), same shapes."""
+        flag = self.model.update(H=np.ascontiguousarray(H, dtype=float), A=np.ascontiguousarray(A, dtype=float))
+        if flag is not None and flag < 0:
+            raise ValueError(f"DAQP update failed (exit flag {flag}): the new condensed Hessian is not positive definite")
+
+    def solve(self, f, bl, bu, sense=None):
+        """Solve with linear term ``f`` and bounds ``bl``, ``bu``.
+
+        ``sense`` (int32, one flag per row) is the active set to start from; None starts
+        from the active set of the previous solve as DAQP's workspace holds it, with its
+        factorisation (an explicit ``sense`` makes DAQP factorise that active set anew).
+
+        Returns ``(v, lam, success, status, iterations, solver_time)``: the solution, its
+        multipliers (positive where an upper bound is active, negative at a lower one),
+        strict success (exit flag 1), DAQP's status, iterations and its own solve time, s.
+        """
+        if sense is None:
+            self.model.update(f=f, bupper=bu, blower=bl)
+        else:
+            self.model.update(f=f, bupper=bu, blower=bl, sense=sense)
+        v, _, flag, info = self.model.solve()
+        return (v, info["lam"], flag == 1, DAQP_EXITFLAGS.get(flag, f"exit flag {flag}"), info["iterations"],
+                info["solve_time"])
+
+
+def active_set(lam: np.ndarray) -> np.ndarray:
+    """DAQP ``sense`` flags of the active set of multipliers ``lam``: 1 at an upper bound, 3 at a lower one."""
+    out = np.zeros(lam.shape[0], dtype=np.int32)
+    out[lam > 0] = _ACTIVE_UPPER
+    out[lam < 0] = _ACTIVE_LOWER
+    return out
