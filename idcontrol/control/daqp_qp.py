@@ -45,8 +45,8 @@ DAQP_WARM_STARTS = ("previous", "shifted")
 DAQP_EXITFLAGS = {1: "solved", 2: "soft_optimal", -1: "infeasible", -2: "cycling", -3: "unbounded",
                   -4: "iteration limit", -5: "nonconvex", -6: "overdetermined initial active set"}
 
-# sense flags of DAQP: ACTIVE = 1, LOWER = 2
-_ACTIVE_UPPER, _ACTIVE_LOWER = 1, 3
+# sense flags of DAQP: ACTIVE = 1, LOWER = 2, SOFT = 8
+_ACTIVE_UPPER, _ACTIVE_LOWER, SOFT = 1, 3, 8
 
 
 def daqp_settings(extra: dict[str, Any], where: str) -> dict[str, Any]:
@@ -72,20 +72,33 @@ class DAQPLoop:
         Linear term and bounds (simple bounds first).
     settings : dict
         DAQP settings (:func:`daqp_settings`).
+    soft : (rows, rho, w), optional
+        Rows that are soft constraints and their penalty: a violation ``s`` of row ``i``
+        costs ``w[i] s + s^2 / (2 rho[i])`` (DAQP's soft constraints; ``rho = 1/(2 l2)``,
+        ``w = l1`` is the exact penalty ``l1 s + l2 s^2`` of the NMPC's slacks, without
+        slack variables).
 
     The arrays passed to :meth:`solve` are read by DAQP as they are; the caller owns them.
     """
 
-    def __init__(self, H, A, f, bl, bu, settings: dict[str, Any]):
+    def __init__(self, H, A, f, bl, bu, settings: dict[str, Any], *, soft=None):
         import daqp
         self.model = daqp.Model()
         self.model.settings = settings
         self._A = np.ascontiguousarray(A, dtype=float)
         self._n = int(np.shape(H)[0])
-        self._sense = np.zeros(np.shape(bu)[0], dtype=np.int32)
+        # the constant flags of each row (SOFT for the soft rows), OR'ed into every warm start
+        self._base = np.zeros(np.shape(bu)[0], dtype=np.int32)
+        if soft is not None:
+            rows, rho, w = soft
+            self._base[rows] = SOFT
         flag, _ = self.model.setup(np.ascontiguousarray(H, dtype=float), np.asarray(f, dtype=float),
                                    self._A, np.asarray(bu, dtype=float), np.asarray(bl, dtype=float),
-                                   self._sense.copy())
+                                   self._base.copy())
+        if soft is not None:
+            rho_all, w_all = np.zeros(self._base.size), np.zeros(self._base.size)
+            rho_all[rows], w_all[rows] = rho, w
+            self.model.soft_weights(rho_l=rho_all, rho_u=rho_all, w_l=w_all, w_u=w_all)
         if flag < 0:
             raise ValueError(f"DAQP setup failed (exit flag {flag}: {DAQP_EXITFLAGS.get(flag, 'unknown')}); "
                              "expected a positive definite condensed Hessian")
@@ -110,10 +123,11 @@ class DAQPLoop:
         if sense is None:
             self.model.update(f=f, bupper=bu, blower=bl)
         else:
-            self.model.update(f=f, bupper=bu, blower=bl, sense=sense)
+            self.model.update(f=f, bupper=bu, blower=bl, sense=sense | self._base)
         v, _, flag, info = self.model.solve()
-        return (v, info["lam"], flag == 1, DAQP_EXITFLAGS.get(flag, f"exit flag {flag}"), info["iterations"],
-                info["solve_time"])
+        # 2: optimal with soft constraints relaxed (the exact penalty at work), a solution too
+        return (v, info["lam"], flag == 1 or flag == 2, DAQP_EXITFLAGS.get(flag, f"exit flag {flag}"),
+                info["iterations"], info["solve_time"])
 
 
 def active_set(lam: np.ndarray) -> np.ndarray:

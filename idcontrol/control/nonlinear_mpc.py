@@ -25,6 +25,11 @@ and the initial guess: the previous solution shifted one step, primal and dual
 the model.  ``P`` is the Riccati solution of the linearisation at the target (or
 ``task.P``).
 
+``solver="rti"`` solves the same NLP by the real-time iteration of
+:mod:`idcontrol.control.rti` (one Gauss-Newton SQP step a sample on the shifted plan,
+its condensed QP by DAQP), with the IPOPT solver of the same NLP for the first sample
+and as the rescue of a failed QP.
+
 Tracking: the targets are ``x_t,k = x_s(r_k)`` (tracked components on ``r_k``) and
 ``u_t,k = u_s(r_k)`` at the preview points ``r_k`` of ``task.reference.window(k dt, N, dt)``,
 the model's steady states (:class:`~idcontrol.control.tracking.SteadyStates`: an affine
@@ -38,6 +43,7 @@ from __future__ import annotations
 import os
 import shutil
 import tempfile
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -47,6 +53,7 @@ from ..errors import IdcontrolError, OptionError
 from ..models.parametric import FixedFamily, ParametricModel, as_parametric
 from .base import (Controller, Plan, Shift, check_bool, check_choice, check_int, check_positive, soft_bounded,
                    terminal_weight)
+from .rti import RealTimeIteration
 
 __all__ = ["NonlinearMPC", "NMPCOptions"]
 
@@ -57,8 +64,11 @@ class NMPCOptions:
 
     Attributes
     ----------
-    solver : {"ipopt", "sqpmethod"}
-        Interior point (IPOPT, default) or CasADi's SQP method.
+    solver : {"ipopt", "sqpmethod", "rti"}
+        Interior point (IPOPT, default), CasADi's SQP method, or the real-time
+        iteration (:mod:`idcontrol.control.rti`): one Gauss-Newton SQP step per sample
+        on the shifted plan, its condensed QP solved by DAQP, more steps where the step
+        is large, IPOPT for the first sample and where the QP fails.
     qpsol : {"qrqp", "osqp"}
         QP solver of ``sqpmethod`` (active-set qrqp, or OSQP).
     max_iter : int
@@ -69,7 +79,8 @@ class NMPCOptions:
         Start from the shifted previous solution (primal and dual).
     jit : bool
         Generate and compile C code for the NLP functions (needs a C compiler; the
-        build takes seconds, then every iteration is cheaper).
+        build takes seconds, then every iteration is cheaper); with ``solver="rti"``
+        also for the stage function (value and Jacobians) of its linearisation.
     verbose : bool
         Let the solver print.
     slack_l1, slack_l2 : float
@@ -77,6 +88,17 @@ class NMPCOptions:
     solver_options : dict
         Extra options for ``casadi.nlpsol`` (for example ``{"ipopt.linear_solver": "ma27"}``);
         they override the defaults above.
+    rti_step_tol : float
+        ``"rti"``: another SQP iteration while the input step exceeds this fraction of
+        the input range (default 0.05).  A step that large means the optimum moved far
+        since the last sample (a tilted start, a new reference), where one Gauss-Newton
+        step on a linearisation is least accurate; 1 % measurement noise moves the inputs
+        by about 1 % of the range, which one step follows (a tighter tolerance made
+        nearly every noisy sample take two).
+    rti_max_iter : int
+        ``"rti"``: most SQP iterations per sample.
+    daqp_settings : dict
+        ``"rti"``: settings of its QP solver, DAQP, by DAQP's names.
     parametric : bool
         The model's coefficients as NLP parameters (its natural
         :func:`~idcontrol.models.parametric.family_of`), so that ``update_model`` takes
@@ -94,11 +116,18 @@ class NMPCOptions:
     slack_l1: float = 1e4
     slack_l2: float = 1e2
     solver_options: dict[str, Any] = field(default_factory=dict)
+    rti_step_tol: float = 0.05
+    rti_max_iter: int = 3
+    daqp_settings: dict[str, Any] = field(default_factory=dict)
     parametric: bool = False
 
     def _validate(self, where: str) -> None:
         check_bool(where, "parametric", self.parametric)
-        check_choice(where, "solver", self.solver, ("ipopt", "sqpmethod"))
+        check_choice(where, "solver", self.solver, ("ipopt", "sqpmethod", "rti"))
+        check_positive(where, "rti_step_tol", self.rti_step_tol)
+        check_int(where, "rti_max_iter", self.rti_max_iter, 1)
+        if not isinstance(self.daqp_settings, dict):
+            raise OptionError(f"{where}: daqp_settings: expected a dict, received {type(self.daqp_settings).__name__}")
         check_choice(where, "qpsol", self.qpsol, ("qrqp", "osqp"))
         check_int(where, "max_iter", self.max_iter, 1)
         check_positive(where, "tol", self.tol)
@@ -123,7 +152,11 @@ class NonlinearMPC(Controller):
     family : ModelFamily
         The structure ``f(x, u; theta)`` of the NLP's dynamics.
     solver : casadi.Function
-        The NLP solver, built once.
+        The NLP solver, built once (with ``solver="rti"``: the IPOPT solver of the same
+        NLP that starts the real-time iteration and rescues it).
+    n_rescues : int
+        ``solver="rti"``: samples since :meth:`reset` where the QP failed and IPOPT
+        solved the NLP instead (the first sample is not counted).
     """
 
     name = "nmpc"
@@ -160,7 +193,7 @@ class NonlinearMPC(Controller):
         import casadi as ca
         task, opts = self.task, self.options
         N, n_x, n_u = task.horizon, task.n_x, task.n_u
-        bidx = soft_bounded(task)
+        self._bidx = bidx = soft_bounded(task)
         n_b = bidx.size
         m = self.model
         self.family = m.family if opts.parametric else FixedFamily(m)
@@ -213,10 +246,13 @@ class NonlinearMPC(Controller):
         if opts.jit:
             o.update({"jit": True, "compiler": "shell", "jit_name": "idcontrol_nmpc",
                       "jit_options": {"flags": ["-O1"], "verbose": False}})
-        if opts.solver == "ipopt":
+        nlp_solver = "ipopt" if opts.solver in ("ipopt", "rti") else opts.solver
+        if nlp_solver == "ipopt":
             o.update({"ipopt.print_level": 5 if opts.verbose else 0, "ipopt.sb": "yes",
                       "ipopt.max_iter": opts.max_iter, "ipopt.tol": opts.tol})
-            if opts.warm_start:
+            # RTI's IPOPT starts from a primal guess only (the first sample, a failed QP): IPOPT's
+            # default barrier start, not the warm-start settings that trust a primal-dual guess
+            if opts.warm_start and opts.solver == "ipopt":
                 # Trust the shifted guess: small barrier parameter, no push off the bounds.
                 # With mu_init 1e-7 a warm-started step takes about one IPOPT iteration on the
                 # pendulum and the cart (1e-3 needs 3-5), and the first inputs stay within 2e-4
@@ -249,7 +285,7 @@ class NonlinearMPC(Controller):
         try:
             if opts.jit:
                 os.chdir(tempfile.mkdtemp(prefix="idcontrol_jit_"))
-            self.solver = ca.nlpsol(f"nmpc_{getattr(self.model, 'name', 'model')}", opts.solver, nlp, o)
+            self.solver = ca.nlpsol(f"nmpc_{getattr(self.model, 'name', 'model')}", nlp_solver, nlp, o)
         except RuntimeError as exc:
             raise OptionError(f"{self._where}: casadi.nlpsol rejected the options ({exc})") from None
         finally:
@@ -264,6 +300,15 @@ class NonlinearMPC(Controller):
         # The bounds never change: converted to CasADi once (a numpy argument costs ~30 us a call).
         self._bounds_dm = {k: ca.DM(v) for k, v in (("lbx", self._lbx), ("ubx", self._ubx), ("lbg", self._lbg),
                                                      ("ubg", self._ubg))}
+        self._rti = None
+        if opts.solver == "rti":
+            cwd = os.getcwd()
+            try:
+                if opts.jit:
+                    os.chdir(tempfile.mkdtemp(prefix="idcontrol_jit_"))
+                self._rti = RealTimeIteration(self, f, n_th, jit=opts.jit)
+            finally:
+                os.chdir(cwd)
         self._write()
 
     def _write(self) -> None:
@@ -284,6 +329,8 @@ class NonlinearMPC(Controller):
         return lqr_rollout_guess(self, x)
 
     def _solve(self, x: np.ndarray) -> Plan:
+        if self._rti is not None:
+            return self._solve_rti(x)
         N, n_x, n_u, _ = self._dims
         args = dict(p=self._parameters(x), **self._bounds_dm)
         warm = self._warm_start()
@@ -307,6 +354,38 @@ class NonlinearMPC(Controller):
         # converting three vectors to numpy and back (about 0.1 ms a step)
         return Plan(u=U, x=X, status=status, success=success, iterations=int(st.get("iter_count", 0)),
                     solver_time=float(t), warm=(sol["x"], sol["lam_x"], sol["lam_g"]))
+
+    def _solve_rti(self, x: np.ndarray) -> Plan:
+        """One real-time iteration from the shifted plan; IPOPT for a cold start or a failed QP."""
+        t0 = time.perf_counter()
+        p = self._parameters(x)
+        warm = self._warm_start()
+        rescue = "ipopt (first sample)"
+        if warm is not None:
+            (w, lam), steps = warm
+            w = w[self._shift.index(steps)[0]]
+            X, U, w_new, lam_new, status, iters, ok = self._rti.solve(x, p, (w, lam, steps))
+            if ok:
+                return Plan(u=U, x=X, status=status, success=True, iterations=iters,
+                            solver_time=time.perf_counter() - t0, warm=(w_new, lam_new))
+            rescue, guess = f"ipopt ({status})", w
+            guess[:x.size] = x
+        else:
+            guess = self._initial_guess(x)
+            guess[:x.size] = x
+        self.n_rescues += warm is not None
+        sol = self.solver(x0=guess, p=p, **self._bounds_dm)
+        st = self.solver.stats()
+        status = str(st.get("return_status", "unknown"))
+        success = bool(st.get("success", False)) and status in ("Solve_Succeeded", "SUCCESS")
+        N, n_x, n_u, _ = self._dims
+        w = np.asarray(sol["x"], dtype=float).ravel()
+        return Plan(u=w[n_x * (N + 1):n_x * (N + 1) + n_u * N].reshape(N, n_u), x=w[:n_x * (N + 1)].reshape(N + 1, n_x),
+                    status=f"{rescue}: {status}", success=success, iterations=int(st.get("iter_count", 0)),
+                    solver_time=time.perf_counter() - t0, warm=(w, None))
+
+    def _reset(self) -> None:
+        self.n_rescues = 0
 
     def _shift_warm(self, steps: int):
         """``casadi.Function`` ``(w, lam_x, lam_g, x) -> (w0, lam_x0, lam_g0)``: the solution of
