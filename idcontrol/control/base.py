@@ -200,6 +200,11 @@ class Controller(abc.ABC):
 
     name: ClassVar[str] = "controller"
     Options: ClassVar[type] = NoOptions
+    #: ``act`` silences numpy's floating-point warnings around ``_solve`` (a model evaluated
+    #: far from its data may overflow; the result is checked for finiteness either way).  A
+    #: controller whose solve is only products of finite matrices with the checked state may
+    #: set it False and save the context switch (a few microseconds a step).
+    _quiet_solve: bool = True
     #: wall time of the last :meth:`update_model`, s; counts of accepted and refused updates
     last_update_time: float = 0.0
     n_model_updates: int = 0
@@ -536,7 +541,10 @@ class Controller(abc.ABC):
         x = self._check_state(x)
         plan, message = None, ""
         try:
-            with np.errstate(all="ignore"):
+            if self._quiet_solve:
+                with np.errstate(all="ignore"):
+                    plan = self._solve(x)
+            else:
                 plan = self._solve(x)
         except self._solver_errors() as exc:
             message = f"{type(exc).__name__}: {exc}"

@@ -371,6 +371,9 @@ class LinearMPC(Controller):
         blocks = [(0, N, n_u), (nU, N, n_b), (nU + nS, N, n_b), (nU + 2 * nS, N, n_b)]
         self._shift = Shift((blocks[:2], n_v), (blocks, nU + 3 * nS))
         self._dcold = np.zeros(nU + 3 * nS, dtype=np.int32)
+        # outside the lifted space a DAQP step is products of finite matrices with the checked
+        # state (and a preview of finite targets): no floating-point warning to silence
+        self._quiet_solve = self.lifted
         self._daqp_previous = self.options.daqp_warm_start == "previous"
         self._qp_last = (self._pat_P.data(self._Hc), self._pat_A.data(self._Ac))
 
