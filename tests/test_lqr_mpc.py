@@ -281,6 +281,21 @@ def test_daqp_failure_is_recorded_and_the_fallbacks_used(cart):
     assert auto.qp_solver == "osqp" and not auto.condensed
 
 
+def test_daqp_without_state_bounds_takes_a_new_model():
+    """No soft rows at all (the cart without its wall): DAQP has simple bounds only, and a new
+    model is written into it like any other."""
+    task = ic.control.cart_task().with_(x_min=None, x_max=None)
+    a, b = ic.identify("true", plant="cart"), ic.identify("true", plant=ic.make_env("cart", mass=1.3))
+    ctrl = make_controller("mpc", a, task, qp_solver="daqp")
+    x = np.array([28.5, 0.5])
+    u_a = ctrl.act(x)
+    assert ctrl.update_model(b)
+    u = ctrl.act(x)
+    assert ctrl.last_info.success and np.all(np.abs(u) < 10.0)      # unsaturated: a clip would hide a difference
+    assert abs(u[0] - u_a[0]) > 0.1
+    np.testing.assert_allclose(u, make_controller("mpc", b, task, qp_solver="daqp").act(x), atol=1e-9)
+
+
 class _NaNModel(Model):
     """The cart, but NaN for positions below ``-5`` (an identified model outside its data)."""
 

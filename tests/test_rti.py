@@ -110,3 +110,15 @@ def test_rti_options_are_checked(options, match):
     with pytest.raises(ic.errors.OptionError, match=match):
         make_controller("nmpc", ic.identify("true", plant="pendulum"), ic.control.pendulum_task(), solver="rti",
                         **options)
+
+
+def test_rti_without_state_bounds():
+    """No soft rows (the cart without its wall): the QP has input bounds only."""
+    task = ic.control.cart_task().with_(x_min=None, x_max=None)
+    model = ic.identify("true", plant="cart")
+    rti = make_controller("nmpc", model, task, solver="rti")
+    res = ic.run_closed_loop(ic.make_env("cart"), rti, task, n_steps=60, seed=0, x0=[0.0, 0.0])
+    full = ic.run_closed_loop(ic.make_env("cart"), make_controller("nmpc", model, task, **TIGHT), task, n_steps=60,
+                              seed=0, x0=[0.0, 0.0])
+    assert res.metrics.n_fallbacks == 0 and rti.n_rescues == 0
+    assert abs(res.cost / full.cost - 1.0) <= 1e-4

@@ -105,7 +105,11 @@ class DAQPLoop:
 
     def set_matrices(self, H, A) -> None:
         """New Hessian and general rows (a new model), same shapes."""
-        flag = self.model.update(H=np.ascontiguousarray(H, dtype=float), A=np.ascontiguousarray(A, dtype=float))
+        H = np.ascontiguousarray(H, dtype=float)
+        if np.shape(A)[0] == 0:
+            flag = self.model.update(H=H)      # no general rows (daqp indexes into an empty A)
+        else:
+            flag = self.model.update(H=H, A=np.ascontiguousarray(A, dtype=float))
         if flag is not None and flag < 0:
             raise ValueError(f"DAQP update failed (exit flag {flag}): the new condensed Hessian is not positive definite")
 

@@ -52,7 +52,7 @@ class RealTimeIteration:
     n_theta : int
         Length of ``theta``.
     jit : bool
-        Compile the mapped linearisation (CasADi code generation).
+        Compile the stage function of the linearisation (CasADi code generation).
     """
 
     def __init__(self, ctrl, f, n_theta: int, *, jit: bool = False):
@@ -148,7 +148,9 @@ class RealTimeIteration:
 
     # --- one sample ------------------------------------------------------------------------------
     def solve(self, x: np.ndarray, p: np.ndarray, warm):
-        """The plan at measured state ``x`` for NLP parameters ``p``; ``warm`` = ``(w, lam, steps)`` or None.
+        """The plan at measured state ``x`` for NLP parameters ``p``, from ``warm = (w, lam, steps)``: the
+        previous plan's NLP vector already shifted, its QP multipliers (None after an IPOPT solve)
+        and its age in samples.
 
         Returns ``(X (N+1, n_x), U (N, n_u), w, lam, status, iterations, success)``.
         """
@@ -158,8 +160,6 @@ class RealTimeIteration:
         off = n_x + n_x * (N + 1) + n_u * N
         P = p[off:off + n_x * n_x].reshape(n_x, n_x).T
         theta = p[off + n_x * n_x:]
-        if warm is None:
-            return None                      # the caller solves the first sample with IPOPT
         w, lam_prev, steps = warm
         X = w[:n_x * (N + 1)].reshape(N + 1, n_x).copy()
         U = w[n_x * (N + 1):n_x * (N + 1) + n_u * N].reshape(N, n_u).copy()
