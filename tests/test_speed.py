@@ -128,7 +128,9 @@ def test_goals_are_measured_or_say_why_not(smoke):
     _, _, doc = smoke
     goals = doc["goals"]
     mpc = [g for g in goals if "bare condensed DAQP" in g["name"]]
-    assert len(mpc) == 2 * 2 * len(doc["config"]["noise"])                  # median and p95, transient and all
+    labels = {g["name"].split(" / ")[0] for g in mpc}
+    assert "idcontrol mpc (defaults)" in labels and not any("qp_solver=osqp" in label for label in labels)
+    assert len(mpc) == len(labels) * 2 * 2 * len(doc["config"]["noise"])     # median and p95, transient and all
     assert all(g["met"] is not None and _finite(g["measured"]) for g in mpc)
     nmpc = [g for g in goals if g["name"].startswith("NMPC fast mode")]
     assert len(nmpc) == 4 * len(doc["config"]["noise"])

@@ -32,7 +32,8 @@ def goals(extras: dict, grids) -> list[Goal]:
     found = []
     for (task, noise), e in extras.get("linear", {}).items():
         ref = "bare condensed DAQP (near-limit reference)"
-        for label in [k for k in e if k.startswith("idcontrol mpc")]:
+        # the goal is the default's and the near-limit variant's; the explicit OSQP row is a reference, not a goal
+        for label in [k for k in e if k.startswith("idcontrol mpc") and "qp_solver=osqp" not in k]:
             for kind in ("transient", "all"):
                 med, p95 = e[label].get(kind, (None, None)) if ref in e else (None, None)
                 why = "" if ref in e else "the bare DAQP solve was not measured (daqp not installed)"
