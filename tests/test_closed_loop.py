@@ -2,8 +2,14 @@ import numpy as np
 import pytest
 
 import idcontrol as ic
-from idcontrol.closed_loop import (ClosedLoopResult, Disturbance, ReferenceSchedule, compute_metrics, cost_ratio,
-                                   stage_costs)
+from idcontrol.closed_loop import (
+    ClosedLoopResult,
+    Disturbance,
+    ReferenceSchedule,
+    compute_metrics,
+    cost_ratio,
+    stage_costs,
+)
 from idcontrol.control.task import Task
 
 

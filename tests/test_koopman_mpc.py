@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _rollout import rollout  # tests/_rollout.py: the controller tests' own minimal loop
 
 import idcontrol as ic
 from idcontrol.control import Task, cart_task, make_controller
 from idcontrol.control.riccati import RiccatiWarning
 from idcontrol.errors import IncompatibleError
 from idcontrol.models import LiftedLinearModel
-
-from _rollout import rollout  # tests/_rollout.py: the controller tests' own minimal loop
 
 TIGHT = dict(eps_abs=1e-10, eps_rel=1e-10, polishing=True, max_iter=200000)
 

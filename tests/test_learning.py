@@ -16,10 +16,26 @@ import pytest
 import idcontrol as ic
 from idcontrol import signals
 from idcontrol.errors import DataError, IncompatibleError, OptionError
-from idcontrol.learning import (AdaptiveMPC, Candidate, Dithered, KnownModels, LinearFamily, ParameterChange,
-                                ParametricModel, ParametricNMPC, RecursiveDMDc, ReferenceSchedule, SINDyCFamily,
-                                SlidingWindowSINDYc, as_parametric, candidate_grid, design_excitation, family_of,
-                                informativity_score, run_online)
+from idcontrol.learning import (
+    AdaptiveMPC,
+    Candidate,
+    Dithered,
+    KnownModels,
+    LinearFamily,
+    ParameterChange,
+    ParametricModel,
+    ParametricNMPC,
+    RecursiveDMDc,
+    ReferenceSchedule,
+    SINDyCFamily,
+    SlidingWindowSINDYc,
+    as_parametric,
+    candidate_grid,
+    design_excitation,
+    family_of,
+    informativity_score,
+    run_online,
+)
 
 
 @pytest.fixture(scope="module")

@@ -6,14 +6,13 @@ import warnings
 
 import numpy as np
 import pytest
+from _rollout import rollout  # tests/_rollout.py: the controller tests' own minimal loop
 
 import idcontrol as ic
 from idcontrol.control import Task, cart_task, make_controller
 from idcontrol.control.riccati import RiccatiWarning, riccati
 from idcontrol.errors import ModelError
 from idcontrol.models import Model
-
-from _rollout import rollout  # tests/_rollout.py: the controller tests' own minimal loop
 
 TIGHT = dict(eps_abs=1e-10, eps_rel=1e-10, polishing=True, max_iter=200000)
 

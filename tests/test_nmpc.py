@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _rollout import rollout  # tests/_rollout.py: the controller tests' own minimal loop
 
 import idcontrol as ic
 from idcontrol.control import make_controller, pendulum_task
-
-from _rollout import rollout  # tests/_rollout.py: the controller tests' own minimal loop
 
 X0 = [0.0, 0.0, 0.1, 0.0]          # pole 0.1 rad off upright, cart at rest at 0
 DT = 0.02

@@ -21,8 +21,18 @@ import idcontrol as ic
 from idcontrol import signals
 from idcontrol.config import from_mapping
 from idcontrol.errors import ConfigError, DataError
-from idcontrol.learning import (AdaptiveMPC, GateDecision, GatedUpdate, LinearFamily, ParameterChange,
-                                ParametricModel, RecursiveDMDc, as_parametric, prediction_error, run_online)
+from idcontrol.learning import (
+    AdaptiveMPC,
+    GateDecision,
+    GatedUpdate,
+    LinearFamily,
+    ParameterChange,
+    ParametricModel,
+    RecursiveDMDc,
+    as_parametric,
+    prediction_error,
+    run_online,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 

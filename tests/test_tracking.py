@@ -19,7 +19,7 @@ import pytest
 
 import idcontrol as ic
 from idcontrol.control import Reference, Task, make_controller
-from idcontrol.models import LinearModel, LiftedLinearModel
+from idcontrol.models import LiftedLinearModel, LinearModel
 
 DT = 0.1
 SPRING, DAMPING = 2.0, 0.5

@@ -86,5 +86,6 @@ def make_controller(name: str, model, task: Task, *, offset_free: bool = False, 
     return ctrl
 
 
-__all__ = ["Task", "Reference", "cart_task", "pendulum_task", "pendulum_hard_task", "TASKS", "make_controller", "CONTROLLERS", "Controller",
+__all__ = ["Task", "Reference", "cart_task", "pendulum_task", "pendulum_hard_task", "TASKS", "make_controller",
+           "CONTROLLERS", "Controller",
            "StepInfo", "ControllerWarning", "RiccatiWarning", "controller_class"]

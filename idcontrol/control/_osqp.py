@@ -21,8 +21,9 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import OptionError
-from .base import check_bool, check_int, check_positive, shift_blocks, shift_index  # noqa: F401 (re-exported)
+from ..errors import OptionError, check_bool, check_int, check_positive
+from .base import shift_blocks as shift_blocks  # re-exported: the shift helpers lived here before base.py
+from .base import shift_index as shift_index
 
 __all__ = ["OSQPOptions", "PatternedMatrix", "FixedPattern", "shift_blocks", "shift_index", "osqp_settings", "run_osqp",
            "OSQPLoop"]

@@ -50,8 +50,16 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ..errors import (ControllerWarning, DataError, IdcontrolError, IncompatibleError, ModelError, OptionError, ShapeError, as_array,
-                      check_bool, check_choice, check_int, check_options, check_positive)  # noqa: F401 (re-exported)
+from ..errors import (
+    ControllerWarning,
+    DataError,
+    IdcontrolError,
+    IncompatibleError,
+    ModelError,
+    ShapeError,
+    as_array,
+    check_options,
+)
 from .riccati import RiccatiSolution, riccati, riccati_update
 from .task import Task
 from .tracking import SteadyStates
@@ -602,7 +610,8 @@ class Controller(abc.ABC):
         return _NUMERICAL_ERRORS
 
     def __repr__(self) -> str:
-        return f"<{type(self).__name__} {self.name!r} model={getattr(self.model, 'name', '?')!r} task={self.task.name!r}>"
+        model = getattr(self.model, "name", "?")
+        return f"<{type(self).__name__} {self.name!r} model={model!r} task={self.task.name!r}>"
 
 
 # --- shared by the MPC formulations -------------------------------------------------------------

@@ -111,7 +111,8 @@ class DAQPLoop:
         else:
             flag = self.model.update(H=H, A=np.ascontiguousarray(A, dtype=float))
         if flag is not None and flag < 0:
-            raise ValueError(f"DAQP update failed (exit flag {flag}): the new condensed Hessian is not positive definite")
+            raise ValueError(f"DAQP update failed (exit flag {flag}): the new condensed Hessian is not positive "
+                             f"definite")
 
     def solve(self, f, bl, bu, sense=None):
         """Solve with linear term ``f`` and bounds ``bl``, ``bu``.

@@ -60,9 +60,9 @@ from typing import ClassVar
 
 import numpy as np
 
-from ..errors import ModelError, OptionError, check_choice, check_fraction
-from ._osqp import OSQPLoop, OSQPOptions, FixedPattern, PatternedMatrix, osqp_settings
-from .base import Controller, Plan, Shift, check_bool, soft_bounded, terminal_weight
+from ..errors import ModelError, OptionError, check_bool, check_choice, check_fraction
+from ._osqp import FixedPattern, OSQPLoop, OSQPOptions, PatternedMatrix, osqp_settings
+from .base import Controller, Plan, Shift, soft_bounded, terminal_weight
 from .daqp_qp import DAQP_WARM_STARTS, DAQPLoop, active_set, daqp_settings
 from .tracking import AffineModel, SteadyStates
 
@@ -348,7 +348,8 @@ class LinearMPC(Controller):
         self._qp_vectors = None
         self._loop = OSQPLoop(self.solver)
         if opts.polishing and opts.refine > 0:
-            self._loop.set_refine((opts.eps_abs, opts.eps_rel), (opts.eps_abs * opts.refine, opts.eps_rel * opts.refine))
+            tight = (opts.eps_abs * opts.refine, opts.eps_rel * opts.refine)
+            self._loop.set_refine((opts.eps_abs, opts.eps_rel), tight)
 
     # --- DAQP on the condensed QP ------------------------------------------------------------
     def _setup_daqp(self) -> None:

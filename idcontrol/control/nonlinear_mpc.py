@@ -49,10 +49,9 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import IdcontrolError, OptionError
+from ..errors import IdcontrolError, OptionError, check_bool, check_choice, check_int, check_positive
 from ..models.parametric import FixedFamily, ParametricModel, as_parametric
-from .base import (Controller, Plan, Shift, check_bool, check_choice, check_int, check_positive, soft_bounded,
-                   terminal_weight)
+from .base import Controller, Plan, Shift, soft_bounded, terminal_weight
 from .rti import RealTimeIteration
 
 __all__ = ["NonlinearMPC", "NMPCOptions"]

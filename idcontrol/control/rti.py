@@ -154,7 +154,7 @@ class RealTimeIteration:
 
         Returns ``(X (N+1, n_x), U (N, n_u), w, lam, status, iterations, success)``.
         """
-        N, n_x, n_u, n_b = self.N, self.n_x, self.n_u, self.n_b
+        N, n_x, n_u = self.N, self.n_x, self.n_u
         Xt = p[n_x:n_x + n_x * (N + 1)].reshape(N + 1, n_x)
         Ut = p[n_x + n_x * (N + 1):n_x + n_x * (N + 1) + n_u * N].reshape(N, n_u)
         off = n_x + n_x * (N + 1) + n_u * N

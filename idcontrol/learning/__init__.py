@@ -40,13 +40,19 @@ Example::
 from __future__ import annotations
 
 from .adaptive import AdaptiveMPC, ParametricNMPC
-from .design import (Candidate, DesignResult, candidate_grid, design_excitation, evaluate_excitation,
-                     informativity_score, regression_matrix)
+from .design import (
+                     Candidate,
+                     DesignResult,
+                     candidate_grid,
+                     design_excitation,
+                     evaluate_excitation,
+                     informativity_score,
+                     regression_matrix,
+)
 from .episodic import Dithered, EpisodeRecord, EpisodicResult, learn_episodic
 from .estimators import GateDecision, GatedUpdate, KnownModels, RecursiveDMDc, SlidingWindowSINDYc, prediction_error
 from .online import OnlineResult, ParameterChange, ReferenceSchedule, Switched, run_online
-from .parametric import (FixedFamily, LinearFamily, ModelFamily, ParametricModel, SINDyCFamily, as_parametric,
-                         family_of)
+from .parametric import FixedFamily, LinearFamily, ModelFamily, ParametricModel, SINDyCFamily, as_parametric, family_of
 
 __all__ = ["learn_episodic", "EpisodicResult", "EpisodeRecord", "Dithered",
            "run_online", "OnlineResult", "ParameterChange", "ReferenceSchedule", "Switched",

@@ -30,13 +30,34 @@ from ..control import TASKS
 from ..data import collect
 from ..envs import make_env
 from ..errors import ConfigError, check_bool, check_fraction, check_positive
-from ..learning import (AdaptiveMPC, GatedUpdate, OnlineResult, ParameterChange, ParametricNMPC, RecursiveDMDc,
-                        ReferenceSchedule, SlidingWindowSINDYc, Switched, as_parametric, run_online)
+from ..learning import (
+    AdaptiveMPC,
+    GatedUpdate,
+    OnlineResult,
+    ParameterChange,
+    ParametricNMPC,
+    RecursiveDMDc,
+    ReferenceSchedule,
+    SlidingWindowSINDYc,
+    Switched,
+    as_parametric,
+    run_online,
+)
 from ..learning.plots import plot_online_parameters, plot_online_runs
 from ..models import identify
 from ._learning import fmt_changes, ratio
-from .common import (check_names, check_plant_params, check_positive_ints, check_signal_options, check_workers,
-                     cli_main, prepare_out, save_figure, table, write_json)
+from .common import (
+    check_names,
+    check_plant_params,
+    check_positive_ints,
+    check_signal_options,
+    check_workers,
+    cli_main,
+    prepare_out,
+    save_figure,
+    table,
+    write_json,
+)
 
 NAME = "online"
 DESCRIPTION = ("model updated inside the loop (RLS DMDc + MPC in place; sliding-window SINDYc + NMPC parameters) "
