@@ -23,6 +23,7 @@ from .control import CONTROLLERS, TASKS, make_controller
 from .data import collect
 from .envs import PLANTS, make_env
 from .errors import ConfigError, IdcontrolError, IncompatibleError, check_name
+from .estimation import ESTIMATORS, make_estimator
 from .evaluation import evaluate_model
 from .models import IDENTIFIERS, identify
 from .signals import SIGNALS
@@ -77,6 +78,13 @@ class Experiment:
         Plant parameters changed for the closed loop (the data is recorded on the
         nominal plant): ``{"masspole": 0.13}``.
     seed : int
+    estimator : str or None
+        State estimator the controller acts through (``ic.make_estimator``: "kf",
+        "ekf", "mhe"), built on the identified model with the training data as
+        ``data=``; None (default): the controller acts on the raw measurement.
+    estimator_options : dict
+        What ``ic.make_estimator`` gets besides the model and the data, e.g.
+        ``{"disturbance": "input"}`` (needed by ``controller_options={"offset_free": True}``).
     """
 
     plant: str = "cart"
@@ -95,6 +103,9 @@ class Experiment:
     noise: float = 0.0
     mismatch: dict = field(default_factory=dict)
     seed: int = 0
+    # estimation (issue 16): left out of key() at their defaults, so earlier keys stand
+    estimator: str | None = None
+    estimator_options: dict = field(default_factory=dict)
 
     def __post_init__(self):
         check_name("plant", self.plant, PLANTS)
@@ -111,10 +122,19 @@ class Experiment:
             if not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0:
                 raise ConfigError(f"{name}: expected a number >= 0, received {v!r}")
         check_compatible(self.identifier, self.controller)
+        _check_estimator(self.estimator, self.estimator_options)
 
     def key(self) -> str:
-        """A stable identifier of this experiment (used by the benchmark store)."""
-        doc = json.dumps(dataclasses.asdict(self), sort_keys=True, default=str)
+        """A stable identifier of this experiment (used by the benchmark store).
+
+        The estimator fields enter only when set, so an experiment without one keeps
+        the key it had before they existed.
+        """
+        fields = dataclasses.asdict(self)
+        for name in _ESTIMATOR_FIELDS:
+            if fields[name] == _ESTIMATOR_FIELDS[name]:
+                del fields[name]
+        doc = json.dumps(fields, sort_keys=True, default=str)
         return hashlib.sha1(doc.encode()).hexdigest()[:16]
 
     def oracle(self) -> "Experiment":
@@ -122,6 +142,19 @@ class Experiment:
         ctrl = "mpc" if self.controller in _LIFTED_ONLY else self.controller
         return dataclasses.replace(self, identifier="true", identifier_options={}, controller=ctrl,
                                    train_noise=0.0)
+
+
+#: the estimator fields and their defaults (left out of Experiment.key() at these)
+_ESTIMATOR_FIELDS = {"estimator": None, "estimator_options": {}}
+
+
+def _check_estimator(estimator, options) -> None:
+    if estimator is not None:
+        check_name("estimator", estimator, ESTIMATORS)
+    if not isinstance(options, dict):
+        raise ConfigError(f"estimator_options: expected a dict of options, received {options!r}")
+    if options and estimator is None:
+        raise ConfigError(f"estimator_options: expected no options without an estimator, received {options!r}")
 
 
 def check_compatible(identifier: str, controller: str) -> None:
@@ -214,7 +247,8 @@ def run_experiment(exp: Experiment, *, oracle=None, evaluate: bool = True, catch
             scores = evaluate_model(model, collect_validation_data(exp))
         task = make_task(exp)
         ctrl = make_controller(exp.controller, model, task, **exp.controller_options)
-        res = _closed_loop(exp, ctrl, task)
+        est = _estimator(exp, model, data)
+        res = _closed_loop(exp, ctrl, task, estimator=est)
         if oracle is None and exp.identifier != "true":
             oracle = run_experiment(exp.oracle(), evaluate=False, catch=False).result
         if oracle is not None:
@@ -232,10 +266,22 @@ def run_experiment(exp: Experiment, *, oracle=None, evaluate: bool = True, catch
         return ExperimentResult(experiment=exp, error=reason, wall_time=time.perf_counter() - t0)
 
 
-def _closed_loop(exp: Experiment, ctrl, task):
+def _estimator(exp: Experiment, model, data):
+    """The estimator of ``exp`` on ``model``: covariances from the training data, or, for the
+    true model (no data), the known closed-loop measurement noise as ``R_v``."""
+    if exp.estimator is None:
+        return None
+    opts = dict(exp.estimator_options)
+    if data is None and "R_v" not in opts and exp.noise > 0:
+        n_x = model.n_x
+        opts["R_v"] = (exp.noise * _scales(exp.plant, n_x)) ** 2
+    return make_estimator(exp.estimator, model, data=data, **opts)
+
+
+def _closed_loop(exp: Experiment, ctrl, task, estimator=None):
     env = make_env(exp.plant, **exp.mismatch, max_steps=max(exp.n_steps, 1))
     x0 = exp.x0 if exp.x0 is not None else TASK_X0.get(exp.task, None)
     n_x = env.unwrapped.n_x
     return run_closed_loop(env, ctrl, task, n_steps=exp.n_steps, seed=exp.seed, x0=x0,
-                           measurement_noise=exp.noise * _scales(exp.plant, n_x),
+                           measurement_noise=exp.noise * _scales(exp.plant, n_x), estimator=estimator,
                            labels={"identifier": exp.identifier, "signal": exp.signal, "task": exp.task})
