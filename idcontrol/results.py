@@ -499,6 +499,8 @@ def _experiment_from_dict(doc: dict, where: str) -> Experiment:
     hints = typing.get_type_hints(Experiment)
     fields = {}
     for name in _EXPERIMENT_FIELDS:
+        if name not in doc and name in ("estimator", "estimator_options"):
+            continue  # rows written before the estimator fields existed: their defaults
         if name not in doc:
             raise ResultsError(f"{where}: {name}: missing field (the cell's experiment)")
         fields[name] = _as_hint(doc[name], hints[name], where, name)

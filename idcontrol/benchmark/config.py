@@ -20,7 +20,8 @@ __all__ = ["BenchmarkConfig", "default_config", "default_task"]
 
 #: Experiment fields a condition, a plant's options or an axis may set
 EXPERIMENT_OVERRIDES = ("task", "signal", "signal_options", "n_train", "n_episodes", "train_noise",
-                        "identifier_options", "controller_options", "n_steps", "x0", "noise", "mismatch")
+                        "identifier_options", "controller_options", "n_steps", "x0", "noise", "mismatch",
+                        "estimator", "estimator_options")
 #: options given per name (signal / identifier / controller name -> options)
 PER_NAME_OPTIONS = {"signal_options": "signal", "identifier_options": "identifier",
                     "controller_options": "controller"}

@@ -21,6 +21,7 @@ import numpy as np
 from ..control import CONTROLLERS, TASKS
 from ..envs import PLANTS, CartParams, PendulumParams, make_env
 from ..errors import ConfigError, IdcontrolError, check_int, check_name
+from ..experiment import Experiment
 from ..models import IDENTIFIERS
 from ..plotting import _plt
 from ..signals import SIGNALS
@@ -53,6 +54,17 @@ class Config:
     n_steps : int
         Closed-loop steps.
     seeds : int or list of int
+    variants : list of dict
+        Noise-robust configurations run on the same conditions, each a table with
+        ``name``, ``identifier``, ``controller`` and optionally ``identifier_options``,
+        ``controller_options``, ``estimator``, ``estimator_options`` and ``conditions``
+        (``"all"`` (default), ``"noise"`` or ``"mismatch"``: the conditions it runs in).
+        Each runs as its own grid (stored under ``out/variants/<name>``); its rows show
+        the variant's name as the model.  An empty list runs only the raw
+        ``identifiers`` x ``controllers`` grid.
+    raw : bool
+        Also run the raw ``identifiers`` x ``controllers`` grid (no estimator, default
+        identification options): the rows the variants are compared with.
     """
 
     plant: str = "pendulum"
@@ -66,6 +78,8 @@ class Config:
     n_train: int = 1000
     n_steps: int = 250
     seeds: int | list[int] = 20
+    variants: list[dict] = field(default_factory=lambda: [dict(v) for v in DEFAULT_VARIANTS])
+    raw: bool = True
 
     def __post_init__(self):
         where = "robustness config"
@@ -88,6 +102,9 @@ class Config:
         check_int(where, "n_train", self.n_train, 1, error=ConfigError)
         check_int(where, "n_steps", self.n_steps, 1, error=ConfigError)
         _sweep.check_seeds(where, self.seeds)
+        _check_variants(where, self.variants)
+        if not isinstance(self.raw, bool):
+            raise ConfigError(f"{where}: raw: expected true or false, received {self.raw!r}")
 
     def conditions(self) -> tuple[dict, ...]:
         """The grid's conditions: one per noise level, then one per mismatch."""
@@ -95,9 +112,60 @@ class Config:
                 + tuple({"name": mismatch_name(m), "mismatch": m} for m in self.mismatch))
 
 
+#: the noise-robust variants the scenario runs by default (issue 16, item 4): a noise-robust
+#: identification, a state estimator built from the training data, and offset-free
+#: control under the plant changes
+DEFAULT_VARIANTS = (
+    {"name": "dmdc tls + kf", "identifier": "dmdc", "identifier_options": {"method": "tls"},
+     "controller": "mpc", "estimator": "kf"},
+    {"name": "sindyc smoothed + ekf", "identifier": "sindyc", "identifier_options": {"differentiation": "smoothed"},
+     "controller": "nmpc", "estimator": "ekf"},
+    {"name": "edmdc + kf", "identifier": "edmdc", "controller": "mpc", "estimator": "kf"},
+    {"name": "dmdc tls + kf, offset-free", "identifier": "dmdc", "identifier_options": {"method": "tls"},
+     "controller": "mpc", "controller_options": {"offset_free": True}, "estimator": "kf",
+     "estimator_options": {"disturbance": "input"}, "conditions": "mismatch"},
+)
+
+_VARIANT_KEYS = ("name", "identifier", "identifier_options", "controller", "controller_options", "estimator",
+                 "estimator_options", "conditions")
+_VARIANT_CONDITIONS = ("all", "noise", "mismatch")
+
+
+def _check_variants(where: str, variants) -> None:
+    if not isinstance(variants, (list, tuple)):
+        raise ConfigError(f"{where}: variants: expected a list of tables, received {variants!r}")
+    names = []
+    for i, v in enumerate(variants):
+        at = f"{where}: variants[{i}]"
+        if not isinstance(v, dict):
+            raise ConfigError(f"{at}: expected a table with name, identifier, controller, received {v!r}")
+        unknown = sorted(set(v) - set(_VARIANT_KEYS))
+        if unknown:
+            raise ConfigError(f"{at}: unknown key {unknown[0]!r}; valid keys: {', '.join(_VARIANT_KEYS)}")
+        for key in ("name", "identifier", "controller"):
+            if not isinstance(v.get(key), str) or not v[key]:
+                raise ConfigError(f"{at}: {key}: expected a non-empty str, received {v.get(key)!r}")
+        for key in ("identifier_options", "controller_options", "estimator_options"):
+            if not isinstance(v.get(key, {}), dict):
+                raise ConfigError(f"{at}: {key}: expected a table of options, received {v[key]!r}")
+        if v.get("conditions", "all") not in _VARIANT_CONDITIONS:
+            raise ConfigError(f"{at}: conditions: expected one of {list(_VARIANT_CONDITIONS)}, "
+                              f"received {v['conditions']!r}")
+        try:  # the names and the estimator fields, checked as an Experiment checks them
+            Experiment(identifier=v["identifier"], controller=v["controller"], estimator=v.get("estimator"),
+                       estimator_options=v.get("estimator_options", {}))
+        except IdcontrolError as exc:
+            raise ConfigError(f"{at}: {exc}") from None
+        names.append(v["name"])
+    if len(set(names)) != len(names):
+        raise ConfigError(f"{where}: variants: expected distinct names, received {names!r}")
+
+
 #: the reduced run (``--smoke``)
 SMOKE = {"seeds": 2, "n_steps": 60, "n_train": 400, "identifiers": ["sindyc"], "controllers": ["nmpc"],
-         "noise_levels": [0.0, 0.01], "mismatch": [{"masspole": 0.13}]}
+         "noise_levels": [0.0, 0.01], "mismatch": [{"masspole": 0.13}],
+         "variants": [{"name": "dmdc tls + kf", "identifier": "dmdc", "identifier_options": {"method": "tls"},
+                       "controller": "mpc", "estimator": "kf"}]}
 
 COLUMNS = [("identifier", "model"), ("controller", "controller"), ("condition", "condition"), ("n", "runs"),
            ("success_pct", "kept up %"), ("median_ratio", "median cost ratio"), ("failed", "failed")]
@@ -138,7 +206,8 @@ class Result:
     ----------
     config : Config
     rows : tuple of RobustnessRow
-        Sorted by identification method, controller, then the conditions' order.
+        Sorted by identification method (a variant's name for a variant's rows),
+        controller, then the conditions' order.
     breaks : tuple of str
         Per method x controller, the conditions in which fewer than :data:`HOLDS_PCT` %
         of the runs kept the pole up.
@@ -182,19 +251,46 @@ def run(config: Config = Config(), *, out=None, workers: int = 1) -> Result:
     cfg = config
     out = None if out is None else Path(out)
     conditions = cfg.conditions()
-    cells = run_grid(plant=cfg.plant, task=cfg.task, n_steps=cfg.n_steps, seeds=cfg.seeds, out=out, workers=workers,
-                     plant_extra={"n_train": cfg.n_train}, name="robustness", signals=(cfg.signal,),
-                     identifiers=tuple(cfg.identifiers), controllers=tuple(cfg.controllers), conditions=conditions)
+    rows = []
+    if cfg.raw:
+        cells = run_grid(plant=cfg.plant, task=cfg.task, n_steps=cfg.n_steps, seeds=cfg.seeds, out=out,
+                         workers=workers, plant_extra={"n_train": cfg.n_train}, name="robustness",
+                         signals=(cfg.signal,), identifiers=tuple(cfg.identifiers),
+                         controllers=tuple(cfg.controllers), conditions=conditions)
+        rows += [RobustnessRow(identifier=i, controller=k, condition=c, summary=summarize(g))
+                 for (i, k, c), g in group(cells, lambda r: (r.identifier, r.controller, r.condition)).items()]
+    for v in cfg.variants:
+        rows += _variant_rows(cfg, v, conditions, out, workers)
     order = {c["name"]: i for i, c in enumerate(conditions)}
-    rows = sorted((RobustnessRow(identifier=i, controller=k, condition=c, summary=summarize(g))
-                   for (i, k, c), g in group(cells, lambda r: (r.identifier, r.controller, r.condition)).items()),
-                  key=lambda r: (r.identifier, r.controller, order.get(r.condition, 99)))
+    rows.sort(key=lambda r: (r.identifier, r.controller, order.get(r.condition, 99)))
     result = Result(config=cfg, rows=tuple(rows), breaks=_breaking_points(rows), wall_time=time.perf_counter() - t0)
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         _figure(result.rows, conditions, out / "robustness.png")
         write_json(out / "results.json", result.to_dict())
     return result
+
+
+def _variant_rows(cfg: Config, variant: dict, conditions, out: Path | None, workers: int) -> list[RobustnessRow]:
+    """One variant's grid: its identifier, controller and estimator in the conditions it runs in."""
+    which = variant.get("conditions", "all")
+    est = {} if variant.get("estimator") is None else {
+        "estimator": variant["estimator"], "estimator_options": dict(variant.get("estimator_options", {}))}
+    conds = tuple({**c, **est} for c in conditions
+                  if which == "all" or (which == "mismatch") == ("mismatch" in c))
+    ident, ctrl = variant["identifier"], variant["controller"]
+    cells = run_grid(plant=cfg.plant, task=cfg.task, n_steps=cfg.n_steps, seeds=cfg.seeds,
+                     out=None if out is None else out / "variants" / _slug(variant["name"]), workers=workers,
+                     plant_extra={"n_train": cfg.n_train}, name=f"robustness {variant['name']}",
+                     signals=(cfg.signal,), identifiers=(ident,), controllers=(ctrl,), conditions=conds,
+                     identifier_options={ident: dict(variant.get("identifier_options", {}))},
+                     controller_options={ctrl: dict(variant.get("controller_options", {}))})
+    return [RobustnessRow(identifier=variant["name"], controller=ctrl, condition=c, summary=summarize(g))
+            for (c,), g in group(cells, lambda r: (r.condition,)).items()]
+
+
+def _slug(name: str) -> str:
+    return "".join(ch if ch.isalnum() else "_" for ch in name).strip("_")
 
 
 def _breaking_points(rows: list[RobustnessRow]) -> tuple[str, ...]:
