@@ -127,3 +127,24 @@ def test_a_robustness_variant_runs_with_its_estimator(tmp_path):
               if r.role == "cell"]
     assert stored and all(r.experiment.estimator == "kf" and r.experiment.identifier_options == {"method": "tls"}
                           for r in stored)
+
+
+def test_the_estimation_benchmark_grid_runs_with_and_without_the_estimator():
+    from pathlib import Path
+
+    from idcontrol.benchmark import BenchmarkConfig
+    from idcontrol.benchmark.grid import expand_grid
+    from idcontrol.config import load_config
+    path = Path(__file__).resolve().parents[1] / "scenarios" / "benchmark_estimation.toml"
+    grid = expand_grid(load_config(path, BenchmarkConfig))
+    by_condition = {}
+    for cell in grid.cells:
+        e = cell.experiment
+        by_condition.setdefault(cell.condition, set()).add(
+            (e.estimator, e.controller_options.get("offset_free", False), e.estimator_options.get("disturbance")))
+    assert by_condition["noisy"] == {(None, False, None)} and by_condition["mismatch"] == {(None, False, None)}
+    assert by_condition["noisy + kf"] == {("kf", False, None)}
+    assert by_condition["mismatch + offset-free"] == {("kf", True, "input")}
+    # an oracle per estimator setting: the yardstick runs the same estimator kind on the true model
+    assert {(o.experiment.estimator, o.experiment.controller_options.get("offset_free", False))
+            for o in grid.oracles} == {(None, False), ("kf", False), ("kf", True)}
