@@ -124,6 +124,10 @@ DEFAULT_VARIANTS = (
     {"name": "dmdc tls + kf, offset-free", "identifier": "dmdc", "identifier_options": {"method": "tls"},
      "controller": "mpc", "controller_options": {"offset_free": True}, "estimator": "kf",
      "estimator_options": {"disturbance": "input"}, "conditions": "mismatch"},
+    {"name": "sindyc smoothed + ekf, offset-free", "identifier": "sindyc",
+     "identifier_options": {"differentiation": "smoothed"}, "controller": "nmpc",
+     "controller_options": {"offset_free": True}, "estimator": "ekf", "estimator_options": {"disturbance": "input"},
+     "conditions": "mismatch"},
 )
 
 _VARIANT_KEYS = ("name", "identifier", "identifier_options", "controller", "controller_options", "estimator",
