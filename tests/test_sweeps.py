@@ -69,3 +69,13 @@ def test_the_old_names_in_sweeps_are_the_new_modules():
     assert sweeps.run_signals is signals.main and sweeps.SignalsConfig is signals.Config
     assert sweeps.run_data_efficiency is data_efficiency.main and sweeps.DataEfficiencyConfig is data_efficiency.Config
     assert sweeps.run_robustness is robustness.main and sweeps.RobustnessConfig is robustness.Config
+
+
+def test_robustness_toml_runs_the_default_variants():
+    """The scenario's file and its Config defaults list the same noise-robust variants."""
+    import tomllib
+    from pathlib import Path
+    doc = tomllib.loads((Path(__file__).resolve().parents[1] / "scenarios" / "robustness.toml").read_text())
+    assert doc["variants"] == [dict(v) for v in robustness.DEFAULT_VARIANTS]
+    assert all(v.get("estimator") for v in doc["variants"])
+    assert doc["raw"] is False and robustness.Config().raw is True
