@@ -1,7 +1,10 @@
 """Scenario ``robustness``: success rate (pole kept up) under measurement noise and parameter mismatch.
 
 One small benchmark grid whose conditions are the noise levels and the plant changes:
-every identification method x controller x condition x seed.
+every identification method x controller x condition x seed (the raw rows), and one grid
+per *variant* (:data:`DEFAULT_VARIANTS`): an identifier with its noise-robust options, a
+state estimator built from the training data, and optionally offset-free control, in
+the same conditions (measured table: ``docs/robustness.md``).
 
 >>> from idcontrol.scenarios import robustness          # doctest: +SKIP
 >>> result = robustness.run(robustness.Config(seeds=4), out="out/robustness", workers=2)
