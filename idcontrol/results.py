@@ -541,7 +541,7 @@ def _experiment_from_dict(doc: dict, where: str) -> Experiment:
     hints = typing.get_type_hints(Experiment)
     fields = {}
     for name in _EXPERIMENT_FIELDS:
-        if name in _EXPERIMENT_ADDED and name not in doc:
+        if name not in doc and (name in _EXPERIMENT_ADDED or name in ("estimator", "estimator_options")):
             continue  # a row written before the field existed: its default
         if name not in doc:
             raise ResultsError(f"{where}: {name}: missing field (the cell's experiment)")
