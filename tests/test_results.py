@@ -50,8 +50,8 @@ def test_rows_written_before_the_schema_load_and_are_written_back_unchanged():
                         if f.default is not dataclasses.MISSING}
             assert set(new_m) - set(old_m) <= set(defaults)
             assert all(new_m[k] == defaults[k] for k in set(new_m) - set(old_m))
-        # the fields an old row left out (a failed row has no cost) are written as null
-        assert all(again[k] in (None, []) for k in set(again) - set(doc))
+        # the fields an old row left out (a failed row has no cost, no estimator) are written empty
+        assert all(again[k] in (None, [], {}) for k in set(again) - set(doc))
         assert CellResult.from_dict(again) == row
 
 
