@@ -132,3 +132,20 @@ def test_what_is_not_a_model_is_refused_naming_what_is_expected():
     x = ca.SX.sym("x", 2)
     with pytest.raises(IncompatibleError, match="2 inputs"):
         as_model(ca.Function("g", [x], [x]), dt=0.1)
+
+
+def test_every_controller_takes_a_statespace_and_koopman_mpc_lifts_it_by_the_identity():
+    import control
+
+    sys = control.ss(np.array([[1.0, 0.1], [0.0, 1.0]]), np.array([[0.005], [0.1]]), np.eye(2), 0, dt=0.1)
+    task = ic.Task(x_ref=[1.0, 0.0], Q=[1.0, 0.1], R=[[0.01]], u_min=[-1.0], u_max=[1.0], horizon=20)
+    runs = {}
+    for name in ("lqr", "mpc", "nmpc", "koopman_mpc"):
+        ctrl = ic.make_controller(name, sys, task)
+        env = ic.envs.LinearEnv(sys.A, sys.B, dt=0.1, u_min=[-1.0], u_max=[1.0])
+        runs[name] = ic.run_closed_loop(env, ctrl, task, n_steps=60)
+        assert abs(runs[name].x[-1, 0] - 1.0) < 1e-3, name
+    # the condensed QP in the (identity-)lifted space is the same problem as the sparse one
+    np.testing.assert_allclose(runs["koopman_mpc"].u, runs["mpc"].u, atol=1e-6)
+    with pytest.raises(IncompatibleError, match="lifted"):
+        ic.make_controller("koopman_mpc", ic.LinearModel(sys.A, sys.B, dt=0.1, c=[0.1, 0.0]), task)

@@ -15,8 +15,11 @@ from __future__ import annotations
 import dataclasses
 import importlib
 
+import numpy as np
+
 from ..errors import IncompatibleError, check_bool, check_name
-from ..models.interop import as_model
+from ..models.base import LinearModel
+from ..models.interop import as_lifted, as_model
 from ..reference import Reference
 from .base import Controller, ControllerWarning, StepInfo
 from .offset_free import offset_free_model
@@ -72,6 +75,8 @@ def make_controller(name: str, model, task: Task, *, offset_free: bool = False, 
     """
     cls = controller_class(name)
     model = as_model(model)
+    if name == "koopman_mpc" and isinstance(model, LinearModel) and not np.any(model.c):
+        model = as_lifted(model)        # a plain linear model is lifted-linear with the identity lift
     offset_free = check_bool(f"make_controller({name!r})", "offset_free", offset_free)
     if not offset_free:
         return cls(model, task, **options)

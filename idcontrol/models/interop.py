@@ -21,9 +21,9 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import IncompatibleError, ShapeError, check_positive
-from .base import LinearModel, Model
+from .base import LiftedLinearModel, LinearModel, Model
 
-__all__ = ["as_model", "to_statespace", "CasadiModel"]
+__all__ = ["as_model", "to_statespace", "CasadiModel", "IdentityLifted", "as_lifted"]
 
 #: what a controller needs of a model (the duck-typed check of ``Controller``)
 _MODEL_ATTRS = ("n_x", "n_u", "predict", "linearize", "steady_state")
@@ -153,3 +153,44 @@ def _from_statespace(sys, dt):
 def to_statespace(model: Model, x_eq=None, u_eq=None):
     """``model.to_statespace(x_eq, u_eq)``: see :meth:`~idcontrol.models.base.Model.to_statespace`."""
     return model.to_statespace(x_eq, u_eq)
+
+
+class IdentityLifted(LiftedLinearModel):
+    """A linear model ``x+ = A x + B u`` seen as lifted-linear with the identity lift (``C = I``).
+
+    What lets a plain :class:`~idcontrol.models.base.LinearModel` (or a python-control
+    ``StateSpace``) go to ``koopman_mpc``, whose QP is written in the lifted space.
+    """
+
+    name = "linear"
+
+    def __init__(self, A, B, *, dt: float, **kwargs):
+        A = np.asarray(A, dtype=float)
+        super().__init__(A, B, np.eye(A.shape[0]), dt=dt, n_x=A.shape[0], n_u=np.shape(B)[1], **kwargs)
+
+    def _lift(self, x):
+        return x
+
+    def _casadi_lift(self, x):
+        return x
+
+    def _predict(self, x, u):
+        return x @ self.A.T + u @ self.B.T
+
+    def _casadi_expr(self, x, u):
+        return self.A @ x + self.B @ u
+
+    def _jacobians(self, x_eq, u_eq):
+        return self.A.copy(), self.B.copy()
+
+
+def as_lifted(model) -> LiftedLinearModel:
+    """``model`` as a lifted-linear model: itself if it is one, the identity lift of a linear model without
+    an affine term; anything else is refused, saying why."""
+    if isinstance(model, LiftedLinearModel):
+        return model
+    if isinstance(model, LinearModel) and not np.any(model.c):
+        return IdentityLifted(model.A, model.B, dt=model.dt, state_names=model.state_names,
+                              input_names=model.input_names)
+    raise IncompatibleError(f"koopman_mpc needs a model that is linear in a lifted space (dmdc, edmdc, or a linear "
+                            f"model x+ = A x + B u); received {type(model).__name__}")
