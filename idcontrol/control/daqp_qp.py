@@ -78,6 +78,8 @@ class DAQPLoop:
         ``w = l1`` is the exact penalty ``l1 s + l2 s^2`` of the NMPC's slacks, without
         slack variables).
 
+    Notes
+    -----
     The arrays passed to :meth:`solve` are read by DAQP as they are; the caller owns them.
     """
 

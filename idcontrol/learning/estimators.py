@@ -271,7 +271,7 @@ class KnownModels:
 # --- the gate ------------------------------------------------------------------------------------------
 
 def prediction_error(model, x, u, x_next, horizon: int, weights=None, *, max_starts: int | None = None) -> float:
-    """Mean weighted squared ``1 .. horizon``-step prediction error of ``model`` on a run of transitions.
+    """Mean weighted squared k-step prediction error, k = 1 to ``horizon``, of ``model`` on a run of transitions.
 
     From every transition ``i`` at which ``horizon`` consecutive transitions start
     (``x_next[j] == x[j + 1]`` within them), the model is run ``horizon`` steps on the
