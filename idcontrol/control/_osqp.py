@@ -78,6 +78,8 @@ class OSQPOptions:
         check_positive(where, "slack_l2", self.slack_l2, allow_zero=True)
         if not isinstance(self.osqp_settings, dict):
             raise OptionError(f"{where}: osqp_settings: expected a dict, received {type(self.osqp_settings).__name__}")
+        if self.osqp_settings:          # checked where they enter, even when another QP solver is chosen
+            osqp_settings(self, where)
 
 
 _OWN = {"verbose", "eps_abs", "eps_rel", "max_iter", "adaptive_rho_interval", "polishing", "warm_starting"}
