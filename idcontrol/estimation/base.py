@@ -261,9 +261,9 @@ class Estimator(abc.ABC):
         x0 = self.model.C @ s0[:self.n_z] if self.lifted else s0[:self.n_x]
         return self._linearised(x0, self.u_eq)[0]
 
+    @abc.abstractmethod
     def _step(self, s: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The model's one-step map of the estimator's state and its Jacobian ``(s_next, F)``."""
-        raise NotImplementedError
 
     def _fallback(self, y, u) -> tuple[np.ndarray, np.ndarray, str]:
         """Estimate after a failed step: the prediction from the previous estimate, else hold it."""
