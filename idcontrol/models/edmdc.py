@@ -25,8 +25,10 @@ from typing import Any, ClassVar
 import numpy as np
 import scipy.linalg
 
-from ..errors import DataError, check_bool, check_int, check_name, check_positive
+from ..errors import (DataError, IncompatibleError, ModelError, ShapeError, as_array, check_bool, check_int,
+                      check_name, check_positive)
 from .base import LiftedLinearModel, check_data_for_model, options_from, training_snapshots
+from .dmdc import _dmdc_fb, _dmdc_tls
 from .observables import Lifting, build_lifting
 
 __all__ = ["EDMDcModel", "EDMDcOptions", "fit_edmdc"]
@@ -126,6 +128,19 @@ class EDMDcOptions:
         Tikhonov weight (>= 0) per sample on the scaled regression coefficients.
     keep_clipped : bool
         Keep transitions where the plant hit a limit (default False).
+    method : {"lstsq", "tls", "fb"}
+        ``"lstsq"`` (default): least squares (with ``ridge``).  ``"tls"``: total least
+        squares on the lifted snapshot pairs ``[Z U] -> Z+`` with the inputs known
+        exactly (DMDc's mixed LS-TLS), each lifted coordinate whitened by the noise it
+        receives from noise on the state (first-order propagation through the
+        observables' Jacobian).  ``"fb"``: forward-backward DMD on the lifted
+        snapshots.  Both remove the bias measurement noise gives least squares
+        (errors in variables: the regressors ``Z`` are noisy); ``ridge`` applies to
+        ``"lstsq"`` only.
+    noise_std : array-like, shape (n_x,), optional
+        ``method="tls"`` only: relative measurement-noise level of each *state* (only
+        ratios matter, all > 0); default equal in the units of the data.  The noise of
+        each lifted coordinate follows from it.
 
     """
 
@@ -142,6 +157,8 @@ class EDMDcOptions:
     trig_states: Any = None
     ridge: float = 0.0
     keep_clipped: bool = False
+    method: str = "lstsq"
+    noise_std: Any = None
 
     def __post_init__(self):
         where = self.where
@@ -154,6 +171,22 @@ class EDMDcOptions:
             set_("rbf_width", check_positive(where, "rbf_width (standardised units)", self.rbf_width, error=DataError))
         set_("ridge", check_positive(where, "ridge", self.ridge, allow_zero=True, error=DataError))
         check_bool(where, "keep_clipped", self.keep_clipped, error=DataError)
+        check_name("EDMDc method", self.method, _EDMDC_METHODS)
+        if self.method != "lstsq" and self.ridge > 0:
+            raise IncompatibleError(f"{where}: ridge applies to method='lstsq' only, received method="
+                                    f"{self.method!r} with ridge={self.ridge!r}")
+        if self.noise_std is not None:
+            if self.method != "tls":
+                raise IncompatibleError(f"{where}: noise_std applies to method='tls' only, "
+                                        f"received method={self.method!r}")
+            noise_std = as_array(f"{where}: noise_std", self.noise_std, ndim=1)
+            if np.any(noise_std <= 0):
+                raise DataError(f"{where}: noise_std: expected positive values, received {noise_std.tolist()}")
+            noise_std.setflags(write=False)
+            set_("noise_std", noise_std)
+
+
+_EDMDC_METHODS = ("lstsq", "tls", "fb")
 
 
 def fit_edmdc(data, **options) -> EDMDcModel:
@@ -164,7 +197,9 @@ def fit_edmdc(data, **options) -> EDMDcModel:
     ``||Z+ - Z A' - U B'||_F^2 + ridge * N * ||[A B] S||^2`` over the N snapshot pairs
     (S scales each regressor to unit RMS), solved here by ``scipy.linalg.lstsq``
     rather than by pykoopman's EDMDc regressor (same result without ridge, see the
-    module docstring for why).
+    module docstring for why).  With noisy states least squares is biased (the
+    regressors ``Z`` carry the noise); ``method="tls"`` or ``"fb"`` fit the same
+    lifted snapshot pairs with DMDc's errors-in-variables regressions.
 
     Parameters
     ----------
@@ -172,7 +207,8 @@ def fit_edmdc(data, **options) -> EDMDcModel:
     **options
         The fields of :class:`EDMDcOptions` (``observables``, ``n_centers``,
         ``rbf_width``, ``rbf_kernel``, ``centers``, ``seed``, ``degree``,
-        ``poly_states``, ``trig_states``, ``ridge``, ``keep_clipped``); an unknown one
+        ``poly_states``, ``trig_states``, ``ridge``, ``keep_clipped``, ``method``,
+        ``noise_std``); an unknown one
         raises :class:`~idcontrol.errors.OptionError`.
 
     Returns
@@ -191,10 +227,22 @@ def fit_edmdc(data, **options) -> EDMDcModel:
     if not (np.all(np.isfinite(Z)) and np.all(np.isfinite(Zp))):
         raise DataError("identify('edmdc'): the observables are not finite on the training data "
                         f"({lifting.names}); choose observables defined on the data")
-    A, B = _ridge_AB(Z, U, Zp, opts.ridge)
+    n_x = X.shape[1]
+    if opts.noise_std is not None and opts.noise_std.shape != (n_x,):
+        raise ShapeError(f"{EDMDcOptions.where}: noise_std: expected shape ({n_x},), "
+                         f"received shape {opts.noise_std.shape}")
+    if opts.method == "lstsq":
+        A, B = _ridge_AB(Z, U, Zp, opts.ridge)
+    elif opts.method == "tls":
+        A, B = _lifted_tls(lifting, X, Z, U, Zp, opts.noise_std)
+    else:
+        A, B = _rethrow("fb", _dmdc_fb, Z, U, Zp)
+    if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
+        raise ModelError(f"identify('edmdc', method={opts.method!r}): the regression gave non-finite A or B; "
+                         "check the data's conditioning or use fewer observables")
     fit_time = time.perf_counter() - t0
     residual = Zp[:, :X.shape[1]] - (Z @ A.T + U @ B.T)[:, :X.shape[1]]
-    info = {"observables": lifting.names, "ridge": opts.ridge, "n_transitions": int(X.shape[0]),
+    info = {"observables": lifting.names, "method": opts.method, "ridge": opts.ridge, "n_transitions": int(X.shape[0]),
             "n_left_out": int(sum(tr.n_steps for tr in trajs) - X.shape[0]),
             "train_one_step_rmse": np.sqrt((residual**2).mean(axis=0)).tolist(),
             "spectral_radius": float(np.max(np.abs(np.linalg.eigvals(A))))}
@@ -217,3 +265,39 @@ def _ridge_AB(Z, U, Zp, ridge):
     theta = scipy.linalg.lstsq(P, T)[0] / s[:, None]
     n_z = Z.shape[1]
     return theta[:n_z].T, theta[n_z:].T
+
+
+def _lifted_noise_std(lifting, X, noise_std):
+    """RMS noise of each lifted coordinate for state noise ``noise_std`` (first order).
+
+    ``std(g_j(x + e)) ~ sqrt(mean_k sum_i (dg_j/dx_i (x_k) sigma_i)^2)``, the Jacobian by
+    central differences over the training states; the state rows of ``z`` get exactly
+    ``sigma``.  A coordinate the noise does not reach (a constant) gets the smallest
+    positive level, so the whitening stays finite.
+    """
+    n_x = X.shape[1]
+    sigma = np.ones(n_x) if noise_std is None else np.asarray(noise_std, dtype=float)
+    var = np.zeros(lifting.n_z)
+    for i in range(n_x):
+        h = 1e-6 * max(1.0, float(np.max(np.abs(X[:, i]))))
+        step = np.zeros(n_x)
+        step[i] = h
+        d = (lifting(X + step) - lifting(X - step)) / (2 * h)
+        var += sigma[i] ** 2 * (d**2).mean(axis=0)
+    std = np.sqrt(var)
+    std[:n_x] = sigma
+    floor = np.min(std[std > 0]) if np.any(std > 0) else 1.0
+    return np.where(std > 0, std, floor)
+
+
+def _lifted_tls(lifting, X, Z, U, Zp, noise_std):
+    """Mixed LS-TLS (:func:`~idcontrol.models.dmdc._dmdc_tls`) on the lifted snapshots."""
+    return _rethrow("tls", _dmdc_tls, Z, U, Zp, _lifted_noise_std(lifting, X, noise_std))
+
+
+def _rethrow(method, fit, *args):
+    """Run a DMDc regression on lifted snapshots; its errors name ``identify('edmdc')``."""
+    try:
+        return fit(*args)
+    except ModelError as exc:
+        raise ModelError(str(exc).replace("identify('dmdc'", "identify('edmdc'")) from None
