@@ -186,7 +186,7 @@ class EDMDcOptions:
             set_("noise_std", noise_std)
 
 
-_EDMDC_METHODS = ("lstsq", "tls", "fb")
+_EDMDC_METHODS = ("lstsq", "tls", "fb", "iv")
 
 
 def fit_edmdc(data, **options) -> EDMDcModel:
@@ -233,6 +233,8 @@ def fit_edmdc(data, **options) -> EDMDcModel:
                          f"received shape {opts.noise_std.shape}")
     if opts.method == "lstsq":
         A, B = _ridge_AB(Z, U, Zp, opts.ridge)
+    elif opts.method == "iv":
+        A, B = _lifted_iv(trajs, lifting, opts.keep_clipped)
     elif opts.method == "tls":
         A, B = _lifted_tls(lifting, X, Z, U, Zp, opts.noise_std)
     else:
@@ -293,6 +295,46 @@ def _lifted_noise_std(lifting, X, noise_std):
 def _lifted_tls(lifting, X, Z, U, Zp, noise_std):
     """Mixed LS-TLS (:func:`~idcontrol.models.dmdc._dmdc_tls`) on the lifted snapshots."""
     return _rethrow("tls", _dmdc_tls, Z, U, Zp, _lifted_noise_std(lifting, X, noise_std))
+
+
+#: lags of the instruments of method="iv"
+_IV_LAGS = 2
+
+
+def _lifted_iv(trajs, lifting, keep_clipped):
+    """Instrumental variables (two-stage least squares) on the lifted snapshot pairs.
+
+    The regressors ``[z_k, u_k]`` carry the measurement noise ``e_k`` (through the
+    observables), the target ``z_{k+1}`` carries ``e_{k+1}``.  White measurement noise
+    makes the lagged ``[z_{k-1}, u_{k-1}, z_{k-2}, u_{k-2}]`` uncorrelated with both,
+    yet correlated with the regressors (the dynamics), so they are instruments: the
+    regressors are projected on them, then regressed (2SLS).  ``u_k`` itself is no
+    instrument, since closed-loop data feeds the noisy measurement back into it.
+    """
+    Phi, W, T = [], [], []
+    for tr in trajs:
+        z = lifting(tr.x)
+        keep = np.ones(tr.n_steps, bool) if keep_clipped else ~tr.clipped
+        ks = [k for k in range(_IV_LAGS, tr.n_steps) if keep[k]]
+        if not ks:
+            continue
+        ks = np.asarray(ks)
+        Phi.append(np.hstack([z[ks], tr.u[ks]]))
+        W.append(np.hstack([np.hstack([z[ks - lag], tr.u[ks - lag]]) for lag in range(1, _IV_LAGS + 1)]))
+        T.append(z[ks + 1])
+    if not Phi:
+        raise DataError(f"identify('edmdc', method='iv'): expected trajectories longer than {_IV_LAGS + 1} "
+                        "steps (the instruments are lagged snapshots), received none")
+    Phi, W, T = np.vstack(Phi), np.vstack(W), np.vstack(T)
+    check_data_for_model("edmdc", Phi.shape[0], W.shape[1])
+    sp = np.sqrt((Phi**2).mean(axis=0))
+    sp = np.where(sp > 0, sp, 1.0)
+    sw = np.sqrt((W**2).mean(axis=0))
+    sw = np.where(sw > 0, sw, 1.0)
+    Phi_hat = (W / sw) @ scipy.linalg.lstsq(W / sw, Phi / sp)[0]
+    theta = scipy.linalg.lstsq(Phi_hat, T)[0] / sp[:, None]
+    n_z = lifting.n_z
+    return theta[:n_z].T, theta[n_z:].T
 
 
 def _rethrow(method, fit, *args):
