@@ -25,7 +25,7 @@ def test_unknown_option_message_is_exactly_the_documented_one():
     assert str(info.value) == ("identify('dmdc') got unknown option(s) 'svd_rnk'; valid options: keep_clipped, "
                                "method, noise_std, svd_output_rank, svd_rank")
     with pytest.raises(OptionError, match=r"identify\('edmdc'\) got unknown option\(s\) 'n_centres'; valid options: "
-                                          r"centers, degree, keep_clipped, n_centers, observables"):
+                                          r"centers, degree, keep_clipped, method, n_centers, noise_std, observables"):
         ic.identify("edmdc", _TRAJ, n_centres=3)
     with pytest.raises(OptionError, match=r"identify\('true'\) got unknown option\(s\) 'saturated'; valid options: "
                                           r"param_scale, plant, plant_params, saturate$"):

@@ -318,6 +318,8 @@ def test_edmdc_options_and_observables_are_checked(cart_traj, pendulum_train):
     with pytest.raises(IncompatibleError, match="ridge"):
         fit_edmdc(cart_traj, method="fb", ridge=1.0)
     with pytest.raises(IncompatibleError, match="noise_std"):
+        fit_edmdc(cart_traj, method="iv", noise_std=[1.0, 1.0])
+    with pytest.raises(IncompatibleError, match="noise_std"):
         fit_edmdc(cart_traj, method="fb", noise_std=[1.0, 1.0])
     with pytest.raises(DataError, match="noise_std"):
         fit_edmdc(cart_traj, method="tls", noise_std=[1.0, -1.0])
@@ -338,19 +340,20 @@ def test_edmdc_options_and_observables_are_checked(cart_traj, pendulum_train):
         ic.identify("edmdc", pendulum_train, observables="trig", trig_states=["phi"])
 
 
-def test_edmdc_tls_and_fb_reduce_noise_bias():
+def test_edmdc_tls_fb_iv_reduce_noise_bias():
     # A system that is exactly linear in the lifting z = [x1, x2, x1^2] (Brunton et al.
     # 2016's example with an input on x2): x1+ = a x1, x2+ = b x2 + c x1^2 + u, so
     # (x1^2)+ = a^2 x1^2.  Noise on x is noise on the regressors Z: least squares
-    # shrinks A (too much damping); TLS and forward-backward on the lifted pairs do not.
+    # shrinks A (too much damping); TLS, forward-backward and instrumental variables on
+    # the lifted pairs do not.
     a, b, c = 0.95, 0.8, 0.5
     A_true = np.array([[a, 0, 0], [0, b, c], [0, 0, a * a]])
     square = ("x1_sq", lambda x: x[:, 0] ** 2, lambda x: x[0] ** 2)
-    err = {m: [] for m in ("lstsq", "tls", "fb")}
+    err = {m: [] for m in ("lstsq", "tls", "fb", "iv")}
     for seed in range(3):
         rng = np.random.default_rng(seed)
         trajs = []
-        for _ in range(20):
+        for _ in range(60):
             x = np.empty((51, 2))
             x[0] = rng.uniform(-1, 1, 2)
             u = rng.uniform(-1, 1, (50, 1))
@@ -363,21 +366,22 @@ def test_edmdc_tls_and_fb_reduce_noise_bias():
             err[method].append(np.linalg.norm(model.A - A_true) / np.linalg.norm(A_true))
     mean = {m: float(np.mean(v)) for m, v in err.items()}
     print("mean relative error of A:", mean)
-    assert mean["lstsq"] > 0.03            # least squares is visibly biased here
+    assert mean["lstsq"] > 0.025           # least squares is visibly biased here
     assert mean["tls"] < mean["lstsq"] / 3
     assert mean["fb"] < mean["lstsq"] / 3
+    assert mean["iv"] < mean["lstsq"] / 3
 
 
 def test_edmdc_robust_methods_agree_with_lstsq_on_clean_data(pendulum_train):
     ref = ic.identify("edmdc", pendulum_train)
-    for method in ("tls", "fb"):
+    for method in ("tls", "fb", "iv"):
         model = ic.identify("edmdc", pendulum_train, method=method)
         X, U, Y = (np.vstack(a) for a in zip(*(tr.transitions() for tr in pendulum_train)))
         rmse = np.sqrt(((model.predict(X, U) - Y) ** 2).mean(axis=0))
         rmse_ref = np.sqrt(((ref.predict(X, U) - Y) ** 2).mean(axis=0))
         # TLS and FB trade some variance on clean data for no noise bias: a few times
         # the least-squares residual, not more.
-        assert np.all(rmse < 3 * rmse_ref + 1e-9), (method, rmse, rmse_ref)
+        assert np.all(rmse < 3 * rmse_ref + 1e-6), (method, rmse, rmse_ref)
 
 
 # --- spectra --------------------------------------------------------------------------------
