@@ -14,6 +14,11 @@ same ``[A B]`` on these liftings (the tests check it), but it solves the normal
 equations (squared condition number: agreement drops to ~1e-5 with 50 RBFs), has no
 regularisation, inverts the eigenvector matrix of ``A`` as a side effect (fails for
 defective ``A``) and costs a torch import.
+
+With measurement noise the lifted regressors are noisy and least squares is biased
+(errors in variables).  ``method="iv"`` (instrumental variables with lagged snapshots),
+``"tls"`` and ``"fb"`` (DMDc's total-least-squares and forward-backward regressions,
+:mod:`idcontrol.models.dmdc`, on the lifted pairs) remove that bias.
 """
 
 from __future__ import annotations
@@ -25,8 +30,17 @@ from typing import Any, ClassVar
 import numpy as np
 import scipy.linalg
 
-from ..errors import (DataError, IncompatibleError, ModelError, ShapeError, as_array, check_bool, check_int,
-                      check_name, check_positive)
+from ..errors import (
+    DataError,
+    IncompatibleError,
+    ModelError,
+    ShapeError,
+    as_array,
+    check_bool,
+    check_int,
+    check_name,
+    check_positive,
+)
 from .base import LiftedLinearModel, check_data_for_model, options_from, training_snapshots
 from .dmdc import _dmdc_fb, _dmdc_tls
 from .observables import Lifting, build_lifting
@@ -128,15 +142,22 @@ class EDMDcOptions:
         Tikhonov weight (>= 0) per sample on the scaled regression coefficients.
     keep_clipped : bool
         Keep transitions where the plant hit a limit (default False).
-    method : {"lstsq", "tls", "fb"}
-        ``"lstsq"`` (default): least squares (with ``ridge``).  ``"tls"``: total least
+    method : {"lstsq", "iv", "tls", "fb"}
+        ``"lstsq"`` (default): least squares (with ``ridge``).  ``"iv"``: instrumental
+        variables (two-stage least squares, the lagged snapshots ``[z_{k-1}, u_{k-1},
+        z_{k-2}, u_{k-2}]`` as instruments): consistent under white measurement noise
+        through any observables and with closed-loop inputs; the one that keeps the
+        pendulum up under noise (``docs/robustness.md``: 100 % at noise 0.01, 65 % at
+        0.05, against 15 % and 0 % for least squares).  ``"tls"``: total least
         squares on the lifted snapshot pairs ``[Z U] -> Z+`` with the inputs known
         exactly (DMDc's mixed LS-TLS), each lifted coordinate whitened by the noise it
         receives from noise on the state (first-order propagation through the
         observables' Jacobian).  ``"fb"``: forward-backward DMD on the lifted
         snapshots.  Both remove the bias measurement noise gives least squares
-        (errors in variables: the regressors ``Z`` are noisy); ``ridge`` applies to
-        ``"lstsq"`` only.
+        (errors in variables: the regressors ``Z`` are noisy), but TLS assumes
+        independent equal noise in every whitened coordinate, which the observables'
+        noise is not (on the pendulum it does worse than least squares at 5 % noise).
+        ``ridge`` applies to ``"lstsq"`` only.
     noise_std : array-like, shape (n_x,), optional
         ``method="tls"`` only: relative measurement-noise level of each *state* (only
         ratios matter, all > 0); default equal in the units of the data.  The noise of
@@ -198,8 +219,9 @@ def fit_edmdc(data, **options) -> EDMDcModel:
     (S scales each regressor to unit RMS), solved here by ``scipy.linalg.lstsq``
     rather than by pykoopman's EDMDc regressor (same result without ridge, see the
     module docstring for why).  With noisy states least squares is biased (the
-    regressors ``Z`` carry the noise); ``method="tls"`` or ``"fb"`` fit the same
-    lifted snapshot pairs with DMDc's errors-in-variables regressions.
+    regressors ``Z`` carry the noise); ``method="iv"`` fits the same lifted snapshot
+    pairs by instrumental variables, ``"tls"`` and ``"fb"`` by DMDc's
+    errors-in-variables regressions.
 
     Parameters
     ----------
