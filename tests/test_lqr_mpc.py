@@ -9,7 +9,7 @@ import pytest
 from _rollout import rollout  # tests/_rollout.py: the controller tests' own minimal loop
 
 import idcontrol as ic
-from idcontrol.control import Task, cart_task, make_controller
+from idcontrol.control import ControllerWarning, Task, cart_task, make_controller
 from idcontrol.control.riccati import RiccatiWarning, riccati
 from idcontrol.errors import ModelError
 from idcontrol.models import Model
@@ -358,3 +358,17 @@ def test_same_run_gives_the_same_iterations_and_inputs(cart):
     b = rollout(env, make_controller("mpc", model, task), task, [0.0, 0.0], 80)
     assert [i.iterations for i in a.infos] == [i.iterations for i in b.infos]
     np.testing.assert_array_equal(a.u, b.u)
+
+
+def test_auto_falls_back_to_sparse_osqp_when_the_condensed_hessian_is_numerically_indefinite():
+    # an unstable model over a long horizon: the condensed Hessian's entries grow like A^N
+    model = ic.LinearModel([[1.6, 0.1], [0.0, 1.3]], [[0.0], [1.0]], dt=0.1)
+    task = ic.Task(x_ref=[0.0, 0.0], Q=[1.0, 1.0], R=[[1e-6]], u_min=[-1.0], u_max=[1.0], x_min=[-5.0, -5.0],
+                   x_max=[5.0, 5.0], horizon=150)
+    with pytest.warns(ControllerWarning, match="DAQP setup failed.*OSQP instead"):
+        ctrl = ic.make_controller("mpc", model, task)
+    assert ctrl.qp_solver == "osqp" and not ctrl.condensed
+    u = ctrl.act(np.array([0.5, 0.0]))
+    assert np.all(np.isfinite(u)) and abs(u[0]) <= 1.0
+    with pytest.raises(ValueError, match="DAQP setup failed"):
+        ic.make_controller("mpc", model, task, qp_solver="daqp")

@@ -355,9 +355,10 @@ def default_config(smoke: bool = False) -> BenchmarkConfig:
     The default grid (second edition): the tasks ``cart_tracking``,
     ``pendulum_tracking`` and ``pendulum_hard``; SINDYc, DMDc and EDMDc and the rulers
     (the true model with the cart mass x0.7 and x1.3); MPC and NMPC (not on the linear
-    cart); four conditions (nominal 500 samples, 100 samples, 2 % measurement noise on
-    the training data, a changed plant in closed loop); 5 seeds; horizon checks: 340
-    cells, 50 oracles and 5 horizon checks.  Left out to fit the time budget: MLP and
+    cart); five conditions (nominal 500 samples, 100 samples, 2 % measurement noise on
+    the training data, the same with the noise-robust fits and a Kalman filter, a changed
+    plant in closed loop); 5 seeds; horizon checks: 385 cells, 68 oracles and 5 horizon
+    checks.  Left out to fit the time budget: MLP and
     residual models, LQR and Koopman MPC, the Schroeder signal (all still available in
     a configuration), NMPC and the rulers where only the training data changes.
     The smoke grid: 40 runs and 2 horizon checks.
@@ -393,10 +394,7 @@ _DEFAULT_GRID: dict[str, Any] = dict(
     conditions=({"name": "nominal"}, {"name": "low-data", "n_train": 100}, {"name": "noisy", "train_noise": 0.02},
                 {"name": "noisy + robust", "train_noise": 0.02, "estimator": "kf",
                  "identifier_options": {"dmdc": {"method": "tls"}, "sindyc": {"differentiation": "smoothed"}}},
-                {"name": "mismatch", "mismatch": {"cart": {"mass": 1.15}, "pendulum": {"masspole": 0.13}}},
-                {"name": "mismatch + offset-free", "mismatch": {"cart": {"mass": 1.15}, "pendulum": {"masspole": 0.13}},
-                 "estimator": "kf", "estimator_options": {"disturbance": "input"},
-                 "controller_options": {"mpc": {"offset_free": True}, "nmpc": {"offset_free": True}}}),
+                {"name": "mismatch", "mismatch": {"cart": {"mass": 1.15}, "pendulum": {"masspole": 0.13}}}),
     plant_options={"cart": {"n_steps": 200}, "pendulum": {"n_steps": 200}},
     exclude=({"task": "cart_tracking", "controller": "nmpc"},
              {"identifier": "true", "condition": ["low-data", "noisy", "noisy + robust"]},

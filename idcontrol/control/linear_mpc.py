@@ -55,12 +55,13 @@ accuracy settings of :class:`LinearMPCOptions`, and is the one that takes
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 from typing import ClassVar
 
 import numpy as np
 
-from ..errors import ModelError, OptionError, check_bool, check_choice, check_fraction
+from ..errors import ControllerWarning, ModelError, OptionError, check_bool, check_choice, check_fraction
 from ._osqp import FixedPattern, OSQPLoop, OSQPOptions, PatternedMatrix, osqp_settings
 from .base import Controller, Plan, Shift, soft_bounded, terminal_weight
 from .daqp_qp import DAQP_WARM_STARTS, DAQPLoop, active_set, daqp_settings
@@ -326,8 +327,19 @@ class LinearMPC(Controller):
         self._qp_vectors = None
         if self.qp_solver == "daqp":
             self._condense()
-            self._setup_daqp()
-            return
+            try:
+                self._setup_daqp()
+                return
+            except ValueError as exc:
+                if opts.qp_solver != "auto":
+                    raise
+                # An unstable model over a long horizon can make the condensed Hessian numerically
+                # indefinite (its entries grow like A^N); the sparse QP does not condense, so OSQP on it
+                # still solves. Chosen automatically, the solver falls back instead of refusing.
+                warnings.warn(f"{self._where}: {exc}; solving the sparse QP with OSQP instead (qp_solver='auto')",
+                              ControllerWarning, stacklevel=3)
+                self.qp_solver = "osqp"
+                self.condensed = type(self).condensed
         settings = osqp_settings(opts, self._where)
         self.solver = osqp.OSQP()
         if self.condensed:
