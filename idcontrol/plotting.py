@@ -221,3 +221,65 @@ def plot_closed_loop_phase(results, i: int = 0, j: int = 1, *, title: str | None
     ax.set_title(title or "closed-loop phase portrait")
     fig.tight_layout()
     return fig
+
+
+def plot_filmstrip(result, *, n_frames: int = 8, pole_length: float = 2.0, title: str | None = None):
+    """A cart-pole run drawn as a filmstrip: the cart and the pole at ``n_frames`` instants.
+
+    Parameters
+    ----------
+    result : ClosedLoopResult or Trajectory
+        A cart-pole run: states (x, x_dot, theta, theta_dot), theta = 0 upright, theta
+        positive leaning toward +x (the angle may be unwrapped).  Anything with ``x``
+        (n + 1, 4) and ``dt`` works.
+    n_frames : int
+        Instants drawn, evenly spaced from the first sample to the last.
+    pole_length : float
+        Drawn pole length, m (the plants' ``length`` is half the pole: 2 x 1.0 m).
+    title : str, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        One panel per instant, in two rows when ``n_frames`` > 4, each titled with its time;
+        the cart's track is the same in every panel, the earlier pole positions are ghosted.
+    """
+    plt = _plt()
+    x = np.asarray(result.x, dtype=float)
+    if x.ndim != 2 or x.shape[1] < 3 or x.shape[0] < 1:
+        raise ValueError(f"plot_filmstrip: expected a cart-pole run with states (x, x_dot, theta, ...), "
+                         f"received states of shape {x.shape}")
+    if isinstance(n_frames, bool) or not isinstance(n_frames, (int, np.integer)) or n_frames < 1:
+        raise ValueError(f"plot_filmstrip: n_frames: expected an int >= 1, received {n_frames!r}")
+    if not np.isfinite(pole_length) or pole_length <= 0:
+        raise ValueError(f"plot_filmstrip: pole_length: expected a number > 0, received {pole_length!r}")
+    dt = float(getattr(result, "dt", 1.0))
+    idx = np.unique(np.linspace(0, x.shape[0] - 1, n_frames).round().astype(int))
+    n_cols = min(len(idx), 4)
+    n_rows = int(np.ceil(len(idx) / n_cols))
+    fig, axes = plt.subplots(n_rows, n_cols, figsize=(2.6 * n_cols, 2.4 * n_rows + 0.5), squeeze=False)
+    half = max(np.max(np.abs(x[:, 0])) + pole_length, 1.2 * pole_length)
+    cart_w, cart_h = 0.4 * pole_length, 0.18 * pole_length
+    for n, ax in enumerate(axes.ravel()):
+        ax.set_axis_off()
+        if n >= len(idx):
+            continue
+        k = idx[n]
+        ax.axhline(0.0, color="0.6", lw=1)
+        for j, ghost in enumerate(idx[:n]):                      # where the pole was before, faint
+            gx, gth = x[ghost, 0], x[ghost, 2]
+            ax.plot([gx, gx + pole_length * np.sin(gth)], [0, pole_length * np.cos(gth)], color="C0",
+                    lw=1, alpha=0.08 + 0.12 * j / max(n, 1))
+        cx, th = x[k, 0], x[k, 2]
+        ax.add_patch(plt.Rectangle((cx - cart_w / 2, -cart_h / 2), cart_w, cart_h, color="0.25"))
+        tip = (cx + pole_length * np.sin(th), pole_length * np.cos(th))
+        ax.plot([cx, tip[0]], [0, tip[1]], color="C1", lw=3, solid_capstyle="round")
+        ax.plot(*tip, "o", color="C1", ms=5)
+        ax.set_xlim(-half, half)
+        ax.set_ylim(-1.25 * pole_length, 1.25 * pole_length)
+        ax.set_aspect("equal")
+        ax.set_title(f"t = {k * dt:.2f} s", fontsize="small")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return fig

@@ -41,6 +41,7 @@ SCENARIOS: dict[str, tuple[str, str, str]] = {
     "stress": ("stress", "main", "randomised closed-loop stress test: no NaN, no input outside its bounds"),
     "bench_controllers": ("bench_controllers", "main",
                           "per-step solve times of every controller on both plants (OSQP set up once, checked)"),
+    "swingup": ("swingup", "main", "cart-pole swing-up from hanging: every identifier + NMPC against the oracle"),
 }
 
 

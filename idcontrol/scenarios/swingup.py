@@ -1,0 +1,288 @@
+"""Scenario ``swingup``: every identifier's verdict on the cart-pole swing-up.
+
+For each model in ``identifiers`` and each of ``n_seeds`` seeds: record ``n_train``
+energy-pumping samples on ``pendulum_swingup`` (the pole driven from small swings to turns
+over the top), identify, and swing the true plant up from hanging with NMPC on the model
+(horizon 120 at 0.02 s, ``max_iter=1000`` for the cold first solve).  Each run is judged
+against the oracle of its seed, NMPC on the true model from the same start.  Per model the
+table gives the success rate (the task's upright rule), the median cost ratio to the oracle
+over the successful seeds, the median time to upright, the samples used and the per-step
+solve time p50 / p95 against the 20 ms control period.  From Python::
+
+    from idcontrol.scenarios import swingup
+    result = swingup.run(swingup.Config(identifiers=["sindyc", "true"], n_seeds=2))
+    result.row("sindyc")["success_rate"]
+
+The models (:data:`MODELS`): ``sindyc`` (rational circle library, the form of the
+cart-pole's accelerations), ``sindyc_trig`` (circle library of degree 3, no denominator),
+``sindyc_rti`` (the rational model under NMPC's real-time iteration, IPOPT for the first
+sample), ``dmdc``, ``edmdc`` (default observables: sin / cos of the angle and their products with the
+angular velocity), ``edmdc_koopman`` (the same model under linear Koopman MPC), ``mlp``,
+``residual`` (sparse correction of the linearised physics) and ``true``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .. import plotting
+from ..errors import ConfigError, check_name
+from ..experiment import Experiment, ExperimentResult, run_experiment
+from .common import check_names, check_positive_ints, check_signal_options, cli_main, prepare_out, save_figure, \
+    table, write_json
+
+NAME = "swingup"
+DESCRIPTION = "cart-pole swing-up from hanging: every identifier + NMPC against the oracle, over seeds"
+PLANT = "pendulum_swingup"
+TASK = "pendulum_swingup"
+
+_RATIONAL = {"library": "circle", "degree": 2, "denominator": "circle", "discrete": True}
+
+#: model label -> (identifier, identifier options, controller or None for the scenario's ``controller``,
+#: controller options added to the scenario's ``controller_options``)
+MODELS: dict[str, tuple[str, dict, str | None, dict]] = {
+    "sindyc": ("sindyc", _RATIONAL, None, {}),
+    "sindyc_rti": ("sindyc", _RATIONAL, None, {"solver": "rti"}),
+    "sindyc_trig": ("sindyc", {"library": "circle", "degree": 3, "discrete": True}, None, {}),
+    "dmdc": ("dmdc", {}, None, {}),
+    "edmdc": ("edmdc", {}, None, {}),
+    "edmdc_koopman": ("edmdc", {}, "koopman_mpc", {}),
+    "mlp": ("mlp", {}, None, {}),
+    "residual": ("residual", {}, None, {}),
+    "true": ("true", {}, None, {}),
+}
+
+
+@dataclass(frozen=True)
+class Config:
+    """Settings of the ``swingup`` scenario (any field may be set in the TOML file).
+
+    Attributes
+    ----------
+    identifiers : list of str
+        Models to judge, labels of :data:`MODELS` (``--identifier`` picks one).
+    controller : str
+        Controller built on each model (``edmdc_koopman`` keeps its own).
+    controller_options : dict
+        Its options; the default ``max_iter=1000`` lets IPOPT converge on the first
+        solve from hanging (about 200 iterations).
+    signal, signal_options
+        Excitation of the training data.
+    n_train : int
+        Training samples per seed (one episode).
+    n_seeds : int
+        Seeds ``seed, seed + 1, ...``: each a new data set and a new fit.
+    n_steps : int
+        Closed-loop steps (350 = 7 s; the upright rule asks for upright by 5 s).
+    seed : int
+        The first seed.
+    """
+
+    identifiers: list[str] = field(default_factory=lambda: list(MODELS))
+    controller: str = "nmpc"
+    controller_options: dict = field(default_factory=lambda: {"max_iter": 1000})
+    signal: str = "energy_pumping"
+    signal_options: dict = field(default_factory=dict)
+    n_train: int = 1000
+    n_seeds: int = 10
+    n_steps: int = 350
+    seed: int = 0
+
+    def __post_init__(self):
+        if not isinstance(self.identifiers, list) or not self.identifiers:
+            raise ConfigError(f"identifiers: expected a non-empty list of {', '.join(MODELS)}, "
+                              f"received {self.identifiers!r}")
+        for label in self.identifiers:
+            check_name("identifier", label, MODELS)
+        check_names(controller=self.controller, signal=self.signal)
+        check_signal_options("signal_options", self.signal, self.signal_options)
+        if not isinstance(self.controller_options, dict):
+            raise ConfigError(f"controller_options: expected a table, received {self.controller_options!r}")
+        check_positive_ints(self, "n_train", "n_seeds", "n_steps")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ConfigError(f"seed: expected an int >= 0, received {self.seed!r}")
+
+
+#: what ``--smoke`` changes: two models, one seed, a short data set, a 5.5 s run
+SMOKE = {"identifiers": ["sindyc", "true"], "n_seeds": 1, "n_train": 500, "n_steps": 280}
+
+COLUMNS = [("identifier", "model"), ("controller", "controller"), ("n_seeds", "seeds"),
+           ("successes", "success"), ("cost_ratio", "cost ratio (median)"),
+           ("cost_ratio_max", "cost ratio (max)"), ("time_to_upright", "upright [s] (median)"),
+           ("n_train", "samples"), ("solve_p50_ms", "solve p50 [ms]"), ("solve_p95_ms", "solve p95 [ms]"),
+           ("period_ms", "period [ms]"), ("failure", "why not")]
+
+
+@dataclass(frozen=True)
+class Result:
+    """What the swing-up scenario found.
+
+    Attributes
+    ----------
+    config : Config
+    rows : list of dict
+        One row per model (the table's columns), aggregated over the seeds.
+    runs : list of dict
+        One record per (model, seed): success, cost, cost ratio, time to upright,
+        terminated, fallbacks, solve times, error.
+    wall_time : float
+        s.
+    best : ClosedLoopResult or None
+        The first successful swing-up on an identified model (else the oracle's), drawn
+        in the filmstrip; not part of :meth:`to_dict`.
+    """
+
+    config: Config
+    rows: list[dict]
+    runs: list[dict]
+    wall_time: float
+    best: Any = field(default=None, repr=False, compare=False)
+    best_label: str | None = None
+
+    def row(self, label: str) -> dict:
+        """The row of model ``label``."""
+        return next(r for r in self.rows if r["identifier"] == label)
+
+    def to_dict(self) -> dict:
+        """What ``results.json`` holds."""
+        return {"config": dataclasses.asdict(self.config), "rows": self.rows, "runs": self.runs,
+                "wall_time": self.wall_time, "filmstrip": self.best_label}
+
+    def summary(self) -> str:
+        cfg = self.config
+        return (f"swingup: {len(cfg.identifiers)} models x {cfg.n_seeds} seeds, {cfg.n_train} samples of "
+                f"{cfg.signal} each, {cfg.controller} from hanging on the true plant ({cfg.n_steps} steps); "
+                f"cost ratio to NMPC on the true model, over the successful seeds\n\n" + table(self.rows, COLUMNS)
+                + f"\n\nwall time {self.wall_time:.0f} s")
+
+
+def _experiment(cfg: Config, label: str, seed: int) -> Experiment:
+    identifier, options, controller, extra = MODELS[label]
+    controller = controller or cfg.controller
+    return Experiment(plant=PLANT, task=TASK, signal=cfg.signal, signal_options=cfg.signal_options,
+                      n_train=cfg.n_train, identifier=identifier, identifier_options=dict(options),
+                      controller=controller,
+                      controller_options={**(cfg.controller_options if controller == cfg.controller else {}), **extra},
+                      n_steps=cfg.n_steps, seed=seed)
+
+
+def _record(label: str, seed: int, er: ExperimentResult, n_train: int) -> dict:
+    rec = {"identifier": label, "controller": er.experiment.controller, "seed": seed,
+           "n_train": 0 if label == "true" else n_train}
+    if not er.ok:
+        rec.update(success=False, error=er.error)
+        return rec
+    m = er.result.metrics
+    ratio = 1.0 if label == "true" else m.cost_ratio       # the oracle against itself
+    rec.update(success=bool(m.success), cost=m.cost, cost_ratio=ratio, time_to_upright=m.time_to_upright,
+               terminated=bool(m.terminated), n_fallbacks=int(m.n_fallbacks),
+               n_solver_failures=int(m.n_solver_failures), solve_p50_ms=1e3 * m.solve_time_median,
+               solve_p95_ms=1e3 * m.solve_time_p95, period_ms=1e3 * er.result.dt, wall_time=er.wall_time)
+    return rec
+
+
+def _run_seed(cfg: Config, seed: int) -> tuple[list[dict], Any, str | None]:
+    """Every model on one seed: the oracle first (NMPC on the true model), then each model against it.
+
+    Returns the records and the first successful identified-model run (for the filmstrip)."""
+    oracle_exp = _experiment(cfg, "true", seed)
+    print(f"seed {seed}: oracle (true model + {cfg.controller}) ...", file=sys.stderr, flush=True)
+    oracle = run_experiment(oracle_exp, evaluate=False)
+    records, best, best_label = [], None, None
+    for label in cfg.identifiers:
+        if label == "true":
+            er = oracle
+        else:
+            print(f"seed {seed}: {label} ...", file=sys.stderr, flush=True)
+            er = run_experiment(_experiment(cfg, label, seed), oracle=oracle.result if oracle.ok else None,
+                                evaluate=False)
+        rec = _record(label, seed, er, cfg.n_train)
+        records.append(rec)
+        if rec["success"] and best is None and label != "true":
+            best, best_label = er.result, f"{label}, seed {seed}"
+    if best is None and oracle.ok:
+        best, best_label = oracle.result, f"true, seed {seed}"
+    return records, best, best_label
+
+
+def _median(values) -> float | None:
+    vals = [v for v in values if v is not None and np.isfinite(v)]
+    return float(np.median(vals)) if vals else None
+
+
+def _why(recs: list[dict]) -> str | None:
+    """The most common failure of a model's seeds, in a few words."""
+    reasons = []
+    for r in recs:
+        if r["success"]:
+            continue
+        if "error" in r:
+            reasons.append(r["error"].split(" | ")[0][:80])
+        elif r["terminated"]:
+            reasons.append("cart left the track")
+        elif r["time_to_upright"] is None:
+            reasons.append("never held upright")
+        else:
+            reasons.append("upright too late")
+    if not reasons:
+        return None
+    top = max(set(reasons), key=reasons.count)
+    return f"{top} ({reasons.count(top)}/{len(recs)})"
+
+
+def _aggregate(cfg: Config, records: list[dict]) -> list[dict]:
+    rows = []
+    for label in cfg.identifiers:
+        recs = [r for r in records if r["identifier"] == label]
+        ok = [r for r in recs if r["success"]]
+        ran = [r for r in recs if "error" not in r]
+        ratios = [r["cost_ratio"] for r in ok]
+        rows.append({"identifier": label, "controller": recs[0]["controller"], "n_seeds": len(recs),
+                     "success_rate": len(ok) / len(recs), "successes": f"{len(ok)}/{len(recs)}", "cost_ratio": _median(ratios),
+                     "cost_ratio_max": max(ratios) if ratios else None,
+                     "time_to_upright": _median(r["time_to_upright"] for r in ok),
+                     "n_train": recs[0]["n_train"],
+                     "solve_p50_ms": _median(r["solve_p50_ms"] for r in ran),
+                     "solve_p95_ms": _median(r["solve_p95_ms"] for r in ran),
+                     "period_ms": _median(r.get("period_ms") for r in ran), "failure": _why(recs)})
+    return rows
+
+
+def run(config: Config = Config(), *, out=None, workers: int = 1) -> Result:
+    """Run the ``swingup`` scenario; with ``out``, write ``results.json``, ``swingup_filmstrip.png``
+    and ``swingup_states.png`` there.  ``workers`` processes run seeds in parallel."""
+    cfg = config
+    out = prepare_out(out)
+    t0 = time.perf_counter()
+    seeds = [cfg.seed + i for i in range(cfg.n_seeds)]
+    if workers > 1 and len(seeds) > 1:
+        with ProcessPoolExecutor(max_workers=min(workers, len(seeds))) as pool:
+            per_seed = list(pool.map(_run_seed, [cfg] * len(seeds), seeds))
+    else:
+        per_seed = [_run_seed(cfg, s) for s in seeds]
+    records = [r for recs, _, _ in per_seed for r in recs]
+    drawn = [(b, lab) for _, b, lab in per_seed if b is not None]     # an identified model's swing-up first
+    drawn.sort(key=lambda pair: pair[1].startswith("true"))
+    best, best_label = drawn[0] if drawn else (None, None)
+    result = Result(config=cfg, rows=_aggregate(cfg, records), runs=records, wall_time=time.perf_counter() - t0,
+                    best=best, best_label=best_label)
+    if out is not None:
+        write_json(out / "results.json", result.to_dict())
+        if best is not None:
+            save_figure(plotting.plot_filmstrip(best, title=f"swing-up: {best_label}"),
+                        out / "swingup_filmstrip.png")
+            save_figure(plotting.plot_closed_loop({best_label: best}, title=f"swing-up: {best_label}"),
+                        out / "swingup_states.png")
+    return result
+
+
+def main(argv=None) -> int:
+    """``idcontrol run swingup [options]``: the exit status (2 with one line for a bad option or config)."""
+    return cli_main(NAME, DESCRIPTION, Config(), run, argv, smoke=SMOKE)
