@@ -42,7 +42,7 @@ def _code(nb) -> list[str]:
 
 
 def test_the_notebooks_are_there():
-    assert {p.stem for p in NOTEBOOKS} >= {"cart_identification", "pendulum_exercise"}
+    assert {p.stem for p in NOTEBOOKS} >= {"cart_identification", "pendulum_exercise", "pendulum_swingup"}
 
 
 def test_the_kernel_is_this_interpreter():
