@@ -205,6 +205,9 @@ def _run_seed(cfg: Config, seed: int) -> tuple[list[dict], Any, str | None]:
                                 evaluate=False)
         rec = _record(label, seed, er, cfg.n_train)
         records.append(rec)
+        verdict = "success" if rec["success"] else f"failed ({_why([rec]).rsplit(' (', 1)[0]})"
+        print(f"seed {seed}: {label}: {verdict}, cost ratio {rec.get('cost_ratio')}, "
+              f"upright at {rec.get('time_to_upright')} s", file=sys.stderr, flush=True)
         if rec["success"] and best is None and label != "true":
             best, best_label = er.result, f"{label}, seed {seed}"
     if best is None and oracle.ok:
