@@ -34,7 +34,6 @@ import os
 import time
 import warnings
 
-import matplotlib.pyplot as plt
 import numpy as np
 
 import idcontrol as ic

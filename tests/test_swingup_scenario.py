@@ -9,8 +9,7 @@ import pytest
 
 from idcontrol import plotting
 from idcontrol.errors import ConfigError, UnknownNameError
-from idcontrol.scenarios import SCENARIOS, run_scenario
-from idcontrol.scenarios import swingup
+from idcontrol.scenarios import SCENARIOS, run_scenario, swingup
 
 
 def test_smoke_config_runs_writes_results_and_filmstrip(tmp_path, capsys):

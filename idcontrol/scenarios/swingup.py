@@ -35,8 +35,16 @@ import numpy as np
 from .. import plotting
 from ..errors import ConfigError, check_name
 from ..experiment import Experiment, ExperimentResult, run_experiment
-from .common import check_names, check_positive_ints, check_signal_options, cli_main, prepare_out, save_figure, \
-    table, write_json
+from .common import (
+    check_names,
+    check_positive_ints,
+    check_signal_options,
+    cli_main,
+    prepare_out,
+    save_figure,
+    table,
+    write_json,
+)
 
 NAME = "swingup"
 DESCRIPTION = "cart-pole swing-up from hanging: every identifier + NMPC against the oracle, over seeds"
@@ -248,7 +256,8 @@ def _aggregate(cfg: Config, records: list[dict]) -> list[dict]:
         ran = [r for r in recs if "error" not in r]
         ratios = [r["cost_ratio"] for r in ok]
         rows.append({"identifier": label, "controller": recs[0]["controller"], "n_seeds": len(recs),
-                     "success_rate": len(ok) / len(recs), "successes": f"{len(ok)}/{len(recs)}", "cost_ratio": _median(ratios),
+                     "success_rate": len(ok) / len(recs), "successes": f"{len(ok)}/{len(recs)}",
+                     "cost_ratio": _median(ratios),
                      "cost_ratio_max": max(ratios) if ratios else None,
                      "time_to_upright": _median(r["time_to_upright"] for r in ok),
                      "n_train": recs[0]["n_train"],
