@@ -75,7 +75,9 @@ class Config:
     Attributes
     ----------
     identifiers : list of str
-        Models to judge, labels of :data:`MODELS` (``--identifier`` picks one).
+        Models to judge, labels of :data:`MODELS` (``--identifier`` picks one).  Default:
+        all but ``mlp``, whose NMPC (through the network's CasADi graph) takes many
+        minutes a run; name it to include it.
     controller : str
         Controller built on each model (``edmdc_koopman`` keeps its own).
     controller_options : dict
@@ -93,7 +95,7 @@ class Config:
         The first seed.
     """
 
-    identifiers: list[str] = field(default_factory=lambda: list(MODELS))
+    identifiers: list[str] = field(default_factory=lambda: [m for m in MODELS if m != "mlp"])
     controller: str = "nmpc"
     controller_options: dict = field(default_factory=lambda: {"max_iter": 1000})
     signal: str = "energy_pumping"
