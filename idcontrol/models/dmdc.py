@@ -87,6 +87,22 @@ class DMDcModel(LiftedLinearModel):
 _DMDC_METHODS = ("lstsq", "tls", "fb")
 
 
+
+def check_noise_std(where: str, method: str, noise_std):
+    """``noise_std`` (the relative noise per state of total least squares) as a read-only array, or None.
+
+    Shared by DMDc's and EDMDc's options: it applies to ``method="tls"`` only, and its entries are positive.
+    """
+    if noise_std is None:
+        return None
+    if method != "tls":
+        raise IncompatibleError(f"{where}: noise_std applies to method='tls' only, received method={method!r}")
+    noise_std = as_array(f"{where}: noise_std", noise_std, ndim=1)
+    if np.any(noise_std <= 0):
+        raise DataError(f"{where}: noise_std: expected positive values, received {noise_std.tolist()}")
+    noise_std.setflags(write=False)
+    return noise_std
+
 @dataclass(frozen=True, eq=False)
 class DMDcOptions:
     """Options of ``identify("dmdc")`` (see :func:`fit_dmdc`).
@@ -133,15 +149,7 @@ class DMDcOptions:
             raise IncompatibleError(f"{where}: svd_rank/svd_output_rank apply to method='lstsq' only, "
                                     f"received method={self.method!r} with svd_rank={self.svd_rank!r}, "
                                     f"svd_output_rank={self.svd_output_rank!r}")
-        if self.noise_std is not None:
-            if self.method != "tls":
-                raise IncompatibleError(f"{where}: noise_std applies to method='tls' only, "
-                                        f"received method={self.method!r}")
-            noise_std = as_array(f"{where}: noise_std", self.noise_std, ndim=1)
-            if np.any(noise_std <= 0):
-                raise DataError(f"{where}: noise_std: expected positive values, received {noise_std.tolist()}")
-            noise_std.setflags(write=False)
-            object.__setattr__(self, "noise_std", noise_std)
+        object.__setattr__(self, "noise_std", check_noise_std(where, self.method, self.noise_std))
 
 
 def fit_dmdc(data, **options) -> DMDcModel:

@@ -35,14 +35,13 @@ from ..errors import (
     IncompatibleError,
     ModelError,
     ShapeError,
-    as_array,
     check_bool,
     check_int,
     check_name,
     check_positive,
 )
 from .base import LiftedLinearModel, check_data_for_model, options_from, training_snapshots
-from .dmdc import _dmdc_fb, _dmdc_tls
+from .dmdc import _dmdc_fb, _dmdc_tls, check_noise_std
 from .observables import Lifting, build_lifting
 
 __all__ = ["EDMDcModel", "EDMDcOptions", "fit_edmdc"]
@@ -196,15 +195,7 @@ class EDMDcOptions:
         if self.method != "lstsq" and self.ridge > 0:
             raise IncompatibleError(f"{where}: ridge applies to method='lstsq' only, received method="
                                     f"{self.method!r} with ridge={self.ridge!r}")
-        if self.noise_std is not None:
-            if self.method != "tls":
-                raise IncompatibleError(f"{where}: noise_std applies to method='tls' only, "
-                                        f"received method={self.method!r}")
-            noise_std = as_array(f"{where}: noise_std", self.noise_std, ndim=1)
-            if np.any(noise_std <= 0):
-                raise DataError(f"{where}: noise_std: expected positive values, received {noise_std.tolist()}")
-            noise_std.setflags(write=False)
-            set_("noise_std", noise_std)
+        set_("noise_std", check_noise_std(where, self.method, self.noise_std))
 
 
 _EDMDC_METHODS = ("lstsq", "tls", "fb", "iv")
