@@ -13,8 +13,10 @@ import pytest
 
 import idcontrol as ic
 from idcontrol.closed_loop import ClosedLoopResult
+from idcontrol.data import stack_transitions
 from idcontrol.errors import DataError, IncompatibleError, OptionError, ShapeError
 from idcontrol.estimation import EstimatorWarning, make_estimator
+from idcontrol.experiment import Experiment, collect_training_data, run_experiment
 
 # --- references --------------------------------------------------------------------------------
 
@@ -311,6 +313,27 @@ def test_default_covariances_come_from_the_data():
     lifted = make_estimator("kf", ic.identify("edmdc", traj), data=traj)
     assert lifted.Q_w.shape == (lifted.n_z, lifted.n_z) and lifted.n_z > 4
     np.testing.assert_allclose(np.diag(lifted.R), sigma**2, rtol=0.25)
+
+
+def test_noise_free_data_gives_a_filter_that_follows_a_changed_plant():
+    # Noise-free closed-loop data: the residuals of DMDc (TLS) are its model error only (about 1e-5 in the
+    # velocities), and white measurement noise of variance R would put at least R (1 + A_ii^2) into them.
+    # The second-difference noise estimate alone said R ~ 3e-5 there, 1e6 times more than the residuals
+    # allow, so the filter trusted the model and lost the pole when the plant changed (seed 6: angle
+    # estimate off by 0.13 rad RMS).  The estimate must be consistent with the residuals.
+    exp = Experiment(plant="pendulum", task="pendulum", signal="prbs", n_train=1000, n_steps=250,
+                        identifier="dmdc", identifier_options={"method": "tls"}, controller="mpc",
+                        estimator="kf", mismatch={"masspole": 0.13}, seed=6)
+    data = collect_training_data(exp)
+    model = ic.identify("dmdc", data, method="tls")
+    est = make_estimator("kf", model, data=data)
+    X, U, Y = stack_transitions(data, keep_clipped=False)
+    M = np.mean((Y - model.predict(X, U)) ** 2, axis=0)
+    velocities = [1, 3]       # (the position and the angle rows are exact: their R sits at the filter's floor)
+    assert np.all(np.diag(est.R)[velocities] <= M[velocities])
+    res = run_experiment(exp, evaluate=False, catch=False)
+    assert res.result.metrics.success
+    assert res.result.metrics.estimation_rmse[2] < 0.01
 
 
 # --- in the loop ----------------------------------------------------------------------------------

@@ -19,7 +19,10 @@ training residuals:
   differences of the measured state: for a signal sampled fast compared with its
   dynamics, ``y_{k+1} - 2 y_k + y_{k-1}`` is almost only noise, of variance
   ``6 sigma^2``, and its median absolute deviation gives ``sigma = 1.4826 MAD / sqrt(6)``
-  (an upper bound when the input switches every step).  ``R_v = C diag(sigma^2) C'``.
+  (an upper bound when the input switches every step).  Either estimate is checked
+  against the residuals, which it must fit in: an estimate above twice
+  ``M_ii / (1 + A_ii^2)`` is refuted by the data and replaced by half that bound
+  (:func:`_consistent_with_residuals`).  ``R_v = C diag(sigma^2) C'``.
 * ``Q_w`` -- the model's **one-step residuals** ``r_k = s_{k+1} - f(s_k, u_k)`` on the
   data (``s = lift(x)`` for the lifted filter), whose second moment ``M = mean r r'``
   holds the model error *and* the measurement noise carried by ``s_k`` and ``s_{k+1}``,
@@ -220,7 +223,37 @@ def _noise_variance(model, trajs, A_mean) -> np.ndarray:
         except np.linalg.LinAlgError:
             pass
     fallback = measurement_noise_std(trajs) ** 2
-    return np.where(var > 0, var, fallback)
+    var = np.where(var > 0, var, fallback)
+    return _consistent_with_residuals(model, trajs, A_mean, var)
+
+
+def _consistent_with_residuals(model, trajs, A_mean, var) -> np.ndarray:
+    """``var`` capped where the model's one-step residuals are too small to hold that much noise.
+
+    White measurement noise of variance ``R`` puts at least ``R_ii + A_ii^2 R_ii`` into the
+    variance ``M_ii`` of the one-step residual ``r = w + v_{k+1} - A v_k`` of state ``i``,
+    so ``R_ii <= b_i = M_ii / (1 + A_ii^2)``.  On noisy data a good estimate sits just
+    below that bound (or a little above it, by sampling error); an estimate above
+    ``2 b_i`` is refuted by the data.  That happens on noise-free data, where the
+    second-difference fallback counts a fast-changing signal as noise (by a factor of
+    about 1e6 on the pendulum's closed-loop data).  There the data cannot split the
+    residual between model error and noise, and half of the bound is taken as noise,
+    ``R_ii = b_i / 2``: the model error keeps about half of the residual, and the filter
+    keeps following the measurement when the plant differs from the data's.
+    """
+    resid = []
+    for tr in trajs:
+        if tr.n_steps < 1:
+            continue
+        r = tr.x[1:] - model.predict(tr.x[:-1], tr.u)
+        ok = ~tr.clipped & np.all(np.isfinite(r), axis=1)
+        resid.append(r[ok])
+    if not resid or not sum(len(r) for r in resid):
+        return var
+    r = np.concatenate(resid)
+    M = np.mean(r * r, axis=0)
+    bound = M / (1.0 + np.diag(A_mean) ** 2)
+    return np.where(var > 2.0 * bound, 0.5 * bound, var)
 
 
 def _mean_jacobian(model, X, U) -> np.ndarray:
