@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import idcontrol as ic
 from idcontrol import cli
 from idcontrol.errors import ConfigError, UnknownNameError
 from idcontrol.scenarios import SCENARIOS, run_scenario, scenario_module
@@ -218,6 +219,28 @@ def test_experiment_design_scenario_smoke(tmp_path):
     ranked = doc["rows"]                                   # sorted by score, most informative first
     assert ranked[0]["ratio_median"] <= ranked[-1]["ratio_median"]
     assert (out / "informativity.png").stat().st_size > 10_000
+
+
+def test_episodic_on_the_swingup_starts_from_open_loop_swings_about_the_hanging_rest():
+    from idcontrol.scenarios import episodic
+    sig = {"amplitude": 3.0, "min_hold": 5}
+    cfg = episodic.Config(plant="pendulum_swingup", task="pendulum_swingup", initial="open_loop",
+                          identifier_options={"library": "circle", "degree": 2, "denominator": "circle",
+                                              "discrete": True},
+                          controller_options={"max_iter": 1000}, signal_options=sig, n_initial=100, n_episodes=1,
+                          n_steps=10, mismatch={})
+    res = episodic.run(cfg)
+    first = res.runs["poor data"].data[0]
+    # the signal itself drove the plant from its hanging reset (no stabilising feedback)
+    ref = ic.collect(ic.make_env("pendulum_swingup", max_steps=100), ic.signals.make_signal("prbs", **sig),
+                     n_steps=100, seed=0)
+    np.testing.assert_array_equal(first.x, ref.x)
+    assert abs(first.x[0, 2] - np.pi) < 0.1
+    assert res.runs["poor data"].episodes[0].result.n_steps == 10
+    with pytest.raises(ConfigError, match="expected a task of plant 'pendulum_swingup', received 'pendulum_hard'"):
+        episodic.Config(plant="pendulum_swingup", task="pendulum_hard")
+    with pytest.raises(ConfigError, match="initial: expected one of"):
+        episodic.Config(initial="closed")
 
 
 def test_learning_scenario_options_are_checked(tmp_path, capsys):

@@ -116,7 +116,8 @@ class EpisodeRecord:
         r = self.result
         return {"episode": self.episode, "n_train": self.n_train, "cost": r.cost,
                 "oracle_cost": None if self.oracle is None else self.oracle.cost, "cost_ratio": self.cost_ratio,
-                "terminated": r.terminated, "steps": r.n_steps, "violations": r.metrics.n_violations,
+                "terminated": r.terminated, "success": r.metrics.success,
+                "time_to_upright": r.metrics.time_to_upright, "steps": r.n_steps, "violations": r.metrics.n_violations,
                 "fit_ms": 1e3 * self.fit_time, "error": self.error}
 
 

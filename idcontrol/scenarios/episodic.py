@@ -4,6 +4,11 @@ Two runs: from a deliberately poor data set (100 samples with a small dither) on
 nominal plant, and from a good data set of the nominal plant with the episodes on a
 plant whose pole is three times heavier (mismatch).  Each episode's cost is judged
 against the same controller on the true model of the episodes' plant.
+
+``plant = "pendulum_swingup"`` with ``initial = "open_loop"`` (``scenarios/episodic_swingup.toml``)
+is the swing-up's offline learning loop: small open-loop swings about the hanging rest
+never reach the top, each swing-up attempt's record (with a dither) adds data from the
+whole circle, and the model is refitted after each attempt.
 """
 
 from __future__ import annotations
@@ -17,7 +22,9 @@ import numpy as np
 from .. import signals
 from ..control import TASKS
 from ..data import collect
-from ..envs import make_env
+from ..envs import PLANTS, make_env
+from ..envs.registry import TASK_PLANTS
+from ..errors import ConfigError, check_choice, check_name
 from ..learning import EpisodicResult, learn_episodic
 from ..learning.plots import plot_cost_ratios
 from ..plotting import plot_closed_loop
@@ -46,6 +53,14 @@ class Config:
 
     Attributes
     ----------
+    plant : str
+        The plant the episodes run on (``ic.envs.PLANTS``, default ``"pendulum"``); the
+        task must be one of its presets.
+    initial : {"closed_loop", "open_loop"}
+        How the initial data is recorded: ``"closed_loop"`` (default) -- the plant's
+        closed-loop excitation (LQR on its nominal physics) with ``signal`` as dither, for
+        a plant unstable at rest; ``"open_loop"`` -- ``signal`` applied as the input from
+        the plant's own reset, for a plant stable at rest (``pendulum_swingup``, hanging).
     task : str
         Task preset ("pendulum_hard" by default: on the gentle "pendulum" task a model
         from 100 samples is poor (ratio 1.3-3) but one episode of data already makes it
@@ -76,6 +91,8 @@ class Config:
     identifier_options, controller_options : dict
     """
 
+    plant: str = "pendulum"
+    initial: str = "closed_loop"
     task: str = "pendulum_hard"
     identifier: str = "sindyc"
     controller: str = "nmpc"
@@ -96,6 +113,8 @@ class Config:
     controller_options: dict = field(default_factory=dict)
 
     def __post_init__(self):
+        check_name("plant", self.plant, PLANTS)
+        check_choice("Config", "initial", self.initial, ("closed_loop", "open_loop"), error=ConfigError)
         check_names(task=self.task, identifier=self.identifier, controller=self.controller, signal=self.signal,
                     dither_signal=self.dither_signal)
         check_positive_ints(self, "n_initial", "n_episodes", "n_steps", "mismatch_n_initial")
@@ -103,7 +122,10 @@ class Config:
         check_signal_options("mismatch_signal_options", self.signal, self.mismatch_signal_options)
         if self.dither_options:
             check_signal_options("dither_options", self.dither_signal, self.dither_options)
-        check_plant_params("mismatch", self.mismatch)
+        if TASK_PLANTS.get(self.task, self.plant) != self.plant:
+            raise ConfigError(f"task: expected a task of plant {self.plant!r}, received {self.task!r} (a task of "
+                              f"{TASK_PLANTS[self.task]!r})")
+        check_plant_params("mismatch", self.mismatch, self.plant)
 
 
 # The reduced run uses linear MPC on the gentle task (OSQP needs hundreds of iterations a step on
@@ -112,7 +134,8 @@ class Config:
 SMOKE = {"task": "pendulum", "controller": "mpc", "n_episodes": 3, "n_steps": 150, "mismatch": {"length": 2.0}}
 
 COLUMNS = [("episode", "episode"), ("n_train", "samples"), ("cost", "cost"), ("oracle_cost", "oracle cost"),
-           ("cost_ratio", "cost ratio"), ("terminated", "pole fell"), ("violations", "violations"),
+           ("cost_ratio", "cost ratio"), ("terminated", "terminated"), ("success", "success"),
+           ("time_to_upright", "upright [s]"), ("violations", "violations"),
            ("fit_ms", "fit [ms]"), ("error", "refit error")]
 
 
@@ -181,21 +204,25 @@ def run(config: Config = Config(), *, out=None, workers: int = 1) -> Result:
                   controller_options=cfg.controller_options, data_window=cfg.data_window)
 
     def initial(env, n, opts):
-        exc = signals.closed_loop_excitation(env, dither=signals.make_signal(cfg.signal, **opts))
-        return collect(make_env("pendulum", max_steps=n), exc, n_steps=n, seed=cfg.seed)
+        sig = signals.make_signal(cfg.signal, **opts)
+        exc = sig if cfg.initial == "open_loop" else signals.closed_loop_excitation(env, dither=sig)
+        return collect(make_env(cfg.plant, max_steps=n), exc, n_steps=n, seed=cfg.seed)
 
     runs = {}
-    env = make_env("pendulum", max_steps=max(cfg.n_steps, 1))
+    env = make_env(cfg.plant, max_steps=max(cfg.n_steps, 1))
     runs["poor data"] = learn_episodic(env, cfg.identifier, cfg.controller, task, cfg.n_episodes,
                                        initial_data=initial(env, cfg.n_initial, cfg.signal_options), **common)
     if cfg.mismatch:
-        env_m = make_env("pendulum", max_steps=max(cfg.n_steps, 1), **cfg.mismatch)
-        nominal = make_env("pendulum")
+        env_m = make_env(cfg.plant, max_steps=max(cfg.n_steps, 1), **cfg.mismatch)
+        nominal = make_env(cfg.plant)
         runs["mismatch"] = learn_episodic(env_m, cfg.identifier, cfg.controller, task, cfg.n_episodes,
                                           initial_data=initial(nominal, cfg.mismatch_n_initial,
                                                                cfg.mismatch_signal_options), **common)
-    labels = {"poor data": f"poor data: {cfg.n_initial} samples, dither amplitude "
-                           f"{cfg.signal_options.get('amplitude', '?')}",
+    n_first = runs["poor data"].episodes[0].n_train
+    recorded = f"{n_first} samples" if n_first == cfg.n_initial else \
+        f"{n_first} samples (of {cfg.n_initial}: the plant ended the recording)"
+    kind = "open-loop" if cfg.initial == "open_loop" else "dither"
+    labels = {"poor data": f"poor data: {recorded}, {kind} amplitude {cfg.signal_options.get('amplitude', '?')}",
               "mismatch": f"mismatch: data from the nominal plant, episodes with {fmt_changes(cfg.mismatch)}"}
     result = Result(config=cfg, labels={k: labels[k] for k in runs}, runs=runs,
                     wall_time=time.perf_counter() - t_start)
