@@ -228,12 +228,17 @@ def plot_filmstrip(result, *, n_frames: int = 8, pole_length: float = 2.0, title
 
     Parameters
     ----------
-    result : ClosedLoopResult or Trajectory
+    result : ClosedLoopResult or Trajectory, or a dict name -> run
         A cart-pole run: states (x, x_dot, theta, theta_dot), theta = 0 upright, theta
         positive leaning toward +x (the angle may be unwrapped).  Anything with ``x``
-        (n + 1, 4) and ``dt`` works.
+        (n + 1, 4) and ``dt`` works; with the task's bounds ``x_min`` / ``x_max``
+        (a ClosedLoopResult has them) the cart's bounds are marked in red.  A dict
+        draws one row per run, titled with its name, at the same instants, so that
+        runs can be compared frame by frame (for example a model's swing-up and the
+        oracle's).
     n_frames : int
-        Instants drawn, evenly spaced from the first sample to the last.
+        Instants drawn, evenly spaced from the first sample to the last (of the longest
+        run; a run that ended earlier shows "ended at" in the frames after its end).
     pole_length : float
         Drawn pole length, m (the plants' ``length`` is half the pole: 2 x 1.0 m).
     title : str, optional
@@ -241,45 +246,89 @@ def plot_filmstrip(result, *, n_frames: int = 8, pole_length: float = 2.0, title
     Returns
     -------
     matplotlib.figure.Figure
-        One panel per instant, in two rows when ``n_frames`` > 4, each titled with its time;
-        the cart's track is the same in every panel, the earlier pole positions are ghosted.
+        One run: one panel per instant, in two rows when ``n_frames`` > 4.  Several:
+        one row of ``n_frames`` panels per run.  Each panel is titled with its time; the
+        track is the same in every panel, the earlier pole positions are ghosted.  The
+        artists carry gids: ``"pole"`` (the pole at the panel's instant, from the pivot
+        on the cart to the tip), ``"ghost"``, ``"cart"`` and ``"bound"``.
     """
     plt = _plt()
-    x = np.asarray(result.x, dtype=float)
-    if x.ndim != 2 or x.shape[1] < 3 or x.shape[0] < 1:
-        raise ValueError(f"plot_filmstrip: expected a cart-pole run with states (x, x_dot, theta, ...), "
-                         f"received states of shape {x.shape}")
+    runs = dict(result) if isinstance(result, Mapping) else {"": result}
+    if not runs:
+        raise ValueError("plot_filmstrip: expected a cart-pole run or a non-empty dict of runs, received an empty dict")
     if isinstance(n_frames, bool) or not isinstance(n_frames, (int, np.integer)) or n_frames < 1:
         raise ValueError(f"plot_filmstrip: n_frames: expected an int >= 1, received {n_frames!r}")
     if not np.isfinite(pole_length) or pole_length <= 0:
         raise ValueError(f"plot_filmstrip: pole_length: expected a number > 0, received {pole_length!r}")
-    dt = float(getattr(result, "dt", 1.0))
-    idx = np.unique(np.linspace(0, x.shape[0] - 1, n_frames).round().astype(int))
-    n_cols = min(len(idx), 4)
-    n_rows = int(np.ceil(len(idx) / n_cols))
-    fig, axes = plt.subplots(n_rows, n_cols, figsize=(2.6 * n_cols, 2.4 * n_rows + 0.5), squeeze=False)
-    half = max(np.max(np.abs(x[:, 0])) + pole_length, 1.2 * pole_length)
+    states, dts, bounds = {}, {}, {}
+    for name, run in runs.items():
+        x = np.asarray(run.x, dtype=float)
+        if x.ndim != 2 or x.shape[1] < 3 or x.shape[0] < 1:
+            where = f"run {name!r}: " if name else ""
+            raise ValueError(f"plot_filmstrip: {where}expected a cart-pole run with states (x, x_dot, theta, ...), "
+                             f"received states of shape {x.shape}")
+        states[name], dts[name] = x, float(getattr(run, "dt", 1.0))
+        bounds[name] = [float(b[0]) for b in (getattr(run, "x_min", None), getattr(run, "x_max", None))
+                        if b is not None and np.size(b) and np.isfinite(np.ravel(b)[0])]
+    t_end = max((x.shape[0] - 1) * dts[k] for k, x in states.items())
+    reach = max(max(np.max(np.abs(x[:, 0])) for x in states.values()),
+                max((abs(b) for bs in bounds.values() for b in bs), default=0.0))
+    half = max(reach + 1.1 * pole_length, 1.2 * pole_length)
+    if len(runs) == 1:
+        (name, x), = states.items()
+        idx = np.unique(np.linspace(0, x.shape[0] - 1, n_frames).round().astype(int))
+        n_cols = min(len(idx), 4)
+        n_rows = int(np.ceil(len(idx) / n_cols))
+        fig, axes = plt.subplots(n_rows, n_cols, figsize=(2.6 * n_cols, 2.4 * n_rows + 0.5), squeeze=False)
+        for ax in axes.ravel()[len(idx):]:
+            ax.set_axis_off()
+        _filmstrip_row(axes.ravel()[:len(idx)], x, list(idx), dts[name], bounds[name], pole_length, half)
+        if title:
+            fig.suptitle(title)
+        fig.tight_layout()
+        return fig
+    times = np.linspace(0.0, t_end, n_frames)
+    # a panel is 2 half-widths wide and 2.5 pole lengths tall (equal aspect): the row's height follows
+    height = 1.75 * 2.5 * pole_length / (2 * half) + 0.45
+    fig = plt.figure(figsize=(1.75 * n_frames, height * len(runs) + (0.4 if title else 0.0)), layout="constrained")
+    for sub, (name, x) in zip(np.atleast_1d(fig.subfigures(len(runs), 1)), states.items()):
+        axes = np.atleast_1d(sub.subplots(1, n_frames))
+        dt = dts[name]
+        last = x.shape[0] - 1
+        idx = [int(round(t / dt)) if t <= last * dt + 1e-9 else None for t in times]
+        _filmstrip_row(axes, x, idx, dt, bounds[name], pole_length, half, t_ended=last * dt)
+        sub.suptitle(name, fontsize="medium", x=0.01, ha="left")
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def _filmstrip_row(axes, x, idx, dt, bounds, pole_length, half, t_ended=None):
+    """Draw the cart-pole state ``x[k]`` for each ``k`` of ``idx`` in one panel of ``axes`` (None: the run had
+    ended; the panel says when), the earlier instants of the row ghosted."""
+    plt = _plt()
     cart_w, cart_h = 0.4 * pole_length, 0.18 * pole_length
-    for n, ax in enumerate(axes.ravel()):
+    drawn = [k for k in idx if k is not None]
+    for n, (ax, k) in enumerate(zip(axes, idx)):
         ax.set_axis_off()
-        if n >= len(idx):
-            continue
-        k = idx[n]
-        ax.axhline(0.0, color="0.6", lw=1)
-        for j, ghost in enumerate(idx[:n]):                      # where the pole was before, faint
-            gx, gth = x[ghost, 0], x[ghost, 2]
-            ax.plot([gx, gx + pole_length * np.sin(gth)], [0, pole_length * np.cos(gth)], color="C0",
-                    lw=1, alpha=0.08 + 0.12 * j / max(n, 1))
-        cx, th = x[k, 0], x[k, 2]
-        ax.add_patch(plt.Rectangle((cx - cart_w / 2, -cart_h / 2), cart_w, cart_h, color="0.25"))
-        tip = (cx + pole_length * np.sin(th), pole_length * np.cos(th))
-        ax.plot([cx, tip[0]], [0, tip[1]], color="C1", lw=3, solid_capstyle="round")
-        ax.plot(*tip, "o", color="C1", ms=5)
         ax.set_xlim(-half, half)
         ax.set_ylim(-1.25 * pole_length, 1.25 * pole_length)
         ax.set_aspect("equal")
+        ax.axhline(0.0, color="0.6", lw=1)
+        for b in bounds:
+            ax.plot([b, b], [-0.5 * cart_h - 0.1 * pole_length, 0.5 * cart_h + 0.1 * pole_length], color="red",
+                    lw=1.2, gid="bound")
+        if k is None:
+            ax.text(0.0, 0.0, f"ended at\n{t_ended:.2f} s", ha="center", va="center", fontsize="small", color="red")
+            continue
+        ghosts = [g for g in drawn if g < k]
+        for j, ghost in enumerate(ghosts):                      # where the pole was before, faint
+            gx, gth = x[ghost, 0], x[ghost, 2]
+            ax.plot([gx, gx + pole_length * np.sin(gth)], [0, pole_length * np.cos(gth)], color="C0",
+                    lw=1, alpha=0.12 + 0.18 * j / max(len(ghosts), 1), gid="ghost")
+        cx, th = x[k, 0], x[k, 2]
+        ax.add_patch(plt.Rectangle((cx - cart_w / 2, -cart_h / 2), cart_w, cart_h, color="0.25", gid="cart"))
+        tip = (cx + pole_length * np.sin(th), pole_length * np.cos(th))
+        ax.plot([cx, tip[0]], [0, tip[1]], color="C1", lw=3, solid_capstyle="round", gid="pole")
+        ax.plot(*tip, "o", color="C1", ms=5)
         ax.set_title(f"t = {k * dt:.2f} s", fontsize="small")
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    return fig

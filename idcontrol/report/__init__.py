@@ -9,7 +9,9 @@ trajectories beside them, read as :class:`~idcontrol.results.CellResult` and
   file to send around;
 * ``figures/*.png`` -- cost-ratio heat maps, data-efficiency curves, open-loop fit
   against closed-loop cost, excitation signal against cost, solve-time
-  distributions, and the closed-loop trajectories of the best and the worst cell.
+  distributions, the closed-loop trajectories of the best and the worst cell, and, for
+  a task with an upright rule (the swing-up), a filmstrip of the cart and the pole: the
+  best successful identified model, its oracle and a model that failed.
 
 The package: :mod:`.tables` (leaderboards and number formats), :mod:`.figures`,
 :mod:`.html` (the document, written as Markdown and HTML); this module puts the
@@ -56,6 +58,8 @@ from .tables import (
     leaderboard_table,
     ratio,
     row_stats,
+    success_rule,
+    why_not,
 )
 
 __all__ = ["ReportPaths", "write_report", "leaderboard", "LeaderboardRow", "fit_score"]
@@ -127,6 +131,11 @@ class _Context:
     def skipped_by_task(self) -> set:
         """The skipped (task, identifier, controller) combinations."""
         return {(t, i, k) for t, p in self.task_plant.items() for (sp, i, k) in self.skipped if sp == p}
+
+    def rule(self, task: str):
+        """The success rule of ``task`` (the swing-up's upright rule), None for a task without one."""
+        row = next((r for r in self.rows if r.task == task), None)
+        return None if row is None else success_rule(row.experiment)
 
     @property
     def oracles_by_key(self) -> dict[str, CellResult]:
@@ -202,12 +211,18 @@ def _describe_row(b: LeaderboardRow) -> str:
             f"(IQR {fmt_ratio(b.ratio_p25)} – {fmt_ratio(b.ratio_p75)}; absolute {fmt_ratio(b.median_absolute)})")
 
 
-def _headline(task: str, cond: str, board: list[LeaderboardRow], sig_note: str) -> str:
-    """One task x condition: the best ranked identified model, whether it stands out, what was not ranked."""
+def _headline(task: str, cond: str, board: list[LeaderboardRow], sig_note: str, upright: bool = False) -> str:
+    """One task x condition: the best ranked identified model, whether it stands out, what was not ranked and why.
+
+    ``upright``: the task has an upright rule (the swing-up): the best row's time to upright is given, and
+    success means the pole was held upright too.
+    """
     text = f"**{task}, {cond}**{sig_note}: "
     best = best_rows(board)
     if best:
         text += f"best {_describe_row(best[0])}"
+        if upright and not math.isnan(best[0].time_to_upright):
+            text += f", upright after {fmt(best[0].time_to_upright)} s (median)"
         # the second-best identified *model*: another identifier, with the same controller kind if there is one
         others = [b for b in best[1:] if b.identifier != best[0].identifier]
         others = [b for b in others if b.controller == best[0].controller] or others
@@ -219,6 +234,8 @@ def _headline(task: str, cond: str, board: list[LeaderboardRow], sig_note: str) 
             else:
                 text += (f"; the second, {second.identifier} + {second.controller} ({fmt_ratio(second.median_ratio)}),"
                          f" is within their spread over seeds: the two are not told apart")
+    elif upright:
+        text += "no identified model swung the pole up and held it upright in every seed"
     else:
         text += "no identified model kept every bound in every seed without terminating"
     beat = [b for b in board if b.identified and b.below_one]
@@ -228,8 +245,9 @@ def _headline(task: str, cond: str, board: list[LeaderboardRow], sig_note: str) 
             f"on average, success {100 * b.success_rate:.0f} %" for b in beat[:3])
     unranked = [b for b in board if b.identified and not b.ranked and not b.below_one]
     if unranked:
-        text += f"; {len(unranked)} identifier + controller pair(s) not ranked (a seed failed, terminated or broke a " \
-                f"bound)"
+        text += "; not ranked (some seed did not succeed) — " + ", ".join(
+            f"{b.identifier} + {b.controller}: {b.why_not}" for b in unranked[:4]) + (
+            f" and {len(unranked) - 4} more pair(s)" if len(unranked) > 4 else "")
     rulers = [b for b in board if b.ruler]
     if rulers:
         text += "; rulers: " + ", ".join(f"{b.identifier} + {b.controller} {fmt_ratio(b.median_ratio)}"
@@ -255,7 +273,7 @@ def _headlines(doc: Doc, c: _Context) -> None:
         for cond in c.conditions:
             board = [b for b in leaderboard(c.on_main, None, cond, task=task) if not math.isnan(b.median_ratio)]
             if board:
-                items.append(_headline(task, cond, board, c.sig_note))
+                items.append(_headline(task, cond, board, c.sig_note, upright=c.rule(task) is not None))
     doc.bullets(items)
 
 
@@ -295,7 +313,7 @@ def _leaderboards(doc: Doc, c: _Context, figures: dict[str, Path]) -> None:
               f"median cost ratio, then the rows not ranked (some seed failed, terminated or broke a bound); the "
               f"absolute ratio is to the best controller on the true model for the task; solve times are medians "
               f"over cells of each cell's p50/p95 of `act()`; fit time is the identification time; violations: "
-              f"steps outside a state bound of the task.")
+              f"steps outside a state bound of the task." + _rule_text(c.rule(task)))
         _oracle_table(doc, c, task)
         if len(c.conditions) > 1:
             _by_condition_table(doc, c, task)
@@ -313,12 +331,85 @@ def _leaderboards(doc: Doc, c: _Context, figures: dict[str, Path]) -> None:
                                 task=task)
             if not board:
                 continue
-            head, body = leaderboard_table(board, with_signal=split)
+            head, body = leaderboard_table(board, with_signal=split, with_upright=c.rule(task) is not None)
             spec = c.grid.condition(cond)
             desc = ", ".join(f"{k} = {v}" for k, v in spec.items()) if spec is not None else ""
             doc.fold(f"{task} · condition {cond}" + (f" ({desc})" if desc else " (the defaults)"))
             doc.table(head, body)
             doc.end_fold()
+        if c.rule(task) is not None:
+            _filmstrip(doc, c, task, figures)
+
+
+def _rule_text(rule) -> str:
+    """What a task's success rule asks, for the leaderboard's paragraph ("" without a rule)."""
+    if rule is None:
+        return ""
+    if all(hasattr(rule, a) for a in ("angle_tol", "rate_tol", "deadline")):
+        asks = (f"the pole upright (wrapped angle within {rule.angle_tol:g} rad, angular velocity within "
+                f"{rule.rate_tol:g} rad/s) from some time ≤ {rule.deadline:g} s to the end of the run")
+    else:
+        asks = f"the task's success rule ({type(rule).__name__})"
+    return (f" The task has a success rule: a run succeeds only if it also keeps {asks}; 'upright [s]' is the "
+            f"median time to upright over the seeds that succeeded, 'why not' the most common reason a seed did "
+            f"not succeed (a run that never held the pole upright still has a finite cost ratio, but is never "
+            f"ranked).")
+
+
+#: identifiers whose model is linear (in its state or a lifted one): the contrast on a swing-up
+_LINEAR = ("dmdc", "edmdc")
+
+
+def _filmstrip(doc: Doc, c: _Context, task: str, figures: dict[str, Path]) -> None:
+    """A task with an upright rule (the swing-up): the cart and the pole at 8 instants of the best successful
+    identified-model run, of its oracle, and of a failing model (a linear one where there is one)."""
+    stored = [r for r in c.cells if r.task == task and r.ok and r.trajectory and (c.base / r.trajectory).exists()]
+    good = [r for r in stored if r.success and not r.is_ruler]
+    best = min(good, key=lambda r: (ratio(r) if not math.isnan(ratio(r)) else math.inf, r.key)) if good else None
+    oracle = c.oracles_by_key.get(best.oracle_key) if best is not None else None
+    if oracle is None:
+        oracle = min((o for o in c.oracles if o.task == task and o.ok and o.trajectory
+                      and (c.base / o.trajectory).exists()), key=lambda o: (o.seed, o.key), default=None)
+    ref = best or oracle
+    if ref is None:
+        return
+    rank = {ident: i for i, ident in enumerate(c.identifiers)}
+    failing = min((r for r in stored if not r.success and not r.is_ruler),
+                  key=lambda r: (r.seed != ref.seed, r.condition != getattr(best, "condition", r.condition),
+                                 r.identifier not in _LINEAR, rank.get(r.identifier_label, 99), r.key), default=None)
+    runs, parts = {}, []
+    if best is not None:
+        runs[f"{best.identifier_label} + {best.controller} (seed {best.seed}, {best.condition}): cost ratio "
+             f"{fmt_ratio(ratio(best))}, {_upright_at(best)}"] = best
+        parts.append(f"the best successful identified model ({best.identifier_label} + {best.controller}, "
+                     f"lowest cost ratio)")
+    if oracle is not None and oracle.trajectory and (c.base / oracle.trajectory).exists():
+        runs[f"oracle: true model + {oracle.controller} (seed {oracle.seed}): {_upright_at(oracle)}"] = oracle
+        parts.append("the oracle (the same controller on the true model, from the same start)")
+    if failing is not None:
+        runs[f"{failing.identifier_label} + {failing.controller} (seed {failing.seed}, {failing.condition}): "
+             f"{why_not(failing)}"] = failing
+        parts.append(f"{failing.identifier_label} + {failing.controller}, which did not succeed "
+                     f"({why_not(failing)})")
+    name = f"filmstrip_{c.panel(task)}"
+    path = fig.filmstrip(runs, c.base, c.fig_dir / f"{name}.png",
+                         title=f"{task}: the swing-up from hanging, frame by frame")
+    if path is None:
+        return
+    figures[name] = path
+    t_end = max(r.n_steps * r.solve_time.dt for r in runs.values())
+    none = "" if best is not None else " No identified model succeeded in any seed."
+    doc.h(3, f"{task} · filmstrip")
+    doc.figure(f"filmstrip {task}", path,
+               f"{task}: the cart and the pole at 8 instants from 0 to {t_end:g} s, one row per run: "
+               f"{'; '.join(parts)}.{none} Orange: the pole at that instant (drawn 2 m long, the plant's pole); "
+               f"faint blue: where it was at the earlier instants of the row; red ticks: the task's bounds on the "
+               f"cart position. Drawn with matplotlib from the stored trajectories.")
+
+
+def _upright_at(row: CellResult) -> str:
+    t = row.metrics.time_to_upright if row.metrics is not None else None
+    return f"upright at {t:.2f} s" if t is not None else "never held upright"
 
 
 def _oracle_table(doc: Doc, c: _Context, task: str) -> None:
@@ -326,15 +417,17 @@ def _oracle_table(doc: Doc, c: _Context, task: str) -> None:
     kinds = [k for k in c.controllers if any(o.task == task and o.controller == k for o in c.oracles)]
     if not kinds:
         return
+    upright = c.rule(task) is not None
     body = []
     for kind in kinds:
         mine = [o for o in c.oracles if o.task == task and o.controller == kind]
         st = row_stats("true", kind, mine, oracle=True)
         check = _horizon_figure(c, task, kind)
-        body.append([kind, f"{len(mine)}", f"{100 * st.success_rate:.0f} %", fmt(st.violations),
-                     fmt_ratio(st.median_absolute), check])
-    doc.table(["oracle (true model +)", "runs", "success", "violations [steps]", "absolute ratio",
-               "cost change at twice the horizon"], body,
+        body.append([kind, f"{len(mine)}", f"{100 * st.success_rate:.0f} %"]
+                    + ([fmt(st.time_to_upright)] if upright else []) + [fmt(st.violations),
+                                                                        fmt_ratio(st.median_absolute), check])
+    doc.table(["oracle (true model +)", "runs", "success"] + (["upright [s]"] if upright else [])
+              + ["violations [steps]", "absolute ratio", "cost change at twice the horizon"], body,
               note="The absolute ratio of an oracle compares controller kinds on the true model (1: the best kind "
                    "for the task). The last column is |cost(2N) − cost(N)| / cost(N) of the oracle run again with "
                    "its horizon N doubled (first seed, nominal conditions): below 1 % the oracle is near-optimal "
@@ -418,7 +511,7 @@ def _failures(doc: Doc, c: _Context) -> None:
                   [[p, cond, i, k, ", ".join(map(str, sorted(s))), reason] for (p, cond, i, k, reason), s in
                    sorted(fails.items())])
     else:
-        doc.p("No cell failed.")
+        doc.p("No cell raised an error.")
     fell: dict[tuple, list] = defaultdict(list)
     for r in c.cells:
         if r.ok:
@@ -428,6 +521,15 @@ def _failures(doc: Doc, c: _Context) -> None:
         doc.p("Cells that ran but whose plant terminated early (the pole fell or the cart left the track; "
               "counted as ∞):")
         doc.table(["plant", "condition", "identifier", "controller", "terminated"], fell_rows)
+    short: dict[tuple, list] = defaultdict(list)
+    for r in c.cells:
+        if r.ok and not r.terminated and not r.success:
+            short[(r.task, r.condition, r.identifier_label, r.controller, why_not(r))].append(r.seed)
+    if short:
+        doc.p("Cells that ran to the end but did not succeed (they keep their cost ratio, but are never ranked):")
+        doc.table(["task", "condition", "identifier", "controller", "seeds", "why not"],
+                  [[t, cond, i, k, ", ".join(map(str, sorted(s))), why]
+                   for (t, cond, i, k, why), s in sorted(short.items())])
     no_ratio: dict[tuple, int] = defaultdict(int)
     for r in c.cells:
         if r.ok and r.cost_ratio is None:

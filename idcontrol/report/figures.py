@@ -21,12 +21,12 @@ from typing import Any
 import numpy as np
 from matplotlib.ticker import FuncFormatter  # matplotlib is a dependency; pyplot itself stays lazy (_plt)
 
-from ..plotting import _bounds, _plt, label
+from ..plotting import _bounds, _plt, label, plot_filmstrip
 from ..results import CellResult
 from .tables import fit_score, fmt, fmt_ratio, ratio, row_stats
 
 __all__ = ["heatmap", "data_efficiency", "fit_vs_cost", "signal_vs_cost", "solve_times", "best_worst", "describe",
-           "RATIO_CAP"]
+           "filmstrip", "RATIO_CAP"]
 
 #: the largest ratio the figures draw; an infinite or larger ratio is drawn at this value (marked)
 RATIO_CAP = 100.0
@@ -39,6 +39,14 @@ def _save(fig, path: Path) -> Path:
     tmp.replace(path)
     _plt().close(fig)
     return path
+
+
+def _suptitle(fig, text: str, fontsize: float = 10) -> None:
+    """The figure's title, each line wrapped to the figure's width (a narrow figure -- one controller, one
+    condition -- would cut a long title off at both sides)."""
+    import textwrap
+    width = max(20, int(fig.get_figwidth() * 72 / (0.56 * fontsize)))
+    fig.suptitle("\n".join(textwrap.fill(line, width) for line in text.split("\n")), fontsize=fontsize)
 
 
 def _capped(v: float) -> float:
@@ -95,8 +103,11 @@ def heatmap(cells: list[CellResult], plant: str, conditions: list[str], identifi
                 if (plant, ident, ctrl) in skipped or not g:
                     text[i][j] = "n/a"
                     continue
-                med = row_stats(ident, ctrl, g).median_ratio
+                st = row_stats(ident, ctrl, g)
+                med = st.median_ratio
                 text[i][j] = fmt_ratio(med) if not math.isnan(med) else "no ratio"
+                if st.success_rate < 1:  # a finite ratio of a run that did not do the task (e.g. never upright)
+                    text[i][j] += f"\n{round(st.success_rate * st.n)}/{st.n} ok"
                 if not math.isnan(med):
                     M[i, j] = min(_capped(med), vmax)
         im = ax.imshow(np.ma.masked_invalid(M), cmap=cmap, norm=norm, aspect="auto")
@@ -118,8 +129,8 @@ def heatmap(cells: list[CellResult], plant: str, conditions: list[str], identifi
     cb.ax.yaxis.set_minor_locator(NullLocator())
     cb.ax.set_yticklabels([f"{t:g}" for t in ticks])
     cb.set_label("median cost ratio to oracle")
-    fig.suptitle(f"{plant}: median cost ratio over seeds\n(1 = as good as the true model; ∞ = fell or failed; "
-                 f"colours saturate at {vmax:.3g})", fontsize=10)
+    _suptitle(fig, f"{plant}: median cost ratio over seeds\n(1 = as good as the true model; ∞ = fell or failed; "
+                     f"k/n ok: seeds that succeeded, when not all; colours saturate at {vmax:.3g})", fontsize=10)
     return _save(fig, path)
 
 
@@ -223,8 +234,8 @@ def data_efficiency(cells: list[CellResult], plants, controllers, identifiers, p
                 handles.append(h)
                 labels.append(lab)
     note = "" if len(all_ns) > 1 else " — this grid has a single training length"
-    fig.suptitle(f"data efficiency: median and interquartile range over seeds (noise-free data; ∞: fell or failed)"
-                 f"{note}", fontsize=10)
+    _suptitle(fig, f"data efficiency: median and interquartile range over seeds (noise-free data; ∞: fell or failed)"
+                     f"{note}", fontsize=10)
     if handles:
         fig.legend(handles, labels, loc="outside lower center", ncol=len(labels), fontsize=9)
     return _save(fig, path)
@@ -298,7 +309,7 @@ def fit_vs_cost(cells: list[CellResult], plants, identifiers, controllers, path:
     if any_capped:
         handles.append(Line2D([], [], color="grey", marker="x", ls="", label="fell or failed (∞)"))
     fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), 10), fontsize=8.5)
-    fig.suptitle("does a better open-loop fit give a better closed loop? (one point per cell)", fontsize=10)
+    _suptitle(fig, "does a better open-loop fit give a better closed loop? (one point per cell)", fontsize=10)
     return _save(fig, path), rhos
 
 
@@ -336,8 +347,8 @@ def signal_vs_cost(cells: list[CellResult], plants, signals, identifiers, path: 
     from matplotlib.patches import Patch
     fig.legend(handles=[Patch(color=colors[i], alpha=0.6, label=i) for i in identifiers], loc="outside lower center",
                ncol=len(identifiers), fontsize=9)
-    fig.suptitle("excitation signal of the training data against closed-loop cost (all controllers; ∞: fell or "
-                 "failed)", fontsize=10)
+    _suptitle(fig, "excitation signal of the training data against closed-loop cost (all controllers; ∞: fell or "
+                     "failed)", fontsize=10)
     return _save(fig, path)
 
 
@@ -390,7 +401,7 @@ def solve_times(rows: list[CellResult], plants, controllers, identifiers, base: 
         ax.set_ylabel("act() wall time [ms]")
         ax.set_title(f"{plant}: wall time per control step", fontsize=10)
     axes[-1, 0].set_xlabel("controller / identification method ('true': the oracles)")
-    fig.suptitle("time per control step: boxes quartiles, whiskers 5–95 %, over all steps of all cells", fontsize=10)
+    _suptitle(fig, "time per control step: boxes quartiles, whiskers 5–95 %, over all steps of all cells", fontsize=10)
     return _save(fig, path)
 
 
@@ -483,6 +494,15 @@ def best_worst(cells: list[CellResult], oracles_by_key: dict[str, CellResult], p
         axes[0, col].set_title(f"{tag}: {r.identifier_label} + {r.controller}, {r.condition}, seed {r.seed}\n"
                                f"cost ratio {fmt_ratio(ratio(r))}{fell}", fontsize=10)
         axes[0, col].legend(loc="best", fontsize=8)
-    fig.suptitle(f"{plant}: closed-loop trajectories of the best and the worst cell, each with its oracle "
-                 f"(red lines: bounds)", fontsize=11)
+    _suptitle(fig, f"{plant}: closed-loop trajectories of the best and the worst cell, each with its oracle "
+                     f"(red lines: bounds)", fontsize=11)
     return _save(fig, path), best, worst
+
+
+def filmstrip(runs: dict[str, CellResult], base: Path, path: Path, title: str, n_frames: int = 8) -> Path | None:
+    """Cart-pole filmstrips of stored runs, one row per run (name -> row), at the same ``n_frames`` instants
+    (:func:`idcontrol.plotting.plot_filmstrip`); None when no run has its trajectory in the store."""
+    loaded = {name: run for name, row in runs.items() for run in [_load_run(row, base)] if run is not None}
+    if not loaded:
+        return None
+    return _save(plot_filmstrip(loaded, n_frames=n_frames, title=title), path)

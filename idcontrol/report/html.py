@@ -54,7 +54,7 @@ class Doc:
 
 #: table columns that hold text (left-aligned); the others hold numbers (right-aligned)
 _TEXT_COLUMNS = {"identifier", "controller", "signal", "plant", "condition", "seeds", "reason", "skipped: why",
-                 "library", "version", "machine", "", "setting", "value", "where"}
+                 "library", "version", "machine", "", "setting", "value", "where", "task", "why not"}
 
 
 def _md_escape(text: str) -> str:

@@ -16,16 +16,20 @@ there, or the cell broke a bound -- and is never called best (:func:`best_rows`)
 
 from __future__ import annotations
 
+import json
 import math
-from collections import defaultdict
+from collections import Counter, defaultdict
 from dataclasses import dataclass
 
 import numpy as np
 
+from ..closed_loop import VIOLATION_TOL
+from ..experiment import Experiment, make_task
 from ..results import CellResult
 
 __all__ = ["LeaderboardRow", "leaderboard", "leaderboard_table", "row_stats", "fit_score", "ratio", "fmt",
-           "fmt_ratio", "MPC_KINDS", "BELOW_ONE", "best_rows", "distinguishable"]
+           "fmt_ratio", "MPC_KINDS", "BELOW_ONE", "best_rows", "distinguishable", "success_rule", "why_not",
+           "main_reason"]
 
 #: a median cost ratio below ``1 - BELOW_ONE`` beat its oracle (closer to 1 is the same cost, to rounding)
 BELOW_ONE = 1e-4
@@ -64,6 +68,13 @@ class LeaderboardRow:
         The row is a ruler (the true model with deliberately wrong parameters).
     oracle : bool
         The row is the oracle itself (``identifier = "true"``).
+    time_to_upright : float
+        With a task that has a success rule (the swing-up): the median time to upright
+        over the cells that succeeded, s (NaN if none did, or the task has no rule).
+    why_not : str or None
+        Why the cells that did not succeed did not, the most common reason with its
+        count (``"never held upright (5/5)"``, :func:`why_not`); None when every cell
+        succeeded.
     """
 
     identifier: str
@@ -82,6 +93,8 @@ class LeaderboardRow:
     median_absolute: float = math.nan
     ruler: bool = False
     oracle: bool = False
+    time_to_upright: float = math.nan
+    why_not: str | None = None
 
     @property
     def ranked(self) -> bool:
@@ -125,6 +138,64 @@ def fit_score(row: CellResult) -> tuple[float, str]:
     return math.nan, "open-loop NRMSE"
 
 
+_RULES: dict[tuple, object] = {}
+
+
+def success_rule(exp: Experiment):
+    """The success rule of an experiment's task (the swing-up's ``UprightRule``), None when its task has none."""
+    key = (exp.task, json.dumps(exp.task_options, sort_keys=True, default=str))
+    if key not in _RULES:
+        _RULES[key] = getattr(make_task(exp), "success_rule", None)
+    return _RULES[key]
+
+
+def why_not(row: CellResult) -> str | None:
+    """Why a cell did not succeed, in a few words; None when it succeeded.
+
+    A cell that raised: ``"error: ..."``; whose plant terminated early: that (on a task
+    with an upright rule -- the swing-up plant ends an episode only at the track limit
+    -- ``"cart left the track"``).  Otherwise every reason that applies, joined by
+    "and": the task's own rule first (``"never held upright"`` when the pole was not
+    upright at the end, ``"upright too late"`` when it got there after the rule's
+    deadline), then ``"non-finite inputs replaced"``, ``"broke a state bound"`` and
+    ``"non-finite cost"``.
+    """
+    if not row.ok:
+        return "error: " + str(row.error or "?").split(" | ")[0][:80]
+    if row.success:
+        return None
+    m = row.metrics
+    rule = success_rule(row.experiment)
+    if m.terminated:
+        return "cart left the track" if rule is not None else "terminated early (pole fell or cart left the track)"
+    reasons = []
+    if rule is not None and (m.time_to_upright is None or not _in_time(rule, m.time_to_upright)):
+        reasons.append("never held upright" if m.time_to_upright is None else "upright too late")
+    if m.n_invalid_actions:
+        reasons.append("non-finite inputs replaced")
+    if m.max_violation > VIOLATION_TOL:
+        reasons.append("broke a state bound")
+    if not math.isfinite(m.cost):
+        reasons.append("non-finite cost")
+    return " and ".join(reasons) or "did not succeed"
+
+
+def _in_time(rule, t: float) -> bool:
+    """The time to upright ``t`` meets the rule's deadline (a rule without one: any time does)."""
+    deadline = getattr(rule, "deadline", None)
+    return deadline is None or t <= deadline + 1e-9
+
+
+def main_reason(rows: list[CellResult]) -> str | None:
+    """The most common :func:`why_not` of ``rows`` with its count, ``"never held upright (4/5)"`` (and how many
+    other reasons there were); None when every row succeeded."""
+    reasons = Counter(r for r in (why_not(row) for row in rows) if r is not None)
+    if not reasons:
+        return None
+    (top, n), others = reasons.most_common(1)[0], len(reasons) - 1
+    return f"{top} ({n}/{len(rows)})" + (f", {others} other reason(s)" if others else "")
+
+
 def _median(values) -> float:
     v = np.asarray([x for x in values if x is not None and not (isinstance(x, float) and math.isnan(x))], float)
     return float(np.median(v)) if v.size else math.nan
@@ -159,7 +230,9 @@ def row_stats(identifier: str, controller: str, rows: list[CellResult], signal: 
         fit_ms=1e3 * _median([r.fit_time for r in ran]),
         n_failed=sum(1 for r in rows if not r.ok), signal=signal,
         median_absolute=_quartiles_or_nan([_absolute(r) for r in rows])[1],
-        ruler=any(r.is_ruler for r in rows), oracle=oracle)
+        ruler=any(r.is_ruler for r in rows), oracle=oracle,
+        time_to_upright=_median([r.metrics.time_to_upright for r in ran if r.success]),
+        why_not=main_reason(rows))
 
 
 def _absolute(row: CellResult) -> float:
@@ -259,12 +332,20 @@ def fmt(v: float) -> str:
     return f"{v:.0f}" if a >= 100 else f"{v:.1f}" if a >= 10 else f"{v:.2f}" if a >= 1 else f"{v:.3f}"
 
 
-def leaderboard_table(board: list[LeaderboardRow], with_signal: bool = False) -> tuple[list[str], list[list[str]]]:
+def leaderboard_table(board: list[LeaderboardRow], with_signal: bool = False,
+                      with_upright: bool = False) -> tuple[list[str], list[list[str]]]:
     """The table of a leaderboard: "rank" among the ranked rows, or why a row is not ranked (some cell failed,
-    terminated or broke a bound; a ratio below 1 beat its oracle and is shown with its violations)."""
+    terminated or broke a bound; a ratio below 1 beat its oracle and is shown with its violations).
+
+    ``with_upright`` adds the median time to upright of the successful cells (a task with
+    an upright rule: the swing-up).  A "why not" column (:attr:`LeaderboardRow.why_not`)
+    is added when some row has a cell that did not succeed.
+    """
+    with_why = any(r.why_not for r in board)
     head = ["identifier", "controller"] + (["signal"] if with_signal else []) + [
-        "cells", "median cost ratio", "IQR over seeds", "rank", "absolute ratio", "success", "violations [steps]",
-        "solve p50 [ms]", "solve p95 [ms]", "fit [ms]"]
+        "cells", "median cost ratio", "IQR over seeds", "rank", "absolute ratio", "success"] + (
+        ["upright [s]"] if with_upright else []) + [
+        "violations [steps]", "solve p50 [ms]", "solve p95 [ms]", "fit [ms]"] + (["why not"] if with_why else [])
     body = []
     rank = 0
     for r in board:
@@ -278,6 +359,7 @@ def leaderboard_table(board: list[LeaderboardRow], with_signal: bool = False) ->
             place += " · below 1: beat its oracle"
         body.append([ident, r.controller] + ([r.signal or "–"] if with_signal else []) + [
             f"{r.n}", fmt_ratio(r.median_ratio), spread, place, fmt_ratio(r.median_absolute),
-            f"{100 * r.success_rate:.0f} %{fails}", fmt(r.violations), fmt(r.solve_p50_ms), fmt(r.solve_p95_ms),
-            fmt(r.fit_ms)])
+            f"{100 * r.success_rate:.0f} %{fails}"] + ([fmt(r.time_to_upright)] if with_upright else []) + [
+            fmt(r.violations), fmt(r.solve_p50_ms), fmt(r.solve_p95_ms), fmt(r.fit_ms)]
+            + ([r.why_not or "–"] if with_why else []))
     return head, body
