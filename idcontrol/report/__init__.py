@@ -351,9 +351,9 @@ def _rule_text(rule) -> str:
     else:
         asks = f"the task's success rule ({type(rule).__name__})"
     return (f" The task has a success rule: a run succeeds only if it also keeps {asks}; 'upright [s]' is the "
-            f"median time to upright over the seeds that succeeded, 'why not' the most common reason a seed did "
-            f"not succeed (a run that never held the pole upright still has a finite cost ratio, but is never "
-            f"ranked).")
+            f"median time to upright over the seeds that succeeded, 'why not' the reasons seeds did not "
+            f"succeed, each with its count (a run that never held the pole upright still has a finite cost ratio, "
+            f"but is never ranked).")
 
 
 #: identifiers whose model is linear (in its state or a lifted one): the contrast on a swing-up

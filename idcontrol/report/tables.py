@@ -72,9 +72,9 @@ class LeaderboardRow:
         With a task that has a success rule (the swing-up): the median time to upright
         over the cells that succeeded, s (NaN if none did, or the task has no rule).
     why_not : str or None
-        Why the cells that did not succeed did not, the most common reason with its
-        count (``"never held upright (5/5)"``, :func:`why_not`); None when every cell
-        succeeded.
+        Why the cells that did not succeed did not, each reason with its count
+        (``"never held upright (5/5), broke a state bound (2/5)"``, :func:`main_reason`);
+        None when every cell succeeded.
     """
 
     identifier: str
@@ -160,14 +160,20 @@ def why_not(row: CellResult) -> str | None:
     deadline), then ``"non-finite inputs replaced"``, ``"broke a state bound"`` and
     ``"non-finite cost"``.
     """
+    reasons = _reasons(row)
+    return " and ".join(reasons) if reasons else None
+
+
+def _reasons(row: CellResult) -> list[str]:
+    """The reasons of :func:`why_not`, one string each (empty when the cell succeeded)."""
     if not row.ok:
-        return "error: " + str(row.error or "?").split(" | ")[0][:80]
+        return ["error: " + str(row.error or "?").split(" | ")[0][:80]]
     if row.success:
-        return None
+        return []
     m = row.metrics
     rule = success_rule(row.experiment)
     if m.terminated:
-        return "cart left the track" if rule is not None else "terminated early (pole fell or cart left the track)"
+        return ["cart left the track" if rule is not None else "terminated early (pole fell or cart left the track)"]
     reasons = []
     if rule is not None and (m.time_to_upright is None or not _in_time(rule, m.time_to_upright)):
         reasons.append("never held upright" if m.time_to_upright is None else "upright too late")
@@ -177,7 +183,7 @@ def why_not(row: CellResult) -> str | None:
         reasons.append("broke a state bound")
     if not math.isfinite(m.cost):
         reasons.append("non-finite cost")
-    return " and ".join(reasons) or "did not succeed"
+    return reasons or ["did not succeed"]
 
 
 def _in_time(rule, t: float) -> bool:
@@ -187,13 +193,13 @@ def _in_time(rule, t: float) -> bool:
 
 
 def main_reason(rows: list[CellResult]) -> str | None:
-    """The most common :func:`why_not` of ``rows`` with its count, ``"never held upright (4/5)"`` (and how many
-    other reasons there were); None when every row succeeded."""
-    reasons = Counter(r for r in (why_not(row) for row in rows) if r is not None)
-    if not reasons:
+    """Why the cells of ``rows`` that did not succeed did not: each reason of :func:`why_not` with the number
+    of cells it applies to, most frequent first, ``"never held upright (5/5), broke a state bound (2/5)"``;
+    None when every cell succeeded."""
+    counts = Counter(reason for row in rows for reason in _reasons(row))
+    if not counts:
         return None
-    (top, n), others = reasons.most_common(1)[0], len(reasons) - 1
-    return f"{top} ({n}/{len(rows)})" + (f", {others} other reason(s)" if others else "")
+    return ", ".join(f"{reason} ({n}/{len(rows)})" for reason, n in counts.most_common())
 
 
 def _median(values) -> float:
