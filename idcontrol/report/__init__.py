@@ -245,7 +245,7 @@ def _headline(task: str, cond: str, board: list[LeaderboardRow], sig_note: str, 
             f"on average, success {100 * b.success_rate:.0f} %" for b in beat[:3])
     unranked = [b for b in board if b.identified and not b.ranked and not b.below_one]
     if unranked:
-        text += "; not ranked (some seed did not succeed) — " + ", ".join(
+        text += "; not ranked (some seed did not succeed) — " + "; ".join(
             f"{b.identifier} + {b.controller}: {b.why_not}" for b in unranked[:4]) + (
             f" and {len(unranked) - 4} more pair(s)" if len(unranked) > 4 else "")
     rulers = [b for b in board if b.ruler]
