@@ -18,7 +18,10 @@ defective ``A``) and costs a torch import.
 With measurement noise the lifted regressors are noisy and least squares is biased
 (errors in variables).  ``method="iv"`` (instrumental variables with lagged snapshots),
 ``"tls"`` and ``"fb"`` (DMDc's total-least-squares and forward-backward regressions,
-:mod:`idcontrol.models.dmdc`, on the lifted pairs) remove that bias.
+:mod:`idcontrol.models.dmdc`, on the lifted pairs) remove that bias.  ``denoise="rts"``
+shrinks it at its source: the states are replaced by Rauch-Tung-Striebel smoothed ones
+(:mod:`idcontrol.models.smoothing`) before they are lifted, the smoother's model and noise
+covariances estimated from the same data and refined over ``denoise_passes``.
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ from typing import Any, ClassVar
 import numpy as np
 import scipy.linalg
 
+from ..data import stack_transitions
 from ..errors import (
     DataError,
     IncompatibleError,
@@ -43,6 +47,7 @@ from ..errors import (
 from .base import LiftedLinearModel, check_data_for_model, options_from, training_snapshots
 from .dmdc import _dmdc_fb, _dmdc_tls, check_noise_std
 from .observables import Lifting, build_lifting
+from .smoothing import noise_covariances, rts_smooth, savgol_smooth, second_difference_noise_std
 
 __all__ = ["EDMDcModel", "EDMDcOptions", "fit_edmdc"]
 
@@ -96,6 +101,15 @@ class EDMDcModel(LiftedLinearModel):
 
 
 # --------------------------------------------------------------------------------------
+
+
+#: smoothers of ``denoise=``
+_DENOISERS = ("rts", "savgol")
+#: default ``denoise_passes``: on the pendulum at noise 0.05 (20 seeds) 1 pass keeps the pole up
+#: in 75 %, 2 and 3 passes in 100 % (docs/robustness.md)
+_DENOISE_PASSES = 3
+#: default ``savgol_window``, samples
+_SAVGOL_WINDOW = 15
 
 
 @dataclass(frozen=True, eq=False)
@@ -161,6 +175,29 @@ class EDMDcOptions:
         ``method="tls"`` only: relative measurement-noise level of each *state* (only
         ratios matter, all > 0); default equal in the units of the data.  The noise of
         each lifted coordinate follows from it.
+    denoise : {None, "rts", "savgol"}
+        Smooth the measured states before they are lifted, so the regressors carry less
+        noise (the errors-in-variables bias shrinks with the noise variance); ``method``
+        then fits the smoothed snapshots.  ``None`` (default): the data as measured.
+        ``"rts"``: a Rauch-Tung-Striebel smoother of each trajectory
+        (:func:`~idcontrol.models.smoothing.rts_smooth`), first on DMDc's total-least-
+        squares model (unbiased under noise; whitened by the second-difference noise
+        estimate of each state), then on the EDMDc model fitted to the previous pass's
+        smoothed states (the extended smoother on its one-step map).  Each pass
+        estimates the measurement and process noise from the data and that pass's model
+        (:func:`~idcontrol.models.smoothing.noise_covariances`); a state that shows no
+        noise is not smoothed, so noise-free data is fitted almost as measured.  The
+        one that keeps the pendulum up under noise with a lifted Kalman filter and MPC
+        (``docs/robustness.md``, 20 seeds: 100 % at noise 0.01 and 0.05, against 100 %
+        and 65 % for ``method="iv"``).  ``"savgol"``: a Savitzky-Golay filter
+        (polynomial order 2, ``savgol_window`` samples) of each state, a model-free
+        baseline (25 % at noise 0.05).
+    denoise_passes : int
+        ``denoise="rts"`` only: smoothing passes (>= 1, default 3); the first uses the
+        linear model, each further one the EDMDc model of the pass before.
+    savgol_window : int
+        ``denoise="savgol"`` only: odd window length in samples (>= 3, default 15), at
+        most the shortest trajectory.
 
     """
 
@@ -179,6 +216,9 @@ class EDMDcOptions:
     keep_clipped: bool = False
     method: str = "lstsq"
     noise_std: Any = None
+    denoise: str | None = None
+    denoise_passes: int = _DENOISE_PASSES
+    savgol_window: int = _SAVGOL_WINDOW
 
     def __post_init__(self):
         where = self.where
@@ -196,6 +236,19 @@ class EDMDcOptions:
             raise IncompatibleError(f"{where}: ridge applies to method='lstsq' only, received method="
                                     f"{self.method!r} with ridge={self.ridge!r}")
         set_("noise_std", check_noise_std(where, self.method, self.noise_std))
+        if self.denoise is not None:
+            check_name("EDMDc denoise", self.denoise, _DENOISERS)
+        set_("denoise_passes", check_int(where, "denoise_passes", self.denoise_passes, 1, error=DataError))
+        set_("savgol_window", check_int(where, "savgol_window", self.savgol_window, 3, error=DataError))
+        if self.savgol_window % 2 == 0:
+            raise DataError(f"{where}: savgol_window: expected an odd number of samples, "
+                            f"received {self.savgol_window}")
+        if self.denoise != "rts" and self.denoise_passes != _DENOISE_PASSES:
+            raise IncompatibleError(f"{where}: denoise_passes applies to denoise='rts' only, received "
+                                    f"denoise={self.denoise!r} with denoise_passes={self.denoise_passes!r}")
+        if self.denoise != "savgol" and self.savgol_window != _SAVGOL_WINDOW:
+            raise IncompatibleError(f"{where}: savgol_window applies to denoise='savgol' only, received "
+                                    f"denoise={self.denoise!r} with savgol_window={self.savgol_window!r}")
 
 
 _EDMDC_METHODS = ("lstsq", "tls", "fb", "iv")
@@ -212,7 +265,8 @@ def fit_edmdc(data, **options) -> EDMDcModel:
     module docstring for why).  With noisy states least squares is biased (the
     regressors ``Z`` carry the noise); ``method="iv"`` fits the same lifted snapshot
     pairs by instrumental variables, ``"tls"`` and ``"fb"`` by DMDc's
-    errors-in-variables regressions.
+    errors-in-variables regressions; ``denoise="rts"`` smooths the states before they
+    are lifted (see :class:`EDMDcOptions`), and ``method`` then fits the smoothed ones.
 
     Parameters
     ----------
@@ -221,16 +275,51 @@ def fit_edmdc(data, **options) -> EDMDcModel:
         The fields of :class:`EDMDcOptions` (``observables``, ``n_centers``,
         ``rbf_width``, ``rbf_kernel``, ``centers``, ``seed``, ``degree``,
         ``poly_states``, ``trig_states``, ``ridge``, ``keep_clipped``, ``method``,
-        ``noise_std``); an unknown one
-        raises :class:`~idcontrol.errors.OptionError`.
+        ``noise_std``, ``denoise``, ``denoise_passes``, ``savgol_window``); an unknown
+        one raises :class:`~idcontrol.errors.OptionError`.
 
     Returns
     -------
     EDMDcModel
+        ``info`` holds the observables, the method, the number of transitions used and
+        left out, the one-step RMSE of the state on the fitted snapshots (the smoothed
+        ones with ``denoise``), the spectral radius of ``A`` and, with ``denoise``,
+        ``info["denoise"]``: the smoother, and for ``"rts"`` the last pass's estimated
+        measurement-noise and process-noise standard deviations per state.
     """
     opts = options_from(EDMDcOptions, options)
     trajs, X, U, Y = training_snapshots(EDMDcOptions.where, data, opts.keep_clipped)
+    n_x = X.shape[1]
+    if opts.noise_std is not None and opts.noise_std.shape != (n_x,):
+        raise ShapeError(f"{EDMDcOptions.where}: noise_std: expected shape ({n_x},), "
+                         f"received shape {opts.noise_std.shape}")
+    shortest = min(tr.x.shape[0] for tr in trajs)
+    if opts.denoise == "savgol" and opts.savgol_window > shortest:
+        raise DataError(f"{EDMDcOptions.where}: savgol_window: expected at most the samples of the shortest "
+                        f"trajectory ({shortest}), received {opts.savgol_window}")
     t0 = time.perf_counter()
+    denoised = None
+    if opts.denoise is not None:
+        trajs, denoised = _denoise(trajs, opts)
+        X, U, Y = stack_transitions(trajs, keep_clipped=opts.keep_clipped)
+    lifting, A, B, Z, Zp = _fit_lifted(trajs, X, U, Y, opts)
+    fit_time = time.perf_counter() - t0
+    residual = Zp[:, :X.shape[1]] - (Z @ A.T + U @ B.T)[:, :X.shape[1]]
+    info = {"observables": lifting.names, "method": opts.method, "ridge": opts.ridge, "n_transitions": int(X.shape[0]),
+            "n_left_out": int(sum(tr.n_steps for tr in trajs) - X.shape[0]),
+            "train_one_step_rmse": np.sqrt((residual**2).mean(axis=0)).tolist(),
+            "spectral_radius": float(np.max(np.abs(np.linalg.eigvals(A))))}
+    if denoised is not None:
+        info["denoise"] = denoised
+    for g in lifting.groups:
+        if g.info:
+            info["rbf"] = g.info
+    return EDMDcModel(A, B, lifting, dt=trajs[0].dt, state_names=trajs[0].state_names,
+                      input_names=trajs[0].input_names, fit_time=fit_time, info=info)
+
+
+def _fit_lifted(trajs, X, U, Y, opts):
+    """The lifting and ``[A B]`` of ``opts.method`` on the snapshot pairs ``(X, U) -> Y`` of ``trajs``."""
     lifting = build_lifting(X, trajs[0].state_names, opts.observables, n_centers=opts.n_centers,
                             rbf_width=opts.rbf_width, rbf_kernel=opts.rbf_kernel, centers=opts.centers,
                             seed=opts.seed, degree=opts.degree, poly_states=opts.poly_states,
@@ -240,10 +329,6 @@ def fit_edmdc(data, **options) -> EDMDcModel:
     if not (np.all(np.isfinite(Z)) and np.all(np.isfinite(Zp))):
         raise DataError("identify('edmdc'): the observables are not finite on the training data "
                         f"({lifting.names}); choose observables defined on the data")
-    n_x = X.shape[1]
-    if opts.noise_std is not None and opts.noise_std.shape != (n_x,):
-        raise ShapeError(f"{EDMDcOptions.where}: noise_std: expected shape ({n_x},), "
-                         f"received shape {opts.noise_std.shape}")
     if opts.method == "lstsq":
         A, B = _ridge_AB(Z, U, Zp, opts.ridge)
     elif opts.method == "iv":
@@ -255,17 +340,39 @@ def fit_edmdc(data, **options) -> EDMDcModel:
     if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
         raise ModelError(f"identify('edmdc', method={opts.method!r}): the regression gave non-finite A or B; "
                          "check the data's conditioning or use fewer observables")
-    fit_time = time.perf_counter() - t0
-    residual = Zp[:, :X.shape[1]] - (Z @ A.T + U @ B.T)[:, :X.shape[1]]
-    info = {"observables": lifting.names, "method": opts.method, "ridge": opts.ridge, "n_transitions": int(X.shape[0]),
-            "n_left_out": int(sum(tr.n_steps for tr in trajs) - X.shape[0]),
-            "train_one_step_rmse": np.sqrt((residual**2).mean(axis=0)).tolist(),
-            "spectral_radius": float(np.max(np.abs(np.linalg.eigvals(A))))}
-    for g in lifting.groups:
-        if g.info:
-            info["rbf"] = g.info
-    return EDMDcModel(A, B, lifting, dt=trajs[0].dt, state_names=trajs[0].state_names,
-                      input_names=trajs[0].input_names, fit_time=fit_time, info=info)
+    return lifting, A, B, Z, Zp
+
+
+def _denoise(trajs, opts):
+    """The trajectories with smoothed states (``opts.denoise``) and what the smoother used.
+
+    ``"rts"``: pass 1 smooths on DMDc's total-least-squares model (inputs exact, each
+    state whitened by its second-difference noise estimate; fitted on the transitions
+    that did not hit a limit), each further pass on the EDMDc model (``opts.method`` and
+    observables) fitted to the previous pass's smoothed states.  Every pass estimates
+    ``Q`` and ``R`` from the measured data and its model.
+    """
+    if opts.denoise == "savgol":
+        return savgol_smooth(trajs, opts.savgol_window), {"kind": "savgol", "window": opts.savgol_window}
+    X, U, Y = stack_transitions(trajs, keep_clipped=False)
+    sd = second_difference_noise_std(trajs)
+    floor = float(np.min(sd[sd > 0])) if np.any(sd > 0) else 1.0
+    A, B = _rethrow("tls", _dmdc_tls, X, U, Y, np.where(sd > 0, sd, floor))
+    step, jacobian = (lambda x, u: x @ A.T + u @ B.T), (lambda x, u: A)
+    smoothed = trajs
+    for p in range(opts.denoise_passes):
+        if p:
+            Xs, Us, Ys = stack_transitions(smoothed, keep_clipped=opts.keep_clipped)
+            lifting, A_z, B_z, _, _ = _fit_lifted(smoothed, Xs, Us, Ys, opts)
+            model = EDMDcModel(A_z, B_z, lifting, dt=trajs[0].dt, state_names=trajs[0].state_names,
+                               input_names=trajs[0].input_names)
+            step = model.predict
+            jacobian = (lambda m: lambda x, u: m.linearize(x, u)[0])(model)
+        noise = noise_covariances(trajs, step, jacobian)
+        smoothed = rts_smooth(trajs, step, jacobian, noise)
+    return smoothed, {"kind": "rts", "passes": opts.denoise_passes,
+                      "noise_std": np.sqrt(np.diag(noise.R)).tolist(),
+                      "process_noise_std": np.sqrt(np.diag(noise.Q)).tolist()}
 
 
 def _ridge_AB(Z, U, Zp, ridge):
