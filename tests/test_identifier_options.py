@@ -25,7 +25,8 @@ def test_unknown_option_message_is_exactly_the_documented_one():
     assert str(info.value) == ("identify('dmdc') got unknown option(s) 'svd_rnk'; valid options: keep_clipped, "
                                "method, noise_std, svd_output_rank, svd_rank")
     with pytest.raises(OptionError, match=r"identify\('edmdc'\) got unknown option\(s\) 'n_centres'; valid options: "
-                                          r"centers, degree, keep_clipped, method, n_centers, noise_std, observables"):
+                                          r"centers, degree, denoise, denoise_passes, keep_clipped, method, n_centers, "
+                                          r"noise_std, observables"):
         ic.identify("edmdc", _TRAJ, n_centres=3)
     with pytest.raises(OptionError, match=r"identify\('true'\) got unknown option\(s\) 'saturated'; valid options: "
                                           r"param_scale, plant, plant_params, saturate$"):

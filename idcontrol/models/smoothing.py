@@ -41,6 +41,8 @@ __all__ = ["SmootherNoise", "noise_covariances", "rts_smooth", "savgol_smooth", 
 _MAD_TO_STD = 1.482602218505602
 # the floor of Q's diagonal, relative to the residuals' second moment
 _Q_FLOOR = 1e-3
+# ... and at least this, relative to the largest variance of a state in the data
+_Q_ABS_FLOOR = 1e-12
 # at most this many Jacobians per trajectory for the mean one-step Jacobian
 _N_JACOBIANS = 50
 
@@ -94,8 +96,8 @@ def noise_covariances(data, step, jacobian) -> SmootherNoise:
     consecutive transitions that did not hit a limit, ``A`` the mean Jacobian).  A state
     whose estimate is not positive shows no measurement noise and gets ``R_j = 0``: it is
     not smoothed (noise-free data stays as it is).  ``Q`` is the residuals' second moment
-    ``M`` less ``R + mean_k A_k R A_k'``, made positive semidefinite, plus
-    ``1e-3 diag(M)``.
+    ``M`` less ``R + mean_k A_k R A_k'``, made positive semidefinite, plus a floor on its
+    diagonal: ``1e-3 M_ii``, at least ``1e-12`` times the largest variance of a state.
 
     Parameters
     ----------
@@ -134,7 +136,11 @@ def noise_covariances(data, step, jacobian) -> SmootherNoise:
     M = r.T @ r / max(len(r), 1)
     carried = R + (np.mean([J @ R @ J.T for J in jac], axis=0) if jac else R)
     w, V = np.linalg.eigh(0.5 * ((M - carried) + (M - carried).T))
-    Q = (V * np.maximum(w, 0.0)) @ V.T + np.diag(_Q_FLOOR * np.diag(M))
+    # the floor keeps a little trust in the measurements; its absolute part (relative to the
+    # states' spread) keeps Q definite when the model reproduces noise-free data exactly
+    spread = np.var(np.concatenate([tr.x for tr in trajs]), axis=0)
+    floor = np.maximum(_Q_FLOOR * np.diag(M), _Q_ABS_FLOOR * max(float(np.max(spread)), 1e-300))
+    Q = (V * np.maximum(w, 0.0)) @ V.T + np.diag(floor)
     return SmootherNoise(Q=0.5 * (Q + Q.T), R=R)
 
 

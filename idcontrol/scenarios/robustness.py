@@ -126,6 +126,8 @@ DEFAULT_VARIANTS = (
     {"name": "edmdc + kf", "identifier": "edmdc", "controller": "mpc", "estimator": "kf"},
     {"name": "edmdc iv + kf", "identifier": "edmdc", "identifier_options": {"method": "iv"}, "controller": "mpc",
      "estimator": "kf"},
+    {"name": "edmdc rts + kf", "identifier": "edmdc", "identifier_options": {"denoise": "rts"}, "controller": "mpc",
+     "estimator": "kf"},
     {"name": "dmdc tls + kf, offset-free", "identifier": "dmdc", "identifier_options": {"method": "tls"},
      "controller": "mpc", "controller_options": {"offset_free": True}, "estimator": "kf",
      "estimator_options": {"disturbance": "input"}, "conditions": "mismatch"},
