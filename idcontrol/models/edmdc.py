@@ -159,9 +159,9 @@ class EDMDcOptions:
         ``"lstsq"`` (default): least squares (with ``ridge``).  ``"iv"``: instrumental
         variables (two-stage least squares, the lagged snapshots ``[z_{k-1}, u_{k-1},
         z_{k-2}, u_{k-2}]`` as instruments): consistent under white measurement noise
-        through any observables and with closed-loop inputs; the one that keeps the
-        pendulum up under noise (``docs/robustness.md``: 100 % at noise 0.01, 65 % at
-        0.05, against 15 % and 0 % for least squares).  ``"tls"``: total least
+        through any observables and with closed-loop inputs; the best of these four
+        on the pendulum under noise (``docs/robustness.md``: 100 % at noise 0.01, 65 %
+        at 0.05, against 15 % and 0 % for least squares; ``denoise="rts"`` does better).  ``"tls"``: total least
         squares on the lifted snapshot pairs ``[Z U] -> Z+`` with the inputs known
         exactly (DMDc's mixed LS-TLS), each lifted coordinate whitened by the noise it
         receives from noise on the state (first-order propagation through the
