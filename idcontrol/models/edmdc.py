@@ -161,11 +161,11 @@ class EDMDcOptions:
         z_{k-2}, u_{k-2}]`` as instruments): consistent under white measurement noise
         through any observables and with closed-loop inputs; the best of these four
         on the pendulum under noise (``docs/robustness.md``: 100 % at noise 0.01, 65 %
-        at 0.05, against 15 % and 0 % for least squares; ``denoise="rts"`` does better).  ``"tls"``: total least
-        squares on the lifted snapshot pairs ``[Z U] -> Z+`` with the inputs known
-        exactly (DMDc's mixed LS-TLS), each lifted coordinate whitened by the noise it
-        receives from noise on the state (first-order propagation through the
-        observables' Jacobian).  ``"fb"``: forward-backward DMD on the lifted
+        at 0.05, against 15 % and 0 % for least squares; ``denoise="rts"`` does
+        better).  ``"tls"``: total least squares on the lifted snapshot pairs
+        ``[Z U] -> Z+`` with the inputs known exactly (DMDc's mixed LS-TLS), each
+        lifted coordinate whitened by the noise it receives from noise on the state
+        (first-order propagation through the observables' Jacobian).  ``"fb"``: forward-backward DMD on the lifted
         snapshots.  Both remove the bias measurement noise gives least squares
         (errors in variables: the regressors ``Z`` are noisy), but TLS assumes
         independent equal noise in every whitened coordinate, which the observables'
