@@ -48,6 +48,7 @@ import numpy as np
 
 from ..data import as_trajectories, stack_transitions
 from ..errors import DataError, ShapeError, as_array
+from ..models.smoothing import second_difference_noise_std
 
 __all__ = ["check_covariance", "NoiseCovariances", "covariances_from_data", "default_covariances",
            "DEFAULT_R_V", "DEFAULT_Q_W", "DEFAULT_Q_D"]
@@ -57,8 +58,6 @@ DEFAULT_R_V = 1e-4
 DEFAULT_Q_W = 1e-6
 DEFAULT_Q_D = 1e-4
 
-# 1 / Phi^-1(3/4): the MAD of a Gaussian sample times this is its standard deviation
-_MAD_TO_STD = 1.482602218505602
 # the floor of Q_w's diagonal, relative to the residuals' second moment
 _Q_FLOOR = 1e-3
 # the disturbance random walk per step, relative to the signal's standard deviation
@@ -132,17 +131,17 @@ def default_covariances(n_z: int, n_x: int, n_d: int) -> NoiseCovariances:
 def measurement_noise_std(data) -> np.ndarray:
     """Per-state standard deviation of the measurement noise in ``data`` (second differences, MAD).
 
+    The same estimate as :func:`idcontrol.models.smoothing.second_difference_noise_std`
+    (which EDMDc's ``denoise`` uses), with an error for data too short to give one.
+
     Returns
     -------
     ndarray, shape (n_x,)
     """
-    diffs = [np.diff(tr.x, n=2, axis=0) for tr in as_trajectories(data) if tr.x.shape[0] >= 3]
-    if not diffs:
+    if not any(tr.x.shape[0] >= 3 for tr in as_trajectories(data)):
         raise DataError("data: expected trajectories of at least 3 samples to estimate the measurement noise, "
                         "received shorter ones")
-    d2 = np.concatenate(diffs)
-    mad = np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0)
-    return _MAD_TO_STD * mad / np.sqrt(6.0)
+    return second_difference_noise_std(data)
 
 
 def covariances_from_data(where: str, model, data, *, lifted: bool, disturbance: str | None,
