@@ -122,6 +122,9 @@ class StepInfo:
         was used.
     message : str
         Details of a failure (exception text), empty otherwise.
+    cpu_time : float
+        CPU time of the calling thread in ``act``, s, where the controller measures it
+        (``"nmpc"``: ``time.thread_time``); 0 otherwise.
     """
 
     status: str
@@ -133,6 +136,7 @@ class StepInfo:
     predicted_x: np.ndarray | None = None
     predicted_u: np.ndarray | None = None
     message: str = ""
+    cpu_time: float = 0.0
 
     def __post_init__(self):
         object.__setattr__(self, "predicted_x", _readonly(self.predicted_x))

@@ -30,12 +30,36 @@ the model.  ``P`` is the Riccati solution of the linearisation at the target (or
 its condensed QP by DAQP), with the IPOPT solver of the same NLP for the first sample
 and as the rescue of a failed QP.
 
+Coarse stages (``stage_steps=k > 1``): each of the ``horizon`` stages is ``k`` steps of the
+model under one held input, ``x_{j+1} = f^k(x_j, u_j)`` composed in the CasADi expression
+(the NLP of NMPC on :func:`~idcontrol.models.composed.compose` ``(model, k)``, with the
+stage cost at the stage boundaries and the terminal weight the Riccati solution of the
+k-step map's linearisation ``(A_s^k, sum_{j<k} A_s^j B_s)``; ``tests/test_swingup_realtime.py``
+checks the two give the same first input).  A look-ahead of ``horizon * k`` plant steps
+then costs ``horizon`` stages of decision variables: the QP of the real-time iteration is
+dense in the inputs, ``O(horizon^3)``.  The controller still acts every plant step, so the
+previous plan is one plant step, a fraction ``1/k`` of a stage, old: the warm start (primal
+and, for IPOPT, dual) interpolates linearly between the plan shifted by ``q`` and by
+``q + 1`` stages, ``(1 - r) w[shift q] + r w[shift q + 1]`` for an age of ``s = (q + r) k``
+plant steps (0 <= r < 1), and RTI's QP active set moves by the nearest whole number of
+stages.  The stage grid moves with the sample and the warm start is as close to it as the
+coarse plan gives; the alternative, a grid fixed in time whose first stage shrinks from k
+steps to 1 and is shifted once every k samples, would need k NLPs.  The plan handed to
+``act`` is at the plant's rate: each stage's input repeated ``k`` times (so the
+shifted-plan fallback applies the input the plan holds at that plant step), the states
+interpolated linearly between the stage boundaries (exact at every k-th).  The backup LQR stays the plant-rate one.
+
+CPU time: ``act`` records the calling thread's CPU time (``time.thread_time``) in
+``StepInfo.cpu_time``, the cost of a step on one core whatever else shares the machine;
+``solve_time`` is its wall time.
+
 Tracking: the targets are ``x_t,k = x_s(r_k)`` (tracked components on ``r_k``) and
 ``u_t,k = u_s(r_k)`` at the preview points ``r_k`` of ``task.reference.window(k dt, N, dt)``,
 the model's steady states (:class:`~idcontrol.control.tracking.SteadyStates`: an affine
 map computed once for a linear model; ``model.steady_state`` per point and cached for a
 nonlinear one, one new point a step as the window slides), passed as parameter values.
-For a regulation task every stage's target is ``(x_s, u_s)``.
+For a regulation task every stage's target is ``(x_s, u_s)``.  With coarse stages the
+preview is sampled every ``k`` plant steps, at the stage boundaries.
 """
 
 from __future__ import annotations
@@ -52,6 +76,7 @@ import numpy as np
 from ..errors import IdcontrolError, OptionError, check_bool, check_choice, check_int, check_positive
 from ..models.parametric import FixedFamily, ParametricModel, as_parametric
 from .base import Controller, Plan, Shift, soft_bounded, terminal_weight
+from .riccati import riccati
 from .rti import RealTimeIteration
 
 __all__ = ["NonlinearMPC", "NMPCOptions"]
@@ -103,6 +128,16 @@ class NMPCOptions:
         :func:`~idcontrol.models.parametric.family_of`), so that ``update_model`` takes
         a refit without a new solver; off, they are constants of the NLP and
         ``update_model`` accepts only the model the controller was built on.
+    stage_steps : int
+        Plant steps per NLP stage (default 1): each stage is ``stage_steps`` steps of the
+        model under one held input, composed in the NLP's CasADi expression (as
+        :func:`~idcontrol.models.composed.compose`), so the look-ahead is
+        ``horizon * stage_steps * model.dt`` for ``horizon`` stages of decision
+        variables.  The controller still acts every plant step.  See "Coarse stages"
+        in the module docstring.
+    horizon : int or None
+        Number of NLP stages; None takes ``task.horizon``.  With ``stage_steps`` it is
+        counted in stages: ``horizon=30, stage_steps=4`` sees 120 plant steps ahead.
     """
 
     solver: str = "ipopt"
@@ -119,9 +154,14 @@ class NMPCOptions:
     rti_max_iter: int = 3
     daqp_settings: dict[str, Any] = field(default_factory=dict)
     parametric: bool = False
+    stage_steps: int = 1
+    horizon: int | None = None
 
     def _validate(self, where: str) -> None:
         check_bool(where, "parametric", self.parametric)
+        check_int(where, "stage_steps", self.stage_steps, 1)
+        if self.horizon is not None:
+            check_int(where, "horizon", self.horizon, 1)
         check_choice(where, "solver", self.solver, ("ipopt", "sqpmethod", "rti"))
         check_positive(where, "rti_step_tol", self.rti_step_tol)
         check_int(where, "rti_max_iter", self.rti_max_iter, 1)
@@ -168,7 +208,31 @@ class NonlinearMPC(Controller):
 
     @property
     def P(self) -> np.ndarray:
-        return terminal_weight(self)
+        if self._stage_lqr is None:
+            return terminal_weight(self)
+        return np.array(self._stage_lqr.P)
+
+    def act(self, x) -> np.ndarray:
+        """As :meth:`Controller.act`; also records the CPU time of the calling thread
+        (``time.thread_time``) in ``last_info.cpu_time``."""
+        t0 = time.thread_time()
+        u = super().act(x)
+        self.history[-1].__dict__["cpu_time"] = time.thread_time() - t0
+        return u
+
+    def _stage_riccati(self):
+        """The Riccati solution of the stage map's linearisation at the target (``stage_steps > 1``):
+        ``A_s^k`` and ``sum_{j<k} A_s^j B_s``, the k-step map under a held input; its ``P`` is the
+        terminal weight (unless ``task.P``), its gain the cold start's rollout policy.  None for k = 1."""
+        k = self.options.stage_steps
+        if k == 1:
+            return None
+        A, B = np.asarray(self.A_s, dtype=float), np.asarray(self.B_s, dtype=float)
+        Ak, Bk = np.eye(A.shape[0]), np.zeros_like(B)
+        for _ in range(k):
+            Bk = A @ Bk + B
+            Ak = A @ Ak
+        return riccati(Ak, Bk, self.task.Q, self.task.R, where=self._where)
 
     def _theta(self) -> np.ndarray:
         return self.model.theta if self.options.parametric else np.zeros(0)
@@ -191,7 +255,7 @@ class NonlinearMPC(Controller):
     def _setup(self) -> None:
         import casadi as ca
         task, opts = self.task, self.options
-        N, n_x, n_u = task.horizon, task.n_x, task.n_u
+        N, n_x, n_u = opts.horizon or task.horizon, task.n_x, task.n_u
         self._bidx = bidx = soft_bounded(task)
         n_b = bidx.size
         m = self.model
@@ -201,6 +265,8 @@ class NonlinearMPC(Controller):
             f = lambda x, u, theta: step(x, u)   # noqa: E731 (no coefficients to pass)
         else:
             f = self.family.functions()[0]
+        if opts.stage_steps > 1:
+            f = _composed(f, opts.stage_steps)
         n_th = self.family.n_theta
 
         # --- decision variables (per-step blocks, so the warm start can shift them)
@@ -313,19 +379,48 @@ class NonlinearMPC(Controller):
     def _write(self) -> None:
         """The parameter values after a new model or reference (the solver stays)."""
         N = self._dims[0]
+        self._stage_lqr = self._stage_riccati()
         self._p_tail = np.concatenate([self.P.T.ravel(), self._theta()])
         self._p_rest = np.concatenate([np.tile(self.x_s, N + 1), np.tile(self.u_s, N), self._p_tail])
 
     def _parameters(self, x: np.ndarray) -> np.ndarray:
         """The NLP's parameter vector at measured state ``x``: with the preview's targets on a tracking task."""
-        pre = self._preview(self._dims[0])
+        N, k = self._dims[0], self.options.stage_steps
+        if k == 1:
+            pre = self._preview(N)
+        elif self._along is None:
+            pre = None
+        else:                       # the reference at the stage boundaries, k plant steps apart
+            dt = float(self.model.dt)
+            X, U = self._along(self.task.reference.window(self._k * dt, N, k * dt))
+            pre = None, X, U
         if pre is None:
             return np.concatenate([x, self._p_rest])
         _, X, U = pre
         return np.concatenate([x, X.ravel(), U[:-1].ravel(), self._p_tail])
 
     def _initial_guess(self, x: np.ndarray):
-        return lqr_rollout_guess(self, x)
+        return lqr_rollout_guess(self, x, steps=self.options.stage_steps,
+                                 gain=None if self._stage_lqr is None else self._stage_lqr.K)
+
+    def _stage_shift(self, steps: int) -> tuple[np.ndarray, np.ndarray, float]:
+        """``(i0, i1, r)``: the warm start ``steps`` plant steps old, on coarse stages, is
+        ``(1 - r) w[i0] + r w[i1]`` (the gather indices of :class:`~idcontrol.control.base.Shift`,
+        shifts ``q = steps // k`` and ``q + 1`` stages, ``r = (steps % k) / k``)."""
+        k = self.options.stage_steps
+        q, r = divmod(int(steps), k)
+        i0, i1 = self._shift.index(q), self._shift.index(q + 1)
+        return i0, i1, r / k
+
+    def _plant_rate(self, X: np.ndarray, U: np.ndarray):
+        """The stage plan at the plant's rate: each stage input held ``k`` steps, the states
+        linearly interpolated between the stage boundaries (exact at every k-th step)."""
+        k = self.options.stage_steps
+        if k == 1:
+            return X, U
+        a = (np.arange(k) / k)[None, :, None]
+        Xp = ((1.0 - a) * X[:-1, None, :] + a * X[1:, None, :]).reshape(-1, X.shape[1])
+        return np.vstack([Xp, X[-1:]]), np.repeat(U, k, axis=0)
 
     def _solve(self, x: np.ndarray) -> Plan:
         if self._rti is not None:
@@ -349,6 +444,7 @@ class NonlinearMPC(Controller):
         X = w[:n_x * (N + 1)].reshape(N + 1, n_x)
         U = w[n_x * (N + 1):n_x * (N + 1) + n_u * N].reshape(N, n_u)
         t = st.get("t_wall_total", st.get("t_wall_solver", 0.0))
+        X, U = self._plant_rate(X, U)
         # the warm start is kept as casadi.DM: shifted in CasADi and passed back without
         # converting three vectors to numpy and back (about 0.1 ms a step)
         return Plan(u=U, x=X, status=status, success=success, iterations=int(st.get("iter_count", 0)),
@@ -362,9 +458,16 @@ class NonlinearMPC(Controller):
         rescue = "ipopt (first sample)"
         if warm is not None:
             (w, lam), steps = warm
-            w = w[self._shift.index(steps)[0]]
-            X, U, w_new, lam_new, status, iters, ok = self._rti.solve(x, p, (w, lam, steps))
+            k = self.options.stage_steps
+            if k == 1:
+                w = w[self._shift.index(steps)[0]]
+            else:
+                i0, i1, r = self._stage_shift(steps)
+                w = (1.0 - r) * w[i0[0]] + r * w[i1[0]] if r else w[i0[0]]
+            # the QP's active set moves by whole stages: the nearest
+            X, U, w_new, lam_new, status, iters, ok = self._rti.solve(x, p, (w, lam, int(round(steps / k))))
             if ok:
+                X, U = self._plant_rate(X, U)
                 return Plan(u=U, x=X, status=status, success=True, iterations=iters,
                             solver_time=time.perf_counter() - t0, warm=(w_new, lam_new))
             rescue, guess = f"ipopt ({status})", w
@@ -379,8 +482,9 @@ class NonlinearMPC(Controller):
         success = bool(st.get("success", False)) and status in ("Solve_Succeeded", "SUCCESS")
         N, n_x, n_u, _ = self._dims
         w = np.asarray(sol["x"], dtype=float).ravel()
-        return Plan(u=w[n_x * (N + 1):n_x * (N + 1) + n_u * N].reshape(N, n_u), x=w[:n_x * (N + 1)].reshape(N + 1, n_x),
-                    status=f"{rescue}: {status}", success=success, iterations=int(st.get("iter_count", 0)),
+        nX = n_x * (N + 1)
+        X, U = self._plant_rate(w[:nX].reshape(N + 1, n_x), w[nX:nX + n_u * N].reshape(N, n_u))
+        return Plan(u=U, x=X, status=f"{rescue}: {status}", success=success, iterations=int(st.get("iter_count", 0)),
                     solver_time=time.perf_counter() - t0, warm=(w, None))
 
     def _reset(self) -> None:
@@ -396,24 +500,38 @@ class NonlinearMPC(Controller):
             n_x = self._dims[1]
             w, lx, lg = (ca.SX.sym(k, n) for k, n in (("w", self._n_w), ("lam_x", self._n_w), ("lam_g", self._n_g)))
             x = ca.SX.sym("x", n_x)
-            iw, ig = (i.tolist() for i in self._shift.index(steps))
-            fn = self._shift_fn[steps] = ca.Function(f"shift{steps}", [w, lx, lg, x],
-                                                     [ca.vertcat(x, w[iw[n_x:]]), lx[iw], lg[ig]])
+            if self.options.stage_steps == 1:
+                iw, ig = (i.tolist() for i in self._shift.index(steps))
+                outs = [ca.vertcat(x, w[iw[n_x:]]), lx[iw], lg[ig]]
+            else:       # coarse stages: between the shifts by q and q + 1 stages
+                (iw0, ig0), (iw1, ig1), r = self._stage_shift(steps)
+                iw0, ig0, iw1, ig1 = (i.tolist() for i in (iw0, ig0, iw1, ig1))
+                mix = lambda v, i0, i1: (1.0 - r) * v[i0] + r * v[i1]    # noqa: E731
+                outs = [ca.vertcat(x, mix(w, iw0, iw1)[n_x:]), mix(lx, iw0, iw1), mix(lg, ig0, ig1)]
+            fn = self._shift_fn[steps] = ca.Function(f"shift{steps}", [w, lx, lg, x], outs)
         return fn
 
 
-def lqr_rollout_guess(ctrl, x: np.ndarray) -> np.ndarray:
+def lqr_rollout_guess(ctrl, x: np.ndarray, *, steps: int = 1, gain=None) -> np.ndarray:
     """Cold-start guess of a multiple-shooting NMPC: the backup LQR rolled out on the model.
 
     ``ctrl`` provides ``_dims = (N, n_x, n_u, n_b)``, ``_lqr_input``, ``_clip``,
     ``model`` and ``u_s``; a rollout that turns non-finite or huge is replaced by
     holding ``x`` and ``u_s``.  Returns ``w0 = [x_0..x_N, u_0..u_{N-1}, slacks = 0]``.
+    With ``steps > 1`` (coarse stages) each stage's input is held over ``steps`` model
+    steps, and ``gain`` (the stage map's LQR gain) replaces the backup LQR:
+    ``u = u_s - gain (x - x_s)``.
     """
     N, n_x, n_u, n_b = ctrl._dims
     xs, us = [x], []
     for _ in range(N):
-        u = ctrl._clip(ctrl._lqr_input(xs[-1]))
-        nxt = np.asarray(ctrl.model.predict(xs[-1], u), dtype=float)
+        if gain is None:
+            u = ctrl._clip(ctrl._lqr_input(xs[-1]))
+        else:
+            u = ctrl._clip(ctrl.u_s - gain @ (xs[-1] - ctrl.x_s))
+        nxt = xs[-1]
+        for _ in range(steps):
+            nxt = np.asarray(ctrl.model.predict(nxt, u), dtype=float)
         if not np.all(np.isfinite(nxt)) or np.max(np.abs(nxt)) > 1e6:
             xs, us = [x] * (N + 1), [ctrl._clip(ctrl.u_s)] * N
             break
@@ -444,3 +562,12 @@ def tracking_objective(X, U, S, x_s, u_s, Q, R, P, slack_l1: float, slack_l2: fl
     if S is not None:
         J += slack_l1 * ca.sum1(ca.vec(S)) + slack_l2 * ca.sumsqr(S)
     return J
+
+
+def _composed(f, k: int):
+    """``f(x, u, theta)`` applied ``k`` times under the held input ``u`` (one coarse stage)."""
+    def stage(x, u, theta):
+        for _ in range(k):
+            x = f(x, u, theta)
+        return x
+    return stage
