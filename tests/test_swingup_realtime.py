@@ -118,3 +118,31 @@ def test_a_failed_solve_holds_the_stage_input_for_its_plant_steps(truth):
 def test_stage_options_are_checked(truth, options, match):
     with pytest.raises(OptionError, match=match):
         make_controller("nmpc", truth, ic.control.TASKS["pendulum_swingup"](), **options)
+
+
+# --- the scenario's real-time rows and its time limit ---------------------------------------------
+
+def test_scenario_names_the_real_time_configurations():
+    from idcontrol.scenarios import swingup
+    assert swingup.MODELS["sindyc_rt"][3] == swingup.REAL_TIME
+    assert swingup.REAL_TIME["solver"] == "rti" and swingup.REAL_TIME["stage_steps"] * swingup.REAL_TIME["horizon"] \
+        == ic.control.TASKS["pendulum_swingup"]().horizon                 # the same 2.4 s look-ahead
+    assert swingup.MODELS["mlp"][3] == swingup.MLP_REAL_TIME
+    assert "mlp" in swingup.Config().identifiers and "sindyc_rt" in swingup.Config().identifiers
+    for bad in (-1.0, "10", True):
+        with pytest.raises(ic.errors.ConfigError, match="time_limit"):
+            swingup.Config(time_limit=bad)
+
+
+def test_a_run_over_the_time_limit_is_a_failure_with_its_reason():
+    """The limit stops the model's run (not the oracle's); the row says why and the CPU time a
+    step is recorded for the oracle's NMPC."""
+    from idcontrol.scenarios import swingup
+    cfg = swingup.Config(identifiers=["dmdc", "true"], n_seeds=1, n_train=200, n_steps=40, time_limit=0.05)
+    result = swingup.run(cfg)
+    run = next(r for r in result.runs if r["identifier"] == "dmdc")
+    assert not run["success"] and "RunTimeLimitExceeded" in run["error"] and "0.05 s" in run["error"]
+    assert "time limit" in result.row("dmdc")["failure"]
+    truth = next(r for r in result.runs if r["identifier"] == "true")
+    assert "error" not in truth and 0.0 < truth["cpu_p50_ms"] <= truth["cpu_p95_ms"]
+    assert result.row("true")["cpu_p50_ms"] == truth["cpu_p50_ms"]

@@ -7,7 +7,9 @@ over the top), identify, and swing the true plant up from hanging with NMPC on t
 against the oracle of its seed, NMPC on the true model from the same start.  Per model the
 table gives the success rate (the task's upright rule), the median cost ratio to the oracle
 over the successful seeds, the median time to upright, the samples used and the per-step
-solve time p50 / p95 against the 20 ms control period.  From Python::
+CPU time of the solving thread (``StepInfo.cpu_time``, the NMPC's) and wall time, p50 / p95,
+against the 20 ms control period.  A run longer than ``time_limit`` is stopped and failed.
+From Python::
 
     from idcontrol.scenarios import swingup
     result = swingup.run(swingup.Config(identifiers=["sindyc", "true"], n_seeds=2))
@@ -16,17 +18,23 @@ solve time p50 / p95 against the 20 ms control period.  From Python::
 The models (:data:`MODELS`): ``sindyc`` (rational circle library, the form of the
 cart-pole's accelerations), ``sindyc_trig`` (circle library of degree 3, no denominator),
 ``sindyc_rti`` (the rational model under NMPC's real-time iteration, IPOPT for the first
-sample), ``dmdc``, ``edmdc`` (default observables: sin / cos of the angle and their products with the
-angular velocity), ``edmdc_koopman`` (the same model under linear Koopman MPC), ``mlp``,
-``residual`` (sparse correction of the linearised physics) and ``true``.
+sample), ``sindyc_rt`` (the real-time NMPC :data:`REAL_TIME`: RTI on 60 stages of 2 plant
+steps), ``dmdc``, ``edmdc`` (default observables: sin / cos of the angle and their products with the
+angular velocity), ``edmdc_koopman`` (the same model under linear Koopman MPC), ``mlp`` (under
+:data:`MLP_REAL_TIME`, one Gauss-Newton step a sample on 30 stages of 4 steps: IPOPT through
+the network's graph takes minutes a run), ``residual`` (sparse correction of the linearised
+physics) and ``true``.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import signal
 import sys
+import threading
 import time
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -53,16 +61,24 @@ TASK = "pendulum_swingup"
 
 _RATIONAL = {"library": "circle", "degree": 2, "denominator": "circle", "discrete": True}
 
+#: the real-time NMPC: real-time iteration (one Gauss-Newton SQP step a sample, more while the
+#: step is large) on 60 stages of 2 plant steps (2.4 s ahead, as the 120-step IPOPT NMPC)
+REAL_TIME = {"solver": "rti", "stage_steps": 2, "horizon": 60}
+#: the MLP's: one SQP step a sample on 30 stages of 4 steps (its Jacobians cost ~11 ms a
+#: sample; IPOPT through its graph needs its Hessian too and takes minutes a run)
+MLP_REAL_TIME = {"solver": "rti", "stage_steps": 4, "horizon": 30, "rti_max_iter": 1}
+
 #: model label -> (identifier, identifier options, controller or None for the scenario's ``controller``,
 #: controller options added to the scenario's ``controller_options``)
 MODELS: dict[str, tuple[str, dict, str | None, dict]] = {
     "sindyc": ("sindyc", _RATIONAL, None, {}),
     "sindyc_rti": ("sindyc", _RATIONAL, None, {"solver": "rti"}),
+    "sindyc_rt": ("sindyc", _RATIONAL, None, REAL_TIME),
     "sindyc_trig": ("sindyc", {"library": "circle", "degree": 3, "discrete": True}, None, {}),
     "dmdc": ("dmdc", {}, None, {}),
     "edmdc": ("edmdc", {}, None, {}),
     "edmdc_koopman": ("edmdc", {}, "koopman_mpc", {}),
-    "mlp": ("mlp", {}, None, {}),
+    "mlp": ("mlp", {}, None, MLP_REAL_TIME),
     "residual": ("residual", {}, None, {}),
     "true": ("true", {}, None, {}),
 }
@@ -76,8 +92,7 @@ class Config:
     ----------
     identifiers : list of str
         Models to judge, labels of :data:`MODELS` (``--identifier`` picks one).  Default:
-        all but ``mlp``, whose NMPC (through the network's CasADi graph) takes many
-        minutes a run; name it to include it.
+        all of them.
     controller : str
         Controller built on each model (``edmdc_koopman`` keeps its own).
     controller_options : dict
@@ -93,9 +108,14 @@ class Config:
         Closed-loop steps (350 = 7 s; the upright rule asks for upright by 5 s).
     seed : int
         The first seed.
+    time_limit : float
+        Wall time allowed to one (model, seed) run, s: data, fit, controller build and
+        closed loop (0: none).  A run over it is stopped (a POSIX alarm, checked between
+        solver calls, so a single long solve finishes first) and recorded as failed,
+        with this reason.
     """
 
-    identifiers: list[str] = field(default_factory=lambda: [m for m in MODELS if m != "mlp"])
+    identifiers: list[str] = field(default_factory=lambda: list(MODELS))
     controller: str = "nmpc"
     controller_options: dict = field(default_factory=lambda: {"max_iter": 1000})
     signal: str = "energy_pumping"
@@ -104,6 +124,7 @@ class Config:
     n_seeds: int = 10
     n_steps: int = 350
     seed: int = 0
+    time_limit: float = 900.0
 
     def __post_init__(self):
         if not isinstance(self.identifiers, list) or not self.identifiers:
@@ -118,6 +139,10 @@ class Config:
         check_positive_ints(self, "n_train", "n_seeds", "n_steps")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ConfigError(f"seed: expected an int >= 0, received {self.seed!r}")
+        if isinstance(self.time_limit, bool) or not isinstance(self.time_limit, (int, float)) or \
+                not self.time_limit >= 0:
+            raise ConfigError(f"time_limit: expected a number of seconds >= 0 (0: none), received "
+                              f"{self.time_limit!r}")
 
 
 #: what ``--smoke`` changes: two models, one seed, a short data set, a 5.5 s run
@@ -126,7 +151,8 @@ SMOKE = {"identifiers": ["sindyc", "true"], "n_seeds": 1, "n_train": 500, "n_ste
 COLUMNS = [("identifier", "model"), ("controller", "controller"), ("n_seeds", "seeds"),
            ("successes", "success"), ("cost_ratio", "cost ratio (median)"),
            ("cost_ratio_max", "cost ratio (max)"), ("time_to_upright", "upright [s] (median)"),
-           ("n_train", "samples"), ("solve_p50_ms", "solve p50 [ms]"), ("solve_p95_ms", "solve p95 [ms]"),
+           ("n_train", "samples"), ("cpu_p50_ms", "CPU p50 [ms]"), ("cpu_p95_ms", "CPU p95 [ms]"),
+           ("solve_p50_ms", "wall p50 [ms]"), ("solve_p95_ms", "wall p95 [ms]"),
            ("period_ms", "period [ms]"), ("failure", "why not")]
 
 
@@ -191,11 +217,41 @@ def _record(label: str, seed: int, er: ExperimentResult, n_train: int) -> dict:
         return rec
     m = er.result.metrics
     ratio = 1.0 if label == "true" else m.cost_ratio       # the oracle against itself
+    # the solving thread's CPU time a step (StepInfo.cpu_time, measured by the NMPC; 0 elsewhere)
+    cpu = np.array([getattr(i, "cpu_time", 0.0) for i in er.result.step_info or ()], dtype=float)
+    measured = cpu.size > 0 and bool(np.all(cpu > 0))
     rec.update(success=bool(m.success), cost=m.cost, cost_ratio=ratio, time_to_upright=m.time_to_upright,
                terminated=bool(m.terminated), n_fallbacks=int(m.n_fallbacks),
-               n_solver_failures=int(m.n_solver_failures), solve_p50_ms=1e3 * m.solve_time_median,
+               n_solver_failures=int(m.n_solver_failures),
+               cpu_p50_ms=1e3 * float(np.median(cpu)) if measured else None,
+               cpu_p95_ms=1e3 * float(np.percentile(cpu, 95)) if measured else None,
+               solve_p50_ms=1e3 * m.solve_time_median,
                solve_p95_ms=1e3 * m.solve_time_p95, period_ms=1e3 * er.result.dt, wall_time=er.wall_time)
     return rec
+
+
+class RunTimeLimitExceeded(Exception):
+    """A (model, seed) run took longer than ``Config.time_limit``."""
+
+
+@contextmanager
+def _time_limit(seconds: float):
+    """Raise :class:`RunTimeLimitExceeded` in this thread after ``seconds`` of wall time (a POSIX
+    interval timer; where there is none, or off the main thread, no limit)."""
+    if not seconds or not hasattr(signal, "setitimer") or threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def _stop(signum, frame):
+        raise RunTimeLimitExceeded(f"over the time limit of {seconds:g} s a run")
+
+    previous = signal.signal(signal.SIGALRM, _stop)
+    signal.setitimer(signal.ITIMER_REAL, float(seconds))
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0.0)
+        signal.signal(signal.SIGALRM, previous)
 
 
 def _run_seed(cfg: Config, seed: int) -> tuple[list[dict], Any, str | None]:
@@ -211,8 +267,9 @@ def _run_seed(cfg: Config, seed: int) -> tuple[list[dict], Any, str | None]:
             er = oracle
         else:
             print(f"seed {seed}: {label} ...", file=sys.stderr, flush=True)
-            er = run_experiment(_experiment(cfg, label, seed), oracle=oracle.result if oracle.ok else None,
-                                evaluate=False)
+            with _time_limit(cfg.time_limit):
+                er = run_experiment(_experiment(cfg, label, seed), oracle=oracle.result if oracle.ok else None,
+                                    evaluate=False)
         rec = _record(label, seed, er, cfg.n_train)
         records.append(rec)
         verdict = "success" if rec["success"] else f"failed ({_why([rec]).rsplit(' (', 1)[0]})"
@@ -263,6 +320,8 @@ def _aggregate(cfg: Config, records: list[dict]) -> list[dict]:
                      "cost_ratio_max": max(ratios) if ratios else None,
                      "time_to_upright": _median(r["time_to_upright"] for r in ok),
                      "n_train": recs[0]["n_train"],
+                     "cpu_p50_ms": _median(r["cpu_p50_ms"] for r in ran),
+                     "cpu_p95_ms": _median(r["cpu_p95_ms"] for r in ran),
                      "solve_p50_ms": _median(r["solve_p50_ms"] for r in ran),
                      "solve_p95_ms": _median(r["solve_p95_ms"] for r in ran),
                      "period_ms": _median(r.get("period_ms") for r in ran), "failure": _why(recs)})
