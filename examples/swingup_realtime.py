@@ -14,6 +14,7 @@ the time the thread waited for a core on a shared machine.
 
     OMP_NUM_THREADS=1 python examples/swingup_realtime.py                 # the full table
     OMP_NUM_THREADS=1 python examples/swingup_realtime.py --seeds 2 --models true
+    OMP_NUM_THREADS=1 python examples/swingup_realtime.py --iterate-from 0.6      # RTI iterated
 
 Each (model, seed) runs in one process; ``--workers`` runs seeds in parallel (the
 per-step CPU time does not depend on it; the wall time does).
@@ -113,6 +114,24 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def iterated(theta0: float, n: int = 12) -> None:
+    """RTI iterated to a step of 1e-7 (at most 60) on 30 stages of 4 steps, from the pole at ``theta0``
+    at rest, against IPOPT at tol 1e-10 on the same NLP: per sample, the status and the first
+    input's distance, as a fraction of the input range."""
+    truth = ic.identify("true", plant=swingup.PLANT)
+    task = ic.control.TASKS[swingup.TASK]()
+    opts = {"stage_steps": 4, "horizon": 30}
+    rti = ic.make_controller("nmpc", truth, task, solver="rti", rti_max_iter=60, rti_step_tol=1e-7, **opts)
+    exact = ic.make_controller("nmpc", truth, task, tol=1e-10, max_iter=1000, **opts)
+    env = ic.make_env(swingup.PLANT)
+    x, _ = env.reset(options={"state": [0.0, 0.0, theta0, 0.0]})
+    span = float(task.u_max[0] - task.u_min[0])
+    for k in range(n):
+        u, u_exact = rti.act(x), exact.act(x)
+        print(f"sample {k}: {rti.last_info.status}, |u - u_ipopt| / range = {abs(u[0] - u_exact[0]) / span:.2e}")
+        x, *_ = env.step(u)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--models", nargs="+", default=["true", "sindyc"], choices=["true", "sindyc", "sindyc_trig"])
@@ -120,7 +139,12 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--json", help="write the per-run records here")
+    ap.add_argument("--iterate-from", type=float, metavar="THETA",
+                    help="instead: RTI iterated to convergence against IPOPT, from the pole at THETA rad")
     a = ap.parse_args(argv)
+    if a.iterate_from is not None:
+        iterated(a.iterate_from)
+        return 0
     t0 = time.perf_counter()
     jobs = [(m, s) for m in a.models for s in range(a.seeds)]
     if a.workers > 1:
