@@ -15,6 +15,8 @@ the time the thread waited for a core on a shared machine.
     OMP_NUM_THREADS=1 python examples/swingup_realtime.py                 # the full table
     OMP_NUM_THREADS=1 python examples/swingup_realtime.py --seeds 2 --models true
     OMP_NUM_THREADS=1 python examples/swingup_realtime.py --iterate-from 0.6      # RTI iterated
+    OMP_NUM_THREADS=1 python examples/swingup_realtime.py --models mlp --seeds 2 \
+        --configs "rti N=30 x4" "rti N=30 x4, 1 step"        # the MLP: IPOPT takes minutes a run
 
 Each (model, seed) runs in one process; ``--workers`` runs seeds in parallel (the
 per-step CPU time does not depend on it; the wall time does).
@@ -44,7 +46,10 @@ CONFIGS = {
     "rti N=60 x2": {"solver": "rti", "stage_steps": 2, "horizon": 60},
     "rti N=40 x3": {"solver": "rti", "stage_steps": 3, "horizon": 40},
     "rti N=30 x4": {"solver": "rti", "stage_steps": 4, "horizon": 30},
+    "rti N=30 x4, 1 step": swingup.MLP_REAL_TIME,          # one SQP step a sample, no safeguard step
 }
+#: the configurations of the default table
+DEFAULT_CONFIGS = [c for c in CONFIGS if c != "rti N=30 x4, 1 step"]
 N_STEPS, N_TRAIN = 350, 1000
 
 
@@ -134,8 +139,9 @@ def iterated(theta0: float, n: int = 12) -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--models", nargs="+", default=["true", "sindyc"], choices=["true", "sindyc", "sindyc_trig"])
-    ap.add_argument("--configs", nargs="+", default=list(CONFIGS), choices=list(CONFIGS))
+    ap.add_argument("--models", nargs="+", default=["true", "sindyc"],
+                    choices=["true", "sindyc", "sindyc_trig", "mlp"])
+    ap.add_argument("--configs", nargs="+", default=DEFAULT_CONFIGS, choices=list(CONFIGS))
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--json", help="write the per-run records here")

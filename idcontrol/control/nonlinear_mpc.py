@@ -47,7 +47,8 @@ coarse plan gives; the alternative, a grid fixed in time whose first stage shrin
 steps to 1 and is shifted once every k samples, would need k NLPs.  The plan handed to
 ``act`` is at the plant's rate: each stage's input repeated ``k`` times (so the
 shifted-plan fallback applies the input the plan holds at that plant step), the states
-interpolated linearly between the stage boundaries (exact at every k-th).  The backup LQR stays the plant-rate one.
+interpolated linearly between the stage boundaries (exact at every k-th).  The backup LQR
+stays the plant-rate one.
 
 CPU time: ``act`` records the calling thread's CPU time (``time.thread_time``) in
 ``StepInfo.cpu_time``, the cost of a step on one core whatever else shares the machine;
