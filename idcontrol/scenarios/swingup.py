@@ -230,8 +230,13 @@ def _record(label: str, seed: int, er: ExperimentResult, n_train: int) -> dict:
     return rec
 
 
-class RunTimeLimitExceeded(Exception):
-    """A (model, seed) run took longer than ``Config.time_limit``."""
+class RunTimeLimitExceeded(BaseException):
+    """A (model, seed) run took longer than ``Config.time_limit``.
+
+    A ``BaseException`` (like ``KeyboardInterrupt``): the timer may fire anywhere in the
+    run, also inside a controller's solve, whose ``except Exception`` would otherwise take
+    it for a solver failure, fall back and run on.
+    """
 
 
 @contextmanager
@@ -267,9 +272,14 @@ def _run_seed(cfg: Config, seed: int) -> tuple[list[dict], Any, str | None]:
             er = oracle
         else:
             print(f"seed {seed}: {label} ...", file=sys.stderr, flush=True)
-            with _time_limit(cfg.time_limit):
-                er = run_experiment(_experiment(cfg, label, seed), oracle=oracle.result if oracle.ok else None,
-                                    evaluate=False)
+            exp = _experiment(cfg, label, seed)
+            t0 = time.perf_counter()
+            try:
+                with _time_limit(cfg.time_limit):
+                    er = run_experiment(exp, oracle=oracle.result if oracle.ok else None, evaluate=False)
+            except RunTimeLimitExceeded as exc:
+                er = ExperimentResult(experiment=exp, error=f"RunTimeLimitExceeded: {exc}",
+                                      wall_time=time.perf_counter() - t0)
         rec = _record(label, seed, er, cfg.n_train)
         records.append(rec)
         verdict = "success" if rec["success"] else f"failed ({_why([rec]).rsplit(' (', 1)[0]})"
