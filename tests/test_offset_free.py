@@ -13,6 +13,7 @@ import pytest
 
 import idcontrol as ic
 from idcontrol.closed_loop import Disturbance
+from idcontrol.control.offset_free import set_disturbance
 from idcontrol.errors import IncompatibleError
 
 
@@ -111,3 +112,120 @@ def test_offset_free_refuses_a_lifted_model_and_a_non_bool():
         ic.make_controller("koopman_mpc", dmdc, ic.control.cart_task(), offset_free=True)
     with pytest.raises(TypeError, match="offset_free"):
         ic.make_controller("mpc", dmdc, ic.control.cart_task(), offset_free="yes")
+
+
+# --- the per-step target update: a shift of the target, checked against the full recomputation ---------
+
+def _fresh(name, model, task, d):
+    """A controller built from scratch on the model with disturbance ``d``: the full target calculation."""
+    from idcontrol.control import controller_class
+    from idcontrol.control.offset_free import offset_free_model
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        opts = {"parametric": True} if name == "nmpc" else {}
+        return controller_class(name)(offset_free_model(model).with_theta(d), task, **opts)
+
+
+def _spring_data():
+    env = SpringOnASlope()
+    return [ic.collect(env, ic.signals.PRBS(amplitude=2.0, min_hold=10), n_steps=300, seed=s) for s in range(2)]
+
+
+def _cases():
+    cart = ic.make_env("cart")
+    cart_data = ic.collect(cart, ic.signals.PRBS(amplitude=10.0), n_steps=300, seed=0)
+    spring_task = ic.Task(x_ref=[0.5, 0.0], Q=[10.0, 1.0], R=[[0.01]], u_min=[-5.0], u_max=[5.0], horizon=30,
+                          tracked=np.array([False, False]))
+    return {
+        # linear (DMDc): the shift is exact for any change of d
+        "dmdc cart tracking": (ic.identify("dmdc", cart_data), ic.control.TASKS["cart_tracking"]()),
+        # nonlinear (the true pendulum): equilibrium and tracked states fix the linearisation point
+        "true pendulum tracking": (ic.identify("true", plant="pendulum"), ic.control.TASKS["pendulum_tracking"]()),
+        # nothing tracked, a slope: the target's state and the point u_s + d move with d
+        "dmdc spring untracked": (ic.identify("dmdc", _spring_data()), spring_task),
+    }
+
+
+CASES = _cases()
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+@pytest.mark.parametrize("name", ["mpc", "lqr"])
+def test_the_cheap_target_update_computes_the_full_recomputation(case, name):
+    model, task = CASES[case]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ctrl = ic.make_controller(name, model, task, offset_free=True)
+    A_s, P, x_s0 = ctrl.A_s, ctrl._backup, ctrl.x_s.copy()
+    for d in ([0.3], [-0.7], [1.9]):
+        assert set_disturbance(ctrl, d)
+        assert ctrl.A_s is A_s and ctrl._backup is P          # the cheap path was taken: no new linearisation
+        fresh = _fresh(name, model, task, d)
+        if case == "dmdc spring untracked":
+            # the target's state itself moves with d here (not only u_s): the sensitivity is at work
+            assert abs(ctrl.x_s[0] - x_s0[0]) > 1e-3
+        np.testing.assert_allclose(ctrl.x_s, fresh.x_s, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(ctrl.u_s, fresh.u_s, rtol=0, atol=1e-9)
+        assert abs(ctrl.steady_residual - fresh.steady_residual) < 1e-9
+        # independent of steady_state: x_s is an equilibrium of f(., . + d) with the tracked states on x_ref
+        f = model.predict(ctrl.x_s, ctrl.u_s + np.asarray(d))
+        assert np.linalg.norm(f - ctrl.x_s) < 1e-8 * (1 + np.linalg.norm(ctrl.x_s))
+        np.testing.assert_allclose(ctrl.x_s[task.tracked], task.x_ref[task.tracked], atol=1e-9)
+        if task.reference is not None:
+            for k in (0, 37):
+                ctrl._k = fresh._k = k
+                _, X, U = ctrl._preview(task.horizon)
+                _, Xf, Uf = fresh._preview(task.horizon)
+                np.testing.assert_allclose(X, Xf, rtol=0, atol=1e-8)
+                np.testing.assert_allclose(U, Uf, rtol=0, atol=1e-8)
+            ctrl._k = fresh._k = 0
+        x = ctrl.x_s + 0.05
+        ctrl.reset()
+        fresh.reset()
+        np.testing.assert_allclose(ctrl.act(x), fresh.act(x), rtol=0, atol=1e-7)
+        if name == "mpc":           # the QP of that step, vectors and matrices
+            qp, qf = ctrl.qp_data(), fresh.qp_data()
+            for a, b in ((qp.q, qf.q), (qp.l, qf.l), (qp.u, qf.u)):
+                fin = np.isfinite(b)
+                np.testing.assert_array_equal(np.isfinite(a), fin)
+                np.testing.assert_allclose(a[fin], b[fin], rtol=1e-9, atol=1e-8)
+            np.testing.assert_allclose(qp.P.toarray(), qf.P.toarray(), rtol=1e-9, atol=1e-9)
+            np.testing.assert_allclose(qp.A.toarray(), qf.A.toarray(), rtol=1e-9, atol=1e-9)
+
+
+def test_a_nonlinear_model_whose_linearisation_point_moves_is_relinearised():
+    # SINDYc of the spring with its cubic term, nothing tracked: u_s + d moves with d, so the
+    # linearisation in use no longer holds; the update must then equal the full recomputation
+    model = ic.identify("sindyc", _spring_data())
+    assert not model.is_linear
+    _, task = CASES["dmdc spring untracked"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ctrl = ic.make_controller("mpc", model, task, offset_free=True)
+    A_s = ctrl.A_s
+    assert set_disturbance(ctrl, [0.8])
+    assert ctrl.A_s is not A_s
+    fresh = _fresh("mpc", model, task, [0.8])
+    np.testing.assert_allclose(ctrl.x_s, fresh.x_s, atol=1e-9)
+    np.testing.assert_allclose(ctrl.u_s, fresh.u_s, atol=1e-9)
+    np.testing.assert_allclose(ctrl.A_s, fresh.A_s, atol=1e-12)
+
+
+@pytest.mark.slow
+def test_the_cheap_target_update_of_the_nmpc_computes_the_full_recomputation():
+    model, task = CASES["true pendulum tracking"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ctrl = ic.make_controller("nmpc", model, task, offset_free=True)
+    A_s = ctrl.A_s
+    for d in ([0.3], [-0.7]):
+        assert set_disturbance(ctrl, d)
+        assert ctrl.A_s is A_s
+        fresh = _fresh("nmpc", model, task, d)
+        np.testing.assert_allclose(ctrl.x_s, fresh.x_s, atol=1e-9)
+        np.testing.assert_allclose(ctrl.u_s, fresh.u_s, atol=1e-9)
+        np.testing.assert_allclose(ctrl.P, fresh.P, rtol=1e-9, atol=1e-9)
+        _, X, U = ctrl._preview(task.horizon)
+        _, Xf, Uf = fresh._preview(task.horizon)
+        np.testing.assert_allclose(X, Xf, atol=1e-8)
+        np.testing.assert_allclose(U, Uf, atol=1e-8)

@@ -60,9 +60,10 @@ from ..errors import (
     as_array,
     check_options,
 )
+from .offset_free import same_base_model
 from .riccati import RiccatiSolution, riccati, riccati_update
 from .task import Task
-from .tracking import SteadyStates
+from .tracking import AffineModel, SteadyStates, input_sensitivity
 
 __all__ = ["Controller", "StepInfo", "Plan", "ControllerWarning", "FALLBACKS", "Shift", "shift_blocks", "shift_index"]
 
@@ -75,6 +76,13 @@ _NUMERICAL_ERRORS: tuple[type[BaseException], ...] = (ArithmeticError, ValueErro
 
 # Relative residual ||x_s - f(x_s, u_s)|| above which the target is reported as inexact.
 _STEADY_TOL = 1e-6
+
+# A new input-disturbance estimate keeps the linearisation (and so the Riccati solution and the
+# QP matrices) of a nonlinear model while the linearisation point (x_s, u_s + d) has moved by at
+# most this much relative to 1 + its norm; the Jacobians then differ by about this relative
+# amount, below the QP solvers' tolerances.  On the presets' identified models the point does not
+# move at all (to 1e-15): the equilibrium and the tracked components fix it, whatever d is.
+_RELINEARIZE_TOL = 1e-9
 
 
 def _all_finite(a: np.ndarray) -> bool:
@@ -460,7 +468,9 @@ class Controller(abc.ABC):
             with warnings.catch_warnings():
                 # an inexact equilibrium or a Riccati fallback is recorded, not warned, at every refit
                 warnings.simplefilter("ignore")
-                target = self._target_for(model, task, previous=self._backup)
+                target = self._input_shift_target(model, task)
+                if target is None:
+                    target = self._target_for(model, task, previous=self._backup)
         except (IdcontrolError,) + _NUMERICAL_ERRORS:
             return False
         self.model, self.task = model, task
@@ -474,6 +484,72 @@ class Controller(abc.ABC):
             self._write()
             return False
         return True
+
+    def _input_shift_target(self, model, task: Task):
+        """The target for ``model``, the model in use with another input disturbance, as a shift; or None.
+
+        An offset-free controller's new disturbance estimate ``d`` changes only the input
+        offset of its model, ``f(x, u + d)``.  Its steady-state problem is that of the
+        model in use with ``u_ref`` moved by ``dd`` (the change of ``d``), so the target
+        moves by the derivative of the steady state with respect to ``u_ref``
+        (:func:`~idcontrol.control.tracking.input_sensitivity`, computed once per
+        linearisation): ``x_s + Kx dd``, ``u_s + (Ku - I) dd``.  The linearisation point
+        ``(x_s, u_s + d)`` moves by ``(Kx dd, Ku dd)``: for a linear model the Jacobians do
+        not depend on it, and for a nonlinear one they are kept while it stays within
+        :data:`_RELINEARIZE_TOL` of where they were taken.  Then the linearisation, the
+        Riccati solution and the backup LQR stay the objects in use (the linear MPCs then
+        write only vectors into their QP), and the targets along a reference move the same
+        way (:meth:`~idcontrol.control.tracking.SteadyStates.input_shifted`).
+
+        None (the full recomputation of :meth:`_target_for`) for any other change: another
+        task, another model, the lifted space, a nonlinear model whose linearisation point
+        moved further, a non-finite result.
+        """
+        if task is not self.task or self.lifted or not same_base_model(model, self.model):
+            return None
+        d_old, d = np.asarray(self.model.theta, dtype=float), np.asarray(model.theta, dtype=float)
+        lin = self._linearisation_record()
+        Kx, Ku, x_l, v_l = lin[1:]
+        dd = d - d_old
+        dx, dv = Kx @ dd, Ku @ dd
+        x_s, u_s = self.x_s + dx, self.u_s - dd + dv
+        if not bool(getattr(model, "is_linear", False)):
+            moved = math.hypot(float(np.linalg.norm(x_s - x_l)), float(np.linalg.norm(u_s + d - v_l)))
+            scale = 1.0 + math.hypot(float(np.linalg.norm(x_l)), float(np.linalg.norm(v_l)))
+            if not moved <= _RELINEARIZE_TOL * scale:
+                return None
+        f_s = np.asarray(model.predict(x_s, u_s), dtype=float)
+        res = float(np.linalg.norm(x_s - f_s))
+        if not (_all_finite(x_s) and _all_finite(u_s) and math.isfinite(res)):
+            return None
+        self._prediction_memo = (model, x_s, u_s, f_s)
+        along = None
+        if self._along is not None:
+            along = self._along.input_shifted(dx, dv - dd)
+            if along is None:
+                along = self._tracking_for(model, task, x_s, u_s, self.A_s, self.B_s)
+        return x_s, u_s, x_s, res, self.A_s, self.B_s, self._backup, along
+
+    def _target_prediction(self) -> np.ndarray:
+        """``model.predict(x_s, u_s)`` at the target in use (kept from the target's own computation when it
+        made one: an input-disturbance shift evaluates it for the residual)."""
+        memo = getattr(self, "_prediction_memo", None)
+        if memo is not None and memo[0] is self.model and np.array_equal(memo[1], self.x_s) \
+                and np.array_equal(memo[2], self.u_s):
+            return memo[3]
+        return np.asarray(self.model.predict(self.x_s, self.u_s), dtype=float)
+
+    def _linearisation_record(self):
+        """``(A_s, Kx, Ku, x_l, v_l)`` of the linearisation in use: its target's derivative with respect to
+        ``u_ref`` and the point ``(x_l, v_l) = (x_s, u_s + d)`` it was taken at; computed once per ``A_s``."""
+        lin = getattr(self, "_lin_record", None)
+        if lin is None or lin[0] is not self.A_s:
+            c = np.asarray(self.model.predict(self.x_s, self.u_s), dtype=float) - self.x_s
+            affine = AffineModel(self.A_s, self.B_s, self.x_s, self.u_s, c)
+            Kx, Ku = input_sensitivity(affine, self.task)
+            theta = np.asarray(getattr(self.model, "theta", np.zeros(self.task.n_u)), dtype=float)
+            lin = self._lin_record = (self.A_s, Kx, Ku, self.x_s.copy(), self.u_s + theta)
+        return lin
 
     def _write(self) -> None:
         """Write the current model, target and terminal weight into the solver (after a change).

@@ -255,6 +255,7 @@ class LinearMPC(Controller):
         n_z = self.A_s.shape[0]
         self._bidx = bidx = soft_bounded(task)
         n_b = bidx.size
+        self._written_key = self._matrix_key()      # the matrices this setup writes into the solver
         self._relin = bool(getattr(opts, "relinearize", False)) and not self.lifted \
             and not bool(getattr(self.model, "is_linear", False))
         self.qp_solver = self._choose_solver(N * (n_u + n_b))
@@ -491,7 +492,7 @@ class LinearMPC(Controller):
         as it is (see :meth:`Controller._set_target`)."""
         if self.lifted:
             return np.zeros(self.A_s.shape[0])
-        return np.asarray(self.model.predict(self.x_s, self.u_s), dtype=float) - self.x_s
+        return self._target_prediction() - self.x_s
 
     def _fill_bounds(self) -> None:
         """Bounds that depend on the target: the drift of an inexact equilibrium and the shifted boxes."""
@@ -533,7 +534,8 @@ class LinearMPC(Controller):
         b_c[:n_z] = 0.0
         S = np.zeros((r_u, n_z))
         S[:n_z] = np.eye(n_z)
-        sol = spla.splu(E_Z).solve(np.hstack([-E_V, S, b_c[:, None]]))
+        lu = spla.splu(E_Z)
+        sol = lu.solve(np.hstack([-E_V, S, b_c[:, None]]))
         n_v = n_w - iu
         M_V, M_0, m_c = sol[:, :n_v], sol[:, n_v:n_v + n_z], sol[:, -1]
         T = np.vstack([M_V, np.eye(n_v)])
@@ -551,6 +553,8 @@ class LinearMPC(Controller):
         self._lc, self._uc, self._qc = self._lc0.copy(), self._uc0.copy(), self._qc0.copy()
         # the plan's states from v and dz_0
         self._ZV, self._Z0, self._zc = M_V, M_0, m_c
+        # what a new target with the same matrices needs (_condense_vectors)
+        self._cond_parts = (lu, T, Hfull, Ai)
         if not hasattr(self, "_pat_P"):
             # structure: every state may depend on every input (not on the slacks)
             touched = np.zeros(n_v, dtype=bool)
@@ -564,6 +568,22 @@ class LinearMPC(Controller):
             raise ModelError(f"{self._where}: the condensed QP of the model is not finite")
         if not (self._pat_P.covers(np.triu(self._Hc)) and self._pat_A.covers(self._Ac)):
             raise ModelError(f"{self._where}: the condensed QP of the model has entries outside the pattern of setup")
+
+    def _condense_vectors(self) -> None:
+        """The condensed vectors of :meth:`_condense` (``q_0``, bounds, the plan's constant) for new
+        bounds and drift, with the condensing matrices kept: one triangular solve."""
+        lu, T, Hfull, Ai = self._cond_parts
+        L, r = self._layout, self._rows
+        n_z, r_u, n_v = L["n_z"], r["r_u"], L["n_w"] - L["iu"]
+        b_c = self._l[:r_u].copy()
+        b_c[:n_z] = 0.0
+        m_c = lu.solve(b_c)
+        t0 = np.concatenate([m_c, np.zeros(n_v)])
+        self._qc0 = T.T @ (Hfull @ t0 + self._q)
+        shift0 = Ai @ t0
+        self._lc0, self._uc0 = self._l[r_u:] - shift0, self._u[r_u:] - shift0
+        self._lc, self._uc, self._qc = self._lc0.copy(), self._uc0.copy(), self._qc0.copy()
+        self._zc = m_c
 
     # --- a new model or target into the same problem ---------------------------------------------
     def _accept_model(self, model):
@@ -579,7 +599,20 @@ class LinearMPC(Controller):
         return model
 
     def _write(self) -> None:
-        """New model values into the same pattern: dynamics, stage and terminal blocks, bounds."""
+        """New model values into the same pattern: dynamics, stage and terminal blocks, bounds.
+
+        When the matrices are those already in the solver (the same linearisation, terminal
+        weight, weights and output map: a new target of the same model, such as an
+        offset-free controller's new disturbance estimate), only the vectors that depend on
+        the target are rewritten (:meth:`_write_vectors`): no new condensing and no new
+        factorisation of DAQP's Hessian.
+        """
+        key = self._matrix_key()
+        if getattr(self, "_written_key", None) is not None and not self._relin \
+                and self._same_matrices(key, self._written_key):
+            self._write_vectors()
+            return
+        self._written_key = key
         N = self._layout["N"]
         C = self._output_matrix()
         if C is not None:
@@ -614,6 +647,35 @@ class LinearMPC(Controller):
             Px, Ax = self._H.csc_data(), self._Acon.csc_data()
             self._loop.update(Px=Px, Ax=Ax, l=self._l, u=self._u)
         self._qp_last = (Px, Ax)
+
+    def _matrix_key(self):
+        """What the QP matrices are made of: linearisation, terminal weight, weights, output map."""
+        C = self._output_matrix()
+        return (self.A_s, self.B_s, self.P, self.task.Q, self.task.R, C)
+
+    @staticmethod
+    def _same_matrices(a, b) -> bool:
+        return all(x is y or (x is not None and y is not None and np.array_equal(x, y)) for x, y in zip(a, b))
+
+    def _write_vectors(self) -> None:
+        """A new target with the matrices in the solver: the bounds and the condensed vectors only.
+
+        The same values as a full :meth:`_write` (the condensed vectors are computed by the
+        same formulas from the stored condensing), without the condensing's matrix products
+        and DAQP's refactorisation of the Hessian.
+        """
+        self._fill_bounds()
+        if not self.condensed:
+            self._loop.update(l=self._l, u=self._u)
+            return
+        self._condense_vectors()
+        if self.qp_solver == "daqp":
+            L = self._layout
+            self._zc_abs = self._zc + np.tile(self.z_s, L["N"] + 1)
+            perm = self._dperm
+            self._dl0, self._du0 = self._lc0[perm], self._uc0[perm]
+            return
+        self._loop.update(q=self._qc0, l=self._lc0, u=self._uc0)
 
     def _reset(self) -> None:
         if self._relin_active:

@@ -37,7 +37,7 @@ import numpy as np
 from ..errors import IncompatibleError, ShapeError, as_array
 from ..models.parametric import ModelFamily, ParametricModel
 
-__all__ = ["InputDisturbanceFamily", "offset_free_model", "set_disturbance", "is_offset_free"]
+__all__ = ["InputDisturbanceFamily", "offset_free_model", "set_disturbance", "is_offset_free", "same_base_model"]
 
 
 class InputDisturbanceFamily(ModelFamily):
@@ -75,6 +75,18 @@ class InputDisturbanceFamily(ModelFamily):
 def offset_free_model(model) -> ParametricModel:
     """``model`` with a constant input disturbance, at ``d = 0``: what an offset-free controller is built on."""
     return InputDisturbanceFamily(model).model(np.zeros(model.n_u))
+
+
+def same_base_model(model, other) -> bool:
+    """True when ``model`` and ``other`` are the same model with (possibly) different input disturbances.
+
+    Both members of one :class:`InputDisturbanceFamily` (the same ``base``): the
+    controllers then take the new target as a shift of the old one
+    (:func:`idcontrol.control.tracking.input_sensitivity`) instead of recomputing it.
+    """
+    fam = getattr(model, "family", None)
+    return (isinstance(fam, InputDisturbanceFamily) and isinstance(other, ParametricModel)
+            and fam.same_structure(other.family))
 
 
 def is_offset_free(controller) -> bool:

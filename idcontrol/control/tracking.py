@@ -21,6 +21,13 @@ preview point ``r_k = x_ref(t_k)`` the controllers aim at the *target*
   steady state inside the NMPC's NLP instead would add ``(N + 1)(n_x + n_u)`` variables
   and equality constraints to every solve for values that do not depend on the measured
   state; the cache keeps the NLP as it is.
+
+An offset-free controller (:mod:`idcontrol.control.offset_free`) changes only the
+constant input disturbance ``d`` of its model from one step to the next.  For an affine
+map that is a shift (:meth:`SteadyStates.input_shifted`): with ``v = u + d`` the
+steady-state problem of ``f(x, u + d)`` with ``u_ref`` is that of ``f(x, v)`` with
+``u_ref + d``, so the targets move by the map's derivative with respect to ``u_ref``
+(:func:`input_sensitivity`) and the rest of the map stays.
 """
 
 from __future__ import annotations
@@ -30,7 +37,7 @@ import numpy as np
 from ..errors import ModelError
 from ..models.steady import steady_state
 
-__all__ = ["SteadyStates", "AffineModel"]
+__all__ = ["SteadyStates", "AffineModel", "input_sensitivity"]
 
 # A nonlinear model's cache is emptied when it holds this many points (a long non-periodic run).
 _CACHE_SIZE = 20000
@@ -51,6 +58,43 @@ class AffineModel:
 
     def linearize(self, x, u):
         return self.A, self.B
+
+
+def input_sensitivity(model, task) -> tuple[np.ndarray, np.ndarray]:
+    """``(Kx (n_x, n_u), Ku (n_u, n_u))``: the derivative of an affine model's steady state for ``task.x_ref``
+    with respect to ``task.u_ref``.
+
+    The weighted least-squares steady state (:func:`~idcontrol.models.steady.steady_state`)
+    of an affine model is an affine function of ``u_ref``, so ``n_u + 1`` solves give its
+    derivative exactly (to rounding).  With it, the steady state of the model with a
+    constant input disturbance ``d`` changed by ``dd`` (``f(x, u + d + dd)``) is the old one
+    with ``x_s + Kx dd`` and ``u_s + (Ku - I) dd``: the problem in ``v = u + d`` has its
+    ``u_ref`` moved by ``dd``.
+
+    Parameters
+    ----------
+    model : Model
+        Affine (an :class:`AffineModel` of a linearisation, or a linear model).
+    task : Task
+        Gives ``x_ref``, ``u_ref`` and ``tracked``.
+    """
+    where = "input_sensitivity"
+    x0, u0 = _solve(model, task, task.x_ref, task.u_ref, where)
+    n_u = u0.size
+    Kx, Ku = np.zeros((x0.size, n_u)), np.zeros((n_u, n_u))
+    for j in range(n_u):
+        xj, uj = _solve(model, task, task.x_ref, task.u_ref + np.eye(n_u)[j], where)
+        Kx[:, j], Ku[:, j] = xj - x0, uj - u0
+    return Kx, Ku
+
+
+def _solve(model, task, r, u_ref, where):
+    x_s, u_s, res = steady_state(model, r, u_ref, selector=task.tracked)
+    x_s, u_s = np.asarray(x_s, dtype=float), np.asarray(u_s, dtype=float)
+    if not (np.all(np.isfinite(x_s)) and np.all(np.isfinite(u_s)) and np.isfinite(res)):
+        raise ModelError(f"{where}: the model has no finite steady state near the reference "
+                         f"{np.round(r, 6).tolist()}")
+    return x_s, u_s
 
 
 class SteadyStates:
@@ -85,12 +129,26 @@ class SteadyStates:
             self._affine = (r0, x0, u0, Mx, Mu)
 
     def _solve(self, r: np.ndarray):
-        x_s, u_s, res = steady_state(self.model, r, self.task.u_ref, selector=self.task.tracked)
-        x_s, u_s = np.asarray(x_s, dtype=float), np.asarray(u_s, dtype=float)
-        if not (np.all(np.isfinite(x_s)) and np.all(np.isfinite(u_s)) and np.isfinite(res)):
-            raise ModelError(f"{self._where}: the model has no finite steady state near the reference "
-                             f"{np.round(r, 6).tolist()}")
-        return x_s, u_s
+        return _solve(self.model, self.task, r, self.task.u_ref, self._where)
+
+    def input_shifted(self, dx, du) -> "SteadyStates | None":
+        """This map with every steady state moved by ``(dx, du)``, or None.
+
+        For an affine map (``linear``) whose model changed only by a constant input
+        disturbance: the derivative of the steady states with respect to the reference
+        stays, and the steady state at the nominal reference moves by ``dx = Kx dd``,
+        ``du = (Ku - I) dd`` (:func:`input_sensitivity`).  None for a per-point map of a
+        nonlinear model (its points have Jacobians of their own): build a new one.
+        The new map's ``model`` is this one's (what the derivative was computed from).
+        """
+        if not self.linear:
+            return None
+        out = object.__new__(SteadyStates)
+        out.model, out.task, out._where, out.linear = self.model, self.task, self._where, True
+        out._tracked, out._cache = self._tracked, {}
+        r0, x0, u0, Mx, Mu = self._affine
+        out._affine = (r0, x0 + dx, u0 + du, Mx, Mu)
+        return out
 
     def __call__(self, refs) -> tuple[np.ndarray, np.ndarray]:
         """``(X_t (n, n_x), U_t (n, n_u))`` for reference points ``refs`` (n, n_x)."""
