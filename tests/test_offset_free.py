@@ -229,3 +229,27 @@ def test_the_cheap_target_update_of_the_nmpc_computes_the_full_recomputation():
         _, Xf, Uf = fresh._preview(task.horizon)
         np.testing.assert_allclose(X, Xf, atol=1e-8)
         np.testing.assert_allclose(U, Uf, atol=1e-8)
+
+
+def test_the_per_point_targets_of_a_nonlinear_model_follow_the_disturbance():
+    from idcontrol.control.offset_free import offset_free_model
+    from idcontrol.control.tracking import SteadyStates
+    model = ic.identify("sindyc", _spring_data())
+    _, task = CASES["dmdc spring untracked"]
+    family_model = offset_free_model(model)
+    refs = np.array([[0.2, 0.0], [0.5, 0.0], [0.8, 0.0]])
+    along = SteadyStates(family_model, task)
+    along(refs)
+    points = [list(hit[5]) for hit in along._cache.values()]
+    # 0.5: the linearisation points move (nothing is tracked), so the points are solved again;
+    # 0.5 + 1e-12: they move by ~1e-12 and are shifted instead
+    for d, relinearised in (([0.5], True), ([0.5 + 1e-12], False)):
+        m = family_model.with_theta(d)
+        along = along.input_shifted(m, None, None)
+        X, U = along(refs)
+        Xf, Uf = SteadyStates(m, task)(refs)
+        np.testing.assert_allclose(X, Xf, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(U, Uf, rtol=0, atol=1e-9)
+        now = [list(hit[5]) for hit in along._cache.values()]
+        assert (now != points) == relinearised
+        points = now

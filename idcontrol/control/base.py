@@ -63,7 +63,7 @@ from ..errors import (
 from .offset_free import same_base_model
 from .riccati import RiccatiSolution, riccati, riccati_update
 from .task import Task
-from .tracking import AffineModel, SteadyStates, input_sensitivity
+from .tracking import AffineModel, SteadyStates, input_sensitivity, moved_far
 
 __all__ = ["Controller", "StepInfo", "Plan", "ControllerWarning", "FALLBACKS", "Shift", "shift_blocks", "shift_index"]
 
@@ -77,12 +77,6 @@ _NUMERICAL_ERRORS: tuple[type[BaseException], ...] = (ArithmeticError, ValueErro
 # Relative residual ||x_s - f(x_s, u_s)|| above which the target is reported as inexact.
 _STEADY_TOL = 1e-6
 
-# A new input-disturbance estimate keeps the linearisation (and so the Riccati solution and the
-# QP matrices) of a nonlinear model while the linearisation point (x_s, u_s + d) has moved by at
-# most this much relative to 1 + its norm; the Jacobians then differ by about this relative
-# amount, below the QP solvers' tolerances.  On the presets' identified models the point does not
-# move at all (to 1e-15): the equilibrium and the tracked components fix it, whatever d is.
-_RELINEARIZE_TOL = 1e-9
 
 
 def _all_finite(a: np.ndarray) -> bool:
@@ -496,7 +490,7 @@ class Controller(abc.ABC):
         linearisation): ``x_s + Kx dd``, ``u_s + (Ku - I) dd``.  The linearisation point
         ``(x_s, u_s + d)`` moves by ``(Kx dd, Ku dd)``: for a linear model the Jacobians do
         not depend on it, and for a nonlinear one they are kept while it stays within
-        :data:`_RELINEARIZE_TOL` of where they were taken.  Then the linearisation, the
+        :data:`~idcontrol.control.tracking.RELINEARIZE_TOL` of where they were taken.  Then the linearisation, the
         Riccati solution and the backup LQR stay the objects in use (the linear MPCs then
         write only vectors into their QP), and the targets along a reference move the same
         way (:meth:`~idcontrol.control.tracking.SteadyStates.input_shifted`).
@@ -513,11 +507,8 @@ class Controller(abc.ABC):
         dd = d - d_old
         dx, dv = Kx @ dd, Ku @ dd
         x_s, u_s = self.x_s + dx, self.u_s - dd + dv
-        if not bool(getattr(model, "is_linear", False)):
-            moved = math.hypot(float(np.linalg.norm(x_s - x_l)), float(np.linalg.norm(u_s + d - v_l)))
-            scale = 1.0 + math.hypot(float(np.linalg.norm(x_l)), float(np.linalg.norm(v_l)))
-            if not moved <= _RELINEARIZE_TOL * scale:
-                return None
+        if not bool(getattr(model, "is_linear", False)) and moved_far(x_s, u_s + d, x_l, v_l):
+            return None
         f_s = np.asarray(model.predict(x_s, u_s), dtype=float)
         res = float(np.linalg.norm(x_s - f_s))
         if not (_all_finite(x_s) and _all_finite(u_s) and math.isfinite(res)):
@@ -525,7 +516,7 @@ class Controller(abc.ABC):
         self._prediction_memo = (model, x_s, u_s, f_s)
         along = None
         if self._along is not None:
-            along = self._along.input_shifted(dx, dv - dd)
+            along = self._along.input_shifted(model, dx, dv - dd)
             if along is None:
                 along = self._tracking_for(model, task, x_s, u_s, self.A_s, self.B_s)
         return x_s, u_s, x_s, res, self.A_s, self.B_s, self._backup, along

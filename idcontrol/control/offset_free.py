@@ -37,7 +37,8 @@ import numpy as np
 from ..errors import IncompatibleError, ShapeError, as_array
 from ..models.parametric import ModelFamily, ParametricModel
 
-__all__ = ["InputDisturbanceFamily", "offset_free_model", "set_disturbance", "is_offset_free", "same_base_model"]
+__all__ = ["InputDisturbanceFamily", "offset_free_model", "set_disturbance", "is_offset_free", "same_base_model",
+           "input_disturbance"]
 
 
 class InputDisturbanceFamily(ModelFamily):
@@ -87,6 +88,14 @@ def same_base_model(model, other) -> bool:
     fam = getattr(model, "family", None)
     return (isinstance(fam, InputDisturbanceFamily) and isinstance(other, ParametricModel)
             and fam.same_structure(other.family))
+
+
+def input_disturbance(model) -> np.ndarray | None:
+    """The constant input disturbance ``d`` of a model built by :func:`offset_free_model` (a member of an
+    :class:`InputDisturbanceFamily`), or None for any other model."""
+    if isinstance(model, ParametricModel) and isinstance(model.family, InputDisturbanceFamily):
+        return np.asarray(model.theta, dtype=float)
+    return None
 
 
 def is_offset_free(controller) -> bool:

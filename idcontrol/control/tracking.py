@@ -32,15 +32,33 @@ steady-state problem of ``f(x, u + d)`` with ``u_ref`` is that of ``f(x, v)`` wi
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..errors import ModelError
 from ..models.steady import steady_state
+from .offset_free import input_disturbance
 
-__all__ = ["SteadyStates", "AffineModel", "input_sensitivity"]
+__all__ = ["SteadyStates", "AffineModel", "input_sensitivity", "moved_far", "RELINEARIZE_TOL"]
 
 # A nonlinear model's cache is emptied when it holds this many points (a long non-periodic run).
 _CACHE_SIZE = 20000
+
+#: A new input disturbance keeps the linearisation of a nonlinear model at a steady state (its
+#: Jacobians, and what is built on them: the sensitivity, the Riccati solution, the QP matrices)
+#: while the linearisation point ``(x_s, u_s + d)`` has moved by at most this much relative to
+#: ``1 +`` its norm; the Jacobians then differ by about this relative amount, below the solvers'
+#: tolerances.  On the presets' models the point does not move at all (to 1e-15): the
+#: equilibrium and the tracked states fix it, whatever ``d`` is.
+RELINEARIZE_TOL = 1e-9
+
+
+def moved_far(x, v, x_l, v_l) -> bool:
+    """True when the point ``(x, v)`` is more than :data:`RELINEARIZE_TOL` (relative) from ``(x_l, v_l)``."""
+    moved = math.hypot(float(np.linalg.norm(x - x_l)), float(np.linalg.norm(v - v_l)))
+    scale = 1.0 + math.hypot(float(np.linalg.norm(x_l)), float(np.linalg.norm(v_l)))
+    return not moved <= RELINEARIZE_TOL * scale
 
 
 class AffineModel:
@@ -60,9 +78,9 @@ class AffineModel:
         return self.A, self.B
 
 
-def input_sensitivity(model, task) -> tuple[np.ndarray, np.ndarray]:
-    """``(Kx (n_x, n_u), Ku (n_u, n_u))``: the derivative of an affine model's steady state for ``task.x_ref``
-    with respect to ``task.u_ref``.
+def input_sensitivity(model, task, r=None) -> tuple[np.ndarray, np.ndarray]:
+    """``(Kx (n_x, n_u), Ku (n_u, n_u))``: the derivative of an affine model's steady state for the
+    reference ``r`` (default ``task.x_ref``) with respect to ``task.u_ref``.
 
     The weighted least-squares steady state (:func:`~idcontrol.models.steady.steady_state`)
     of an affine model is an affine function of ``u_ref``, so ``n_u + 1`` solves give its
@@ -77,13 +95,16 @@ def input_sensitivity(model, task) -> tuple[np.ndarray, np.ndarray]:
         Affine (an :class:`AffineModel` of a linearisation, or a linear model).
     task : Task
         Gives ``x_ref``, ``u_ref`` and ``tracked``.
+    r : array-like, shape (n_x,), optional
+        The reference point (default ``task.x_ref``).
     """
     where = "input_sensitivity"
-    x0, u0 = _solve(model, task, task.x_ref, task.u_ref, where)
+    r = task.x_ref if r is None else np.asarray(r, dtype=float)
+    x0, u0 = _solve(model, task, r, task.u_ref, where)
     n_u = u0.size
     Kx, Ku = np.zeros((x0.size, n_u)), np.zeros((n_u, n_u))
     for j in range(n_u):
-        xj, uj = _solve(model, task, task.x_ref, task.u_ref + np.eye(n_u)[j], where)
+        xj, uj = _solve(model, task, r, task.u_ref + np.eye(n_u)[j], where)
         Kx[:, j], Ku[:, j] = xj - x0, uj - u0
     return Kx, Ku
 
@@ -117,7 +138,10 @@ class SteadyStates:
         self.model, self.task, self._where = model, task, where
         self.linear = bool(getattr(model, "is_linear", False)) if linear is None else bool(linear)
         self._tracked = np.asarray(task.tracked, dtype=bool)
-        self._cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+        self._cache: dict[bytes, tuple | list] = {}
+        # a nonlinear model with a constant input disturbance: its points carry their sensitivity, so a
+        # new disturbance moves them (input_shifted) instead of solving them again
+        self._d = None if self.linear else input_disturbance(model)
         if self.linear:
             r0 = np.asarray(task.x_ref, dtype=float)
             x0, u0 = self._solve(r0)
@@ -131,24 +155,72 @@ class SteadyStates:
     def _solve(self, r: np.ndarray):
         return _solve(self.model, self.task, r, self.task.u_ref, self._where)
 
-    def input_shifted(self, dx, du) -> "SteadyStates | None":
-        """This map with every steady state moved by ``(dx, du)``, or None.
+    def input_shifted(self, model, dx, du) -> "SteadyStates | None":
+        """This map for ``model``, the map's model with another constant input disturbance; or None.
 
-        For an affine map (``linear``) whose model changed only by a constant input
-        disturbance: the derivative of the steady states with respect to the reference
-        stays, and the steady state at the nominal reference moves by ``dx = Kx dd``,
-        ``du = (Ku - I) dd`` (:func:`input_sensitivity`).  None for a per-point map of a
-        nonlinear model (its points have Jacobians of their own): build a new one.
-        The new map's ``model`` is this one's (what the derivative was computed from).
+        The steady-state problem of ``f(x, u + d)`` is that of ``f(x, v)`` with ``u_ref + d``
+        (``v = u + d``), so a change ``dd`` of ``d`` moves each steady state by the derivative
+        with respect to ``u_ref`` (:func:`input_sensitivity`): ``(Kx dd, (Ku - I) dd)``.
+
+        * An affine map (``linear``): the derivative with respect to the reference stays and
+          the steady state at the nominal reference moves by ``(dx, du)`` (the caller's,
+          from the target's sensitivity; the new map's ``model`` stays this one's, what the
+          map was computed from).
+        * A per-point map of a nonlinear model with an input disturbance: the new map shares
+          the cached points, each with its own sensitivity; a point is moved when it is
+          looked up, and solved again (with a new linearisation) when it would move more
+          than :data:`RELINEARIZE_TOL` from where it was linearised.
+
+        None for a per-point map of a model without an input disturbance.
         """
-        if not self.linear:
-            return None
         out = object.__new__(SteadyStates)
-        out.model, out.task, out._where, out.linear = self.model, self.task, self._where, True
-        out._tracked, out._cache = self._tracked, {}
-        r0, x0, u0, Mx, Mu = self._affine
-        out._affine = (r0, x0 + dx, u0 + du, Mx, Mu)
+        out.task, out._where, out.linear, out._tracked = self.task, self._where, self.linear, self._tracked
+        if self.linear:
+            out.model, out._cache, out._d = self.model, {}, None
+            r0, x0, u0, Mx, Mu = self._affine
+            out._affine = (r0, x0 + dx, u0 + du, Mx, Mu)
+            return out
+        d = input_disturbance(model)
+        if self._d is None or d is None:
+            return None
+        out.model, out._cache, out._d = model, self._cache, d
         return out
+
+    def _disturbed_points(self, refs, X, U) -> None:
+        """``X``, ``U`` at ``refs`` for a nonlinear model with an input disturbance: the cached points of
+        another disturbance moved together (one batched shift), the others solved."""
+        d, cache = self._d, self._cache
+        keys = [r.tobytes() for r in refs]
+        hits = [cache.get(key) for key in keys]
+        move = [k for k, hit in enumerate(hits) if hit is not None and hit[2] is not d]
+        if move:
+            x, u, d_hit, Kx, Ku, x_l, v_l = (np.array([hits[k][i] for k in move]) for i in range(7))
+            dd = d - d_hit
+            x2 = x + np.einsum("kij,kj->ki", Kx, dd)
+            u2 = u - dd + np.einsum("kij,kj->ki", Ku, dd)
+            moved = np.sqrt(np.sum((x2 - x_l) ** 2, axis=1) + np.sum((u2 + d - v_l) ** 2, axis=1))
+            scale = 1.0 + np.sqrt(np.sum(x_l ** 2, axis=1) + np.sum(v_l ** 2, axis=1))
+            near = moved <= RELINEARIZE_TOL * scale
+            for j, k in enumerate(move):
+                if near[j]:
+                    hit = hits[k]
+                    hit[0], hit[1], hit[2] = x2[j], u2[j], d
+                else:
+                    hits[k] = None          # moved too far from its linearisation: solved again below
+        for k, hit in enumerate(hits):
+            if hit is None or hit[2] is not d:
+                hit = hits[k] = cache[keys[k]] = self._point(refs[k])
+            X[k], U[k] = hit[0], hit[1]
+
+    def _point(self, r: np.ndarray):
+        """The cache entry ``[x, u, d, Kx, Ku, x_l, v_l]`` of point ``r``, solved for the current disturbance
+        ``d``: the steady state, its sensitivity to ``u_ref`` and its linearisation point ``(x, u + d)``."""
+        d = self._d
+        x, u = self._solve(r)
+        A, B = self.model.linearize(x, u)
+        c = np.asarray(self.model.predict(x, u), dtype=float) - x
+        Kx, Ku = input_sensitivity(AffineModel(A, B, x, u, c), self.task, r)
+        return [x, u, d, Kx, Ku, x.copy(), u + d]
 
     def __call__(self, refs) -> tuple[np.ndarray, np.ndarray]:
         """``(X_t (n, n_x), U_t (n, n_u))`` for reference points ``refs`` (n, n_x)."""
@@ -161,6 +233,10 @@ class SteadyStates:
             if len(self._cache) > _CACHE_SIZE:
                 self._cache.clear()
             X, U = np.empty((refs.shape[0], self.model.n_x)), np.empty((refs.shape[0], self.model.n_u))
+            if self._d is not None:
+                self._disturbed_points(refs, X, U)
+                X[:, self._tracked] = refs[:, self._tracked]
+                return X, U
             for k, r in enumerate(refs):
                 key = r.tobytes()
                 hit = self._cache.get(key)
