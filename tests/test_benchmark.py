@@ -76,10 +76,11 @@ def test_default_grid_covers_what_the_issue_asks():
             for cond in ("nominal", "mismatch"):
                 for f in (0.7, 1.3):
                     assert (ctrl, cond, json.dumps({"param_scale": {param: f}})) in rulers, (task, ctrl, cond, f)
-        # identified models in every condition
+        # identified models in every condition (offset-free control only on the tracking tasks)
+        expected = set(names) - ({"mismatch + offset-free"} if task == "pendulum_hard" else set())
         for ident in ("sindyc", "dmdc"):
             assert {c.condition for c in grid.cells if c.experiment.task == task and c.experiment.identifier == ident
-                    } == set(names)
+                    } == expected
     # a ruler is compared with the same controller kind on the true model, not with itself
     ruler = next(c for c in grid.cells if c.experiment.identifier == "true")
     oracle = next(o for o in grid.oracles if o.key == ruler.oracle_key)
@@ -92,6 +93,28 @@ def test_default_grid_covers_what_the_issue_asks():
     for c in checks:
         base = next(o for o in grid.oracles if o.key == c.oracle_key)
         assert c.experiment.task_options["horizon"] == 2 * make_task(base.experiment).horizon
+
+
+def test_default_grid_runs_mismatch_with_and_without_offset_free_control():
+    """Issue 16, item 5: every offset-free cell has its plain "mismatch" twin (same plant change, model,
+    controller and seed), so the report sets the two side by side."""
+    grid = expand_grid(default_config())
+    free = [c for c in grid.cells if c.condition == "mismatch + offset-free"]
+    plain = {(c.experiment.plant, c.experiment.task, c.experiment.identifier, c.experiment.controller,
+              c.experiment.seed): c for c in grid.cells if c.condition == "mismatch"}
+    assert {(c.experiment.task, c.experiment.controller) for c in free} == {
+        ("cart_tracking", "mpc"), ("pendulum_tracking", "mpc"), ("pendulum_tracking", "nmpc")}
+    assert {c.experiment.identifier for c in free} == {"sindyc", "dmdc", "edmdc"}
+    for c in free:
+        e = c.experiment
+        twin = plain[(e.plant, e.task, e.identifier, e.controller, e.seed)].experiment
+        assert e.mismatch == twin.mismatch and e.mismatch
+        assert (e.estimator, e.estimator_options, e.controller_options) == ("kf", {"disturbance": "input"},
+                                                                             {"offset_free": True})
+        assert (twin.estimator, twin.controller_options) == (None, {})
+        oracle = next(o for o in grid.oracles if o.key == c.oracle_key).experiment
+        assert oracle.identifier == "true" and oracle.controller_options == {"offset_free": True}
+        assert oracle.mismatch == e.mismatch
 
 
 def test_smoke_config_is_a_fixpoint_and_to_toml_round_trips(tmp_path):

@@ -355,12 +355,15 @@ def default_config(smoke: bool = False) -> BenchmarkConfig:
     The default grid (second edition): the tasks ``cart_tracking``,
     ``pendulum_tracking`` and ``pendulum_hard``; SINDYc, DMDc and EDMDc and the rulers
     (the true model with the cart mass x0.7 and x1.3); MPC and NMPC (not on the linear
-    cart); five conditions (nominal 500 samples, 100 samples, 2 % measurement noise on
+    cart); six conditions (nominal 500 samples, 100 samples, 2 % measurement noise on
     the training data, the same with the noise-robust fits and a Kalman filter, a changed
-    plant in closed loop); 5 seeds; horizon checks: 385 cells, 68 oracles and 5 horizon
+    plant in closed loop, the same with an input-disturbance Kalman filter and offset-free
+    MPC and NMPC); 5 seeds; horizon checks: 430 cells, 80 oracles and 8 horizon
     checks.  Left out to fit the time budget: MLP and
     residual models, LQR and Koopman MPC, the Schroeder signal (all still available in
-    a configuration), NMPC and the rulers where only the training data changes.
+    a configuration), NMPC and the rulers where only the training data changes, and
+    offset-free control on the hard pendulum (no offset to remove at the upright point)
+    and on the rulers.
     The smoke grid: 40 runs and 2 horizon checks.
     """
     if smoke:
@@ -394,9 +397,14 @@ _DEFAULT_GRID: dict[str, Any] = dict(
     conditions=({"name": "nominal"}, {"name": "low-data", "n_train": 100}, {"name": "noisy", "train_noise": 0.02},
                 {"name": "noisy + robust", "train_noise": 0.02, "estimator": "kf",
                  "identifier_options": {"dmdc": {"method": "tls"}, "sindyc": {"differentiation": "smoothed"}}},
-                {"name": "mismatch", "mismatch": {"cart": {"mass": 1.15}, "pendulum": {"masspole": 0.13}}}),
+                {"name": "mismatch", "mismatch": {"cart": {"mass": 1.15}, "pendulum": {"masspole": 0.13}}},
+                {"name": "mismatch + offset-free", "mismatch": {"cart": {"mass": 1.15}, "pendulum": {"masspole": 0.13}},
+                 "estimator": "kf", "estimator_options": {"disturbance": "input"},
+                 "controller_options": {"mpc": {"offset_free": True}, "nmpc": {"offset_free": True}}}),
     plant_options={"cart": {"n_steps": 200}, "pendulum": {"n_steps": 200}},
     exclude=({"task": "cart_tracking", "controller": "nmpc"},
              {"identifier": "true", "condition": ["low-data", "noisy", "noisy + robust"]},
-             {"controller": "nmpc", "condition": ["low-data", "noisy", "noisy + robust"]}),
+             {"controller": "nmpc", "condition": ["low-data", "noisy", "noisy + robust"]},
+             {"task": "pendulum_hard", "condition": "mismatch + offset-free"},
+             {"identifier": "true", "condition": "mismatch + offset-free"}),
 )
