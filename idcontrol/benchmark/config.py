@@ -358,12 +358,12 @@ def default_config(smoke: bool = False) -> BenchmarkConfig:
     cart); six conditions (nominal 500 samples, 100 samples, 2 % measurement noise on
     the training data, the same with the noise-robust fits and a Kalman filter, a changed
     plant in closed loop, the same with an input-disturbance Kalman filter and offset-free
-    MPC and NMPC); 5 seeds; horizon checks: 430 cells, 80 oracles and 8 horizon
+    MPC); 5 seeds; horizon checks: 415 cells, 75 oracles and 8 horizon
     checks.  Left out to fit the time budget: MLP and
     residual models, LQR and Koopman MPC, the Schroeder signal (all still available in
     a configuration), NMPC and the rulers where only the training data changes, and
-    offset-free control on the hard pendulum (no offset to remove at the upright point)
-    and on the rulers.
+    offset-free control on the hard pendulum (no offset to remove at the upright point),
+    on the rulers and with NMPC.
     The smoke grid: 40 runs and 2 horizon checks.
     """
     if smoke:
@@ -406,5 +406,6 @@ _DEFAULT_GRID: dict[str, Any] = dict(
              {"identifier": "true", "condition": ["low-data", "noisy", "noisy + robust"]},
              {"controller": "nmpc", "condition": ["low-data", "noisy", "noisy + robust"]},
              {"task": "pendulum_hard", "condition": "mismatch + offset-free"},
-             {"identifier": "true", "condition": "mismatch + offset-free"}),
+             {"identifier": "true", "condition": "mismatch + offset-free"},
+             {"controller": "nmpc", "condition": "mismatch + offset-free"}),
 )
