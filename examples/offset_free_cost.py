@@ -33,7 +33,7 @@ MISMATCH = {"cart": {"mass": 1.15}, "pendulum": {"masspole": 0.13}}
 CASES = [("cart", "cart_tracking", "dmdc", "mpc"), ("cart", "cart_tracking", "sindyc", "mpc"),
          ("pendulum", "pendulum_tracking", "dmdc", "mpc"), ("pendulum", "pendulum_tracking", "sindyc", "mpc"),
          ("pendulum", "pendulum_tracking", "edmdc", "mpc"), ("pendulum", "pendulum_tracking", "dmdc", "nmpc"),
-         ("pendulum", "pendulum_tracking", "sindyc", "nmpc")]
+         ("pendulum", "pendulum_tracking", "sindyc", "nmpc"), ("pendulum", "pendulum_tracking", "edmdc", "nmpc")]
 N_STEPS = 200
 
 

@@ -24,10 +24,17 @@ disturbance keeps the model's own dynamics (its Jacobians at the target are thos
 ``f`` at ``(x_s, u_s + d)``).
 
 The solver is not rebuilt: the linear MPCs write the new target and bounds into the
-same OSQP problem; the NMPC is built with ``parametric=True`` so ``d`` is a parameter
-of its NLP.  ``koopman_mpc`` is refused: its lifted recursion has no input-disturbance
-form here.  ``lqr``, ``mpc`` and ``nmpc`` take a DMDc or EDMDc model through its one-step
-map (so offset-free LQR on a lifted model acts on the physical state, not the lifted one).
+same QP; the NMPC is built with ``parametric=True`` so ``d`` is a parameter of its NLP.
+Nor is the target solved again: a new ``d`` moves it by its derivative with respect to
+``u_ref`` (in ``v = u + d`` the problem is the same with ``u_ref`` moved), and the
+linearisation, Riccati solution and QP matrices stay
+(:meth:`Controller._input_shift_target <idcontrol.control.base.Controller._input_shift_target>`,
+:meth:`SteadyStates.input_shifted <idcontrol.control.tracking.SteadyStates.input_shifted>`);
+``examples/offset_free_cost.py`` measures what a step costs.
+
+``koopman_mpc`` is refused: its lifted recursion has no input-disturbance form here.
+``lqr``, ``mpc`` and ``nmpc`` take a DMDc or EDMDc model through its one-step map (so
+offset-free LQR on a lifted model acts on the physical state, not the lifted one).
 """
 
 from __future__ import annotations

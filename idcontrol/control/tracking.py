@@ -49,7 +49,7 @@ _CACHE_SIZE = 20000
 #: Jacobians, and what is built on them: the sensitivity, the Riccati solution, the QP matrices)
 #: while the linearisation point ``(x_s, u_s + d)`` has moved by at most this much relative to
 #: ``1 +`` its norm; the Jacobians then differ by about this relative amount, below the solvers'
-#: tolerances.  On the presets' models the point does not move at all (to 1e-15): the
+#: tolerances.  On the tracking presets the point does not move (to rounding): the
 #: equilibrium and the tracked states fix it, whatever ``d`` is.
 RELINEARIZE_TOL = 1e-9
 
