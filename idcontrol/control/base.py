@@ -503,7 +503,7 @@ class Controller(abc.ABC):
             return None
         d_old, d = np.asarray(self.model.theta, dtype=float), np.asarray(model.theta, dtype=float)
         lin = self._linearisation_record()
-        Kx, Ku, x_l, v_l = lin[1:]
+        Kx, Ku, x_l, v_l = lin[2:]
         dd = d - d_old
         dx, dv = Kx @ dd, Ku @ dd
         x_s, u_s = self.x_s + dx, self.u_s - dd + dv
@@ -531,15 +531,16 @@ class Controller(abc.ABC):
         return np.asarray(self.model.predict(self.x_s, self.u_s), dtype=float)
 
     def _linearisation_record(self):
-        """``(A_s, Kx, Ku, x_l, v_l)`` of the linearisation in use: its target's derivative with respect to
-        ``u_ref`` and the point ``(x_l, v_l) = (x_s, u_s + d)`` it was taken at; computed once per ``A_s``."""
+        """``(A_s, task, Kx, Ku, x_l, v_l)`` of the linearisation in use: its target's derivative with respect
+        to ``u_ref`` and the point ``(x_l, v_l) = (x_s, u_s + d)`` it was taken at; computed once per ``A_s``
+        and task."""
         lin = getattr(self, "_lin_record", None)
-        if lin is None or lin[0] is not self.A_s:
+        if lin is None or lin[0] is not self.A_s or lin[1] is not self.task:
             c = np.asarray(self.model.predict(self.x_s, self.u_s), dtype=float) - self.x_s
             affine = AffineModel(self.A_s, self.B_s, self.x_s, self.u_s, c)
             Kx, Ku = input_sensitivity(affine, self.task)
             theta = np.asarray(getattr(self.model, "theta", np.zeros(self.task.n_u)), dtype=float)
-            lin = self._lin_record = (self.A_s, Kx, Ku, self.x_s.copy(), self.u_s + theta)
+            lin = self._lin_record = (self.A_s, self.task, Kx, Ku, self.x_s.copy(), self.u_s + theta)
         return lin
 
     def _write(self) -> None:
