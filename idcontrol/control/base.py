@@ -78,7 +78,6 @@ _NUMERICAL_ERRORS: tuple[type[BaseException], ...] = (ArithmeticError, ValueErro
 _STEADY_TOL = 1e-6
 
 
-
 def _all_finite(a: np.ndarray) -> bool:
     """True when every entry of the float array ``a`` is finite.
 
