@@ -24,10 +24,17 @@ disturbance keeps the model's own dynamics (its Jacobians at the target are thos
 ``f`` at ``(x_s, u_s + d)``).
 
 The solver is not rebuilt: the linear MPCs write the new target and bounds into the
-same OSQP problem; the NMPC is built with ``parametric=True`` so ``d`` is a parameter
-of its NLP.  ``koopman_mpc`` is refused: its lifted recursion has no input-disturbance
-form here.  ``lqr``, ``mpc`` and ``nmpc`` take a DMDc or EDMDc model through its one-step
-map (so offset-free LQR on a lifted model acts on the physical state, not the lifted one).
+same QP; the NMPC is built with ``parametric=True`` so ``d`` is a parameter of its NLP.
+Nor is the target solved again: a new ``d`` moves it by its derivative with respect to
+``u_ref`` (in ``v = u + d`` the problem is the same with ``u_ref`` moved), and the
+linearisation, Riccati solution and QP matrices stay
+(:meth:`Controller._input_shift_target <idcontrol.control.base.Controller._input_shift_target>`,
+:meth:`SteadyStates.input_shifted <idcontrol.control.tracking.SteadyStates.input_shifted>`);
+``examples/offset_free_cost.py`` measures what a step costs.
+
+``koopman_mpc`` is refused: its lifted recursion has no input-disturbance form here.
+``lqr``, ``mpc`` and ``nmpc`` take a DMDc or EDMDc model through its one-step map (so
+offset-free LQR on a lifted model acts on the physical state, not the lifted one).
 """
 
 from __future__ import annotations
@@ -37,7 +44,8 @@ import numpy as np
 from ..errors import IncompatibleError, ShapeError, as_array
 from ..models.parametric import ModelFamily, ParametricModel
 
-__all__ = ["InputDisturbanceFamily", "offset_free_model", "set_disturbance", "is_offset_free"]
+__all__ = ["InputDisturbanceFamily", "offset_free_model", "set_disturbance", "is_offset_free", "same_base_model",
+           "input_disturbance"]
 
 
 class InputDisturbanceFamily(ModelFamily):
@@ -75,6 +83,26 @@ class InputDisturbanceFamily(ModelFamily):
 def offset_free_model(model) -> ParametricModel:
     """``model`` with a constant input disturbance, at ``d = 0``: what an offset-free controller is built on."""
     return InputDisturbanceFamily(model).model(np.zeros(model.n_u))
+
+
+def same_base_model(model, other) -> bool:
+    """True when ``model`` and ``other`` are the same model with (possibly) different input disturbances.
+
+    Both members of one :class:`InputDisturbanceFamily` (the same ``base``): the
+    controllers then take the new target as a shift of the old one
+    (:func:`idcontrol.control.tracking.input_sensitivity`) instead of recomputing it.
+    """
+    fam = getattr(model, "family", None)
+    return (isinstance(fam, InputDisturbanceFamily) and isinstance(other, ParametricModel)
+            and fam.same_structure(other.family))
+
+
+def input_disturbance(model) -> np.ndarray | None:
+    """The constant input disturbance ``d`` of a model built by :func:`offset_free_model` (a member of an
+    :class:`InputDisturbanceFamily`), or None for any other model."""
+    if isinstance(model, ParametricModel) and isinstance(model.family, InputDisturbanceFamily):
+        return np.asarray(model.theta, dtype=float)
+    return None
 
 
 def is_offset_free(controller) -> bool:
