@@ -56,16 +56,28 @@ def test_scenario_files_are_the_built_in_grids(smoke, name):
 
 def test_default_grid_covers_what_the_issue_asks():
     """Issue 14's second edition: the tracking presets and the hard pendulum, four conditions, the rulers,
-    at least 5 seeds, a horizon check per task and controller kind."""
+    at least 5 seeds, a horizon check per task and controller kind; and issue 17's swing-up."""
     cfg = default_config()
     grid = expand_grid(cfg)
-    assert set(cfg.plants) == {"cart", "pendulum"}
+    assert set(cfg.plants) == {"cart", "pendulum", "pendulum_swingup"}
     assert {"sindyc", "dmdc"} <= set(cfg.identifiers)
     assert len(cfg.seed_list) >= 5
     names = [c["name"] for c in cfg.conditions]
     assert {"nominal", "low-data", "noisy", "mismatch"} <= set(names)
-    tasks = {c.experiment.task for c in grid.cells}
-    assert tasks == {"cart_tracking", "pendulum_tracking", "pendulum_hard"}
+    assert {c.experiment.task for c in grid.cells} == {"cart_tracking", "pendulum_tracking", "pendulum_hard",
+                                                       "pendulum_swingup"}
+    # the swing-up: every identifier under the real-time NMPC, nominal data from energy pumping
+    swing = [c for c in grid.cells if c.experiment.task == "pendulum_swingup"]
+    assert len(swing) == 5 * 3 and {c.condition for c in swing} == {"nominal"}
+    assert {c.experiment.identifier for c in swing} == {"sindyc", "dmdc", "edmdc"}
+    for c in swing:
+        e = c.experiment
+        assert (e.plant, e.controller, e.signal, e.n_train, e.n_steps) == ("pendulum_swingup", "nmpc",
+                                                                           "energy_pumping", 1000, 350)
+        assert e.controller_options == {"solver": "rti", "stage_steps": 2, "horizon": 60, "max_iter": 1000}
+        if e.identifier == "sindyc":
+            assert e.identifier_options["denominator"] == "circle"
+    tasks = {"cart_tracking", "pendulum_tracking", "pendulum_hard"}
     # every task has both rulers (cart mass x0.7 and x1.3) with every controller it runs, nominal and mismatch
     for task in tasks:
         ctrls = {c.experiment.controller for c in grid.cells if c.experiment.task == task}
@@ -92,7 +104,11 @@ def test_default_grid_covers_what_the_issue_asks():
         (c.experiment.task, c.experiment.controller) for c in grid.oracles if c.role == "oracle"}
     for c in checks:
         base = next(o for o in grid.oracles if o.key == c.oracle_key)
-        assert c.experiment.task_options["horizon"] == 2 * make_task(base.experiment).horizon
+        own = base.experiment.controller_options.get("horizon")
+        if own is not None:   # the swing-up's NMPC sets its own horizon (in stages): that is what doubles
+            assert c.experiment.controller_options["horizon"] == 2 * own and not c.experiment.task_options
+        else:
+            assert c.experiment.task_options["horizon"] == 2 * make_task(base.experiment).horizon
 
 
 def test_default_grid_runs_mismatch_with_and_without_offset_free_control():

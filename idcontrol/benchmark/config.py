@@ -386,8 +386,8 @@ def default_config(smoke: bool = False) -> BenchmarkConfig:
 #: the default grid (kept equal to scenarios/benchmark_default.toml by a test; the comments there say why)
 _DEFAULT_GRID: dict[str, Any] = dict(
     name="idcontrol benchmark",
-    plants=("cart", "pendulum"),
-    tasks=("cart_tracking", "pendulum_tracking", "pendulum_hard"),
+    plants=("cart", "pendulum", "pendulum_swingup"),
+    tasks=("cart_tracking", "pendulum_tracking", "pendulum_hard", "pendulum_swingup"),
     signals=("prbs",),
     identifiers=("sindyc", "dmdc", "edmdc"),
     controllers=("mpc", "nmpc"),
@@ -401,11 +401,20 @@ _DEFAULT_GRID: dict[str, Any] = dict(
                 {"name": "mismatch + offset-free", "mismatch": {"cart": {"mass": 1.15}, "pendulum": {"masspole": 0.13}},
                  "estimator": "kf", "estimator_options": {"disturbance": "input"},
                  "controller_options": {"mpc": {"offset_free": True}, "nmpc": {"offset_free": True}}}),
-    plant_options={"cart": {"n_steps": 200}, "pendulum": {"n_steps": 200}},
+    plant_options={"cart": {"n_steps": 200}, "pendulum": {"n_steps": 200},
+                   "pendulum_swingup": {
+                       "signal": "energy_pumping", "n_train": 1000, "n_steps": 350,
+                       "identifier_options": {"sindyc": {"library": "circle", "degree": 2, "denominator": "circle",
+                                                         "discrete": True}},
+                       "controller_options": {"nmpc": {"solver": "rti", "stage_steps": 2, "horizon": 60,
+                                                       "max_iter": 1000}}}},
     exclude=({"task": "cart_tracking", "controller": "nmpc"},
              {"identifier": "true", "condition": ["low-data", "noisy", "noisy + robust"]},
              {"controller": "nmpc", "condition": ["low-data", "noisy", "noisy + robust"]},
              {"task": "pendulum_hard", "condition": "mismatch + offset-free"},
              {"identifier": "true", "condition": "mismatch + offset-free"},
-             {"controller": "nmpc", "condition": "mismatch + offset-free"}),
+             {"controller": "nmpc", "condition": "mismatch + offset-free"},
+             {"plant": "pendulum_swingup", "controller": "mpc"},
+             {"plant": "pendulum_swingup",
+              "condition": ["low-data", "noisy", "noisy + robust", "mismatch", "mismatch + offset-free"]}),
 )

@@ -185,15 +185,20 @@ def _plant_layers(config: BenchmarkConfig):
 
 
 def _horizon_checks(oracles: list[Cell], config: BenchmarkConfig) -> list[Cell]:
-    """One oracle per task x controller kind (first seed, no noise, nominal plant) again at twice its horizon."""
+    """One oracle per task x controller kind (first seed, no noise, nominal plant) again at twice its horizon
+    (the task's, or the controller's own ``horizon`` option where it sets one)."""
     first = config.seed_list[0]
     out: dict[str, Cell] = {}
     for o in oracles:
         e = o.experiment
         if e.seed != first or e.noise or e.mismatch or "horizon" in e.task_options or e.controller in _NO_HORIZON:
             continue
-        horizon = _task_horizon(e)
-        check = dataclasses.replace(e, task_options={**e.task_options, "horizon": 2 * horizon})
+        own = e.controller_options.get("horizon")
+        if own is not None:
+            # the controller's own horizon (NMPC's ``horizon``, in stages) overrides the task's: double that
+            check = dataclasses.replace(e, controller_options={**e.controller_options, "horizon": 2 * int(own)})
+        else:
+            check = dataclasses.replace(e, task_options={**e.task_options, "horizon": 2 * _task_horizon(e)})
         key = check.key()
         out.setdefault(key, Cell(key=key, experiment=check, role="horizon_check", condition="", oracle_key=o.key))
     return list(out.values())
