@@ -178,6 +178,27 @@ def test_a_grid_without_a_swingup_has_no_filmstrip_and_no_upright_column(tmp_pat
     assert "filmstrip" not in md and "upright [s]" not in md
 
 
+def test_a_task_trained_on_its_own_signal_is_compared_on_that_signal(tmp_path):
+    """The default grid trains the swing-up on energy pumping and the other tasks on PRBS: each task's
+    headline and heat map use the signal that task was trained on (before, only the grid's first signal
+    counted, and the swing-up's cells vanished from them)."""
+    x = _swing(3.2)
+    store = ResultStore(tmp_path / RESULTS_FILE)
+    for key, ident, cost, ratio_of in (("po", "true", 100.0, None), ("pd", "dmdc", 101.0, 100.0)):
+        row = _row(tmp_path, key, "oracle" if ident == "true" else "cell", ident, x, oracle_key=None if ratio_of
+                   is None else "po", cost=cost, oracle_cost=ratio_of)
+        exp = dataclasses.replace(row.experiment, plant="pendulum", task="pendulum_hard", signal="prbs",
+                                  identifier_options={})
+        store.append(dataclasses.replace(row, experiment=exp))
+    for key, ident, cost, ratio_of in (("o0", "true", 100.0, None), ("s0", "sindyc", 100.2, 100.0)):
+        store.append(_row(tmp_path, key, "oracle" if ident == "true" else "cell", ident, x,
+                          oracle_key=None if ratio_of is None else "o0", cost=cost, oracle_cost=ratio_of))
+    md = write_report(tmp_path).markdown.read_text()
+    assert "**pendulum_hard, nominal** (training signal prbs): best dmdc + nmpc" in md
+    assert "**pendulum_swingup, nominal** (training signal energy_pumping): best sindyc + nmpc" in md
+    assert "one panel per condition (training signal energy_pumping)" in md
+
+
 def test_why_not_names_the_reason_a_seed_did_not_succeed(swingup_store):
     _, rows, _ = swingup_store
     ok, never = rows["s0"], rows["d0"]

@@ -145,14 +145,34 @@ class _Context:
     def main_signal(self) -> str | None:
         return self.signals[0] if self.signals else None
 
+    def task_signal(self, task: str) -> str | None:
+        """The main signal of ``task``: the first of the grid's signals that its cells were trained on (a plant
+        may set its own, as the swing-up's energy pumping)."""
+        used = {r.signal for r in self.cells if r.task == task}
+        return next((sig for sig in self.signals if sig in used), self.main_signal)
+
+    def task_conditions(self, task: str) -> list[str]:
+        """The conditions ``task`` ran in (an ``exclude`` may leave a task out of some)."""
+        used = {r.condition for r in self.cells if r.task == task}
+        return [cond for cond in self.conditions if cond in used]
+
     @property
     def on_main(self) -> list[CellResult]:
-        """The cells trained on the main (first) signal: headlines and heat maps compare like with like."""
-        return [r for r in self.cells if r.signal == self.main_signal]
+        """The cells trained on their task's main signal: headlines and heat maps compare like with like."""
+        main = {task: self.task_signal(task) for task in {r.task for r in self.cells}}
+        return [r for r in self.cells if r.signal == main[r.task]]
+
+    def sig_note_of(self, task: str) -> str:
+        return f" (training signal {self.task_signal(task)})" if len(self.signals) > 1 else ""
 
     @property
     def sig_note(self) -> str:
-        return f" (training signal {self.main_signal})" if len(self.signals) > 1 else ""
+        if len(self.signals) < 2:
+            return ""
+        mains = list(dict.fromkeys(self.task_signal(t) for t in self.tasks))
+        if len(mains) == 1:
+            return f" (training signal {mains[0]})"
+        return " (training signal of each task: " + ", ".join(f"{t} {self.task_signal(t)}" for t in self.tasks) + ")"
 
 
 def _order(values, preferred) -> list:
@@ -273,21 +293,22 @@ def _headlines(doc: Doc, c: _Context) -> None:
         for cond in c.conditions:
             board = [b for b in leaderboard(c.on_main, None, cond, task=task) if not math.isnan(b.median_ratio)]
             if board:
-                items.append(_headline(task, cond, board, c.sig_note, upright=c.rule(task) is not None))
+                items.append(_headline(task, cond, board, c.sig_note_of(task), upright=c.rule(task) is not None))
     doc.bullets(items)
 
 
 def _by_condition_table(doc: Doc, c: _Context, plant: str) -> None:
     """One row per identifier x controller, one column per condition: the median cost ratio (``plant``: a task)."""
     on_main = c.on_main
-    head = ["identifier", "controller"] + [f"{cond}" for cond in c.conditions]
+    conditions = c.task_conditions(plant)
+    head = ["identifier", "controller"] + [f"{cond}" for cond in conditions]
     combos = sorted({(r.identifier_label, r.controller) for r in on_main if r.task == plant},
                     key=lambda ic: (c.identifiers.index(ic[0]) if ic[0] in c.identifiers else 99,
                                     c.controllers.index(ic[1]) if ic[1] in c.controllers else 99))
     body = []
     for ident, ctrl in combos:
         line = [ident, ctrl]
-        for cond in c.conditions:
+        for cond in conditions:
             g = [r for r in on_main if r.task == plant and r.condition == cond
                  and r.identifier_label == ident and r.controller == ctrl]
             if not g:
@@ -297,7 +318,7 @@ def _by_condition_table(doc: Doc, c: _Context, plant: str) -> None:
             line.append(fmt_ratio(st.median_ratio)
                         + (f" ({100 * st.success_rate:.0f} % ok)" if st.success_rate < 1 else ""))
         body.append(line)
-    doc.h(3, f"{plant} · median cost ratio by condition{c.sig_note}")
+    doc.h(3, f"{plant} · median cost ratio by condition{c.sig_note_of(plant)}")
     doc.table(head, body, note="In brackets, when not all seeds succeeded: the share that did (no failure, no "
                                "termination, every state bound of the task kept). The full leaderboards per "
                                "condition follow the heat map.")
@@ -315,15 +336,15 @@ def _leaderboards(doc: Doc, c: _Context, figures: dict[str, Path]) -> None:
               f"over cells of each cell's p50/p95 of `act()`; fit time is the identification time; violations: "
               f"steps outside a state bound of the task." + _rule_text(c.rule(task)))
         _oracle_table(doc, c, task)
-        if len(c.conditions) > 1:
+        if len(c.task_conditions(task)) > 1:
             _by_condition_table(doc, c, task)
         name = f"heatmap_{c.panel(task)}"
         identifiers = [i for i in c.identifiers if any(r.identifier_label == i for r in c.cells if r.task == task)]
-        figures[name] = fig.heatmap(c.on_main, task, c.conditions, identifiers, c.controllers, c.skipped_by_task,
-                                    c.fig_dir / f"{name}.png")
+        figures[name] = fig.heatmap(c.on_main, task, c.task_conditions(task), identifiers, c.controllers,
+                                    c.skipped_by_task, c.fig_dir / f"{name}.png")
         doc.figure(f"heat map {task}", figures[name],
                    f"{task}: median cost ratio per identification method and controller, one panel per condition"
-                   f"{c.sig_note} (grey n/a: combination not applicable or not in the grid).")
+                   f"{c.sig_note_of(task)} (grey n/a: combination not applicable or not in the grid).")
         for cond in c.conditions:
             in_cond = [r for r in c.cells if r.task == task and r.condition == cond]
             split = len({r.signal for r in in_cond}) > 1
@@ -446,9 +467,13 @@ def _horizon_figure(c: _Context, task: str, kind: str) -> str:
             figures.append("no figure (a run failed or terminated)")
             continue
         change = abs(chk.cost - o.cost) / o.cost
-        n2 = chk.experiment.task_options.get("horizon")
+        # the controller's own horizon (NMPC's, in stages) where it sets one, else the task's
+        own = chk.experiment.controller_options.get("horizon")
+        n2 = int(own if own is not None else chk.experiment.task_options.get("horizon"))
+        stages = chk.experiment.controller_options.get("stage_steps", 1)
+        unit = f" stages of {stages} steps" if stages != 1 else ""
         verdict = "" if change < 0.01 else ", NOT near-optimal"
-        figures.append(f"{100 * change:.2g} % (N = {n2 // 2} → {n2}){verdict}")
+        figures.append(f"{100 * change:.2g} % (N = {n2 // 2} → {n2}{unit}){verdict}")
     return "; ".join(figures) or "–"
 
 
@@ -475,8 +500,12 @@ def _figures(doc: Doc, c: _Context, figures: dict[str, Path]) -> None:
     # compare signals only where every signal ran, so that no signal gets the harder conditions
     multi = [cond for cond in c.conditions
              if len({r.signal for r in c.cells if r.condition == cond}) > 1] or c.conditions
-    figures["signal_vs_cost"] = fig.signal_vs_cost([r for r in c.cells if r.condition in multi and not r.is_ruler],
-                                                   c.tasks, c.signals, trained, c.fig_dir / "signal_vs_cost.png")
+    # and on the tasks trained on several signals (a plant with its own signal, as the swing-up, has nothing
+    # to compare), unless none is
+    tasks = [t for t in c.tasks if len({r.signal for r in c.cells if r.task == t}) > 1] or c.tasks
+    figures["signal_vs_cost"] = fig.signal_vs_cost([r for r in c.cells if r.condition in multi and not r.is_ruler
+                                                    and r.task in tasks],
+                                                   tasks, c.signals, trained, c.fig_dir / "signal_vs_cost.png")
     doc.figure("excitation signal against closed-loop cost", figures["signal_vs_cost"],
                f"Excess cost over the oracle per excitation signal of the training data, per identification "
                f"method (boxes: quartiles over seeds and controllers), all controllers "
