@@ -3,6 +3,8 @@
 Each case runs the same controller with and without ``offset_free=True`` (and an estimator
 of the input disturbance), so a test fails if the disturbance model or the target
 calculation stops working: without it the offset is centimetres, with it below 5 mm.
+``python -m pytest -q -s tests/test_offset_free.py -k "push or mismatched"`` prints the offsets
+(the table in docs/control.md).
 """
 
 import warnings
@@ -34,6 +36,7 @@ def test_cart_mpc_under_a_constant_push():
     push = Disturbance(kind="step", magnitude=1.0, target="input")
     plain, _ = _final_offset(env, model, task, "mpc", 400, offset_free=False, disturbance=push)
     free, res = _final_offset(env, model, task, "mpc", 400, offset_free=True, disturbance=push)
+    print(f"\ncart, MPC, 1 N push: final offset {plain:.2g} m without, {free:.2g} m offset-free")
     assert plain > 0.02                      # measured 3.7 cm: the target ignores the push
     assert free < 0.005                      # measured 4e-14 m
     assert np.all(np.abs(res.u) <= 10.0 + 1e-12)
@@ -47,6 +50,7 @@ def test_pendulum_nmpc_under_a_constant_push():
     push = Disturbance(kind="step", magnitude=0.3, target="input")
     plain, _ = _final_offset(env, model, task, "nmpc", 400, offset_free=False, disturbance=push, estimator="ekf")
     free, res = _final_offset(env, model, task, "nmpc", 400, offset_free=True, disturbance=push, estimator="ekf")
+    print(f"\npendulum, NMPC, 0.3 N push: final offset {plain:.2g} m without, {free:.2g} m offset-free")
     assert plain > 0.02                      # measured 3.4 cm
     assert free < 0.005
     assert res.metrics.n_fallbacks == 0
@@ -89,6 +93,7 @@ def test_identified_linear_model_on_a_mismatched_plant_of_our_own():
                    tracked=np.array([True, False]))
     plain, _ = _final_offset(env, model, task, "mpc", 300, offset_free=False)
     free, _ = _final_offset(env, model, task, "mpc", 300, offset_free=True)
+    print(f"\nspring on a slope, DMDc + MPC: final offset {plain:.2g} m without, {free:.2g} m offset-free")
     assert plain > 0.01                      # measured 1.8 cm: DMDc has no affine term for the slope
     assert free < 0.005                      # measured 8e-12 m
     lqr_free, _ = _final_offset(env, model, task, "lqr", 300, offset_free=True)
