@@ -119,7 +119,7 @@ def test_default_grid_runs_mismatch_with_and_without_offset_free_control():
     plain = {(c.experiment.plant, c.experiment.task, c.experiment.identifier, c.experiment.controller,
               c.experiment.seed): c for c in grid.cells if c.condition == "mismatch"}
     assert {(c.experiment.task, c.experiment.controller) for c in free} == {
-        ("cart_tracking", "mpc"), ("pendulum_tracking", "mpc")}
+        ("cart_tracking", "mpc"), ("pendulum_tracking", "mpc"), ("pendulum_tracking", "nmpc")}
     assert {c.experiment.identifier for c in free} == {"sindyc", "dmdc", "edmdc"}
     for c in free:
         e = c.experiment

@@ -413,7 +413,6 @@ _DEFAULT_GRID: dict[str, Any] = dict(
              {"controller": "nmpc", "condition": ["low-data", "noisy", "noisy + robust"]},
              {"task": "pendulum_hard", "condition": "mismatch + offset-free"},
              {"identifier": "true", "condition": "mismatch + offset-free"},
-             {"controller": "nmpc", "condition": "mismatch + offset-free"},
              {"plant": "pendulum_swingup", "controller": "mpc"},
              {"plant": "pendulum_swingup",
               "condition": ["low-data", "noisy", "noisy + robust", "mismatch", "mismatch + offset-free"]}),
