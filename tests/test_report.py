@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _markdown import md_tables
 
 from idcontrol.benchmark import RESULTS_FILE, RUN_FILE, load_results
 from idcontrol.report import _fmt_ratio, fit_score, leaderboard, write_report
@@ -18,22 +19,6 @@ from idcontrol.results import ResultsError, read_results
 
 #: rows written by the benchmark before the results schema existed: an oracle, a cell, a failed cell
 OLD_ROWS = Path(__file__).resolve().parent / "data" / "results_before_schema.jsonl"
-
-
-def _md_tables(text: str) -> list[list[list[str]]]:
-    """The Markdown tables of a document, as rows of cells (header included, separator dropped)."""
-    tables, current = [], []
-    for line in text.splitlines():
-        if line.startswith("|"):
-            cells = [c.strip() for c in line.strip().strip("|").split("|")]
-            if not all(set(c) <= set("-:") for c in cells):
-                current.append(cells)
-        elif current:
-            tables.append(current)
-            current = []
-    if current:
-        tables.append(current)
-    return tables
 
 
 @pytest.fixture(scope="module")
@@ -58,7 +43,7 @@ def test_smoke_benchmark_writes_a_report_with_the_numbers_of_that_run(smoke_run)
         # no ratio to an oracle that fell (LQR on the hard pendulum): its cost covers fewer steps
         ratio = math.nan if oracle.terminated else math.inf if r.terminated else r.cost / oracle.cost
         groups[(r.plant, r.condition, r.identifier, r.controller)].append(ratio)
-    tables = [t for t in _md_tables(md) if t[0][:4] == ["identifier", "controller", "cells", "median cost ratio"]]
+    tables = [t for t in md_tables(md) if t[0][:4] == ["identifier", "controller", "cells", "median cost ratio"]]
     assert sum(1 for v in groups.values() if not math.isnan(v[0])) >= len(groups) / 2  # mostly real numbers
     seen = 0
     plants_in_order = [p for p in ("cart", "pendulum") if any(r.plant == p for r in cells)]
@@ -188,5 +173,5 @@ def test_report_of_rows_written_before_the_schema(tmp_path):
     # the failed cell is listed with its reason and counts as infinitely costly beside the cell that ran: every
     # quartile of (1.0, ∞) lies above the finite value (interpolating towards ∞ gave 2.5e+299 before)
     assert "| cart | nominal | dmdc | mpc | 0 | OptionError: identify('dmdc') got unknown option(s) 'svd_rnak'" in md
-    tables = [t for t in _md_tables(md) if t[0][:4] == ["identifier", "controller", "cells", "median cost ratio"]]
+    tables = [t for t in md_tables(md) if t[0][:4] == ["identifier", "controller", "cells", "median cost ratio"]]
     assert [row[:5] for row in tables[0][1:]] == [["dmdc", "mpc", "2", "∞", "∞ – ∞"]]

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _markdown import md_tables
 
 from idcontrol import plotting
 from idcontrol.benchmark import RESULTS_FILE, ResultStore
@@ -96,16 +97,7 @@ def swingup_store(tmp_path):
 
 def _md_table(md: str, first_header: str) -> list[list[str]]:
     """The first Markdown table of ``md`` whose first column is ``first_header`` (header row included)."""
-    tables, current = [], []
-    for line in md.splitlines() + [""]:
-        if line.startswith("|"):
-            cells = [c.strip() for c in line.strip().strip("|").split("|")]
-            if not all(set(c) <= set("-:") for c in cells):
-                current.append(cells)
-        elif current:
-            tables.append(current)
-            current = []
-    return next(t for t in tables if t[0][0] == first_header)
+    return next(t for t in md_tables(md) if t[0][0] == first_header)
 
 
 def test_the_report_of_a_swingup_grid_has_upright_times_reasons_and_a_filmstrip(swingup_store, monkeypatch):
