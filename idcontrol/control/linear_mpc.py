@@ -401,12 +401,16 @@ class LinearMPC(Controller):
         self._dA = np.ascontiguousarray(self._Ac[perm[n_v:]])
         L = self._layout
         self._dims_daqp = (L["N"], L["n_z"], L["n_u"])
-        self._zc_abs = self._zc + np.tile(self.z_s, L["N"] + 1)
         # C-ordered copies for the products of every step (the condensing leaves strided views:
         # a matrix-vector product on them takes several times as long)
         self._dF, self._dZV, self._dZ0 = (np.ascontiguousarray(M) for M in (self._F, self._ZV, self._Z0))
         self._dG = np.ascontiguousarray(self._G[perm])
-        self._dl0, self._du0 = self._lc0[perm], self._uc0[perm]
+        self._daqp_vectors()
+
+    def _daqp_vectors(self) -> None:
+        """DAQP's bounds (its row order) and the plan's absolute constant, from the condensed vectors."""
+        self._zc_abs = self._zc + np.tile(self.z_s, self._layout["N"] + 1)
+        self._dl0, self._du0 = self._lc0[self._dperm], self._uc0[self._dperm]
 
     def _solve_daqp(self, x: np.ndarray) -> Plan:
         N, n_z, n_u = self._dims_daqp
@@ -530,31 +534,25 @@ class LinearMPC(Controller):
         Hfull = (H + sp.triu(H, k=1).T).tocsc()
         E = Acon[:r_u]
         E_Z, E_V = E[:, :iu].tocsc(), E[:, iu:].toarray()
-        b_c = self._l[:r_u].copy()
-        b_c[:n_z] = 0.0
         S = np.zeros((r_u, n_z))
         S[:n_z] = np.eye(n_z)
         lu = spla.splu(E_Z)
-        sol = lu.solve(np.hstack([-E_V, S, b_c[:, None]]))
+        sol = lu.solve(np.hstack([-E_V, S]))
         n_v = n_w - iu
-        M_V, M_0, m_c = sol[:, :n_v], sol[:, n_v:n_v + n_z], sol[:, -1]
+        M_V, M_0 = sol[:, :n_v], sol[:, n_v:]
         T = np.vstack([M_V, np.eye(n_v)])
         W = np.vstack([M_0, np.zeros((n_v, n_z))])
-        t0 = np.concatenate([m_c, np.zeros(n_v)])
         HT = Hfull @ T
         self._Hc = 0.5 * (T.T @ HT + HT.T @ T)
-        self._qc0 = T.T @ (Hfull @ t0 + self._q)
         self._F = HT.T @ W
         Ai = Acon[r_u:]
         self._Ac = np.asarray(Ai @ T)
         self._G = np.asarray(Ai @ W)
-        shift0 = Ai @ t0
-        self._lc0, self._uc0 = self._l[r_u:] - shift0, self._u[r_u:] - shift0
-        self._lc, self._uc, self._qc = self._lc0.copy(), self._uc0.copy(), self._qc0.copy()
         # the plan's states from v and dz_0
-        self._ZV, self._Z0, self._zc = M_V, M_0, m_c
-        # what a new target with the same matrices needs (_condense_vectors)
+        self._ZV, self._Z0 = M_V, M_0
+        # what the vectors need, now and for a new target with the same matrices
         self._cond_parts = (lu, T, Hfull, Ai)
+        self._condense_vectors()
         if not hasattr(self, "_pat_P"):
             # structure: every state may depend on every input (not on the slacks)
             touched = np.zeros(n_v, dtype=bool)
@@ -570,8 +568,8 @@ class LinearMPC(Controller):
             raise ModelError(f"{self._where}: the condensed QP of the model has entries outside the pattern of setup")
 
     def _condense_vectors(self) -> None:
-        """The condensed vectors of :meth:`_condense` (``q_0``, bounds, the plan's constant) for new
-        bounds and drift, with the condensing matrices kept: one triangular solve."""
+        """The condensed vectors (``q_0``, bounds, the plan's constant) for the bounds and drift in use,
+        from the condensing matrices of :meth:`_condense`: one triangular solve."""
         lu, T, Hfull, Ai = self._cond_parts
         L, r = self._layout, self._rows
         n_z, r_u, n_v = L["n_z"], r["r_u"], L["n_w"] - L["iu"]
@@ -670,10 +668,7 @@ class LinearMPC(Controller):
             return
         self._condense_vectors()
         if self.qp_solver == "daqp":
-            L = self._layout
-            self._zc_abs = self._zc + np.tile(self.z_s, L["N"] + 1)
-            perm = self._dperm
-            self._dl0, self._du0 = self._lc0[perm], self._uc0[perm]
+            self._daqp_vectors()
             return
         self._loop.update(q=self._qc0, l=self._lc0, u=self._uc0)
 
