@@ -32,8 +32,6 @@ steady-state problem of ``f(x, u + d)`` with ``u_ref`` is that of ``f(x, v)`` wi
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from ..errors import ModelError
@@ -54,11 +52,12 @@ _CACHE_SIZE = 20000
 RELINEARIZE_TOL = 1e-9
 
 
-def moved_far(x, v, x_l, v_l) -> bool:
-    """True when the point ``(x, v)`` is more than :data:`RELINEARIZE_TOL` (relative) from ``(x_l, v_l)``."""
-    moved = math.hypot(float(np.linalg.norm(x - x_l)), float(np.linalg.norm(v - v_l)))
-    scale = 1.0 + math.hypot(float(np.linalg.norm(x_l)), float(np.linalg.norm(v_l)))
-    return not moved <= RELINEARIZE_TOL * scale
+def moved_far(x, v, x_l, v_l):
+    """True when the point ``(x, v)`` is more than :data:`RELINEARIZE_TOL` (relative) from ``(x_l, v_l)``;
+    for rows of points (arrays of shape (n, n_x) and (n, n_u)), one answer per row."""
+    moved = np.sqrt(np.sum((x - x_l) ** 2, axis=-1) + np.sum((v - v_l) ** 2, axis=-1))
+    scale = 1.0 + np.sqrt(np.sum(x_l ** 2, axis=-1) + np.sum(v_l ** 2, axis=-1))
+    return ~(moved <= RELINEARIZE_TOL * scale)
 
 
 class AffineModel:
@@ -198,9 +197,7 @@ class SteadyStates:
             dd = d - d_hit
             x2 = x + np.einsum("kij,kj->ki", Kx, dd)
             u2 = u - dd + np.einsum("kij,kj->ki", Ku, dd)
-            moved = np.sqrt(np.sum((x2 - x_l) ** 2, axis=1) + np.sum((u2 + d - v_l) ** 2, axis=1))
-            scale = 1.0 + np.sqrt(np.sum(x_l ** 2, axis=1) + np.sum(v_l ** 2, axis=1))
-            near = moved <= RELINEARIZE_TOL * scale
+            near = ~moved_far(x2, u2 + d, x_l, v_l)
             for j, k in enumerate(move):
                 if near[j]:
                     hit = hits[k]
