@@ -218,7 +218,7 @@ class NonlinearMPC(Controller):
         (``time.thread_time``) in ``last_info.cpu_time``."""
         t0 = time.thread_time()
         u = super().act(x)
-        self.history[-1].__dict__["cpu_time"] = time.thread_time() - t0
+        object.__setattr__(self.history[-1], "cpu_time", time.thread_time() - t0)   # StepInfo is frozen
         return u
 
     def _stage_riccati(self):
