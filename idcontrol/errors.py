@@ -131,6 +131,13 @@ def check_positive(where: str, name: str, value, *, allow_zero: bool = False,
     return float(value)
 
 
+def check_finite(where: str, name: str, value, *, error: type[Exception] = OptionError) -> float:
+    """Return ``value`` as a finite float of any sign (NaN, inf and bools rejected)."""
+    if not (_is_number(value) and np.isfinite(value)):
+        raise error(f"{where}: {name}: expected a finite number, received {value!r}")
+    return float(value)
+
+
 def check_int(where: str, name: str, value, minimum: int, *, error: type[Exception] = OptionError) -> int:
     """Return ``value`` as an int >= ``minimum`` (bools are not ints here)."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < minimum:

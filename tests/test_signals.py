@@ -134,6 +134,27 @@ def test_bad_record_gives_errors_naming_the_argument(n_steps, dt, argument):
         sg.Sine(frequency=1.0).sample(n_steps, dt)
 
 
+@pytest.mark.parametrize("make, where, argument", [
+    (lambda: sg.PRBS(min_hold=0), "PRBS", "min_hold"),
+    (lambda: sg.PRBS(switch_prob=1.5), "PRBS", "switch_prob"),
+    (lambda: sg.MLS(nbits=40), "MLS", "nbits"),
+    (lambda: sg.Sine(phase=float("nan")), "Sine", "phase"),
+    (lambda: sg.Sine(frequency=True), "Sine", "frequency"),
+    (lambda: sg.Sine().sample(0, DT), "Sine.sample", "n_steps"),
+    (lambda: sg.Chirp(method="logarithmic", f0=0.0), "Chirp", "f0"),
+    (lambda: sg.SchroederSweep(period=-1.0), "SchroederSweep", "period"),
+    (lambda: sg.UniformRandom(hold=2.5), "UniformRandom", "hold"),
+    (lambda: sg.EnergyPumping(level_min=1.0, level_max=0.5), "EnergyPumping", "level_max"),
+    (lambda: sg.EnergyPumping().policy(10, -DT), "EnergyPumping.policy", "dt"),
+])
+def test_field_errors_name_the_signal_the_field_and_what_was_expected(make, where, argument):
+    with pytest.raises(DataError) as info:
+        make()
+    message = str(info.value)
+    assert message.startswith(f"{where}: ") and argument in message
+    assert "expected" in message and "received" in message
+
+
 def test_bad_rng_is_rejected():
     with pytest.raises(DataError, match="rng"):
         sg.PRBS().sample(10, DT, rng="seed")
