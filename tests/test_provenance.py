@@ -8,11 +8,11 @@ from pathlib import Path
 
 import pytest
 
-from idcontrol.benchmark import BenchmarkConfig, run_benchmark
+from idcontrol.benchmark import BenchmarkConfig, load_results, run_benchmark
 from idcontrol.config import from_mapping
 from idcontrol.provenance import Provenance, code_fingerprint, current_provenance, source_hash
 from idcontrol.report import write_report
-from idcontrol.results import RESULTS_FILE, StaleResultsError, load_results, read_results
+from idcontrol.results import RESULTS_FILE, StaleResultsError, read_results
 
 OLD_ROWS = Path(__file__).resolve().parent / "data" / "results_before_schema.jsonl"
 GRID = dict(plants=["cart"], identifiers=["dmdc"], controllers=["lqr"], seeds=1, conditions=[{"name": "nominal"}],

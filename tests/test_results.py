@@ -8,19 +8,19 @@ from pathlib import Path
 
 import pytest
 
-from idcontrol.closed_loop import ClosedLoopMetrics
-from idcontrol.results import (
-    RESULTS_FILE,
+from idcontrol.benchmark import BenchmarkConfig, default_config, expand_grid
+from idcontrol.benchmark.grid import Cell
+from idcontrol.benchmark.record import (
+    GRID_SETTINGS,
     RUN_FILE,
-    CellResult,
     GridEntry,
-    ResultsError,
+    GridSummary,
     RunRecord,
-    SolveTimeStats,
     load_results,
-    read_results,
     read_run,
 )
+from idcontrol.closed_loop import ClosedLoopMetrics
+from idcontrol.results import RESULTS_FILE, CellResult, ResultsError, SolveTimeStats, read_results, to_json_value
 
 HERE = Path(__file__).resolve().parent
 PACKAGE = HERE.parent / "idcontrol"
@@ -142,9 +142,8 @@ def _imports(module_dir: Path) -> set[str]:
     files = [module_dir] if module_dir.suffix == ".py" else sorted(module_dir.glob("*.py"))
     out = set()
     for path in files:
-        package = ".".join(path.relative_to(PACKAGE.parent).with_suffix("").parts)
-        if path.name != "__init__.py":
-            package = package.rsplit(".", 1)[0]
+        # the package a relative import starts from: the folder of the file (``__init__.py`` included)
+        package = ".".join(path.relative_to(PACKAGE.parent).parts[:-1])
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.ImportFrom):
                 base = package.rsplit(".", node.level - 1)[0] if node.level > 1 else package
@@ -156,10 +155,38 @@ def _imports(module_dir: Path) -> set[str]:
     return {n for n in out if n.startswith("idcontrol")}
 
 
-def test_benchmark_and_report_do_not_import_each_other_and_results_imports_neither():
+def test_the_benchmark_never_imports_the_report_which_reads_only_its_record_and_results_imports_neither():
     bench, report, results = (_imports(PACKAGE / "benchmark"), _imports(PACKAGE / "report"),
-                              _imports(PACKAGE / "results.py"))
+                              _imports(PACKAGE / "results"))
     assert "idcontrol.results" in bench and "idcontrol.results" in report  # both use the one schema
     assert not any(n.startswith("idcontrol.report") for n in bench), sorted(bench)
-    assert not any(n.startswith("idcontrol.benchmark") for n in report), sorted(report)
+    # the report reads run.json and the rows through the benchmark's record, and never runs a cell
+    assert "idcontrol.benchmark.record" in report
+    assert all(n.startswith("idcontrol.benchmark.record") for n in report if n.startswith("idcontrol.benchmark")), \
+        sorted(report)
     assert not any(n.startswith(("idcontrol.report", "idcontrol.benchmark", "idcontrol.scenarios")) for n in results)
+
+
+def test_a_grid_entry_is_a_cell_without_its_experiment():
+    cells = expand_grid(default_config(smoke=True)).all
+    names = [f.name for f in dataclasses.fields(Cell) if f.name != "experiment"]
+    assert [f.name for f in dataclasses.fields(GridEntry)] == names
+    for cell in cells:
+        entry = GridEntry.of(cell)
+        assert all(getattr(entry, name) == getattr(cell, name) for name in names)
+    # the record of a grid is written and read back, every entry checked against the cell's types
+    record = RunRecord(status="complete", cells=tuple(GridEntry.of(c) for c in cells))
+    assert RunRecord.from_dict(json.loads(json.dumps(record.to_dict()))) == record
+    assert GridEntry("k", "oracle", "").oracle_key is None
+    with pytest.raises(ResultsError, match=r"run\.json: cells\[0\]\.role: expected a str, received 1"):
+        RunRecord.from_dict({"cells": [{"key": "k", "role": 1, "condition": ""}]})
+
+
+def test_the_grid_summary_reads_fields_of_the_benchmark_config():
+    config = {f.name for f in dataclasses.fields(BenchmarkConfig)}
+    axes = {f.name for f in dataclasses.fields(GridSummary)} - {"settings"}
+    assert axes <= config and set(GRID_SETTINGS) <= config
+    smoke = default_config(smoke=True)
+    summary = GridSummary.from_config(to_json_value(dataclasses.asdict(smoke)), "run.json")   # as run.json has it
+    assert summary.plants == tuple(smoke.plants)
+    assert summary.condition_names == tuple(c["name"] for c in smoke.conditions)

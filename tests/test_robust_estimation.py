@@ -122,7 +122,7 @@ def test_a_robustness_variant_runs_with_its_estimator(tmp_path):
     got = {(r.identifier, r.condition) for r in result.rows}
     assert got == {("dmdc tls + kf", "noise 0.01"), ("dmdc tls + kf", "masspole +30%"),
                    ("only mismatch", "masspole +30%")}
-    from idcontrol.results import load_results
+    from idcontrol.benchmark import load_results
     stored = [r for r in load_results(next((tmp_path / "variants" / "dmdc_tls___kf" / "grid").rglob("results.jsonl")))
               if r.role == "cell"]
     assert stored and all(r.experiment.estimator == "kf" and r.experiment.identifier_options == {"method": "tls"}

@@ -9,11 +9,12 @@ import numpy as np
 import pytest
 
 import idcontrol as ic
+from idcontrol.benchmark import load_results
 from idcontrol.errors import DataError
 from idcontrol.experiment import Experiment, identifier_label, make_task, run_experiment
 from idcontrol.report import _headline
 from idcontrol.report.tables import best_rows, distinguishable, leaderboard
-from idcontrol.results import closed_loop_group, load_results, read_results, with_absolute_ratios
+from idcontrol.results import closed_loop_group, read_results, with_absolute_ratios
 
 OLD_ROWS = Path(__file__).resolve().parent / "data" / "results_before_schema.jsonl"
 _, _CELL, _FAILED = read_results(OLD_ROWS).values()

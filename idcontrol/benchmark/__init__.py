@@ -29,11 +29,12 @@ Example
 from __future__ import annotations
 
 from ..provenance import VERSIONED_PACKAGES, library_versions, machine_info
-from ..results import RESULTS_FILE, RUN_FILE, CellResult, load_results
+from ..results import RESULTS_FILE, CellResult
 from .compute import ComputedCell, OracleSummary, compute_cell
 from .config import BenchmarkConfig, default_config, default_task
 from .executors import EXECUTORS
 from .grid import Cell, Grid, expand_grid
+from .record import RUN_FILE, load_results
 from .run import CONFIG_FILE, TRAJECTORY_DIR, BenchmarkRun, run_benchmark
 from .store import ResultStore
 

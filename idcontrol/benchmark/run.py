@@ -22,23 +22,14 @@ import numpy as np
 
 from ..errors import ConfigError, OptionError, check_name
 from ..provenance import current_provenance, library_versions, machine_info
-from ..results import (
-    RESULTS_FILE,
-    RUN_FILE,
-    CellResult,
-    GridEntry,
-    RunRecord,
-    SkippedCombination,
-    StaleResultsError,
-    load_results,
-    to_json_value,
-)
+from ..results import RESULTS_FILE, CellResult, StaleResultsError, to_json_value
 from ..storage import atomic_write_text
 from .compute import ComputedCell, OracleSummary, compute_cell
 from .config import BenchmarkConfig, default_config
 from .executors import EXECUTORS, make_executor
 from .grid import Cell, expand_grid
 from .progress import Progress
+from .record import RUN_FILE, GridEntry, RunRecord, SkippedCombination, load_results
 from .store import ResultStore, save_arrays
 
 __all__ = ["BenchmarkRun", "run_benchmark", "CONFIG_FILE", "TRAJECTORY_DIR", "STALE_CHOICES"]
@@ -350,7 +341,7 @@ def _run_record(config, grid, out, workers, executor, smoke, command, scheduler_
                     f"{str(out)!r}, workers={workers}, executor={executor!r})",
         workers=workers, executor=executor, scheduler_address=scheduler_address, smoke=smoke,
         config=to_json_value(dataclasses.asdict(config)),
-        cells=tuple(GridEntry(key=c.key, role=c.role, condition=c.condition, oracle_key=c.oracle_key)
+        cells=tuple(GridEntry.of(c)
                     for c in grid.all),
         skipped=tuple(SkippedCombination(**s) for s in grid.skipped), excluded=grid.n_excluded,
         versions=library_versions(), machine=machine_info())

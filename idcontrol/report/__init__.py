@@ -2,7 +2,7 @@
 
 Everything comes from the stored results (``results.jsonl``, ``run.json`` and the
 trajectories beside them, read as :class:`~idcontrol.results.CellResult` and
-:class:`~idcontrol.results.RunRecord`); nothing is run again.  :func:`write_report` writes
+:class:`~idcontrol.benchmark.record.RunRecord`); nothing is run again.  :func:`write_report` writes
 
 * ``report.md`` -- tables in GitHub Markdown, figures linked from ``figures/``;
 * ``report.html`` -- the same content with the figures embedded (base64 PNG), one
@@ -40,9 +40,10 @@ from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..benchmark.record import RUN_FILE, GridSummary, RunRecord, load_results, read_run
 from ..errors import DataError
 from ..provenance import library_versions, machine_info
-from ..results import RESULTS_FILE, RUN_FILE, CellResult, GridSummary, RunRecord, load_results, read_run
+from ..results import RESULTS_FILE, CellResult
 from ..storage import atomic_write_text
 from . import figures as fig
 from .html import Doc, to_html, to_markdown

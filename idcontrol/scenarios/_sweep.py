@@ -16,9 +16,9 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..benchmark import BenchmarkConfig, run_benchmark
+from ..benchmark import BenchmarkConfig, load_results, run_benchmark
 from ..errors import ConfigError, check_int, check_name
-from ..results import CellResult, load_results
+from ..results import CellResult
 from .common import cli_main
 
 __all__ = ["Summary", "summarize", "run_grid", "group", "check_seeds", "check_names", "sweep_main"]
