@@ -14,7 +14,8 @@ import pytest
 from _markdown import md_tables
 
 from idcontrol.benchmark import RESULTS_FILE, RUN_FILE, load_results
-from idcontrol.report import _fmt_ratio, fit_score, leaderboard, write_report
+from idcontrol.report import fit_score, leaderboard, write_report
+from idcontrol.report.tables import fmt_ratio
 from idcontrol.results import ResultsError, read_results
 
 #: rows written by the benchmark before the results schema existed: an oracle, a cell, a failed cell
@@ -54,7 +55,7 @@ def test_smoke_benchmark_writes_a_report_with_the_numbers_of_that_run(smoke_run)
             ratios = groups[(plant, cond, ident, ctrl)]
             assert int(n) == len(ratios) == 2
             known = [v for v in ratios if not math.isnan(v)]
-            assert med == (_fmt_ratio(float(np.median(known))) if known else "–")
+            assert med == (fmt_ratio(float(np.median(known))) if known else "–")
             seen += 1
     assert seen == len(groups)
     # the solve times in the table are this run's
@@ -131,7 +132,7 @@ def test_leaderboard_counts_failures_and_falls_as_infinitely_expensive():
     assert d.violations == pytest.approx(4 / 4)  # mean over the cells that ran
     worse = leaderboard(rows + [_row("h", math.inf, success=False)], "cart")
     assert math.isinf(next(b for b in worse if b.identifier == "dmdc").median_ratio)
-    assert _fmt_ratio(math.inf) == "∞" and _fmt_ratio(float("nan")) == "–" and _fmt_ratio(1.00049) == "1.0005"
+    assert fmt_ratio(math.inf) == "∞" and fmt_ratio(float("nan")) == "–" and fmt_ratio(1.00049) == "1.0005"
     assert leaderboard(rows, "pendulum") == []
 
 

@@ -12,7 +12,7 @@ import idcontrol as ic
 from idcontrol.benchmark import load_results
 from idcontrol.errors import DataError
 from idcontrol.experiment import Experiment, identifier_label, make_task, run_experiment
-from idcontrol.report import _headline
+from idcontrol.report.document import _headline
 from idcontrol.report.tables import best_rows, distinguishable, leaderboard
 from idcontrol.results import closed_loop_group, read_results, with_absolute_ratios
 
