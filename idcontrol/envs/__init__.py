@@ -14,6 +14,7 @@ from . import cart, pendulum, swingup
 from .base import PlantEnv
 from .cart import CartEnv, CartParams, cart_dynamics, cart_dynamics_casadi
 from .linear import LinearEnv, LinearParams
+from .observe import Observe, measures_state, output_names_of
 from .pendulum import PendulumEnv, PendulumParams, pendulum_dynamics, pendulum_dynamics_casadi
 from .registry import (
     GYM_IDS,
@@ -45,14 +46,20 @@ def make_env(name: str, **options) -> gym.Env:
     **options
         The plant's parameters (see :class:`CartParams`, :class:`PendulumParams`,
         :class:`SwingUpParams`) and
-        ``process_noise``, ``measurement_noise``, ``noise_seed``, ``render_mode``.
-        An unknown option raises :class:`~idcontrol.errors.OptionError`.
+        ``process_noise``, ``measurement_noise``, ``noise_seed``, ``render_mode``,
+        ``observe``: the names of the states the plant measures, e.g.
+        ``observe=("x", "theta")``; the observation is then these outputs only and
+        ``measurement_noise`` has one standard deviation per output (see
+        :class:`PlantEnv` and, for any gymnasium env, :class:`Observe`).
+        An unknown option raises :class:`~idcontrol.errors.OptionError`; an
+        ``observe`` name the plant does not have, :class:`~idcontrol.errors.UnknownNameError`.
     """
     check_name("plant", name, PLANTS)
     return PLANTS[name](**options)
 
 
-__all__ = ["make_env", "CartEnv", "CartParams", "PendulumEnv", "PendulumParams", "PlantEnv", "LinearEnv",
+__all__ = ["make_env", "Observe", "measures_state", "output_names_of",
+           "CartEnv", "CartParams", "PendulumEnv", "PendulumParams", "PlantEnv", "LinearEnv",
            "LinearParams", "PLANTS",
            "PLANT_DESCRIPTIONS", "GYM_IDS", "PLANT_SPECS", "TASKS", "PlantSpec", "register_plant",
            "unregister_plant", "plant_spec", "default_task", "cart_dynamics", "cart_dynamics_casadi",

@@ -16,6 +16,7 @@ import numpy as np
 
 from ..errors import DataError, IncompatibleError, as_array, check_options
 from . import rendering
+from .observe import output_indices
 
 
 class PlantEnv(gym.Env):
@@ -36,13 +37,30 @@ class PlantEnv(gym.Env):
         Physical and episode parameters (frozen).
     process_noise : float or array-like, shape (n_x,)
         Standard deviation of Gaussian noise added to the state after every step.
-    measurement_noise : float or array-like, shape (n_x,)
+    measurement_noise : float or array-like, shape (n_y,)
         Standard deviation of Gaussian noise added to the observation (the true
-        state is unaffected).
+        state is unaffected): one per state, or with ``observe`` one per output.
     noise_seed : int, optional
         Seed of the noise generators.  When ``None`` they are derived from the seed
         given to :meth:`reset`, so the same reset seed gives the same noisy rollout.
     render_mode : {None, "rgb_array"}
+    observe : sequence of str, optional
+        The states the plant measures (names among ``state_names``, in the order the
+        observation lists them): the observation is then these outputs only, of shape
+        ``(n_y,)``, with the state bounds of those components.  The true state is in
+        ``info["state"]`` after ``reset`` and every ``step`` (what the closed-loop
+        verdict scores; see :mod:`idcontrol.envs.observe`).  Default: the whole state.
+
+    Attributes
+    ----------
+    output_names : tuple of str
+        What the observation holds (``state_names`` without ``observe``).
+    output_matrix : ndarray, shape (n_y, n_x)
+        The selector ``y = C x`` (the identity without ``observe``).
+    measures_state : bool
+        True when the observation is the whole state.
+    state_space : gymnasium.spaces.Box
+        The space of the true state (``observation_space`` without ``observe``).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 30}
@@ -54,14 +72,20 @@ class PlantEnv(gym.Env):
     limit_fields: ClassVar[tuple[str, ...]] = ()
     #: True when ``_dynamics`` is affine in (x, u) once the ``limit_fields`` are out of the way
     linear_without_limits: ClassVar[bool] = False
+    #: position state -> the state that is its rate (``identify(..., reconstruct=True)`` rebuilds
+    #: those rates from measured positions, in the plant's own state order)
+    velocities: ClassVar[dict[str, str]] = {}
 
     def __init__(self, params, *, process_noise=0.0, measurement_noise=0.0,
-                 noise_seed: int | None = None, render_mode: str | None = None):
+                 noise_seed: int | None = None, render_mode: str | None = None, observe=None):
         super().__init__()
         self.params = params
         n_x = len(self.state_names)
+        self._outputs = None if observe is None else \
+            output_indices(f"plant {self.plant_name!r}", observe, self.state_names)
         self.process_noise = _noise_std("process_noise", process_noise, n_x)
-        self.measurement_noise = _noise_std("measurement_noise", measurement_noise, n_x)
+        self.measurement_noise = _noise_std("measurement_noise", measurement_noise, self.n_y,
+                                            None if self._outputs is None else self.output_names)
         self.noise_seed = noise_seed
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode: expected None or 'rgb_array', received {render_mode!r}")
@@ -97,6 +121,46 @@ class PlantEnv(gym.Env):
     def n_x(self) -> int:
         return len(self.state_names)
 
+    # --- what is measured -----------------------------------------------------------------
+    @property
+    def measures_state(self) -> bool:
+        return self.__dict__.get("_outputs") is None
+
+    @property
+    def output_names(self) -> tuple[str, ...]:
+        idx = self.__dict__.get("_outputs")
+        return tuple(self.state_names) if idx is None else tuple(self.state_names[i] for i in idx)
+
+    @property
+    def n_y(self) -> int:
+        return len(self.output_names)
+
+    @property
+    def output_matrix(self) -> np.ndarray:
+        idx = self.__dict__.get("_outputs")
+        eye = np.eye(len(self.state_names))
+        return eye if idx is None else eye[list(idx)]
+
+    @property
+    def state_space(self):
+        return self.__dict__.get("_state_space")
+
+    @property
+    def observation_space(self):
+        # Subclasses set the space of the whole state; with ``observe`` the observation is its selection.
+        space, idx = self.__dict__.get("_state_space"), self.__dict__.get("_outputs")
+        if space is None or idx is None:
+            return space
+        if self.__dict__.get("_output_space") is None:
+            self._output_space = gym.spaces.Box(space.low[list(idx)], space.high[list(idx)], shape=(len(idx),),
+                                                dtype=space.dtype)
+        return self._output_space
+
+    @observation_space.setter
+    def observation_space(self, space):
+        self._state_space = space
+        self._output_space = None
+
     @property
     def n_u(self) -> int:
         return len(self.input_names)
@@ -110,8 +174,11 @@ class PlantEnv(gym.Env):
         return self.action_space.high.astype(float)
 
     def describe(self) -> dict[str, Any]:
-        """Plant name and parameters, as recorded in Trajectory metadata."""
-        return {"plant": self.plant_name, "params": dataclasses.asdict(self.params)}
+        """Plant name and parameters (and with ``observe``, the outputs), as recorded in Trajectory metadata."""
+        out = {"plant": self.plant_name, "params": dataclasses.asdict(self.params)}
+        if not self.measures_state:
+            out["outputs"] = list(self.output_names)
+        return out
 
     # --- gymnasium API -----------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -146,9 +213,10 @@ class PlantEnv(gym.Env):
         return self._observe(), float(self._reward(self.state, u)), terminated, truncated, info
 
     def _observe(self) -> np.ndarray:
-        obs = self.state.copy()
+        idx = self._outputs
+        obs = self.state.copy() if idx is None else self.state[list(idx)]
         if np.any(self.measurement_noise > 0):
-            obs = obs + self.measurement_noise * self._meas_rng.standard_normal(self.n_x)
+            obs = obs + self.measurement_noise * self._meas_rng.standard_normal(obs.shape[0])
         return obs
 
     def render(self):
@@ -171,12 +239,13 @@ class PlantEnv(gym.Env):
         return False
 
 
-def _noise_std(name: str, value, n_x: int) -> np.ndarray:
+def _noise_std(name: str, value, n: int, outputs=None) -> np.ndarray:
     arr = as_array(name, value)
     if arr.ndim == 0:
-        arr = np.full(n_x, float(arr))
-    if arr.shape != (n_x,):
-        raise DataError(f"{name}: expected a scalar or shape ({n_x},), received shape {arr.shape}")
+        arr = np.full(n, float(arr))
+    if arr.shape != (n,):
+        per = "" if outputs is None else f" (one per output: {', '.join(outputs)})"
+        raise DataError(f"{name}: expected a scalar or shape ({n},){per}, received shape {arr.shape}")
     if np.any(arr < 0):
         raise DataError(f"{name}: expected standard deviations >= 0, received {arr}")
     return arr

@@ -121,7 +121,9 @@ class CartEnv(PlantEnv):
     | 0     | position    | m    |
     | 1     | velocity    | m/s  |
 
-    The observation equals the state unless ``measurement_noise`` is set.
+    The observation equals the state unless ``measurement_noise`` is set; with
+    ``observe=("position",)`` it is the position alone (the true state stays in
+    ``info["state"]``).
 
     ## Dynamics
     Exact zero-order-hold discretisation of x'' = F / m with dt = 1/30 s; the speed is
@@ -142,12 +144,13 @@ class CartEnv(PlantEnv):
     state_names = ("position", "velocity")
     input_names = ("force",)
     plant_name = "cart"
+    velocities = {"position": "velocity"}
 
     def __init__(self, *, process_noise=0.0, measurement_noise=0.0, noise_seed=None,
-                 render_mode=None, **params):
+                 render_mode=None, observe=None, **params):
         super().__init__(make_params(CartParams, "make_env('cart')", params),
                          process_noise=process_noise, measurement_noise=measurement_noise,
-                         noise_seed=noise_seed, render_mode=render_mode)
+                         noise_seed=noise_seed, render_mode=render_mode, observe=observe)
         p = self.params
         self.action_space = spaces.Box(-p.max_force, p.max_force, shape=(1,), dtype=np.float64)
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(2,), dtype=np.float64)

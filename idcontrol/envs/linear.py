@@ -109,7 +109,7 @@ class LinearEnv(PlantEnv):
     max_steps : int
     state_names, input_names : sequence of str, optional
     **noise
-        ``process_noise``, ``measurement_noise``, ``noise_seed`` (see :class:`PlantEnv`).
+        ``process_noise``, ``measurement_noise``, ``noise_seed`` and ``observe`` (see :class:`PlantEnv`).
     """
 
     params_class = LinearParams
@@ -120,7 +120,7 @@ class LinearEnv(PlantEnv):
     _casadi_dynamics = staticmethod(linear_dynamics_casadi)
 
     def __init__(self, A, B, *, dt: float, u_min=-np.inf, u_max=np.inf, max_steps: int = 500, state_names=None,
-                 input_names=None, process_noise=0.0, measurement_noise=0.0, noise_seed=None):
+                 input_names=None, process_noise=0.0, measurement_noise=0.0, noise_seed=None, observe=None):
         params = LinearParams(A, B, dt, u_min, u_max, max_steps)
         n_x, n_u = len(params.A), len(params.B[0])
         self.state_names = tuple(state_names) if state_names is not None else tuple(f"x{i}" for i in range(n_x))
@@ -129,7 +129,7 @@ class LinearEnv(PlantEnv):
             raise ShapeError(f"LinearEnv: expected {n_x} state names and {n_u} input names, received "
                              f"{len(self.state_names)} and {len(self.input_names)}")
         super().__init__(params, process_noise=process_noise, measurement_noise=measurement_noise,
-                         noise_seed=noise_seed)
+                         noise_seed=noise_seed, observe=observe)
         self.action_space = spaces.Box(np.asarray(params.u_min), np.asarray(params.u_max), shape=(n_u,),
                                        dtype=np.float64)
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(n_x,), dtype=np.float64)

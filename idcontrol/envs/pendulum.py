@@ -117,6 +117,9 @@ class PendulumEnv(PlantEnv):
     | 2     | pole angle (0 = up)  | rad   |
     | 3     | pole angular velocity| rad/s |
 
+    With ``observe=("x", "theta")`` (the encoders of a real rig) the observation is
+    the cart position and the pole angle only; the true state stays in ``info["state"]``.
+
     ## Dynamics
     Gymnasium CartPole's equations with a continuous, clipped force, explicit Euler
     with dt = 0.02 s; masses, length and gravity configurable (model mismatch).
@@ -137,12 +140,13 @@ class PendulumEnv(PlantEnv):
     state_names = ("x", "x_dot", "theta", "theta_dot")
     input_names = ("force",)
     plant_name = "pendulum"
+    velocities = {"x": "x_dot", "theta": "theta_dot"}
 
     def __init__(self, *, process_noise=0.0, measurement_noise=0.0, noise_seed=None,
-                 render_mode=None, **params):
+                 render_mode=None, observe=None, **params):
         super().__init__(make_params(PendulumParams, "make_env('pendulum')", params),
                          process_noise=process_noise, measurement_noise=measurement_noise,
-                         noise_seed=noise_seed, render_mode=render_mode)
+                         noise_seed=noise_seed, render_mode=render_mode, observe=observe)
         p = self.params
         self.action_space = spaces.Box(-p.force_max, p.force_max, shape=(1,), dtype=np.float64)
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(4,), dtype=np.float64)

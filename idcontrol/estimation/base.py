@@ -19,8 +19,9 @@ lifted state ``lift(x)`` for a Kalman filter on a DMDc/EDMDc model, else ``x``) 
 * ``"output"``: ``y_k = C x_k + d_k``, ``d`` in output units;
 * ``None``: no disturbance state.
 
-The measurement is ``y = C x + v`` with ``C`` the ``C`` option (default the identity:
-the whole state is measured, as an idcontrol plant's observation is).  ``x_hat``,
+The measurement is ``y = C x + v`` with ``C`` the ``C`` option (default the model's
+output map ``model.output_matrix``: the identity for a full-state model, whose whole
+state is measured as an idcontrol plant's observation is).  ``x_hat``,
 ``disturbance`` and ``P`` (the covariance of ``s``) are read after each update; the
 offset-free controllers read ``disturbance``.
 
@@ -85,7 +86,9 @@ class EstimatorOptions:
         linearised at the reset state (the DARE), or ``100 (Q_w + Q_d)`` blocks where it
         has no solution.
     C : array-like or None
-        Measurement matrix ``(n_y, n_x)``: ``y = C x + v``.  None: the identity.
+        Measurement matrix ``(n_y, n_x)``: ``y = C x + v``.  None: the model's output
+        map (``model.output_matrix``: the identity for a full-state model, the position
+        selector of a model on reconstructed states, N4SID's ``C``).
     disturbance : {"input", "output", None}
         The constant disturbance estimated with the state (module docstring).
     data : Trajectory or list of Trajectory or None
@@ -215,7 +218,9 @@ class Estimator(abc.ABC):
         self.lifted = bool(self._lifted_space())
         self.n_z = int(model.n_z) if self.lifted else self.n_x
         o = self.options
-        C = np.eye(self.n_x) if o.C is None else as_array(f"{self._where}: C", o.C, ndim=2)
+        # by default the estimator measures what the model says is measured: its output map
+        C = np.asarray(getattr(model, "output_matrix", np.eye(self.n_x)), dtype=float) if o.C is None else \
+            as_array(f"{self._where}: C", o.C, ndim=2)
         if C.shape[1] != self.n_x or C.shape[0] < 1:
             raise ShapeError(f"{self._where}: C: expected shape (n_y, {self.n_x}) (the model has n_x={self.n_x}), "
                              f"received shape {C.shape}")

@@ -166,6 +166,10 @@ def covariances_from_data(where: str, model, data, *, lifted: bool, disturbance:
     except DataError as exc:
         raise DataError(f"{where}: data: {exc}") from None
     first = trajs[0]
+    if not first.has_state:
+        raise DataError(f"{where}: data: expected trajectories of the model's state (n_x={model.n_x}) to estimate "
+                        f"the noise covariances from, received outputs only ({', '.join(first.output_names)}); "
+                        f"pass Q_w and R_v")
     if (first.n_x, first.n_u) != (model.n_x, model.n_u):
         raise ShapeError(f"{where}: data: expected trajectories with n_x={model.n_x}, n_u={model.n_u} like the "
                          f"model, received n_x={first.n_x}, n_u={first.n_u}")

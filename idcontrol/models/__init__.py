@@ -14,6 +14,7 @@ import importlib
 from ..errors import check_name
 from .base import LiftedLinearModel, LinearModel, Model
 from .interop import CasadiModel, as_model, to_statespace
+from .outputs import fit_from_outputs, require_states
 
 #: name -> ("module", "function", one-line description)
 IDENTIFIERS: dict[str, tuple[str, str, str]] = {
@@ -24,18 +25,26 @@ IDENTIFIERS: dict[str, tuple[str, str, str]] = {
     "mlp": ("neural", "fit_mlp", "naive neural network x+ = f(x, u) (scikit-learn MLP), exported to CasADi"),
     "residual": ("residual", "fit_residual", "nominal physics model plus a learned residual"),
     "true": ("true", "fit_true", "the plant's own dynamics (oracle)"),
+    "n4sid": ("n4sid", "fit_n4sid", "subspace identification (N4SID) from (u, y): A, B, C, D and a Kalman gain"),
 }
 
 
-def identify(name: str, data=None, **options) -> Model:
+def identify(name: str, data=None, *, delays: int | None = None, reconstruct=False, **options) -> Model:
     """Identify a model of the plant behind ``data``.
 
     Parameters
     ----------
-    name : {"sindyc", "dmdc", "edmdc", "mlp", "residual", "true"}
+    name : {"sindyc", "dmdc", "edmdc", "mlp", "residual", "true", "n4sid"}
     data : Trajectory or list of Trajectory
         Several episodes form one data set.  Transitions where the plant reported an
-        active limit are left out unless ``keep_clipped=True``.
+        active limit are left out unless ``keep_clipped=True``.  Output-only data
+        (``x`` None) needs ``delays`` or ``reconstruct``, or ``"n4sid"``.
+    delays : int, optional
+        Fit the identifier on delay coordinates of the outputs and inputs,
+        ``z_k = [y_k ... y_{k-d}, u_{k-1} ... u_{k-d}]`` (:mod:`idcontrol.models.delays`).
+    reconstruct : bool or dict
+        Fit it on the physical state rebuilt from measured positions (their rates
+        estimated; a dict sets :class:`~idcontrol.models.reconstruct.ReconstructOptions`).
     **options
         Method options (see each ``fit_*`` function); an unknown one raises
         :class:`~idcontrol.errors.OptionError` naming it.
@@ -43,10 +52,15 @@ def identify(name: str, data=None, **options) -> Model:
     Returns
     -------
     Model
+        Its output map (``output_matrix``, ``output_names``) says what of its state is
+        measured: all of it for a full-state model.
     """
     check_name("identifier", name, IDENTIFIERS)
     module, func, _ = IDENTIFIERS[name]
     fit = getattr(importlib.import_module(module if "." in module else f"{__name__}.{module}"), func)
+    if delays is not None or reconstruct is not False:
+        return fit_from_outputs(name, fit, data, delays, reconstruct, options)
+    require_states(name, fit, data)
     return fit(data, **options)
 
 

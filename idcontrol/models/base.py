@@ -8,7 +8,11 @@ controller that applies to it:
 * ``linearize(x_eq, u_eq)`` -- discrete ``(A, B)`` (exact CasADi Jacobians of the
   one-step map where the model has one, else central differences);
 * ``casadi_step()`` -- ``casadi.Function("f", [x, u], [x_next])``, what NMPC calls;
-* ``equations()`` -- a readable summary; ``fit_time`` -- seconds spent fitting.
+* ``equations()`` -- a readable summary; ``fit_time`` -- seconds spent fitting;
+* ``output(x)`` -- the measured outputs ``y = C x`` (``casadi_output()`` the same in
+  CasADi), with ``n_y``, ``output_names`` and ``output_matrix`` ``C``: the identity for
+  a full-state model (``y = x``), a selector or an identified ``C`` for a model of
+  outputs (delay coordinates, reconstructed states, N4SID).
 
 Models that are linear in a lifted space (DMDc, EDMDc) are :class:`LiftedLinearModel`
 and also expose ``A, B, C`` of ``z_{k+1} = A z_k + B u_k, x_k = C z_k`` and the lifting
@@ -39,6 +43,10 @@ class Model(abc.ABC):
     name: str = "model"
     #: True when ``predict`` is affine in (x, u): linear MPC then needs no linearisation.
     is_linear: bool = False
+    #: the layout of the state of a model on delay coordinates of (u, y), with the window that
+    #: turns recent measurements into its state (:class:`~idcontrol.models.delays.DelayCoordinates`);
+    #: None for a model of a physical or latent state
+    delays = None
 
     def __init__(self, *, dt: float, n_x: int, n_u: int, state_names=None, input_names=None,
                  fit_time: float = 0.0, info: dict[str, Any] | None = None):
@@ -63,6 +71,78 @@ class Model(abc.ABC):
     def equations(self) -> str:
         """A readable description of the model."""
         return f"{type(self).__name__}(n_x={self.n_x}, n_u={self.n_u}, dt={self.dt:g})"
+
+    # --- outputs ---------------------------------------------------------------------------
+    @property
+    def output_matrix(self) -> np.ndarray:
+        """``C`` of ``y = C x``, shape (n_y, n_x): what a measurement of this model's state gives."""
+        C = self.__dict__.get("_output_matrix")
+        return np.eye(self.n_x) if C is None else C.copy()
+
+    @property
+    def output_names(self) -> tuple[str, ...]:
+        names = self.__dict__.get("_output_names")
+        return tuple(self.state_names) if names is None else names
+
+    @property
+    def n_y(self) -> int:
+        C = self.__dict__.get("_output_matrix")
+        return self.n_x if C is None else C.shape[0]
+
+    def set_output_map(self, C, names=None) -> "Model":
+        """Set the output map ``y = C x`` (what an estimator measures and an output task weighs).
+
+        Parameters
+        ----------
+        C : array-like, shape (n_y, n_x)
+        names : sequence of str, optional
+            One per output; default ``y0, y1, ...`` (the state names when ``C`` is the identity).
+
+        Returns
+        -------
+        Model
+            ``self``.
+
+        Raises
+        ------
+        ShapeError
+            ``C`` not of shape (n_y, n_x), or a wrong number of names.
+        """
+        where = f"{self.name}.set_output_map"
+        C = as_array(f"{where}: C", C)
+        if C.ndim != 2 or C.shape[1] != self.n_x or C.shape[0] < 1:
+            raise ShapeError(f"{where}: C: expected an output map of shape (n_y, {self.n_x}) (the model has "
+                             f"n_x={self.n_x}), received shape {C.shape}")
+        if names is None:
+            same = C.shape == (self.n_x, self.n_x) and np.array_equal(C, np.eye(self.n_x))
+            names = tuple(self.state_names) if same else tuple(f"y{i}" for i in range(C.shape[0]))
+        names = tuple(str(n) for n in names)
+        if len(names) != C.shape[0]:
+            raise ShapeError(f"{where}: names: expected {C.shape[0]} names (one per output), received {len(names)}")
+        C.setflags(write=False)
+        self._output_matrix, self._output_names = C, names
+        self._output_fn = None
+        return self
+
+    def output(self, x) -> np.ndarray:
+        """The outputs ``y = C x`` of states ``x`` (..., n_x) -> (..., n_y)."""
+        x = as_array("x", x, finite=False)
+        if x.shape[-1:] != (self.n_x,):
+            raise ShapeError(f"{self.name}.output: x: expected last axis {self.n_x}, received shape {x.shape}")
+        return x @ self.output_matrix.T
+
+    def _casadi_output(self, x):
+        """The output map as a CasADi expression of the symbol x (n_x,) -> (n_y,)."""
+        import casadi as ca
+        return ca.mtimes(ca.DM(self.output_matrix), x)
+
+    def casadi_output(self):
+        """``casadi.Function("h", [x], [y])`` of the output map (built once)."""
+        if self.__dict__.get("_output_fn") is None:
+            import casadi as ca
+            x = ca.SX.sym("x", self.n_x)
+            self._output_fn = ca.Function(f"{self.name}_output", [x], [self._casadi_output(x)], ["x"], ["y"])
+        return self._output_fn
 
     # --- provided -------------------------------------------------------------------------------
     def _check_xu(self, x, u):
@@ -177,8 +257,9 @@ class Model(abc.ABC):
         Returns
         -------
         control.StateSpace
-            ``(A, B, I, 0)`` with ``dt = self.dt``, states and outputs named after the
-            model's states, inputs after its inputs.  For a linearised model the system
+            ``(A, B, C, 0)`` with ``C`` the model's output map (the identity for a
+            full-state model) and ``dt = self.dt``, states, outputs and inputs named
+            after the model's.  For a linearised model the system
             is in the deviations ``x - x_eq``, ``u - u_eq``; an affine offset (a linear
             model's ``c``, or ``f(x_eq, u_eq) - x_eq``) has no place in a ``StateSpace``
             and is left out.  :func:`idcontrol.models.as_model` converts it back.
@@ -191,9 +272,9 @@ class Model(abc.ABC):
             x_eq = np.zeros(self.n_x) if x_eq is None else x_eq
             u_eq = np.zeros(self.n_u) if u_eq is None else u_eq
             A, B = self.linearize(x_eq, u_eq)
-        names = list(self.state_names)
-        return ct.ss(A, B, np.eye(self.n_x), np.zeros((self.n_x, self.n_u)), self.dt, states=names,
-                     inputs=list(self.input_names), outputs=names, name=self.name)
+        return ct.ss(A, B, self.output_matrix, np.zeros((self.n_y, self.n_u)), self.dt,
+                     states=list(self.state_names), inputs=list(self.input_names),
+                     outputs=list(self.output_names), name=self.name)
 
     def __repr__(self) -> str:
         return f"<{type(self).__name__} {self.name!r} n_x={self.n_x} n_u={self.n_u} dt={self.dt:g}>"

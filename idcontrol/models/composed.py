@@ -46,6 +46,7 @@ class ComposedModel(Model):
                          info={**model.info, "composed_steps": int(k), "inner_dt": model.dt})
         self.inner = model
         self.k = int(k)
+        self.set_output_map(model.output_matrix, model.output_names)
         self.name = f"{model.name}x{self.k}"
         self.is_linear = bool(getattr(model, "is_linear", False))
 

@@ -19,6 +19,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ..data import as_trajectories
+from ..envs.observe import output_names_of
 from ..envs.registry import PLANTS, spec_of_params
 from ..errors import DataError, IncompatibleError, check_bool
 from .base import Model, options_from
@@ -157,6 +158,13 @@ def fit_true(data=None, **options) -> TrueModel:
         Its ``metadata["plant"]`` and ``["params"]`` name the plant.
     **options
         The fields of :class:`TrueOptions` (``plant``, ``saturate``).
+
+    Returns
+    -------
+    TrueModel
+        Its output map selects what the plant measured: ``metadata["outputs"]`` of the
+        data (a plant made with ``observe=``), or the outputs of ``plant=`` given as an
+        observed env; else the whole state.
     """
     opts = options_from(TrueOptions, options)
     plant = opts.plant
@@ -189,5 +197,16 @@ def fit_true(data=None, **options) -> TrueModel:
         raise DataError("identify('true'): expected data recorded by idcontrol.collect or plant=, received neither")
     params = wrong_params(params, opts.plant_params, opts.param_scale)
     model = TrueModel(name, params, saturate=opts.saturate)
+    # the oracle measures what the plant or the data measured: the same-measurement oracle
+    outputs = output_names_of(plant) if plant is not None and not isinstance(plant, str) and \
+        hasattr(plant, "observation_space") else None
+    if outputs is None and plant is None and data is not None:
+        outputs = as_trajectories(data)[0].metadata.get("outputs")
+    if outputs is not None and set(outputs) <= set(model.state_names):
+        model.set_output_map(np.eye(model.n_x)[[model.state_names.index(n) for n in outputs]], outputs)
     model.fit_time = time.perf_counter() - t0
     return model
+
+
+# the oracle reads only the data's metadata, so output-only data is as good as any
+fit_true.reads_outputs = True
