@@ -315,8 +315,8 @@ class Trajectory:
             steps = np.diff(t)
             if np.any(steps <= 0):
                 k = int(np.flatnonzero(steps <= 0)[0])
-                raise DataError(f"{where}: column {time!r}: expected increasing time, received t = {t[k + 1]!r} "
-                                f"at row {k + 1} after t = {t[k]!r} at row {k}")
+                raise DataError(f"{where}: column {time!r}: expected increasing time, received t = {t[k + 1]:g} "
+                                f"at row {k + 1} after t = {t[k]:g} at row {k}")
             step = float(np.median(steps))
             if dt is None and "dt" in df.attrs:      # a frame of to_dataframe keeps the exact sampling period
                 dt = df.attrs["dt"]

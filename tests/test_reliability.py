@@ -16,6 +16,8 @@ _TINY = ic.collect(_ENV, ic.signals.PRBS(amplitude=10.0), n_steps=2, seed=0)
 _TASK = ic.control.cart_task()
 _X = np.zeros((11, 2))
 _U = np.zeros((10, 1))
+_OUT = ic.collect(ic.make_env("cart", observe=("position",)), ic.signals.PRBS(amplitude=2.0), n_steps=100, seed=0)
+_LOG = _OUT.to_dataframe()
 
 
 def _model():
@@ -59,7 +61,8 @@ BAD_INPUTS = [
     ("unknown signal", "make_signal", lambda: ic.signals.make_signal("prbss"),
      errors.UnknownNameError, "unknown signal 'prbss'; expected one of:"),
     ("unknown identifier", "identify", lambda: ic.identify("sindy", _GOOD),
-     errors.UnknownNameError, "unknown identifier 'sindy'; expected one of: dmdc, edmdc, mlp, residual, sindyc, true"),
+     errors.UnknownNameError,
+     "unknown identifier 'sindy'; expected one of: dmdc, edmdc, mlp, n4sid, residual, sindyc, true"),
     ("unknown controller", "make_controller", lambda: ic.make_controller("pid", _model(), _TASK),
      errors.UnknownNameError, "unknown controller 'pid'; expected one of: koopman_mpc, lqr, mpc, nmpc"),
     ("unknown option", "identify", lambda: ic.identify("dmdc", _GOOD, svd_rnk=2),
@@ -118,6 +121,26 @@ BAD_INPUTS = [
                                 estimator=ic.make_estimator("kf", _model())),
      errors.IncompatibleError, "the plant 'Pendulum-v1' gives 3 measured signals (its observation) but the "
                                "estimator's model 'dmdc' has n_x=2"),
+    ("output-only data given to an identifier without delays or reconstruct", "identify",
+     lambda: ic.identify("dmdc", _OUT), errors.DataError,
+     "fits a model of the state; pass delays=d or reconstruct=True"),
+    ("delays longer than the data allows", "identify", lambda: ic.identify("dmdc", _OUT, delays=150),
+     errors.DataError, "expected trajectories of more than 150 transitions"),
+    ("an output map of the wrong shape", "Model.set_output_map", lambda: _model().set_output_map(np.eye(3)),
+     errors.ShapeError, "expected an output map of shape (n_y, 2) (the model has n_x=2), received shape (3, 3)"),
+    ("a measurement matrix of the wrong shape", "Observe", lambda: ic.envs.Observe(_ENV, outputs=np.ones((1, 3))),
+     errors.ShapeError, "expected a matrix C of shape (n_y, 2)"),
+    ("NaN in the outputs", "Trajectory", lambda: ic.Trajectory(y=np.full((11, 1), np.nan), u=_U, dt=0.1),
+     errors.DataError, "Trajectory.y: expected finite values, received nan at index (0, 0)"),
+    ("a log with non-uniform time", "Trajectory.from_dataframe",
+     lambda: ic.Trajectory.from_dataframe(_LOG.assign(t=_LOG["t"] + 0.01 * (_LOG.index >= 40)), inputs=["force"],
+                                          outputs=["position"]),
+     errors.DataError, "column 't': expected uniform sampling (every step within 1 % of dt"),
+    ("a log with missing columns", "Trajectory.from_dataframe",
+     lambda: ic.Trajectory.from_dataframe(_LOG, inputs=["force"], outputs=["position", "theta"]),
+     errors.DataError, "missing ['theta']"),
+    ("an observe= name the plant does not have", "make_env", lambda: ic.make_env("pendulum", observe=("x", "phi")),
+     errors.UnknownNameError, "observe: unknown name 'phi'; expected one of: x, x_dot, theta, theta_dot"),
     ("an estimator with another sampling period than the plant", "run_closed_loop",
      lambda: ic.run_closed_loop(_ENV, ic.make_controller("lqr", _model(), _TASK), _TASK, n_steps=3,
                                 estimator=ic.make_estimator("kf", ic.LinearModel(np.eye(2), np.ones((2, 1)), dt=0.5))),
@@ -171,13 +194,16 @@ def _kwargs_entry_points():
     ]
     from idcontrol.models.dmdc import DMDcOptions
     from idcontrol.models.edmdc import EDMDcOptions
+    from idcontrol.models.n4sid import N4SIDOptions
     from idcontrol.models.neural import MLPOptions
+    from idcontrol.models.reconstruct import ReconstructOptions
     from idcontrol.models.residual import ResidualOptions, SparseResidualOptions
     from idcontrol.models.sindyc import SINDyCOptions
     from idcontrol.models.true import TrueOptions
     points += [(cls.__name__, lambda cls=cls: cls(bogus_kw=1))
                for cls in (DMDcOptions, EDMDcOptions, SINDyCOptions, TrueOptions, MLPOptions,
-                           ResidualOptions, SparseResidualOptions)]
+                           ResidualOptions, SparseResidualOptions, N4SIDOptions, ReconstructOptions)]
+    points.append(("identify(reconstruct=)", lambda: ic.identify("sindyc", _OUT, reconstruct={"bogus_kw": 1})))
     try:
         from idcontrol.learning import learn_episodic
         points.append(("learn_episodic", lambda: learn_episodic(ic.make_env("pendulum"), "dmdc", "lqr",

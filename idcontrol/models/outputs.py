@@ -38,9 +38,9 @@ def require_states(name: str, fit, data) -> None:
         return      # the identifier's own check names what is wrong
     if not trajs[0].has_state:
         raise DataError(f"identify({name!r}): the data has outputs only ({', '.join(trajs[0].output_names)}; x is "
-                        f"None) but {name!r} fits a model of the state; pass delays=d (a model on delay coordinates "
-                        f"[y_k ... y_(k-d), u_(k-1) ... u_(k-d)]) or reconstruct=True (the rates of measured "
-                        f"positions rebuilt), or identify('n4sid', ...) (a latent state)")
+                        f"None) but {name!r} fits a model of the state; pass delays=d or reconstruct=True (delays=d: "
+                        f"a model on delay coordinates [y_k ... y_(k-d), u_(k-1) ... u_(k-d)]; reconstruct=True: the "
+                        f"rates of measured positions rebuilt), or use identify('n4sid', ...) (a latent state)")
 
 
 def fit_from_outputs(name: str, fit, data, delays, reconstruct, options: dict) -> Model:
@@ -50,10 +50,9 @@ def fit_from_outputs(name: str, fit, data, delays, reconstruct, options: dict) -
                                 f"coordinates replace the physical state that reconstruct= rebuilds)")
     how = "delays=" if delays is not None else "reconstruct="
     if getattr(fit, "reads_outputs", False) or name in _PHYSICAL:
+        why = "is the plant's physics" if name in _PHYSICAL else "identifies from the outputs itself"
         raise IncompatibleError(f"identify({name!r}, {how}...): expected an identifier of a state model "
-                                f"(dmdc, edmdc, sindyc, mlp, ...), received {name!r}, which "
-                                + ("identifies from the outputs itself" if getattr(fit, "reads_outputs", False)
-                                   else "is the plant's physics") + f"; leave {how} out")
+                                f"(dmdc, edmdc, sindyc, mlp, ...), received {name!r}, which {why}; leave {how} out")
     if delays is not None:
         return fit_on_delays(name, fit, data, delays, **options)
     return fit_reconstructed(name, fit, data, reconstruct, **options)

@@ -19,12 +19,12 @@ measurement noise).  Then, with ``rates="forward"`` (the default), the rate at `
 is ``(p_{k+1} - p_k) / dt``: exact for a plant whose positions advance by their rates
 over one step (explicit Euler, as the idcontrol cart-pole and Gymnasium's CartPole do);
 for an exactly discretised plant it is the mean rate over the step, ``v_k + a_k dt / 2``,
-which mixes the input ``u_k`` into the state (SINDYc then finds the cart's input gain
-0.86 instead of 1).  The last sample of each trajectory has no forward difference and is
-dropped.  ``rates="central"`` is the filter's derivative at ``t_k`` (the central
-difference for ``window=3``): right at ``t_k`` for a smooth motion, off by about
-``(a_k - a_{k-1}) dt / 4`` across a jump of the acceleration, which on the cart-pole's
-PRBS-excited data costs much more than the forward difference's bias.
+which mixes the input ``u_k`` into the state and biases the input gains toward zero.  The
+last sample of each trajectory has no forward difference and is dropped.
+``rates="central"`` is the filter's derivative at ``t_k`` (the central difference for
+``window=3``): right at ``t_k`` for a smooth motion, off by about ``(a_k - a_{k-1}) dt / 4``
+across a jump of the acceleration, which on the cart-pole's closed-loop-excited data
+costs far more than the forward difference's bias (``tests/test_reconstruct.py``).
 
 A state estimator on the model (``make_estimator("ekf", model)``) measures what its
 output map selects, the positions, and estimates the rates in closed loop; the rebuilt
