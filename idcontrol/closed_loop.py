@@ -449,7 +449,8 @@ def run_closed_loop(env, controller, task, n_steps: int = 300, seed: int | None 
     ----------
     env : gymnasium.Env
         The true plant: an idcontrol plant or any env with Box spaces (its observation
-        taken as the state).
+        taken as the state).  The states recorded and scored are ``info["state"]`` where
+        the env gives it: the true state, also of a plant that measures outputs.
     controller : object with ``reset()`` and ``act(x) -> u``
     task : Task
         Reference, weights and bounds the run is scored with.
