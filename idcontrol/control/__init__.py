@@ -13,14 +13,14 @@ kind is made.
 from __future__ import annotations
 
 import dataclasses
-import importlib
 
 import numpy as np
 
-from ..errors import IncompatibleError, check_bool, check_name
+from ..errors import IncompatibleError, check_bool
 from ..models.base import LinearModel
 from ..models.interop import as_lifted, as_model
 from ..reference import Reference
+from ..registry import registered
 from .base import Controller, ControllerWarning, StepInfo
 from .offset_free import offset_free_model
 from .riccati import RiccatiWarning
@@ -38,10 +38,7 @@ CONTROLLERS: dict[str, tuple[str, str, str]] = {
 
 def controller_class(name: str) -> type[Controller]:
     """The class registered under ``name`` (imports its module)."""
-    check_name("controller", name, CONTROLLERS)
-    module, cls, _ = CONTROLLERS[name]
-    # a bare module name is one of this package's; a dotted one is imported as it is
-    return getattr(importlib.import_module(module if "." in module else f"{__name__}.{module}"), cls)
+    return registered("controller", name, CONTROLLERS, __name__)
 
 
 def make_controller(name: str, model, task: Task, *, offset_free: bool = False, **options) -> Controller:

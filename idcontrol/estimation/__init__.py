@@ -17,9 +17,7 @@ loaded only when an estimator of that kind is made.
 
 from __future__ import annotations
 
-import importlib
-
-from ..errors import check_name
+from ..registry import registered
 from .base import DISTURBANCES, EstimateInfo, Estimator, EstimatorOptions, EstimatorWarning
 from .covariance import check_covariance, covariances_from_data
 
@@ -35,10 +33,7 @@ ESTIMATORS: dict[str, tuple[str, str, str]] = {
 
 def estimator_class(name: str) -> type[Estimator]:
     """The class registered under ``name`` (imports its module)."""
-    check_name("estimator", name, ESTIMATORS)
-    module, cls, _ = ESTIMATORS[name]
-    # a bare module name is one of this package's; a dotted one is imported as it is
-    return getattr(importlib.import_module(module if "." in module else f"{__name__}.{module}"), cls)
+    return registered("estimator", name, ESTIMATORS, __name__)
 
 
 def make_estimator(name: str, model, **options) -> Estimator:

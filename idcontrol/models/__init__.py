@@ -9,9 +9,7 @@ method is used, so ``import idcontrol`` never pays for pysindy or torch.
 
 from __future__ import annotations
 
-import importlib
-
-from ..errors import check_name
+from ..registry import registered
 from .base import LiftedLinearModel, LinearModel, Model
 from .interop import CasadiModel, as_model, to_statespace
 
@@ -44,10 +42,7 @@ def identify(name: str, data=None, **options) -> Model:
     -------
     Model
     """
-    check_name("identifier", name, IDENTIFIERS)
-    module, func, _ = IDENTIFIERS[name]
-    fit = getattr(importlib.import_module(module if "." in module else f"{__name__}.{module}"), func)
-    return fit(data, **options)
+    return registered("identifier", name, IDENTIFIERS, __name__)(data, **options)
 
 
 __all__ = ["identify", "IDENTIFIERS", "Model", "LinearModel", "LiftedLinearModel", "as_model", "to_statespace",

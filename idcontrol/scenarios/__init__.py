@@ -18,9 +18,7 @@ The registry names modules, it does not import them, so ``idcontrol list`` stays
 
 from __future__ import annotations
 
-import importlib
-
-from ..errors import check_name
+from ..registry import registered, registered_module
 from .common import main_wrapper
 
 #: name -> (module in this package, entry point, one-line description).  The entry point is the
@@ -47,8 +45,7 @@ SCENARIOS: dict[str, tuple[str, str, str]] = {
 
 def scenario_module(name: str):
     """The module of scenario ``name`` (imported on first use)."""
-    check_name("scenario", name, SCENARIOS)
-    return importlib.import_module(f"{__name__}.{SCENARIOS[name][0]}")
+    return registered_module("scenario", name, SCENARIOS, __name__)
 
 
 def run_scenario(name: str, argv=None) -> int:
@@ -58,7 +55,7 @@ def run_scenario(name: str, argv=None) -> int:
     on stderr for a bad option or config.  An unknown ``name`` raises
     :class:`~idcontrol.errors.UnknownNameError`.
     """
-    entry = getattr(scenario_module(name), SCENARIOS[name][1])
+    entry = registered("scenario", name, SCENARIOS, __name__)
     if SCENARIOS[name][1] == "main":
         return entry(argv)
     return main_wrapper(entry, argv)
