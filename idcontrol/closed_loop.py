@@ -665,7 +665,8 @@ def _check_hooks(controller, task, model_update, reference, on_step):
                             f"{type(model_update).__name__}")
         if not callable(getattr(controller, "update_model", None)):
             raise DataError(f"run_closed_loop: model_update needs a controller with update_model(model), received "
-                            f"{name} (use idcontrol.learning.AdaptiveMPC or ParametricNMPC)")
+                            f"{name} (use an idcontrol controller, e.g. make_controller('mpc', ...) or "
+                            f"make_controller('nmpc', ..., parametric=True))")
     if reference is not None:
         if not callable(getattr(reference, "at", None)):
             raise DataError(f"run_closed_loop: reference: expected a ReferenceSchedule (an object with "

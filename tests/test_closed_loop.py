@@ -10,7 +10,7 @@ from idcontrol.closed_loop import (
     cost_ratio,
     stage_costs,
 )
-from idcontrol.control.task import Task
+from idcontrol.control import Task
 
 
 class Gain:

@@ -1,4 +1,4 @@
-"""DMDc / EDMDc (idcontrol.models.koopman) and spectra (idcontrol.models.spectra)."""
+"""DMDc (idcontrol.models.dmdc), EDMDc (idcontrol.models.edmdc) and spectra (idcontrol.models.spectra)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,8 @@ import scipy.linalg
 import idcontrol as ic
 from idcontrol.data import Trajectory
 from idcontrol.errors import DataError, IncompatibleError, OptionError, UnknownNameError
-from idcontrol.models.koopman import DMDcModel, EDMDcModel, fit_dmdc, fit_edmdc
+from idcontrol.models.dmdc import DMDcModel, fit_dmdc
+from idcontrol.models.edmdc import EDMDcModel, fit_edmdc
 from idcontrol.models.spectra import Spectrum, plot_eigenvalues, spectrum
 
 # --- data ---------------------------------------------------------------------------------
@@ -276,7 +277,7 @@ def test_edmdc_on_pendulum_closed_loop(pendulum_train, pendulum_val):
 
 def test_edmdc_regression_matches_pykoopman(pendulum_train):
     from idcontrol.data import stack_transitions
-    from idcontrol.models.koopman import _import_pykoopman
+    from idcontrol.models.dmdc import _import_pykoopman
     pk = _import_pykoopman()
     model = ic.identify("edmdc", pendulum_train, observables=["auto", "rbf"], n_centers=10)
     X, U, Y = stack_transitions(pendulum_train)

@@ -34,7 +34,7 @@ LAYERS = [
     ("learning",        {"learning"}),
     ("results",         {"results", "benchmark", "provenance"}),
     ("report",          {"report"}),
-    ("entry points",    {"speed", "scenarios", "stress", "commands"}),
+    ("entry points",    {"speed", "scenarios", "commands"}),
     ("cli",             {"cli"}),
     ("package root",    {""}),          # idcontrol/__init__.py, the lazy public facade: nothing imports it
 ]

@@ -15,16 +15,16 @@ import pytest
 
 import idcontrol as ic
 from idcontrol import signals
+from idcontrol.control.linear_mpc import LinearMPC
+from idcontrol.control.nonlinear_mpc import NonlinearMPC
 from idcontrol.errors import DataError, IncompatibleError, OptionError
 from idcontrol.learning import (
-    AdaptiveMPC,
     Candidate,
     Dithered,
     KnownModels,
     LinearFamily,
     ParameterChange,
     ParametricModel,
-    ParametricNMPC,
     RecursiveDMDc,
     ReferenceSchedule,
     SINDyCFamily,
@@ -173,35 +173,35 @@ def test_warm_started_riccati_update_equals_the_full_solution():
 TIGHT = dict(eps_abs=1e-9, eps_rel=1e-9, polishing=True, max_iter=100000, warm_start=False)
 
 
-def test_adaptive_mpc_matches_linear_mpc(dmdc_model):
+def test_mpc_on_the_parametric_form_of_a_model_matches_mpc_on_the_model(dmdc_model):
     task = ic.control.pendulum_task()
-    a = AdaptiveMPC(as_parametric(dmdc_model), task, **TIGHT)
+    a = LinearMPC(as_parametric(dmdc_model), task, **TIGHT)
     b = ic.make_controller("mpc", dmdc_model, task, **TIGHT)
     for x in ([0.0, 0.0, 0.1, 0.0], [0.5, -0.2, -0.05, 0.3]):
         assert np.allclose(a.act(x), b.act(x), atol=1e-6)
 
 
-def test_adaptive_mpc_update_in_place_equals_a_rebuild(dmdc_model):
+def test_mpc_update_in_place_equals_a_rebuild(dmdc_model):
     task = ic.control.pendulum_task()
     other = ic.identify("true", plant=ic.make_env("pendulum", masspole=0.2, length=1.5))
     A2, B2 = other.linearize(np.zeros(4), np.zeros(1))
     m2 = ParametricModel(LinearFamily(4, 1, dt=0.02), np.hstack([A2, B2]).ravel())
-    ctrl = AdaptiveMPC(as_parametric(dmdc_model), task, **TIGHT)
+    ctrl = LinearMPC(as_parametric(dmdc_model), task, **TIGHT)
     solver = ctrl.solver
     x = np.array([0.2, 0.0, 0.08, -0.1])
     u_before = ctrl.act(x)
     assert ctrl.update_model(m2) and ctrl.solver is solver and ctrl.n_model_updates == 1
-    fresh = AdaptiveMPC(m2, task, **TIGHT)
+    fresh = LinearMPC(m2, task, **TIGHT)
     assert np.allclose(ctrl.P, fresh.P, rtol=1e-8)
     u_after = ctrl.act(x)
     assert np.allclose(u_after, fresh.act(x), atol=1e-6) and not np.allclose(u_after, u_before, atol=1e-3)
     # a new reference moves the target, not the solver
     assert ctrl.set_reference([0.5, 0.0, 0.0, 0.0]) and ctrl.solver is solver
-    assert np.allclose(ctrl.act(x), AdaptiveMPC(m2, task.with_(x_ref=[0.5, 0, 0, 0]), **TIGHT).act(x), atol=1e-6)
+    assert np.allclose(ctrl.act(x), LinearMPC(m2, task.with_(x_ref=[0.5, 0, 0, 0]), **TIGHT).act(x), atol=1e-6)
 
 
-def test_adaptive_controller_refuses_an_unusable_model(dmdc_model):
-    ctrl = AdaptiveMPC(as_parametric(dmdc_model), ic.control.pendulum_task())
+def test_a_controller_refuses_an_unusable_model(dmdc_model):
+    ctrl = LinearMPC(as_parametric(dmdc_model), ic.control.pendulum_task())
     with pytest.raises(DataError, match="finite"):
         ParametricModel(LinearFamily(4, 1, dt=0.02), np.full(20, np.nan))
     bad = ParametricModel(LinearFamily(4, 1, dt=0.02), np.full(20, 1e200))     # predictions overflow
@@ -212,16 +212,16 @@ def test_adaptive_controller_refuses_an_unusable_model(dmdc_model):
 
 def test_parametric_nmpc_update_changes_parameters_only(sindyc_model, pendulum_data):
     task = ic.control.pendulum_task().with_(horizon=15)
-    ctrl = ParametricNMPC(sindyc_model, task, tol=1e-9, warm_start=False)
+    ctrl = NonlinearMPC(sindyc_model, task, parametric=True, tol=1e-9, warm_start=False)
     solver = ctrl.solver
     x = np.array([0.1, 0.0, 0.06, 0.0])
     u0 = ctrl.act(x)
     ref = ic.make_controller("nmpc", sindyc_model, task, tol=1e-9, warm_start=False)
-    assert np.allclose(u0, ref.act(x), atol=1e-5)      # the same NLP as NonlinearMPC
+    assert np.allclose(u0, ref.act(x), atol=1e-5)      # the same NLP as without parameters
     seg = pendulum_data.segment(0, 150)
     other = ic.identify("sindyc", seg, threshold=0.0)
     assert ctrl.update_model(other) and ctrl.solver is solver
-    fresh = ParametricNMPC(other, task, tol=1e-9, warm_start=False)
+    fresh = NonlinearMPC(other, task, parametric=True, tol=1e-9, warm_start=False)
     assert np.allclose(ctrl.act(x), fresh.act(x), atol=1e-5)
     assert not ctrl.update_model(ic.identify("dmdc", seg))   # another structure: refused, not rebuilt
     assert ctrl.solver is solver
@@ -253,7 +253,7 @@ def test_run_online_records_updates_and_checks_the_controller(dmdc_model, pendul
     task = ic.control.pendulum_task()
     env = ParameterChange(ic.make_env("pendulum"), 20, {"length": 1.5})
     est = RecursiveDMDc(dmdc_model, data=pendulum_data)
-    res = run_online(env, AdaptiveMPC(as_parametric(dmdc_model), task), task, 40, estimator=est,
+    res = run_online(env, LinearMPC(as_parametric(dmdc_model), task), task, 40, estimator=est,
                      x0=[0, 0, 0.05, 0])
     assert res.n_steps == 40 and res.updated.all() and res.theta.shape == (41, 20)
     assert np.all(res.update_times > 0) and res.update_time_stats()["n"] == 40
@@ -268,7 +268,7 @@ def test_run_online_records_updates_and_checks_the_controller(dmdc_model, pendul
     with pytest.raises(DataError, match="update_model"):
         run_online(env, FixedPolicy(), task, 5, estimator=est)
     with pytest.raises(OptionError, match="estimater"):
-        run_online(env, AdaptiveMPC(as_parametric(dmdc_model), task), task, 5, estimater=est)
+        run_online(env, LinearMPC(as_parametric(dmdc_model), task), task, 5, estimater=est)
 
 
 def test_an_estimator_goes_to_run_closed_loop_directly(dmdc_model, pendulum_data):
@@ -279,7 +279,7 @@ def test_an_estimator_goes_to_run_closed_loop_directly(dmdc_model, pendulum_data
         return ParameterChange(ic.make_env("pendulum"), 10, {"length": 1.5})
 
     def ctrl():
-        return AdaptiveMPC(as_parametric(dmdc_model), task)
+        return LinearMPC(as_parametric(dmdc_model), task)
 
     res = ic.run_closed_loop(plant(), ctrl(), task, 30, 0, model_update=RecursiveDMDc(dmdc_model, data=pendulum_data),
                              reference=ref, x0=[0, 0, 0.05, 0])
@@ -304,7 +304,7 @@ def test_run_online_hands_a_known_change_over_at_its_step():
         env = ParameterChange(ic.make_env("pendulum"), k_change, {"length": 1.5})
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            return run_online(env, AdaptiveMPC(before, task), task, n, estimator=estimator, reference=ref,
+            return run_online(env, LinearMPC(before, task), task, n, estimator=estimator, reference=ref,
                               x0=[0, 0, 0.05, 0])
 
     known, fixed = run(KnownModels({0: before, k_change: after})), run()

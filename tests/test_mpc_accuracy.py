@@ -1,7 +1,7 @@
 """The accuracy contract of the linear MPCs, checked against an exact QP solution.
 
-Every linear MPC (``"mpc"``, sparse; ``"koopman_mpc"``, condensed; ``AdaptiveMPC``,
-with its model replaced in the loop), with either QP solver (``qp_solver="osqp"`` on
+Every linear MPC (``"mpc"``, sparse; ``"koopman_mpc"``, condensed; ``"mpc"`` with its
+model replaced in the loop), with either QP solver (``qp_solver="osqp"`` on
 its own formulation, ``"daqp"`` on the condensed one), exposes the QP it solved at its
 last step (``qp_data()``).  Along closed loops on the true plant of the ``cart``, ``pendulum`` and
 ``pendulum_hard`` tasks the very same QP is solved exactly by DAQP (an active-set
@@ -20,7 +20,7 @@ import pytest
 
 import idcontrol as ic
 from idcontrol.control import Task, make_controller
-from idcontrol.learning import AdaptiveMPC
+from idcontrol.control.linear_mpc import LinearMPC
 from idcontrol.models import LiftedLinearModel
 
 #: the contract: |u - u_exact| <= TOL * (u_max - u_min) at every step
@@ -136,13 +136,13 @@ def test_daqp_meets_the_soft_bound_exactly_from_a_start_outside_it():
 
 @pytest.mark.parametrize("qp_solver", ["osqp", "daqp"])
 @pytest.mark.parametrize("task_name", list(LOOPS))
-def test_adaptive_mpc_stays_exact_while_its_model_is_replaced(data, task_name, qp_solver):
+def test_mpc_stays_exact_while_its_model_is_replaced(data, task_name, qp_solver):
     """Every 10 steps a model fitted on another stretch of data is written into the same QP."""
     plant, x0, n = LOOPS[task_name]
     task = ic.control.TASKS[task_name]()
     traj = data[plant]
     models = [ic.identify("dmdc", traj.segment(0, 250)), ic.identify("dmdc", traj.segment(150, 400))]
-    ctrl = AdaptiveMPC(models[0], task, qp_solver=qp_solver)
+    ctrl = LinearMPC(models[0], task, qp_solver=qp_solver)
     solver = ctrl.solver
 
     def swap(k, c):

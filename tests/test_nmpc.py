@@ -130,7 +130,7 @@ def test_nmpc_jit_gives_the_same_inputs(plant):
 @pytest.mark.slow
 def test_hard_pendulum_task_separates_the_controllers(plant):
     """pendulum_hard: NMPC keeps the pole up inside the bounds, the saturated LQR lets it fall."""
-    from idcontrol.control.task import pendulum_hard_task
+    from idcontrol.control import pendulum_hard_task
     from idcontrol.experiment import TASK_X0
     env, true, _, _ = plant
     task = pendulum_hard_task()

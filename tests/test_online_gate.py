@@ -20,9 +20,9 @@ import pytest
 import idcontrol as ic
 from idcontrol import signals
 from idcontrol.config import from_mapping
+from idcontrol.control.linear_mpc import LinearMPC
 from idcontrol.errors import ConfigError, DataError
 from idcontrol.learning import (
-    AdaptiveMPC,
     GateDecision,
     GatedUpdate,
     LinearFamily,
@@ -287,7 +287,7 @@ def test_run_online_records_the_gate_decisions(dmdc_model, pendulum_data):
     env = ParameterChange(ic.make_env("pendulum"), 20, {"length": 1.5})
     gate = GatedUpdate(RecursiveDMDc(dmdc_model, data=pendulum_data), holdout=10, horizon=5, margin=0.0,
                        tolerance=1e6)
-    res = run_online(env, AdaptiveMPC(as_parametric(dmdc_model), task), task, 60, estimator=gate,
+    res = run_online(env, LinearMPC(as_parametric(dmdc_model), task), task, 60, estimator=gate,
                      x0=[0, 0, 0.05, 0])
     assert res.decisions == tuple(gate.decisions) and all(isinstance(d, GateDecision) for d in res.decisions)
     assert len(res.decisions) == 60 - 10                        # one judgement per step once the window is full
@@ -298,11 +298,11 @@ def test_run_online_records_the_gate_decisions(dmdc_model, pendulum_data):
     assert not res.rejected[:10].any() and not res.updated[:10].any()    # the window filling: nothing judged
     # a second run with the same gate counts only its own decisions
     again = run_online(ParameterChange(ic.make_env("pendulum"), 20, {"length": 1.5}),
-                       AdaptiveMPC(as_parametric(dmdc_model), task), task, 15, estimator=gate, x0=[0, 0, 0.05, 0])
+                       LinearMPC(as_parametric(dmdc_model), task), task, 15, estimator=gate, x0=[0, 0, 0.05, 0])
     assert len(again.decisions) == 15 and again.n_rejected + again.n_accepted + again.n_reverted == 15
     # without a gate: no decisions, nothing rejected, accepted = updates
     plain = run_online(ParameterChange(ic.make_env("pendulum"), 20, {"length": 1.5}),
-                       AdaptiveMPC(as_parametric(dmdc_model), task), task, 20,
+                       LinearMPC(as_parametric(dmdc_model), task), task, 20,
                        estimator=RecursiveDMDc(dmdc_model, data=pendulum_data), x0=[0, 0, 0.05, 0])
     assert plain.decisions == () and plain.n_rejected == 0 and plain.n_accepted == 20
 
@@ -314,7 +314,7 @@ def test_gate_keeps_a_broken_update_out_of_the_closed_loop(dmdc_model, pendulum_
 
     def run(estimator):
         env = ParameterChange(ic.make_env("pendulum", max_steps=n + 1), 50, {"masscart": 1.8, "masspole": 0.15})
-        return run_online(env, AdaptiveMPC(as_parametric(dmdc_model), task), task, n, estimator=estimator,
+        return run_online(env, LinearMPC(as_parametric(dmdc_model), task), task, n, estimator=estimator,
                           x0=[0.3, 0, 0.05, 0])
 
     fixed = run(None)

@@ -197,7 +197,7 @@ def test_every_public_kwargs_entry_point_rejects_unknown_keys():
 # --- failures in the loop -------------------------------------------------------------------------------
 
 def test_stress_reduced_no_nan_no_out_of_bounds():
-    from idcontrol.stress import StressConfig, run_stress
+    from idcontrol.scenarios.stress import StressConfig, run_stress
     res = run_stress(StressConfig(total_steps=600, episode_steps=30, seed=1))
     assert res.steps == 600 and res.ok, res
     # the broken models were really exercised: some combinations were refused or fell back

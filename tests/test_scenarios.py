@@ -22,7 +22,7 @@ from idcontrol.scenarios import SCENARIOS, run_scenario, scenario_module
 from idcontrol.scenarios.common import UsageError, main_wrapper
 
 ROOT = Path(__file__).resolve().parents[1]
-#: the scenarios that have the module shape now (the sweeps follow at the merge)
+#: the scenarios whose entry point is the module's ``main`` (the common shape)
 MODULE_SCENARIOS = [name for name, (_, entry, _) in SCENARIOS.items() if entry == "main"]
 
 
@@ -94,11 +94,9 @@ def test_scenario_toml_files_are_valid():
     import tomllib
 
     from idcontrol.config import from_mapping
-    from idcontrol.scenarios import sweeps
     root = ROOT / "scenarios"
-    classes = {"signals": sweeps.SignalsConfig, "data_efficiency": sweeps.DataEfficiencyConfig,
-               "robustness": sweeps.RobustnessConfig}
-    classes.update({name: scenario_module(name).Config for name in MODULE_SCENARIOS})
+    classes = {name: scenario_module(name).Config for name in MODULE_SCENARIOS}
+    assert {"signals", "data_efficiency", "robustness"} <= set(classes)
     for name, cls in classes.items():
         from_mapping(cls, tomllib.loads((root / f"{name}.toml").read_text()), where=name)
 
@@ -280,10 +278,8 @@ def test_stress_scenario_command_line_writes_its_counts(tmp_path, capsys):
     assert "PASS" in capsys.readouterr().out
 
 
-def test_stress_alias_is_the_scenario_module():
-    import idcontrol.stress as alias
+def test_stress_config_refuses_a_negative_noise_level():
     from idcontrol.scenarios import stress
-    assert alias.run_stress is stress.run_stress and alias.StressConfig is stress.Config
     with pytest.raises(ConfigError, match="noise_levels"):
         stress.Config(noise_levels=[-0.1])
 

@@ -5,7 +5,8 @@ import pytest
 
 import idcontrol as ic
 from idcontrol.errors import DataError, IncompatibleError, OptionError, UnknownNameError
-from idcontrol.models.sindyc import LIBRARIES, build_library, features_casadi, features_numpy, stlsq
+from idcontrol.models.sindy_library import LIBRARIES, build_library, features_casadi, features_numpy
+from idcontrol.models.sindyc import stlsq
 
 # --- data -------------------------------------------------------------------------------------------
 

@@ -9,7 +9,7 @@ import pytest
 
 from idcontrol.errors import ConfigError
 from idcontrol.results import read_results
-from idcontrol.scenarios import data_efficiency, robustness, signals, sweeps
+from idcontrol.scenarios import data_efficiency, robustness, signals
 from idcontrol.scenarios._sweep import summarize
 
 OLD_ROWS = Path(__file__).resolve().parent / "data" / "results_before_schema.jsonl"
@@ -63,12 +63,6 @@ def test_a_bad_config_file_is_one_line_and_exit_status_2(tmp_path, capsys):
     assert signals.main(["--config", str(path), "--out", str(tmp_path / "o")]) == 2
     assert "signalz" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
-
-
-def test_the_old_names_in_sweeps_are_the_new_modules():
-    assert sweeps.run_signals is signals.main and sweeps.SignalsConfig is signals.Config
-    assert sweeps.run_data_efficiency is data_efficiency.main and sweeps.DataEfficiencyConfig is data_efficiency.Config
-    assert sweeps.run_robustness is robustness.main and sweeps.RobustnessConfig is robustness.Config
 
 
 def test_robustness_toml_runs_the_default_variants():

@@ -8,6 +8,12 @@ A new controller is one new module with a :class:`~idcontrol.control.base.Contro
 subclass plus one line in :data:`CONTROLLERS`.  Controller modules (and the solvers
 they import: OSQP, CasADi, python-control) are loaded only when a controller of that
 kind is made.
+
+The task and its presets are offered here where the controllers use them: :class:`Task`
+lives in :mod:`idcontrol.task`, each preset with its plant (:func:`cart_task` in
+:mod:`idcontrol.envs.cart`, :func:`pendulum_task` and :func:`pendulum_hard_task` in
+:mod:`idcontrol.envs.pendulum`), and :data:`TASKS` is the plant registry's table of every
+registered plant's presets (:func:`~idcontrol.envs.registry.register_plant` keeps it up to date).
 """
 
 from __future__ import annotations
@@ -16,15 +22,18 @@ import dataclasses
 
 import numpy as np
 
+from ..envs.cart import cart_task
+from ..envs.pendulum import pendulum_hard_task, pendulum_task
+from ..envs.registry import TASKS
 from ..errors import IncompatibleError, check_bool
 from ..models.base import LinearModel
 from ..models.interop import as_lifted, as_model
 from ..reference import Reference
 from ..registry import registered
+from ..task import Task
 from .base import Controller, ControllerWarning, StepInfo
 from .offset_free import offset_free_model
 from .riccati import RiccatiWarning
-from .task import TASKS, Task, cart_task, pendulum_hard_task, pendulum_task
 
 #: name -> ("module", "class", one-line description)
 CONTROLLERS: dict[str, tuple[str, str, str]] = {

@@ -60,9 +60,9 @@ from ..errors import (
     as_array,
     check_options,
 )
+from ..task import Task
 from .offset_free import same_base_model
 from .riccati import RiccatiSolution, riccati, riccati_update
-from .task import Task
 from .tracking import AffineModel, SteadyStates, input_sensitivity, moved_far
 
 __all__ = ["Controller", "StepInfo", "Plan", "ControllerWarning", "FALLBACKS", "Shift", "shift_blocks", "shift_index"]

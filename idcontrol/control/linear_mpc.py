@@ -95,7 +95,7 @@ _SLACK_SCALE = 1e-1
 
 @dataclass(frozen=True)
 class LinearMPCOptions(OSQPOptions):
-    """The accuracy settings every linear MPC shares (``"mpc"``, ``"koopman_mpc"``, AdaptiveMPC).
+    """The accuracy settings every linear MPC shares (``"mpc"``, ``"koopman_mpc"``).
 
     The defaults differ from OSQP's where the answer needs it: ``eps_abs = eps_rel =
     1e-4``, ``polishing = True`` and a refinement where polishing fails.  With them the

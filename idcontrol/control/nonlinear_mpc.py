@@ -12,7 +12,7 @@ on a tracking task, the targets ``(x_t,k, u_t,k)`` along the reference's preview
 The one-step map is that of a :class:`~idcontrol.models.parametric.ModelFamily`,
 ``f(x, u; theta)``.  By default ``theta`` is empty and ``f`` is the model's own
 ``casadi_step()`` (its coefficients are constants of the NLP); with
-``parametric=True`` (and in :class:`idcontrol.learning.ParametricNMPC`) the model is
+``parametric=True`` the model is
 taken as a member of its natural family -- DMDc's ``[A B]``, SINDYc's coefficients
 over its library -- and ``theta`` is a parameter of the NLP, so
 :meth:`~idcontrol.control.base.Controller.update_model` writes a refit's

@@ -8,11 +8,12 @@ informative.  This package does all three:
 * :func:`learn_episodic` (:mod:`.episodic`): refit the model on all data so far after
   every episode, rebuild the controller, run the next episode; per-episode models,
   closed-loop results and cost ratios to the oracle.
-* :func:`run_online` (:mod:`.online`) with an estimator (:mod:`.estimators`:
+* :func:`run_online` (:mod:`.online`) with an online model learner (:mod:`.learners`:
   :class:`RecursiveDMDc`, recursive least squares with forgetting;
   :class:`SlidingWindowSINDYc`, periodic refits on a sliding window) and a controller
-  updated in place (:mod:`.adaptive`: :class:`AdaptiveMPC` writes new matrices into
-  the existing OSQP problem; :class:`ParametricNMPC` has the model's coefficients as
+  updated in place (any of :mod:`idcontrol.control`: ``"mpc"``, the
+  :class:`~idcontrol.control.linear_mpc.LinearMPC`, writes new matrices into its
+  existing QP; ``"nmpc"`` with ``parametric=True`` has the model's coefficients as
   parameters of its CasADi NLP); :class:`ParameterChange` makes a plant whose
   parameters change mid-run.  The loop itself is :func:`idcontrol.run_closed_loop`
   with its ``model_update=`` and ``reference=`` hooks (``run_online`` sets them and
@@ -39,7 +40,15 @@ Example::
 
 from __future__ import annotations
 
-from .adaptive import AdaptiveMPC, ParametricNMPC
+from ..models.parametric import (
+                                FixedFamily,
+                                LinearFamily,
+                                ModelFamily,
+                                ParametricModel,
+                                SINDyCFamily,
+                                as_parametric,
+                                family_of,
+)
 from .design import (
                      Candidate,
                      DesignResult,
@@ -50,14 +59,12 @@ from .design import (
                      regression_matrix,
 )
 from .episodic import Dithered, EpisodeRecord, EpisodicResult, learn_episodic
-from .estimators import GateDecision, GatedUpdate, KnownModels, RecursiveDMDc, SlidingWindowSINDYc, prediction_error
+from .learners import GateDecision, GatedUpdate, KnownModels, RecursiveDMDc, SlidingWindowSINDYc, prediction_error
 from .online import OnlineResult, ParameterChange, ReferenceSchedule, Switched, run_online
-from .parametric import FixedFamily, LinearFamily, ModelFamily, ParametricModel, SINDyCFamily, as_parametric, family_of
 
 __all__ = ["learn_episodic", "EpisodicResult", "EpisodeRecord", "Dithered",
            "run_online", "OnlineResult", "ParameterChange", "ReferenceSchedule", "Switched",
            "RecursiveDMDc", "SlidingWindowSINDYc", "KnownModels", "GatedUpdate", "GateDecision", "prediction_error",
-           "AdaptiveMPC", "ParametricNMPC",
            "ModelFamily", "LinearFamily", "SINDyCFamily", "FixedFamily", "ParametricModel", "as_parametric",
            "family_of",
            "design_excitation", "evaluate_excitation", "DesignResult", "Candidate", "candidate_grid",

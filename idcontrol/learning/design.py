@@ -40,7 +40,7 @@ from ..control import make_controller
 from ..data import as_trajectories, collect, persistent_excitation_order, stack_transitions
 from ..errors import DataError, IdcontrolError, check_name, check_options
 from ..models import identify
-from ..models.sindyc import build_library, features_numpy
+from ..models.sindy_library import build_library, features_numpy
 from ..signals import SIGNALS, closed_loop_excitation, make_signal
 
 __all__ = ["regression_matrix", "informativity_score", "Candidate", "candidate_grid", "design_excitation",

@@ -3,7 +3,7 @@
 :func:`run_online` is :func:`idcontrol.run_closed_loop` (the package's one step
 loop) with its hooks set, each optional:
 
-* an **estimator** (:mod:`idcontrol.learning.estimators`, the loop's
+* an **estimator**, an online model learner (:mod:`idcontrol.learning.learners`; the loop's
   ``model_update``) takes every measured transition and, when its parameters change,
   hands the new model to the controller (``controller.update_model``: new values in
   the same solver);
@@ -36,7 +36,7 @@ import numpy as np
 from ..closed_loop import ParameterChange, ReferenceSchedule, run_closed_loop, stage_costs
 from ..errors import DataError, as_array, check_options
 from .episodic import Dithered
-from .estimators import GateDecision
+from .learners import GateDecision
 
 __all__ = ["ParameterChange", "ReferenceSchedule", "run_online", "OnlineResult", "Switched"]
 
@@ -198,8 +198,8 @@ def run_online(env, controller, task, n_steps: int, seed: int | None = 0, **opti
         The true plant (for example a :class:`ParameterChange`-wrapped idcontrol plant).
     controller : object with ``reset()``, ``act(x)``
         With an estimator it must have ``update_model(model) -> bool``; with a
-        reference schedule, ``set_reference(x_ref) -> bool`` (the controllers of
-        :mod:`idcontrol.learning.adaptive` have both).
+        reference schedule, ``set_reference(x_ref) -> bool`` (every
+        :class:`~idcontrol.control.base.Controller` has both).
     task : Task
         Weights and bounds the run is scored with (its ``x_ref`` unless ``reference``).
     n_steps : int
@@ -231,7 +231,8 @@ def run_online(env, controller, task, n_steps: int, seed: int | None = 0, **opti
     estimator, reference = options.get("estimator"), options.get("reference")
     if estimator is not None and not hasattr(controller, "update_model"):
         raise DataError(f"run_online: an estimator needs a controller with update_model(model), received "
-                        f"{type(controller).__name__} (use idcontrol.learning.AdaptiveMPC or ParametricNMPC)")
+                        f"{type(controller).__name__} (use an idcontrol controller, e.g. make_controller('mpc', ...) "
+                        f"or make_controller('nmpc', ..., parametric=True))")
     if reference is not None and not hasattr(controller, "set_reference"):
         raise DataError(f"run_online: a reference schedule needs a controller with set_reference(x_ref), received "
                         f"{type(controller).__name__}")

@@ -14,7 +14,7 @@ family builds its CasADi functions once with ``theta`` as an *input*, so that
 
 It lives with the models (not in :mod:`idcontrol.learning`) because the controllers
 build on it: :class:`~idcontrol.control.nonlinear_mpc.NonlinearMPC` assembles its NLP
-on a family's ``f(x, u; theta)``.  ``idcontrol.learning.parametric`` re-exports it.
+on a family's ``f(x, u; theta)``.  :mod:`idcontrol.learning` re-exports its names.
 
 Parameter vectors are row-major: ``theta = vec_rows([A B])`` for the linear family,
 ``theta = vec_rows(Xi)`` (``Xi`` of shape ``(n_x, n_features)``) for SINDYc.
@@ -28,7 +28,8 @@ import numpy as np
 
 from ..errors import IncompatibleError, ShapeError, as_array
 from .base import Model
-from .sindyc import SINDyCModel, features_casadi, features_numpy
+from .sindy_library import features_casadi, features_numpy
+from .sindyc import SINDyCModel
 
 __all__ = ["ModelFamily", "LinearFamily", "SINDyCFamily", "FixedFamily", "ParametricModel", "family_of",
            "as_parametric"]

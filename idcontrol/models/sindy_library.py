@@ -250,7 +250,7 @@ def build_library(library, state_names, input_names, *, degree=2, include_bias=T
     return terms
 
 
-def _check_custom_terms(terms, x, u, n_check=8):
+def check_custom_terms(terms, x, u, n_check=8):
     """Custom terms: the numpy and CasADi functions must agree on recorded points."""
     custom = [t for t in terms if t.np_fn is not None]
     if not custom:
@@ -271,6 +271,3 @@ def _check_custom_terms(terms, x, u, n_check=8):
                                     f"e.g. {got_np[0]!r} vs {got_ca[0]!r} at x={x[idx[0]].tolist()}, "
                                     f"u={u[idx[0]].tolist()}")
 
-
-#: the name the fit and the residual model import
-check_custom_terms = _check_custom_terms

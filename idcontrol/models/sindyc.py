@@ -57,12 +57,10 @@ import numpy as np
 from ..data import as_trajectories, require_informative
 from ..errors import DataError, IncompatibleError, check_name, check_options
 from .base import Model
-from .sindy_library import (  # noqa: F401
-    LIBRARIES,
-    Term,
-    _check_custom_terms,
+from .sindy_library import (
     build_denominator,
     build_library,
+    check_custom_terms,
     features_casadi,
     features_numpy,
 )
@@ -429,7 +427,7 @@ def fit_sindyc(data, **options) -> SINDyCModel:
                         f"transitions remain (of {sum(tr.n_steps for tr in trajs)} recorded; clipped ones and "
                         f"trajectory ends are left out); record more data or use a smaller library "
                         f"(library='identity', or a lower degree)")
-    _check_custom_terms(terms + den_terms, X, U)
+    check_custom_terms(terms + den_terms, X, U)
     theta = features_numpy(terms, X, U)
     G = features_numpy(den_terms, X, U) if den_terms else None
     if not np.all(np.isfinite(theta)) or (G is not None and not np.all(np.isfinite(G))):
@@ -719,5 +717,4 @@ def _validate(opts, given, passthrough):
         opts["threshold"] = float("nan")  # the optimizer brings its own; no threshold search
 
 
-__all__ = ["fit_sindyc", "SINDyCModel", "SINDyCOptions", "Term", "build_library", "features_numpy", "features_casadi",
-           "LIBRARIES"]
+__all__ = ["fit_sindyc", "SINDyCModel", "SINDyCOptions"]

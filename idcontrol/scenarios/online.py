@@ -19,6 +19,7 @@ library function :func:`idcontrol.learning.run_online`.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -27,15 +28,15 @@ import numpy as np
 
 from .. import signals
 from ..control import TASKS
+from ..control.linear_mpc import LinearMPC
+from ..control.nonlinear_mpc import NonlinearMPC
 from ..data import collect
 from ..envs import make_env
 from ..errors import ConfigError, check_bool, check_fraction, check_positive
 from ..learning import (
-    AdaptiveMPC,
     GatedUpdate,
     OnlineResult,
     ParameterChange,
-    ParametricNMPC,
     RecursiveDMDc,
     ReferenceSchedule,
     SlidingWindowSINDYc,
@@ -63,8 +64,9 @@ NAME = "online"
 DESCRIPTION = ("model updated inside the loop (RLS DMDc + MPC in place; sliding-window SINDYc + NMPC parameters) "
                "across a plant change")
 
-#: identifier -> (estimator, controller) of the online scenario
-VARIANTS = {"dmdc": ("RecursiveDMDc", "AdaptiveMPC"), "sindyc": ("SlidingWindowSINDYc", "ParametricNMPC")}
+#: identifier -> (learner, controller) of the online scenario; the NMPC has the model's coefficients as NLP
+#: parameters (``parametric=True``), so a refit is a new parameter vector for the same solver
+VARIANTS = {"dmdc": ("RecursiveDMDc", "LinearMPC"), "sindyc": ("SlidingWindowSINDYc", "NonlinearMPC")}
 
 
 @dataclass(frozen=True)
@@ -296,8 +298,8 @@ def run(config: Config = Config(), *, out=None, workers: int = 1) -> Result:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             m0 = identify(ident, data)
-        Ctrl = AdaptiveMPC if ident == "dmdc" else ParametricNMPC
-        kind = f"{ident} + {Ctrl.__name__}"
+        Ctrl = LinearMPC if ident == "dmdc" else functools.partial(NonlinearMPC, parametric=True)
+        kind = f"{ident} + {VARIANTS[ident][1]}"
 
         def estimator(gated: bool):
             if ident == "dmdc":

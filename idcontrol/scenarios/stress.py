@@ -23,7 +23,7 @@ out-of-bound plan, or raise.  On the broken models the pre-safety counts are exp
 to be non-zero: the test is that the safety layer handled them.
 
 ``idcontrol run stress`` runs the full 10,000-step version and prints the counts; its exit
-status is 1 when the verdict fails.  ``idcontrol.stress`` is an alias of this module.
+status is 1 when the verdict fails.
 """
 
 from __future__ import annotations

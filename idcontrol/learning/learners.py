@@ -1,12 +1,14 @@
-"""Online model updates inside the closed loop.
+"""Online model learners: the model refitted from every measured transition inside the closed loop.
 
-Every estimator has the same small protocol, which the closed loop
-(:func:`idcontrol.run_closed_loop` with ``model_update=estimator``, or
-:func:`~idcontrol.learning.online.run_online`) calls once per sampling period:
+They learn the model's parameters, not the plant's state (state estimators are in
+:mod:`idcontrol.estimation`).  Every learner has the same small protocol, which the closed
+loop (:func:`idcontrol.run_closed_loop` with ``model_update=learner``, or
+:func:`~idcontrol.learning.online.run_online` with ``estimator=learner``) calls once per
+sampling period:
 
 * ``update(x, u, x_next) -> bool`` -- take one measured transition; True when the
   parameters changed (the controller is then given the new model);
-* ``model`` -- the current :class:`~idcontrol.learning.parametric.ParametricModel`;
+* ``model`` -- the current :class:`~idcontrol.models.parametric.ParametricModel`;
 * ``theta`` -- its parameter vector (recorded every step for the figures).
 
 :class:`RecursiveDMDc` is recursive least squares on ``x_{k+1} = A x_k + B u_k`` with
@@ -32,8 +34,8 @@ import numpy as np
 
 from ..data import as_trajectories, stack_transitions
 from ..errors import DataError, IncompatibleError, as_array, check_bool, check_fraction, check_int, check_positive
+from ..models.parametric import LinearFamily, ParametricModel, SINDyCFamily, as_parametric
 from ..models.sindyc import stlsq
-from .parametric import LinearFamily, ParametricModel, SINDyCFamily, as_parametric
 
 __all__ = ["RecursiveDMDc", "SlidingWindowSINDYc", "KnownModels", "GatedUpdate", "GateDecision",
            "prediction_error"]
@@ -67,7 +69,7 @@ class RecursiveDMDc:
     ----------
     model : Model
         The initial model: a DMDc / linear model (or a ParametricModel of the
-        :class:`~idcontrol.learning.parametric.LinearFamily`).
+        :class:`~idcontrol.models.parametric.LinearFamily`).
     forgetting : float in (0, 1]
         ``lam``; 1 is ordinary recursive least squares (no forgetting).
     P0 : float, ndarray (n_x + n_u, n_x + n_u) or None
