@@ -63,6 +63,13 @@ class ControllerWarning(UserWarning):
     """A controller used a fallback, a substitute terminal cost, or could not reach its target exactly."""
 
 
+#: The numerical failures a model evaluation or a solve may raise, which a controller or an estimator
+#: turns into a fallback or a refused update.  Programming errors (TypeError, AttributeError, ...) are
+#: not among them: they propagate.
+NUMERICAL_ERRORS: tuple[type[BaseException], ...] = (ArithmeticError, ValueError, RuntimeError,
+                                                     np.linalg.LinAlgError)
+
+
 def check_name(kind: str, name: Any, valid: Iterable[str]) -> str:
     """Return ``name`` if it is one of ``valid``, else raise :class:`UnknownNameError`."""
     valid = sorted(valid)

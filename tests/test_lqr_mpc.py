@@ -233,7 +233,7 @@ def test_osqp_failure_is_recorded_and_the_fallbacks_used(cart):
         u = ctrl.act(x)
     info = ctrl.last_info
     assert not info.success and info.fallback == "lqr" and "maximum iterations" in info.status
-    np.testing.assert_allclose(u, np.clip(ctrl.u_s - ctrl._backup.K @ (x - ctrl.x_s), -10, 10))
+    np.testing.assert_allclose(u, np.clip(ctrl.u_s - ctrl.target.riccati.K @ (x - ctrl.x_s), -10, 10))
     # with a previous plan: its next input, while it lasts
     ctrl = make_controller("mpc", model, task, qp_solver="osqp")
     ctrl.act(x)
@@ -259,7 +259,7 @@ def test_daqp_failure_is_recorded_and_the_fallbacks_used(cart):
     with pytest.warns(ic.control.ControllerWarning, match="fallback 'lqr'"):
         u = ctrl.act(x)          # cold: the saturated bounds of this state take tens of iterations
     assert not ctrl.last_info.success and ctrl.last_info.status == "iteration limit"
-    np.testing.assert_allclose(u, np.clip(ctrl.u_s - ctrl._backup.K @ (x - ctrl.x_s), -10, 10))
+    np.testing.assert_allclose(u, np.clip(ctrl.u_s - ctrl.target.riccati.K @ (x - ctrl.x_s), -10, 10))
     ok = make_controller("mpc", model, task, qp_solver="daqp")
     ok.act(x)
     plan = ok.last_info.predicted_u

@@ -161,10 +161,10 @@ def test_the_cheap_target_update_computes_the_full_recomputation(case, name):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         ctrl = ic.make_controller(name, model, task, offset_free=True)
-    A_s, P, x_s0 = ctrl.A_s, ctrl._backup, ctrl.x_s.copy()
+    A_s, P, x_s0 = ctrl.A_s, ctrl.target.riccati, ctrl.x_s.copy()
     for d in ([0.3], [-0.7], [1.9]):
         assert set_disturbance(ctrl, d)
-        assert ctrl.A_s is A_s and ctrl._backup is P          # the cheap path was taken: no new linearisation
+        assert ctrl.A_s is A_s and ctrl.target.riccati is P          # the cheap path was taken: no new linearisation
         fresh = _fresh(name, model, task, d)
         if case == "dmdc spring untracked":
             # the target's state itself moves with d here (not only u_s): the sensitivity is at work

@@ -1,32 +1,32 @@
-"""What every controller shares: the steady-state target, the step record and the fallbacks.
+"""What every controller shares: the ``act`` template, the step record, the fallbacks and the updates.
 
 A controller is built once from a model and a task (``__init__`` sets up its solver)
 and then called once per sampling period with ``act(x) -> u``.  This module holds the
 parts that do not depend on the solver:
 
-* the **target**: the model's own steady state ``(x_s, u_s)`` that realises the
-  reference (``model.steady_state``); controllers regulate the deviation from it,
-  which removes the steady offset a model with a slightly wrong equilibrium or gain
-  would otherwise leave (offset-free with respect to the model);
+* the **target** it holds, a :class:`~idcontrol.control.target.Target`: the model's own
+  steady state ``(x_s, u_s)`` that realises the reference, the linearisation and the
+  Riccati solution there, and the targets along a tracking task's reference; the
+  controller regulates the deviation from it (:mod:`idcontrol.control.target`);
 * the **preview** of a tracking task (``task.reference``): the controller counts its
   steps since :meth:`Controller.reset` (``step_index``), so ``act(x)`` at step k sees the
-  reference ``task.reference.window(k dt, N, dt)`` over its horizon and, through
-  :class:`~idcontrol.control.tracking.SteadyStates`, the model's target state and
-  steady-state input at each of those points (:meth:`Controller._preview`);
+  reference ``task.reference.window(k dt, N, dt)`` over its horizon and the target's
+  states and steady-state inputs at each of those points (:meth:`Controller._preview`);
 * the **step record** :class:`StepInfo` of every ``act`` (status, iterations, wall
   and solver time, fallback, predictions) kept in ``history``;
 * the **fallbacks**: a failed, inaccurate or non-finite solve is never silent and
   never reaches the plant.  ``act`` then applies the next input of the previous
   accepted plan (``"shifted_plan"``) while it lasts, then the saturated LQR about the
   target (``"lqr"``).  Whatever happens, the returned input is finite and inside
-  ``[u_min, u_max]``.
-
+  ``[u_min, u_max]``;
 * the **changes in the loop**: :meth:`Controller.update_model` (a refitted model)
-  and :meth:`Controller.set_reference` (a new target) recompute what depends on the
-  model -- steady state, linearisation, Riccati terminal weight (warm-started,
-  :func:`~idcontrol.control.riccati.riccati_update`) and backup LQR -- and hand the
-  new values to the solver (``_write``); a model that cannot be used is refused
-  (``False``) and the previous one kept;
+  and :meth:`Controller.set_reference` (a new target) replace the target -- steady
+  state, linearisation, Riccati terminal weight (warm-started,
+  :func:`~idcontrol.control.riccati.riccati_update`) and backup LQR, or, for a new
+  input-disturbance estimate, the shifted target
+  (:meth:`~idcontrol.control.target.Target.input_shifted`) -- and hand the new values
+  to the solver (``_write``); a model that cannot be used is refused (``False``) and
+  the previous one kept;
 * the **warm start**: the solver vectors of the last accepted plan (``Plan.warm``)
   and how many steps old they are (:meth:`Controller._warm_start`; :class:`Shift`
   moves per-step blocks forward), the same bookkeeping the shifted-plan fallback uses.
@@ -42,7 +42,6 @@ from __future__ import annotations
 
 import abc
 import dataclasses
-import math
 import time
 import warnings
 from dataclasses import dataclass
@@ -51,49 +50,23 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ..errors import (
+    NUMERICAL_ERRORS,
     ControllerWarning,
     DataError,
     IdcontrolError,
     IncompatibleError,
-    ModelError,
     ShapeError,
     as_array,
     check_options,
 )
 from ..task import Task
-from .offset_free import same_base_model
-from .riccati import RiccatiSolution, riccati, riccati_update
-from .tracking import AffineModel, SteadyStates, input_sensitivity, moved_far
+from ._arrays import all_finite, readonly
+from .target import Target
 
 __all__ = ["Controller", "StepInfo", "Plan", "ControllerWarning", "FALLBACKS", "Shift", "shift_blocks", "shift_index"]
 
 #: values of StepInfo.fallback besides None
 FALLBACKS = ("shifted_plan", "lqr")
-
-# Numerical failures that a solve may raise and that act() turns into a fallback.
-# Programming errors (TypeError, AttributeError, ...) are not caught.
-_NUMERICAL_ERRORS: tuple[type[BaseException], ...] = (ArithmeticError, ValueError, RuntimeError, np.linalg.LinAlgError)
-
-# Relative residual ||x_s - f(x_s, u_s)|| above which the target is reported as inexact.
-_STEADY_TOL = 1e-6
-
-
-def _all_finite(a: np.ndarray) -> bool:
-    """True when every entry of the float array ``a`` is finite.
-
-    A sum is finite when every term is, unless it overflows: one reduction decides the
-    common case, ``isfinite`` the rest (a third of the time on the small arrays of a step)."""
-    return math.isfinite(a.sum()) or bool(np.isfinite(a).all())
-
-
-def _readonly(a):
-    if a is None:
-        return None
-    if isinstance(a, np.ndarray) and a.dtype == np.float64 and not a.flags.writeable:
-        return a            # already a frozen float array (act freezes its plans): no copy
-    a = np.array(a, dtype=float)
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True)
@@ -140,8 +113,8 @@ class StepInfo:
     cpu_time: float = 0.0
 
     def __post_init__(self):
-        object.__setattr__(self, "predicted_x", _readonly(self.predicted_x))
-        object.__setattr__(self, "predicted_u", _readonly(self.predicted_u))
+        object.__setattr__(self, "predicted_x", readonly(self.predicted_x))
+        object.__setattr__(self, "predicted_u", readonly(self.predicted_u))
 
     @classmethod
     def _record(cls, status, success, iterations, solve_time, solver_time, fallback, predicted_x, predicted_u,
@@ -199,7 +172,11 @@ class Controller(abc.ABC):
     name : str
         Registry name (``"lqr"``, ``"mpc"``, ...).
     model, task, options
-        As given (``options`` as the frozen Options dataclass).
+        The model and task in use (a change in the loop replaces them), and the options
+        as the frozen Options dataclass.
+    target : Target
+        The steady-state target for ``(model, task)`` (:mod:`idcontrol.control.target`):
+        ``x_s``, ``u_s``, ``z_s``, ``steady_residual``, ``A_s`` and ``B_s`` below are its.
     x_s, u_s : ndarray
         The model's steady state realising the reference (the regulation target).
     z_s : ndarray
@@ -282,104 +259,50 @@ class Controller(abc.ABC):
         x_bar[0] = x
         return x_bar, plan.u[np.minimum(np.arange(N) + shift, N - 1)]
 
-    # --- target and backup LQR -----------------------------------------------------------------
+    # --- the target ----------------------------------------------------------------------------
     def _lifted_space(self) -> bool:
         """True when the controller regulates the lifted state of a LiftedLinearModel."""
         return False
 
+    #: whose steady states the targets along a reference are (:data:`~idcontrol.control.target.TRACKING`):
+    #: the model's own, or those of its linearisation at the target (a linear MPC's prediction model)
+    _tracking: ClassVar[str] = "model"
+
     def _set_target(self) -> None:
-        """Steady state ``(x_s, u_s)`` of the model and the backup LQR gain about it.
-
-        In the lifted space (``_lifted_space()``) the target is ``z_s = lift(x_s)``
-        and the gain is for the lifted state with the state weight ``C' Q C``.  The
-        lifted linear recursion need not have ``z_s`` as an equilibrium (the lifting is
-        not exactly invariant); the controllers regulate ``dz = z - z_s`` with
-        ``dz+ = A dz + B du`` all the same, so that at ``x = x_s`` they apply ``u_s``,
-        which the model's one-step map (re-lifted every step, as the plant is
-        measured every step) holds at rest: offset-free with respect to the model.
-        """
+        """The target of the model and task given to ``__init__`` (warns when it is inexact or out of bounds)."""
         self.lifted = bool(self._lifted_space())
-        self._apply_target(self._target_for(self.model, self.task, warn=True))
+        self.target = Target.compute(self.model, self.task, lifted=self.lifted, tracking=self._tracking,
+                                     where=self._where, warn=True)
 
-    def _target_for(self, model, task: Task, *, warn: bool = False, previous: RiccatiSolution | None = None):
-        """``(x_s, u_s, z_s, residual, A_s, B_s, backup)`` for ``(model, task)``; raises ModelError.
+    @property
+    def x_s(self) -> np.ndarray:
+        """The target state (n_x,): the model's steady state realising the reference."""
+        return self.target.x_s
 
-        ``previous`` (the Riccati solution for the model before a change) starts the
-        Riccati solve by :func:`~idcontrol.control.riccati.riccati_update`; without it
-        :func:`~idcontrol.control.riccati.riccati` solves from scratch.
-        """
-        try:
-            x_s, u_s, res = model.steady_state(task.x_ref, task.u_ref, selector=task.tracked)
-        except _NUMERICAL_ERRORS as exc:
-            raise ModelError(f"{self._where}: the model's steady state at x_ref = {task.x_ref.tolist()} could "
-                             f"not be computed ({type(exc).__name__}: {exc})") from exc
-        x_s, u_s = np.asarray(x_s, dtype=float), np.asarray(u_s, dtype=float)
-        if not (np.all(np.isfinite(x_s)) and np.all(np.isfinite(u_s)) and np.isfinite(res)):
-            raise ModelError(f"{self._where}: the model has no finite steady state near x_ref = "
-                             f"{task.x_ref.tolist()} (its prediction is not finite there)")
-        scale = 1.0 + float(np.linalg.norm(x_s))
-        if warn and res > _STEADY_TOL * scale:
-            warnings.warn(f"{self._where}: the model has no exact equilibrium realising x_ref = {task.x_ref.tolist()} "
-                          f"(residual ||x_s - f(x_s, u_s)|| = {res:.3g}); regulating to the closest point "
-                          f"x_s = {np.round(x_s, 6).tolist()}, u_s = {np.round(u_s, 6).tolist()}",
-                          ControllerWarning, stacklevel=5)
-        if warn and (np.any(u_s < task.u_min - 1e-9) or np.any(u_s > task.u_max + 1e-9)):
-            warnings.warn(f"{self._where}: the model needs u_s = {u_s.tolist()} to hold the reference, outside the "
-                          f"input bounds [{task.u_min.tolist()}, {task.u_max.tolist()}]; the reference is not "
-                          f"reachable for this model", ControllerWarning, stacklevel=5)
-        if self.lifted:
-            z_s = np.asarray(model.lift(x_s), dtype=float).reshape(-1)
-            if not np.all(np.isfinite(z_s)):
-                raise ModelError(f"{self._where}: the model's lift of x_s = {x_s.tolist()} is not finite")
-            C = np.asarray(model.C, dtype=float)
-            A_s, B_s = np.asarray(model.A, dtype=float), np.asarray(model.B, dtype=float)
-            Q_reg = C.T @ task.Q @ C
-        else:
-            z_s = x_s
-            try:
-                A_s, B_s = model.linearize(x_s, u_s)
-            except _NUMERICAL_ERRORS as exc:
-                raise ModelError(f"{self._where}: the model cannot be linearised at its steady state "
-                                 f"({type(exc).__name__}: {exc})") from exc
-            A_s, B_s = np.asarray(A_s, dtype=float), np.asarray(B_s, dtype=float)
-            Q_reg = task.Q
-        if not (np.all(np.isfinite(A_s)) and np.all(np.isfinite(B_s))):
-            raise ModelError(f"{self._where}: the model's linearisation at its steady state is not finite")
-        if previous is None:
-            backup = riccati(A_s, B_s, Q_reg, task.R, where=self._where)
-        elif self._same_riccati_problem(model, A_s, B_s, task):
-            backup = previous       # a new reference for a linear model: the same equation
-        else:
-            backup = riccati_update(A_s, B_s, Q_reg, task.R, previous, where=self._where)
-            if backup is None:
-                raise ModelError(f"{self._where}: no finite Riccati solution for the model's linearisation")
-        along = None
-        if task.reference is not None:
-            try:
-                along = self._tracking_for(model, task, x_s, u_s, A_s, B_s)
-            except _NUMERICAL_ERRORS as exc:
-                raise ModelError(f"{self._where}: the model's steady states along the reference could not be "
-                                 f"computed ({type(exc).__name__}: {exc})") from exc
-        return x_s, u_s, z_s, float(res), A_s, B_s, backup, along
+    @property
+    def u_s(self) -> np.ndarray:
+        """The target input (n_u,): the model's steady-state input there."""
+        return self.target.u_s
 
-    def _tracking_for(self, model, task: Task, x_s, u_s, A_s, B_s) -> SteadyStates:
-        """The targets along ``task.reference`` (:class:`~idcontrol.control.tracking.SteadyStates` of the model;
-        a linear MPC overrides it with those of its prediction model)."""
-        return SteadyStates(model, task, where=self._where)
+    @property
+    def z_s(self) -> np.ndarray:
+        """The regulated state at the target: ``x_s``, or ``lift(x_s)`` in the lifted space."""
+        return self.target.z_s
 
-    def _same_riccati_problem(self, model, A_s, B_s, task: Task) -> bool:
-        """True when ``(A_s, B_s)``, the weights and (lifted) ``C`` are those of the solution in use."""
-        return (np.array_equal(A_s, self.A_s) and np.array_equal(B_s, self.B_s) and np.array_equal(task.Q, self.task.Q)
-                and np.array_equal(task.R, self.task.R)
-                and (not self.lifted or np.array_equal(np.asarray(model.C), np.asarray(self.model.C))))
+    @property
+    def steady_residual(self) -> float:
+        """``||x_s - f(x_s, u_s)||`` of the target (0 for an exact equilibrium)."""
+        return self.target.residual
 
-    def _apply_target(self, target) -> None:
-        x_s, u_s, z_s, res, A_s, B_s, backup, along = target
-        self.x_s, self.u_s, self.z_s, self.steady_residual = _readonly(x_s), _readonly(u_s), _readonly(z_s), res
-        self.A_s, self.B_s, self._backup, self._along = A_s, B_s, backup, along
+    @property
+    def A_s(self) -> np.ndarray:
+        """The linearisation's ``A`` at the target (the lifted ``A`` in the lifted space)."""
+        return self.target.A_s
 
-    def _saved_target(self):
-        return (self.x_s, self.u_s, self.z_s, self.steady_residual, self.A_s, self.B_s, self._backup, self._along)
+    @property
+    def B_s(self) -> np.ndarray:
+        """The linearisation's ``B`` at the target (the lifted ``B`` in the lifted space)."""
+        return self.target.B_s
 
     # --- the reference over the horizon (tracking tasks) ---------------------------------------
     @property
@@ -390,21 +313,11 @@ class Controller(abc.ABC):
     @property
     def tracking(self) -> bool:
         """True for a tracking task (``task.reference`` set): the target moves along the reference."""
-        return self._along is not None
+        return self.target.along is not None
 
     def _preview(self, n: int):
-        """``(refs (n+1, n_x), X_t (n+1, n_x), U_t (n+1, n_u))`` over the ``n`` steps from now, or None.
-
-        ``refs`` is ``task.reference.window(k dt, n, dt)`` at the current step k;
-        ``X_t``, ``U_t`` are the model's targets there (the steady states with the
-        tracked components on the reference).  None for a regulation task.
-        """
-        if self._along is None:
-            return None
-        dt = float(self.model.dt)
-        refs = self.task.reference.window(self._k * dt, n, dt)
-        X, U = self._along(refs)
-        return refs, X, U
+        """The target's :meth:`~idcontrol.control.target.Target.preview` over the ``n`` steps from now, or None."""
+        return self.target.preview(self._k, n)
 
     # --- a model or a reference that changes in the loop ---------------------------------------
     def update_model(self, model) -> bool:
@@ -459,92 +372,32 @@ class Controller(abc.ABC):
         return model
 
     def _retarget(self, model, task: Task) -> bool:
-        """Target and Riccati solution for ``(model, task)`` written into the solver; False keeps the old."""
-        saved = (self.model, self.task, self._saved_target())
+        """The target for ``(model, task)`` written into the solver; False keeps the old one.
+
+        A new input disturbance of the model in use (the same task) shifts the target
+        (:meth:`~idcontrol.control.target.Target.input_shifted`); anything else computes it
+        anew, the Riccati equation started from the solution in use.
+        """
+        saved = (self.model, self.task, self.target)
         try:
             with warnings.catch_warnings():
                 # an inexact equilibrium or a Riccati fallback is recorded, not warned, at every refit
                 warnings.simplefilter("ignore")
-                target = self._input_shift_target(model, task)
+                target = self.target.input_shifted(model) if task is self.task else None
                 if target is None:
-                    target = self._target_for(model, task, previous=self._backup)
-        except (IdcontrolError,) + _NUMERICAL_ERRORS:
+                    target = Target.compute(model, task, lifted=self.lifted, tracking=self._tracking,
+                                            where=self._where, previous=self.target)
+        except (IdcontrolError,) + NUMERICAL_ERRORS:
             return False
-        self.model, self.task = model, task
-        self._apply_target(target)
+        self.model, self.task, self.target = model, task, target
         try:
             with np.errstate(all="ignore"):
                 self._write()
         except (IdcontrolError,) + self._solver_errors():
-            self.model, self.task = saved[0], saved[1]
-            self._apply_target(saved[2])
+            self.model, self.task, self.target = saved
             self._write()
             return False
         return True
-
-    def _input_shift_target(self, model, task: Task):
-        """The target for ``model``, the model in use with another input disturbance, as a shift; or None.
-
-        An offset-free controller's new disturbance estimate ``d`` changes only the input
-        offset of its model, ``f(x, u + d)``.  Its steady-state problem is that of the
-        model in use with ``u_ref`` moved by ``dd`` (the change of ``d``), so the target
-        moves by the derivative of the steady state with respect to ``u_ref``
-        (:func:`~idcontrol.control.tracking.input_sensitivity`, computed once per
-        linearisation): ``x_s + Kx dd``, ``u_s + (Ku - I) dd``.  The linearisation point
-        ``(x_s, u_s + d)`` moves by ``(Kx dd, Ku dd)``: for a linear model the Jacobians do
-        not depend on it, and for a nonlinear one they are kept while it stays within
-        :data:`~idcontrol.control.tracking.RELINEARIZE_TOL` of where they were taken.  Then the linearisation, the
-        Riccati solution and the backup LQR stay the objects in use (the linear MPCs then
-        write only vectors into their QP), and the targets along a reference move the same
-        way (:meth:`~idcontrol.control.tracking.SteadyStates.input_shifted`).
-
-        None (the full recomputation of :meth:`_target_for`) for any other change: another
-        task, another model, the lifted space, a nonlinear model whose linearisation point
-        moved further, a non-finite result.
-        """
-        if task is not self.task or self.lifted or not same_base_model(model, self.model):
-            return None
-        d_old, d = np.asarray(self.model.theta, dtype=float), np.asarray(model.theta, dtype=float)
-        lin = self._linearisation_record()
-        Kx, Ku, x_l, v_l = lin[2:]
-        dd = d - d_old
-        dx, dv = Kx @ dd, Ku @ dd
-        x_s, u_s = self.x_s + dx, self.u_s - dd + dv
-        if not bool(getattr(model, "is_linear", False)) and moved_far(x_s, u_s + d, x_l, v_l):
-            return None
-        f_s = np.asarray(model.predict(x_s, u_s), dtype=float)
-        res = float(np.linalg.norm(x_s - f_s))
-        if not (_all_finite(x_s) and _all_finite(u_s) and math.isfinite(res)):
-            return None
-        self._prediction_memo = (model, x_s, u_s, f_s)
-        along = None
-        if self._along is not None:
-            along = self._along.input_shifted(model, dx, dv - dd)
-            if along is None:
-                along = self._tracking_for(model, task, x_s, u_s, self.A_s, self.B_s)
-        return x_s, u_s, x_s, res, self.A_s, self.B_s, self._backup, along
-
-    def _target_prediction(self) -> np.ndarray:
-        """``model.predict(x_s, u_s)`` at the target in use (kept from the target's own computation when it
-        made one: an input-disturbance shift evaluates it for the residual)."""
-        memo = getattr(self, "_prediction_memo", None)
-        if memo is not None and memo[0] is self.model and np.array_equal(memo[1], self.x_s) \
-                and np.array_equal(memo[2], self.u_s):
-            return memo[3]
-        return np.asarray(self.model.predict(self.x_s, self.u_s), dtype=float)
-
-    def _linearisation_record(self):
-        """``(A_s, task, Kx, Ku, x_l, v_l)`` of the linearisation in use: its target's derivative with respect
-        to ``u_ref`` and the point ``(x_l, v_l) = (x_s, u_s + d)`` it was taken at; computed once per ``A_s``
-        and task."""
-        lin = getattr(self, "_lin_record", None)
-        if lin is None or lin[0] is not self.A_s or lin[1] is not self.task:
-            c = np.asarray(self.model.predict(self.x_s, self.u_s), dtype=float) - self.x_s
-            affine = AffineModel(self.A_s, self.B_s, self.x_s, self.u_s, c)
-            Kx, Ku = input_sensitivity(affine, self.task)
-            theta = np.asarray(getattr(self.model, "theta", np.zeros(self.task.n_u)), dtype=float)
-            lin = self._lin_record = (self.A_s, self.task, Kx, Ku, self.x_s.copy(), self.u_s + theta)
-        return lin
 
     def _write(self) -> None:
         """Write the current model, target and terminal weight into the solver (after a change).
@@ -566,11 +419,12 @@ class Controller(abc.ABC):
         On a tracking task the target is the current one, with its feed-forward:
         ``u = u_t(t) - K (z - z_t(t))``.
         """
-        pre = self._preview(0)
+        target = self.target
+        pre = target.preview(self._k, 0)
         if pre is None:
-            return self.u_s - self._backup.K @ (self._regulated_state(x) - self.z_s)
+            return target.u_s - target.riccati.K @ (self._regulated_state(x) - target.z_s)
         _, X, U = pre
-        return U[0] - self._backup.K @ (self._regulated_state(x) - self._regulated_state(X[0]))
+        return U[0] - target.riccati.K @ (self._regulated_state(x) - self._regulated_state(X[0]))
 
     def _clip(self, u: np.ndarray) -> np.ndarray:
         # two ufuncs: np.clip's Python dispatch costs more than the clip on these small arrays
@@ -598,7 +452,7 @@ class Controller(abc.ABC):
         x = x.reshape(-1)
         if x.shape != (self.task.n_x,):
             raise ShapeError(f"{self.name}.act: x: expected shape ({self.task.n_x},), received shape {x.shape}")
-        if not _all_finite(x):
+        if not all_finite(x):
             raise DataError(f"{self.name}.act: x: expected a finite measured state, received {x.tolist()}")
         return x
 
@@ -638,7 +492,7 @@ class Controller(abc.ABC):
                 plan.x = px = px if px.flags.writeable else px.copy()
                 px[0] = x
                 plan.x.setflags(write=False)
-        ok = plan is not None and plan.success and _all_finite(plan.u) and (plan.x is None or _all_finite(plan.x))
+        ok = plan is not None and plan.success and all_finite(plan.u) and (plan.x is None or all_finite(plan.x))
         if plan is not None and not ok and not message:
             message = "non-finite plan" if plan.success else f"solver status {plan.status!r}"
         fallback, pred_x, pred_u = None, None, None
@@ -671,14 +525,14 @@ class Controller(abc.ABC):
         status = plan.status if plan is not None else f"error: {message}"
         self.history.append(StepInfo._record(
             status, bool(ok), int(plan.iterations) if plan is not None else 0, time.perf_counter() - t0,
-            float(plan.solver_time) if plan is not None else 0.0, fallback, _readonly(pred_x), _readonly(pred_u),
+            float(plan.solver_time) if plan is not None else 0.0, fallback, readonly(pred_x), readonly(pred_u),
             message))
         self._k += 1
         return u
 
     def _solver_errors(self) -> tuple[type[BaseException], ...]:
         """Exceptions of ``_solve`` that mean "this solve failed" (subclasses add solver-specific ones)."""
-        return _NUMERICAL_ERRORS
+        return NUMERICAL_ERRORS
 
     def __repr__(self) -> str:
         model = getattr(self.model, "name", "?")
@@ -754,4 +608,4 @@ def terminal_weight(ctrl: Controller) -> np.ndarray:
             C = np.asarray(ctrl.model.C, dtype=float)
             return C.T @ np.asarray(ctrl.task.P) @ C
         return np.array(ctrl.task.P)
-    return np.array(ctrl._backup.P)
+    return np.array(ctrl.target.riccati.P)

@@ -4,7 +4,7 @@ The model predicts with ``z+ = A z + B u``, ``x = C z`` from ``z_0 = lift(x)``. 
 controller is :class:`~idcontrol.control.linear_mpc.LinearMPC` on that predictor --
 the same builder, slack scaling and OSQP accuracy settings -- in its *condensed* form:
 with deviations ``dz = z - z_s``, ``du = u - u_s`` from the model's steady state
-(``z_s = lift(x_s)``, see :meth:`~idcontrol.control.base.Controller._set_target`) the
+(``z_s = lift(x_s)``, see :meth:`~idcontrol.control.target.Target.compute`) the
 lifted states are eliminated through the dynamics,
 
     dZ = Phi dz_0 + Gamma dU,     dX = (I_N kron C) dZ,

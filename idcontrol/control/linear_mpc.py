@@ -65,7 +65,6 @@ from ..errors import ControllerWarning, ModelError, OptionError, check_bool, che
 from ._osqp import FixedPattern, OSQPLoop, OSQPOptions, PatternedMatrix, osqp_settings
 from .base import Controller, Plan, Shift, soft_bounded, terminal_weight
 from .daqp_qp import DAQP_WARM_STARTS, DAQPLoop, active_set, daqp_settings
-from .tracking import AffineModel, SteadyStates
 
 __all__ = ["LinearMPC", "MPCOptions", "LinearMPCOptions", "QPData", "QP_SOLVERS", "DAQP_MAX_VARIABLES"]
 
@@ -229,6 +228,9 @@ class LinearMPC(Controller):
     name = "mpc"
     Options: ClassVar[type] = MPCOptions
     condensed: ClassVar[bool] = False
+    # the targets along a reference are those of the QP's own prediction model: outside the lifted space
+    # the affine model x_s + A_s dx + B_s du + c (an affine map of the reference, computed once)
+    _tracking = "linearisation"
 
     def _solver_errors(self):
         return self._errors
@@ -444,19 +446,6 @@ class LinearMPC(Controller):
         return Plan(u=self.u_s + v[:N * n_u].reshape(N, n_u), x=X, status=status, success=success,
                     iterations=iters, solver_time=t_solver, warm=(v, lam))
 
-    def _tracking_for(self, model, task, x_s, u_s, A_s, B_s) -> SteadyStates:
-        """Targets along the reference: those of the QP's own prediction model.
-
-        Outside the lifted space that is the affine model ``x_s + A_s dx + B_s du + c``
-        (the linearisation at the nominal target), whose steady states are an affine map
-        of the reference computed once; in the lifted space, the model's own (affine for
-        DMDc, per point and cached for EDMDc).
-        """
-        if self.lifted:
-            return super()._tracking_for(model, task, x_s, u_s, A_s, B_s)
-        c = np.asarray(model.predict(x_s, u_s), dtype=float) - x_s
-        return SteadyStates(AffineModel(A_s, B_s, x_s, u_s, c), task, linear=True, where=self._where)
-
     def _reference_weights(self) -> None:
         """The matrices of the tracking term of the linear cost (from the current model and P)."""
         C = self._output_matrix()
@@ -493,10 +482,10 @@ class LinearMPC(Controller):
         """Constant ``c`` of the dynamics rows: the target's own residual ``f(x_s, u_s) - x_s``.
 
         Zero in the lifted space: ``z_s = lift(x_s)`` is regulated with the lifted recursion
-        as it is (see :meth:`Controller._set_target`)."""
+        as it is (see :meth:`Target.compute <idcontrol.control.target.Target.compute>`)."""
         if self.lifted:
             return np.zeros(self.A_s.shape[0])
-        return self._target_prediction() - self.x_s
+        return self.target.prediction() - self.x_s
 
     def _fill_bounds(self) -> None:
         """Bounds that depend on the target: the drift of an inexact equilibrium and the shifted boxes."""

@@ -40,8 +40,8 @@ class LQR(Controller):
         self._write()
 
     def _write(self) -> None:
-        self.K = self._backup.K
-        self.riccati_method = self._backup.method
+        self.K = self.target.riccati.K
+        self.riccati_method = self.target.riccati.method
 
     def _accept_model(self, model):
         model = super()._accept_model(model)

@@ -389,11 +389,11 @@ class NonlinearMPC(Controller):
         N, k = self._dims[0], self.options.stage_steps
         if k == 1:
             pre = self._preview(N)
-        elif self._along is None:
+        elif self.target.along is None:
             pre = None
         else:                       # the reference at the stage boundaries, k plant steps apart
             dt = float(self.model.dt)
-            X, U = self._along(self.task.reference.window(self._k * dt, N, k * dt))
+            X, U = self.target.along(self.task.reference.window(self._k * dt, N, k * dt))
             pre = None, X, U
         if pre is None:
             return np.concatenate([x, self._p_rest])

@@ -28,7 +28,7 @@ same QP; the NMPC is built with ``parametric=True`` so ``d`` is a parameter of i
 Nor is the target solved again: a new ``d`` moves it by its derivative with respect to
 ``u_ref`` (in ``v = u + d`` the problem is the same with ``u_ref`` moved), and the
 linearisation, Riccati solution and QP matrices stay
-(:meth:`Controller._input_shift_target <idcontrol.control.base.Controller._input_shift_target>`,
+(:meth:`Target.input_shifted <idcontrol.control.target.Target.input_shifted>`,
 :meth:`SteadyStates.input_shifted <idcontrol.control.tracking.SteadyStates.input_shifted>`);
 ``examples/offset_free_cost.py`` measures what a step costs.
 

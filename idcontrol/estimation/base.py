@@ -46,7 +46,15 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ..errors import DataError, IncompatibleError, ShapeError, as_array, check_choice, check_options
+from ..errors import (
+    NUMERICAL_ERRORS,
+    DataError,
+    IncompatibleError,
+    ShapeError,
+    as_array,
+    check_choice,
+    check_options,
+)
 from ..models.interop import as_model
 from .covariance import check_covariance, covariances_from_data, default_covariances
 
@@ -54,9 +62,6 @@ __all__ = ["Estimator", "EstimatorOptions", "EstimateInfo", "Estimate", "Estimat
 
 #: the disturbance models an estimator can carry
 DISTURBANCES = ("input", "output", None)
-
-# numerical failures of one update that become a fallback (programming errors are not caught)
-_NUMERICAL_ERRORS: tuple[type[BaseException], ...] = (ArithmeticError, ValueError, RuntimeError, np.linalg.LinAlgError)
 
 
 class EstimatorWarning(UserWarning):
@@ -274,7 +279,7 @@ class Estimator(abc.ABC):
                 P = F @ self._P @ F.T + self.Q
                 if np.all(np.isfinite(s)) and np.all(np.isfinite(P)):
                     return s, P, "prediction"
-            except _NUMERICAL_ERRORS:
+            except NUMERICAL_ERRORS:
                 pass
         return self._s.copy(), self._P.copy(), "hold"
 
@@ -355,7 +360,7 @@ class Estimator(abc.ABC):
                 P = scipy.linalg.solve_discrete_are(F.T, self.H.T, self.Q + 1e-12 * np.eye(self.n_s), self.R)
             if np.all(np.isfinite(P)) and np.linalg.eigvalsh(0.5 * (P + P.T)).min() > -1e-9:
                 return 0.5 * (P + P.T)
-        except _NUMERICAL_ERRORS:
+        except NUMERICAL_ERRORS:
             pass
         return 100.0 * self.Q + 1e-9 * np.eye(self.n_s)
 
@@ -432,7 +437,7 @@ class Estimator(abc.ABC):
         try:
             with np.errstate(all="ignore"):
                 est = self._update(y, u)
-        except _NUMERICAL_ERRORS as exc:
+        except NUMERICAL_ERRORS as exc:
             message = f"{type(exc).__name__}: {exc}"
         ok = est is not None and est.success and bool(np.all(np.isfinite(est.s))) \
             and bool(np.all(np.isfinite(est.P)))
