@@ -175,6 +175,22 @@ def test_solver_is_set_up_once_and_only_updated(cart, monkeypatch):
     assert calls == {"setup": 0, "update": 20}
 
 
+def test_the_controller_solves_the_formulation_it_chose(cart):
+    """osqp: the sparse QP (qp_sparse); daqp: the condensed one (qp_condensed); the same problem either way."""
+    from idcontrol.control.qp_condensed import CondensedQP
+    from idcontrol.control.qp_sparse import SparseQP
+    env, traj, task = cart
+    model = ic.identify("true", traj)
+    sparse = make_controller("mpc", model, task, qp_solver="osqp", **TIGHT)
+    condensed = make_controller("mpc", model, task, qp_solver="daqp")
+    assert type(sparse.qp) is SparseQP and sparse.solver is sparse.qp.solver and not sparse.condensed
+    assert type(condensed.qp) is CondensedQP and condensed.qp.qp_solver == "daqp" and condensed.condensed
+    assert condensed.qp.sparse.layout == sparse.qp.layout          # condensed from the same assembly
+    # at the bounds (accelerating, braking past the goal, 0.25 m from the wall) and inside them
+    for x in ([0.0, 0.0], [29.5, 1.0], [28.5, 0.5], [28.9, -0.3]):
+        np.testing.assert_allclose(sparse.act(x), condensed.act(x), atol=1e-5)
+
+
 def test_daqp_is_set_up_once_and_only_updated(cart):
     """The DAQP path: one setup at construction, then per step one update of the linear term
     and bounds (no matrices, no active set while the previous plan is one step old) and one solve."""
@@ -199,7 +215,7 @@ def test_daqp_is_set_up_once_and_only_updated(cart):
             self.calls["solve"] += 1
             return self.model.solve()
 
-    counting = ctrl._dloop.model = Counting(ctrl._dloop.model)
+    counting = ctrl.qp._dloop.model = Counting(ctrl.qp._dloop.model)
     rollout(env, ctrl, task, [0.0, 0.0], 20)
     # the first step starts cold (an explicit empty active set), the others from DAQP's own
     assert counting.calls == {"setup": 0, "update": 20, "solve": 20, "sense": 1}

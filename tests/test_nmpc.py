@@ -59,10 +59,10 @@ def test_relinearized_mpc_updates_matrix_values_in_place(plant):
     """With relinearize=True the constraint matrix values change, the pattern does not."""
     env, true, _, task = plant
     ctrl = make_controller("mpc", true, task, relinearize=True)
-    A0 = ctrl._Acon.csc_data().copy()
+    A0 = ctrl.qp.Acon.csc_data().copy()
     res = rollout(env, ctrl, task, [0.0, 0.0, 0.3, 0.0], 60)            # 17 degrees: visibly nonlinear
     assert not res.terminated and all(i.success for i in res.infos)
-    A1 = ctrl._Acon.csc_data()
+    A1 = ctrl.qp.Acon.csc_data()
     assert A1.shape == A0.shape and not np.allclose(A1, A0)
 
 

@@ -352,7 +352,7 @@ def test_only_the_speed_command_loads_the_speed_package():
 # --- the hot-loop helpers the speed work added (idcontrol/control/_osqp.py) ---------------------------
 
 def test_shift_index_gathers_what_shift_blocks_computes():
-    from idcontrol.control._osqp import shift_blocks, shift_index
+    from idcontrol.control.base import shift_blocks, shift_index
     rng = np.random.default_rng(0)
     blocks = [(0, 6, 2), (12, 5, 1), (17, 5, 0), (17, 4, 3)]
     v = rng.normal(size=29)

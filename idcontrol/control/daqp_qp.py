@@ -7,11 +7,11 @@ few hundred variables at most) it solves exactly (to its primal tolerance 1e-6, 
 the active set identified) in a few microseconds when it starts from the right active
 set, which the previous plan shifted one step usually is.
 
-:class:`DAQPLoop` holds one ``daqp.Model`` and the row permutation between the
-builder's condensed rows (inputs, soft upper, soft lower, slacks; see
-:class:`~idcontrol.control.linear_mpc.LinearMPC`) and DAQP's order (simple bounds of
-``v = [du, s]`` first).  Per step it takes the new linear term and bounds, already in
-DAQP's order (the controller maps them once at setup), and starts from an active set:
+:class:`DAQPLoop` holds one ``daqp.Model``.  The condensed formulation
+(:class:`~idcontrol.control.qp_condensed.CondensedQP`) permutes its rows (inputs, soft
+upper, soft lower, slacks) into DAQP's order (simple bounds of ``v = [du, s]`` first)
+once at setup; per step the loop takes the new linear term and bounds, already in
+DAQP's order, and starts from an active set:
 
 * ``"previous"`` (the controller's default): the active set of the last solve, as
   DAQP's workspace holds it *with its factorisation*, so a step whose active set has

@@ -68,4 +68,4 @@ class KoopmanMPC(LinearMPC):
     @property
     def H(self) -> np.ndarray:
         nU = self.task.horizon * self.task.n_u
-        return 0.5 * self._Hc[:nU, :nU]
+        return 0.5 * self.qp.Hc[:nU, :nU]

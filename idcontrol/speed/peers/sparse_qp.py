@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ...control.base import soft_bounded
-from ...control.linear_mpc import _SLACK_SCALE
+from ...control.qp_sparse import SLACK_SCALE
 
 
 class SparseQP:
@@ -29,7 +29,7 @@ class SparseQP:
         self.du_lo, self.du_hi = task.u_min - self.u_s, task.u_max - self.u_s
         self.db_lo = task.x_min[self.bidx] - self.x_s[self.bidx]
         self.db_hi = task.x_max[self.bidx] - self.x_s[self.bidx]
-        self.l1, self.l2, self.scale = float(ctrl.options.slack_l1), float(ctrl.options.slack_l2), _SLACK_SCALE
+        self.l1, self.l2, self.scale = float(ctrl.options.slack_l1), float(ctrl.options.slack_l2), SLACK_SCALE
         self.iu = (self.N + 1) * self.n_x
 
     def build(self, x):
