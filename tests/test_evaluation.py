@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+from _data import record_pendulum_lqr
 
 import idcontrol as ic
 from idcontrol.data import Trajectory
@@ -29,11 +30,7 @@ def cart_true(cart_val):
 
 @pytest.fixture(scope="module")
 def pendulum_closed_loop():
-    env = ic.make_env("pendulum")
-    A, B = ic.identify("true", plant="pendulum").linearize(np.zeros(4), np.zeros(1))
-    excitation = ic.signals.ClosedLoopExcitation(ic.signals.stabilizing_gain(A, B),
-                                                 ic.signals.PRBS(amplitude=6.0, min_hold=5))
-    return [ic.collect(env, excitation, n_steps=300, seed=s) for s in (4, 5)]
+    return record_pendulum_lqr((4, 5), amplitude=6.0, min_hold=5, n_steps=300)
 
 
 class _Diverging(Model):

@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 import scipy.linalg
+from _data import record_pendulum_lqr
 
 import idcontrol as ic
 from idcontrol.data import Trajectory
@@ -18,26 +19,14 @@ from idcontrol.models.spectra import Spectrum, plot_eigenvalues, spectrum
 # --- data ---------------------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
-def cart_traj():
-    return ic.collect(ic.make_env("cart"), ic.signals.PRBS(amplitude=10.0), n_steps=500, seed=0)
-
-
-def _pendulum_closed_loop(seeds, amplitude=6.0):
-    env = ic.make_env("pendulum")
-    A, B = ic.identify("true", plant="pendulum").linearize(np.zeros(4), np.zeros(1))
-    excitation = ic.signals.ClosedLoopExcitation(ic.signals.stabilizing_gain(A, B),
-                                                 ic.signals.PRBS(amplitude=amplitude, min_hold=5))
-    return [ic.collect(env, excitation, n_steps=500, seed=s) for s in seeds]
+def pendulum_strong_train():
+    """The pendulum held up by LQR with a stronger dither than the shared data's (+-6 N, held 5 steps)."""
+    return record_pendulum_lqr([0, 1], amplitude=6.0, min_hold=5)
 
 
 @pytest.fixture(scope="module")
-def pendulum_train():
-    return _pendulum_closed_loop([0, 1])
-
-
-@pytest.fixture(scope="module")
-def pendulum_val():
-    return _pendulum_closed_loop([2, 3])
+def pendulum_strong_val():
+    return record_pendulum_lqr([2, 3], amplitude=6.0, min_hold=5)
 
 
 def _linear_record(A, B, n_steps, rng, hold=3, x0=None):
@@ -67,16 +56,16 @@ def _oscillator(dt=0.05, f=0.5, zeta=0.02):
 
 # --- DMDc -----------------------------------------------------------------------------------
 
-def test_dmdc_recovers_cart_A_B(cart_traj):
-    A_true, B_true = ic.identify("true", cart_traj).linearize(np.zeros(2), np.zeros(1))
-    model = ic.identify("dmdc", cart_traj)
+def test_dmdc_recovers_cart_A_B(cart_prbs):
+    A_true, B_true = ic.identify("true", cart_prbs).linearize(np.zeros(2), np.zeros(1))
+    model = ic.identify("dmdc", cart_prbs)
     assert isinstance(model, DMDcModel) and model.is_linear
     err_A, err_B = np.abs(model.A - A_true).max(), np.abs(model.B - B_true).max()
     print(f"cart DMDc: max|A - A_true| = {err_A:.3g}, max|B - B_true| = {err_B:.3g}, fit {model.fit_time:.4f} s")
     assert err_A < 1e-3 and err_B < 1e-3
     # The walls are what the clip mask removes: keeping those transitions biases (A, B).
-    assert cart_traj.clipped.any()
-    kept = ic.identify("dmdc", cart_traj, keep_clipped=True)
+    assert cart_prbs.clipped.any()
+    kept = ic.identify("dmdc", cart_prbs, keep_clipped=True)
     err_kept = max(np.abs(kept.A - A_true).max(), np.abs(kept.B - B_true).max())
     assert err_kept > 10 * max(err_A, err_B)
 
@@ -105,10 +94,10 @@ def test_dmdc_list_of_trajectories_is_one_data_set():
 
 
 @pytest.mark.parametrize("svd_rank, svd_output_rank", [(None, None), (3, None), (3, 1), (2, 2)])
-def test_dmdc_physical_matrices_reproduce_pykoopman(cart_traj, svd_rank, svd_output_rank):
+def test_dmdc_physical_matrices_reproduce_pykoopman(cart_prbs, svd_rank, svd_output_rank):
     # pykoopman's A, B are in reduced SVD coordinates; ours must predict what it predicts.
-    model = ic.identify("dmdc", cart_traj, svd_rank=svd_rank, svd_output_rank=svd_output_rank)
-    X, U, _ = cart_traj.transitions()
+    model = ic.identify("dmdc", cart_prbs, svd_rank=svd_rank, svd_output_rank=svd_output_rank)
+    X, U, _ = cart_prbs.transitions()
     np.testing.assert_allclose(model.predict(X, U), model.koopman_.predict(X, U), atol=1e-10)
     rank = model.info["svd_output_rank"]
     assert np.linalg.matrix_rank(model.A, tol=1e-10) <= rank
@@ -147,11 +136,11 @@ def test_tls_noise_std_weights_states():
         ic.identify("dmdc", tr, method="tls", noise_std=[1.0, -1.0])
 
 
-def test_dmdc_simulate_predict_linearize(cart_traj):
-    model = ic.identify("dmdc", cart_traj)
-    u = cart_traj.u[:40]
-    sim = model.simulate(cart_traj.x[0], u)
-    x = cart_traj.x[0]
+def test_dmdc_simulate_predict_linearize(cart_prbs):
+    model = ic.identify("dmdc", cart_prbs)
+    u = cart_prbs.u[:40]
+    sim = model.simulate(cart_prbs.x[0], u)
+    x = cart_prbs.x[0]
     for k in range(40):
         x = model.predict(x, u[k])
         np.testing.assert_allclose(sim[k + 1], x, atol=1e-12)
@@ -159,25 +148,25 @@ def test_dmdc_simulate_predict_linearize(cart_traj):
     np.testing.assert_array_equal(A, model.A)
     np.testing.assert_array_equal(B, model.B)
     np.testing.assert_array_equal(model.C, np.eye(2))
-    np.testing.assert_array_equal(model.lift(cart_traj.x), cart_traj.x)
+    np.testing.assert_array_equal(model.lift(cart_prbs.x), cart_prbs.x)
     f = model.casadi_step()
-    X, U, _ = cart_traj.transitions()
+    X, U, _ = cart_prbs.transitions()
     np.testing.assert_allclose(np.array(f(X.T, U.T)).T, model.predict(X, U), atol=1e-9)
 
 
-def test_dmdc_options_are_checked(cart_traj):
+def test_dmdc_options_are_checked(cart_prbs):
     with pytest.raises(TypeError, match="svd_rnak"):
-        ic.identify("dmdc", cart_traj, svd_rnak=2)
+        ic.identify("dmdc", cart_prbs, svd_rnak=2)
     with pytest.raises(OptionError):
-        fit_dmdc(cart_traj, observables="rbf")
+        fit_dmdc(cart_prbs, observables="rbf")
     with pytest.raises(UnknownNameError, match="lstsq"):
-        ic.identify("dmdc", cart_traj, method="optimized")
+        ic.identify("dmdc", cart_prbs, method="optimized")
     with pytest.raises(DataError, match="svd_rank"):
-        ic.identify("dmdc", cart_traj, svd_rank=6)  # more than n_x + n_u = 3
+        ic.identify("dmdc", cart_prbs, svd_rank=6)  # more than n_x + n_u = 3
     with pytest.raises(DataError, match="svd_output_rank"):
-        ic.identify("dmdc", cart_traj, svd_rank=3, svd_output_rank=3)  # more than n_x
+        ic.identify("dmdc", cart_prbs, svd_rank=3, svd_output_rank=3)  # more than n_x
     with pytest.raises(IncompatibleError, match="svd_rank"):
-        ic.identify("dmdc", cart_traj, method="fb", svd_rank=2)
+        ic.identify("dmdc", cart_prbs, method="fb", svd_rank=2)
     with pytest.raises(DataError):
         ic.identify("dmdc", None)
 
@@ -205,11 +194,11 @@ _OBSERVABLE_CASES = {
 
 
 @pytest.mark.parametrize("case", list(_OBSERVABLE_CASES))
-def test_edmdc_casadi_matches_numpy(pendulum_train, case):
-    model = ic.identify("edmdc", pendulum_train, **_OBSERVABLE_CASES[case])
+def test_edmdc_casadi_matches_numpy(pendulum_strong_train, case):
+    model = ic.identify("edmdc", pendulum_strong_train, **_OBSERVABLE_CASES[case])
     assert isinstance(model, EDMDcModel)
     rng = np.random.default_rng(1)
-    X = np.vstack([pendulum_train[0].x[::7], rng.normal(0, 0.5, (20, 4))])
+    X = np.vstack([pendulum_strong_train[0].x[::7], rng.normal(0, 0.5, (20, 4))])
     U = rng.normal(0, 5, (X.shape[0], 1))
     Z = model.lift(X)
     assert Z.shape == (X.shape[0], model.n_z)
@@ -221,19 +210,19 @@ def test_edmdc_casadi_matches_numpy(pendulum_train, case):
     assert len(model.observable_names) == model.n_z
 
 
-def test_fitted_models_pickle(pendulum_train):
+def test_fitted_models_pickle(pendulum_strong_train):
     import pickle
-    x, u = pendulum_train[0].x[:20], pendulum_train[0].u[:20]
-    for model in (ic.identify("dmdc", pendulum_train),
-                  ic.identify("edmdc", pendulum_train, observables=["auto", "rbf", "polynomial"], n_centers=5)):
+    x, u = pendulum_strong_train[0].x[:20], pendulum_strong_train[0].u[:20]
+    for model in (ic.identify("dmdc", pendulum_strong_train),
+                  ic.identify("edmdc", pendulum_strong_train, observables=["auto", "rbf", "polynomial"], n_centers=5)):
         model.casadi_step()
         clone = pickle.loads(pickle.dumps(model))
         np.testing.assert_array_equal(clone.predict(x, u), model.predict(x, u))
         np.testing.assert_allclose(np.array(clone.casadi_step()(x.T, u.T)).T, model.predict(x, u), atol=1e-9)
 
 
-def test_edmdc_linearize_matches_finite_differences(pendulum_train):
-    model = ic.identify("edmdc", pendulum_train, observables=["trig", "trig_products", "rbf"], n_centers=6)
+def test_edmdc_linearize_matches_finite_differences(pendulum_strong_train):
+    model = ic.identify("edmdc", pendulum_strong_train, observables=["trig", "trig_products", "rbf"], n_centers=6)
     rng = np.random.default_rng(2)
     for _ in range(3):
         x0, u0 = rng.normal(0, 0.2, 4), rng.normal(0, 2, 1)
@@ -246,9 +235,9 @@ def test_edmdc_linearize_matches_finite_differences(pendulum_train):
         np.testing.assert_allclose(B, B_fd, atol=1e-6)
 
 
-def test_edmdc_simulate_equals_repeated_predict(pendulum_train):
-    model = ic.identify("edmdc", pendulum_train)
-    tr = pendulum_train[1]
+def test_edmdc_simulate_equals_repeated_predict(pendulum_strong_train):
+    model = ic.identify("edmdc", pendulum_strong_train)
+    tr = pendulum_strong_train[1]
     sim = model.simulate(tr.x[0], tr.u[:30])
     x = tr.x[0]
     for k in range(30):
@@ -259,12 +248,12 @@ def test_edmdc_simulate_equals_repeated_predict(pendulum_train):
     np.testing.assert_allclose(lifted[1], sim[1], atol=1e-12)
 
 
-def test_edmdc_on_pendulum_closed_loop(pendulum_train, pendulum_val):
-    dmdc = ic.identify("dmdc", pendulum_train)
-    edmdc = ic.identify("edmdc", pendulum_train)
-    print(f"fit times on {sum(t.n_steps for t in pendulum_train)} samples: DMDc {dmdc.fit_time:.4f} s, "
+def test_edmdc_on_pendulum_closed_loop(pendulum_strong_train, pendulum_strong_val):
+    dmdc = ic.identify("dmdc", pendulum_strong_train)
+    edmdc = ic.identify("edmdc", pendulum_strong_train)
+    print(f"fit times on {sum(t.n_steps for t in pendulum_strong_train)} samples: DMDc {dmdc.fit_time:.4f} s, "
           f"EDMDc {edmdc.fit_time:.4f} s (n_z = {edmdc.n_z}: {edmdc.observable_names})")
-    s_d, s_e = ic.evaluate_model(dmdc, pendulum_val), ic.evaluate_model(edmdc, pendulum_val)
+    s_d, s_e = ic.evaluate_model(dmdc, pendulum_strong_val), ic.evaluate_model(edmdc, pendulum_strong_val)
     print(s_d.summary())
     print(s_e.summary())
     for s in (s_d, s_e):
@@ -275,70 +264,70 @@ def test_edmdc_on_pendulum_closed_loop(pendulum_train, pendulum_val):
     assert s_e.k_step(25)[2] < s_d.k_step(25)[2]
 
 
-def test_edmdc_regression_matches_pykoopman(pendulum_train):
+def test_edmdc_regression_matches_pykoopman(pendulum_strong_train):
     from idcontrol.data import stack_transitions
     from idcontrol.models.dmdc import _import_pykoopman
     pk = _import_pykoopman()
-    model = ic.identify("edmdc", pendulum_train, observables=["auto", "rbf"], n_centers=10)
-    X, U, Y = stack_transitions(pendulum_train)
+    model = ic.identify("edmdc", pendulum_strong_train, observables=["auto", "rbf"], n_centers=10)
+    X, U, Y = stack_transitions(pendulum_strong_train)
     Z, Zp = model.lift(X), model.lift(Y)
     ref = pk.Koopman(regressor=pk.regression.EDMDc()).fit(Z, y=Zp, u=U)
     np.testing.assert_allclose(model.A, np.asarray(ref.A), atol=1e-6)
     np.testing.assert_allclose(model.B, np.asarray(ref.B), atol=1e-6)
 
 
-def test_edmdc_rbf_centres_are_seeded(pendulum_train):
-    a = ic.identify("edmdc", pendulum_train, observables="rbf", n_centers=10, seed=5)
-    b = ic.identify("edmdc", pendulum_train, observables="rbf", n_centers=10, seed=5)
-    c = ic.identify("edmdc", pendulum_train, observables="rbf", n_centers=10, seed=6)
+def test_edmdc_rbf_centres_are_seeded(pendulum_strong_train):
+    a = ic.identify("edmdc", pendulum_strong_train, observables="rbf", n_centers=10, seed=5)
+    b = ic.identify("edmdc", pendulum_strong_train, observables="rbf", n_centers=10, seed=5)
+    c = ic.identify("edmdc", pendulum_strong_train, observables="rbf", n_centers=10, seed=6)
     np.testing.assert_array_equal(a.A, b.A)
     assert not np.allclose(a.info["rbf"]["centers"], c.info["rbf"]["centers"])
     fit_times = {}
     for obs in ("auto", "rbf", "polynomial"):
-        fit_times[obs] = ic.identify("edmdc", pendulum_train, observables=obs).fit_time
+        fit_times[obs] = ic.identify("edmdc", pendulum_strong_train, observables=obs).fit_time
     print("EDMDc fit times (s):", json.dumps(fit_times))
 
 
-def test_edmdc_ridge_shrinks_coefficients(pendulum_train):
-    plain = ic.identify("edmdc", pendulum_train, observables="polynomial", degree=3)
-    ridge = ic.identify("edmdc", pendulum_train, observables="polynomial", degree=3, ridge=1e-3)
+def test_edmdc_ridge_shrinks_coefficients(pendulum_strong_train):
+    plain = ic.identify("edmdc", pendulum_strong_train, observables="polynomial", degree=3)
+    ridge = ic.identify("edmdc", pendulum_strong_train, observables="polynomial", degree=3, ridge=1e-3)
     assert np.linalg.norm(ridge.A[:, 4:]) < np.linalg.norm(plain.A[:, 4:])
 
 
-def test_edmdc_on_cart_without_angles_is_dmdc(cart_traj):
-    model = ic.identify("edmdc", cart_traj)
+def test_edmdc_on_cart_without_angles_is_dmdc(cart_prbs):
+    model = ic.identify("edmdc", cart_prbs)
     assert model.n_z == 2
-    np.testing.assert_allclose(model.A, ic.identify("dmdc", cart_traj).A, atol=1e-10)
+    np.testing.assert_allclose(model.A, ic.identify("dmdc", cart_prbs).A, atol=1e-10)
 
 
-def test_edmdc_options_and_observables_are_checked(cart_traj, pendulum_train):
+def test_edmdc_options_and_observables_are_checked(cart_prbs, pendulum_strong_train):
     with pytest.raises(TypeError, match="n_centres"):
-        ic.identify("edmdc", cart_traj, n_centres=5)
+        ic.identify("edmdc", cart_prbs, n_centres=5)
     with pytest.raises(UnknownNameError, match="fb"):
-        fit_edmdc(cart_traj, method="ols")
+        fit_edmdc(cart_prbs, method="ols")
     with pytest.raises(IncompatibleError, match="ridge"):
-        fit_edmdc(cart_traj, method="fb", ridge=1.0)
+        fit_edmdc(cart_prbs, method="fb", ridge=1.0)
     with pytest.raises(IncompatibleError, match="noise_std"):
-        fit_edmdc(cart_traj, method="iv", noise_std=[1.0, 1.0])
+        fit_edmdc(cart_prbs, method="iv", noise_std=[1.0, 1.0])
     with pytest.raises(IncompatibleError, match="noise_std"):
-        fit_edmdc(cart_traj, method="fb", noise_std=[1.0, 1.0])
+        fit_edmdc(cart_prbs, method="fb", noise_std=[1.0, 1.0])
     with pytest.raises(DataError, match="noise_std"):
-        fit_edmdc(cart_traj, method="tls", noise_std=[1.0, -1.0])
+        fit_edmdc(cart_prbs, method="tls", noise_std=[1.0, -1.0])
     with pytest.raises(DataError, match=r"expected shape \(2,\)"):
-        fit_edmdc(cart_traj, method="tls", noise_std=[1.0, 1.0, 1.0])
+        fit_edmdc(cart_prbs, method="tls", noise_std=[1.0, 1.0, 1.0])
     with pytest.raises(DataError, match="angle"):
-        ic.identify("edmdc", cart_traj, observables="trig")
+        ic.identify("edmdc", cart_prbs, observables="trig")
     with pytest.raises(UnknownNameError, match="rbf"):
-        ic.identify("edmdc", cart_traj, observables="fourier")
+        ic.identify("edmdc", cart_prbs, observables="fourier")
     with pytest.raises(DataError, match="disagree"):
         bad = ("g", lambda x: x[:, 0] ** 2, lambda x: x[0] ** 3)
-        ic.identify("edmdc", pendulum_train, observables=["trig", bad])
+        ic.identify("edmdc", pendulum_strong_train, observables=["trig", bad])
     with pytest.raises(DataError, match="twice"):
-        ic.identify("edmdc", pendulum_train, observables=["auto", "trig"])
+        ic.identify("edmdc", pendulum_strong_train, observables=["auto", "trig"])
     with pytest.raises(DataError, match="degree"):
-        ic.identify("edmdc", cart_traj, observables="polynomial", degree=1)
+        ic.identify("edmdc", cart_prbs, observables="polynomial", degree=1)
     with pytest.raises(DataError, match="trig_states"):
-        ic.identify("edmdc", pendulum_train, observables="trig", trig_states=["phi"])
+        ic.identify("edmdc", pendulum_strong_train, observables="trig", trig_states=["phi"])
 
 
 def test_edmdc_tls_fb_iv_reduce_noise_bias():
@@ -373,11 +362,11 @@ def test_edmdc_tls_fb_iv_reduce_noise_bias():
     assert mean["iv"] < mean["lstsq"] / 3
 
 
-def test_edmdc_robust_methods_agree_with_lstsq_on_clean_data(pendulum_train):
-    ref = ic.identify("edmdc", pendulum_train)
+def test_edmdc_robust_methods_agree_with_lstsq_on_clean_data(pendulum_strong_train):
+    ref = ic.identify("edmdc", pendulum_strong_train)
     for method in ("tls", "fb", "iv"):
-        model = ic.identify("edmdc", pendulum_train, method=method)
-        X, U, Y = (np.vstack(a) for a in zip(*(tr.transitions() for tr in pendulum_train)))
+        model = ic.identify("edmdc", pendulum_strong_train, method=method)
+        X, U, Y = (np.vstack(a) for a in zip(*(tr.transitions() for tr in pendulum_strong_train)))
         rmse = np.sqrt(((model.predict(X, U) - Y) ** 2).mean(axis=0))
         rmse_ref = np.sqrt(((ref.predict(X, U) - Y) ** 2).mean(axis=0))
         # TLS and FB trade some variance on clean data for no noise bias: a few times
@@ -404,8 +393,8 @@ def test_spectrum_of_oscillator():
     assert "damping" in spec.table()
 
 
-def test_spectrum_of_lifted_model_and_linearisation(pendulum_train):
-    edmdc = ic.identify("edmdc", pendulum_train)
+def test_spectrum_of_lifted_model_and_linearisation(pendulum_strong_train):
+    edmdc = ic.identify("edmdc", pendulum_strong_train)
     spec = spectrum(edmdc)
     assert spec.eigenvalues.shape == (edmdc.n_z,) and spec.modes.shape == (4, edmdc.n_z)
     true = ic.identify("true", plant="pendulum")
@@ -415,11 +404,11 @@ def test_spectrum_of_lifted_model_and_linearisation(pendulum_train):
     assert lin.spectral_radius > 1  # the upright pendulum is unstable
 
 
-def test_plot_eigenvalues(pendulum_train):
+def test_plot_eigenvalues(pendulum_strong_train):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    models = {"DMDc": ic.identify("dmdc", pendulum_train), "EDMDc": ic.identify("edmdc", pendulum_train)}
+    models = {"DMDc": ic.identify("dmdc", pendulum_strong_train), "EDMDc": ic.identify("edmdc", pendulum_strong_train)}
     ax = plot_eigenvalues(models)
     labels = [t.get_text() for t in ax.get_legend().get_texts()]
     assert labels[0] == "unit circle" and any(l.startswith("DMDc") for l in labels) \

@@ -11,6 +11,7 @@ from idcontrol.control import Task, cart_task, make_controller
 from idcontrol.control.riccati import RiccatiWarning
 from idcontrol.errors import IncompatibleError
 from idcontrol.models import LiftedLinearModel
+from idcontrol.models.interop import IdentityLifted
 
 TIGHT = dict(eps_abs=1e-10, eps_rel=1e-10, polishing=True, max_iter=200000)
 
@@ -38,23 +39,6 @@ def _fit_poly_lift(traj):
     return PolyLift(AB[:, :4], AB[:, 4:], np.eye(2, 4), dt=traj.dt, n_x=2, n_u=1)
 
 
-class Identity(LiftedLinearModel):
-    name = "identity_lift"
-
-    def _lift(self, x):
-        return x
-
-    def _casadi_lift(self, x):
-        return x
-
-
-@pytest.fixture(scope="module")
-def cart():
-    env = ic.make_env("cart")
-    traj = ic.collect(env, ic.signals.PRBS(amplitude=10.0), n_steps=500, seed=0)
-    return env, traj, cart_task()
-
-
 @pytest.mark.parametrize("seed", range(6))
 def test_unconstrained_koopman_mpc_with_identity_lift_is_lqr(seed):
     import control
@@ -65,7 +49,7 @@ def test_unconstrained_koopman_mpc_with_identity_lift_is_lqr(seed):
     B = rng.normal(size=(n_x, 1))
     Q, R = np.diag(rng.uniform(0.5, 2.0, n_x)), np.array([[rng.uniform(0.1, 1.0)]])
     task = Task(x_ref=np.zeros(n_x), Q=Q, R=R, horizon=int(rng.integers(1, 20)))
-    ctrl = make_controller("koopman_mpc", Identity(A, B, np.eye(n_x), dt=0.1, n_x=n_x, n_u=1), task, **TIGHT)
+    ctrl = make_controller("koopman_mpc", IdentityLifted(A, B, dt=0.1), task, **TIGHT)
     K, _, _ = control.dlqr(A, B, Q, R)
     x0 = rng.normal(size=n_x)
     np.testing.assert_allclose(ctrl.act(x0), -K @ x0, atol=1e-4)

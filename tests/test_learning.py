@@ -38,23 +38,6 @@ from idcontrol.learning import (
 )
 
 
-@pytest.fixture(scope="module")
-def pendulum_data():
-    env = ic.make_env("pendulum", max_steps=400)
-    exc = signals.closed_loop_excitation(env, dither=signals.PRBS(amplitude=3.0, min_hold=3))
-    return ic.collect(env, exc, n_steps=400, seed=0)
-
-
-@pytest.fixture(scope="module")
-def sindyc_model(pendulum_data):
-    return ic.identify("sindyc", pendulum_data)
-
-
-@pytest.fixture(scope="module")
-def dmdc_model(pendulum_data):
-    return ic.identify("dmdc", pendulum_data)
-
-
 def _random_linear(rng, n_x=3, n_u=1):
     A = np.eye(n_x) + 0.05 * rng.normal(size=(n_x, n_x))
     B = rng.normal(size=(n_x, n_u))
@@ -63,35 +46,35 @@ def _random_linear(rng, n_x=3, n_u=1):
 
 # --- parametric families -------------------------------------------------------------------------
 
-def test_linear_family_member_reproduces_dmdc(dmdc_model):
-    p = as_parametric(dmdc_model)
+def test_linear_family_member_reproduces_dmdc(pendulum_dmdc):
+    p = as_parametric(pendulum_dmdc)
     assert isinstance(p.family, LinearFamily) and p.is_linear
     rng = np.random.default_rng(0)
     x, u = rng.normal(size=(7, 4)), rng.normal(size=(7, 1))
-    assert np.allclose(p.predict(x, u), dmdc_model.predict(x, u), atol=1e-14)
+    assert np.allclose(p.predict(x, u), pendulum_dmdc.predict(x, u), atol=1e-14)
     f = p.casadi_step()
-    assert np.allclose(np.array(f(x[0], u[0])).ravel(), dmdc_model.predict(x[0], u[0]), atol=1e-14)
+    assert np.allclose(np.array(f(x[0], u[0])).ravel(), pendulum_dmdc.predict(x[0], u[0]), atol=1e-14)
     A, B = p.linearize(x[0], u[0])
-    assert np.array_equal(A, dmdc_model.A) and np.array_equal(B, dmdc_model.B)
+    assert np.array_equal(A, pendulum_dmdc.A) and np.array_equal(B, pendulum_dmdc.B)
 
 
-def test_sindyc_family_member_reproduces_the_fitted_model(sindyc_model):
-    p = as_parametric(sindyc_model)
-    assert isinstance(p.family, SINDyCFamily) and p.family.n_theta == 4 * len(sindyc_model.terms)
+def test_sindyc_family_member_reproduces_the_fitted_model(pendulum_sindyc):
+    p = as_parametric(pendulum_sindyc)
+    assert isinstance(p.family, SINDyCFamily) and p.family.n_theta == 4 * len(pendulum_sindyc.terms)
     rng = np.random.default_rng(1)
     x, u = 0.1 * rng.normal(size=(6, 4)), rng.normal(size=(6, 1))
-    assert np.allclose(p.predict(x, u), sindyc_model.predict(x, u), rtol=1e-12, atol=1e-14)
+    assert np.allclose(p.predict(x, u), pendulum_sindyc.predict(x, u), rtol=1e-12, atol=1e-14)
     f = p.casadi_step()
-    assert np.allclose(np.array(f(x[0], u[0])).ravel(), sindyc_model.predict(x[0], u[0]), rtol=1e-12, atol=1e-14)
-    for (a, b) in zip(p.linearize(x[0], u[0]), sindyc_model.linearize(x[0], u[0])):
+    assert np.allclose(np.array(f(x[0], u[0])).ravel(), pendulum_sindyc.predict(x[0], u[0]), rtol=1e-12, atol=1e-14)
+    for (a, b) in zip(p.linearize(x[0], u[0]), pendulum_sindyc.linearize(x[0], u[0])):
         assert np.allclose(a, b, rtol=1e-10, atol=1e-13)
 
 
-def test_family_refuses_a_model_of_another_structure(dmdc_model, sindyc_model):
+def test_family_refuses_a_model_of_another_structure(pendulum_dmdc, pendulum_sindyc):
     with pytest.raises(IncompatibleError, match="linear model"):
-        LinearFamily(4, 1, dt=0.02).theta_of(sindyc_model)
+        LinearFamily(4, 1, dt=0.02).theta_of(pendulum_sindyc)
     with pytest.raises(IncompatibleError, match="same library"):
-        family_of(sindyc_model).theta_of(dmdc_model)
+        family_of(pendulum_sindyc).theta_of(pendulum_dmdc)
     with pytest.raises(DataError, match="expected 20 parameters"):
         ParametricModel(LinearFamily(4, 1, dt=0.02), np.zeros(7))
 
@@ -133,24 +116,24 @@ def test_recursive_least_squares_with_forgetting_tracks_a_change():
     assert errs[199] < 1e-8 and errs[205] > 0.1 and errs[-1] < 1e-3 * errs[205]
 
 
-def test_sliding_window_refit_is_the_batch_fit_on_the_window(pendulum_data, sindyc_model):
+def test_sliding_window_refit_is_the_batch_fit_on_the_window(pendulum_data, pendulum_sindyc):
     """Fed the last `window` transitions, a refit gives fit_sindyc's coefficients (same threshold) on them."""
-    thr = sindyc_model.info["threshold"]
+    thr = pendulum_sindyc.info["threshold"]
     window = 200
     seg = pendulum_data.segment(pendulum_data.n_steps - window, pendulum_data.n_steps)
     batch = ic.identify("sindyc", seg, threshold=thr)
-    est = SlidingWindowSINDYc(sindyc_model, window=window, every=window)
+    est = SlidingWindowSINDYc(pendulum_sindyc, window=window, every=window)
     changed = [est.update(x, u, xn) for x, u, xn in zip(*pendulum_data.transitions())]
     assert sum(changed) == pendulum_data.n_steps // window and changed[-1]
     assert np.allclose(est.model.theta.reshape(4, -1), batch.coefficients_, rtol=1e-7, atol=1e-10)
 
 
-def test_known_models_switch_at_the_given_step(dmdc_model, sindyc_model):
-    est = KnownModels({0: dmdc_model, 3: sindyc_model})
+def test_known_models_switch_at_the_given_step(pendulum_dmdc, pendulum_sindyc):
+    est = KnownModels({0: pendulum_dmdc, 3: pendulum_sindyc})
     flags = [est.update(None, None, None) for _ in range(5)]
-    assert flags == [False, False, True, False, False] and est.model is sindyc_model
+    assert flags == [False, False, True, False, False] and est.model is pendulum_sindyc
     with pytest.raises(DataError, match="step 0"):
-        KnownModels({2: dmdc_model})
+        KnownModels({2: pendulum_dmdc})
 
 
 # --- controllers updated in place -------------------------------------------------------------------
@@ -173,20 +156,20 @@ def test_warm_started_riccati_update_equals_the_full_solution():
 TIGHT = dict(eps_abs=1e-9, eps_rel=1e-9, polishing=True, max_iter=100000, warm_start=False)
 
 
-def test_mpc_on_the_parametric_form_of_a_model_matches_mpc_on_the_model(dmdc_model):
+def test_mpc_on_the_parametric_form_of_a_model_matches_mpc_on_the_model(pendulum_dmdc):
     task = ic.control.pendulum_task()
-    a = LinearMPC(as_parametric(dmdc_model), task, **TIGHT)
-    b = ic.make_controller("mpc", dmdc_model, task, **TIGHT)
+    a = LinearMPC(as_parametric(pendulum_dmdc), task, **TIGHT)
+    b = ic.make_controller("mpc", pendulum_dmdc, task, **TIGHT)
     for x in ([0.0, 0.0, 0.1, 0.0], [0.5, -0.2, -0.05, 0.3]):
         assert np.allclose(a.act(x), b.act(x), atol=1e-6)
 
 
-def test_mpc_update_in_place_equals_a_rebuild(dmdc_model):
+def test_mpc_update_in_place_equals_a_rebuild(pendulum_dmdc):
     task = ic.control.pendulum_task()
     other = ic.identify("true", plant=ic.make_env("pendulum", masspole=0.2, length=1.5))
     A2, B2 = other.linearize(np.zeros(4), np.zeros(1))
     m2 = ParametricModel(LinearFamily(4, 1, dt=0.02), np.hstack([A2, B2]).ravel())
-    ctrl = LinearMPC(as_parametric(dmdc_model), task, **TIGHT)
+    ctrl = LinearMPC(as_parametric(pendulum_dmdc), task, **TIGHT)
     solver = ctrl.solver
     x = np.array([0.2, 0.0, 0.08, -0.1])
     u_before = ctrl.act(x)
@@ -200,23 +183,23 @@ def test_mpc_update_in_place_equals_a_rebuild(dmdc_model):
     assert np.allclose(ctrl.act(x), LinearMPC(m2, task.with_(x_ref=[0.5, 0, 0, 0]), **TIGHT).act(x), atol=1e-6)
 
 
-def test_a_controller_refuses_an_unusable_model(dmdc_model):
-    ctrl = LinearMPC(as_parametric(dmdc_model), ic.control.pendulum_task())
+def test_a_controller_refuses_an_unusable_model(pendulum_dmdc):
+    ctrl = LinearMPC(as_parametric(pendulum_dmdc), ic.control.pendulum_task())
     with pytest.raises(DataError, match="finite"):
         ParametricModel(LinearFamily(4, 1, dt=0.02), np.full(20, np.nan))
     bad = ParametricModel(LinearFamily(4, 1, dt=0.02), np.full(20, 1e200))     # predictions overflow
     assert not ctrl.update_model(bad)
-    assert np.array_equal(ctrl.model.theta, as_parametric(dmdc_model).theta)
+    assert np.array_equal(ctrl.model.theta, as_parametric(pendulum_dmdc).theta)
     assert ctrl.n_refused_updates == 1 and np.all(np.isfinite(ctrl.act([0, 0, 0.05, 0])))
 
 
-def test_parametric_nmpc_update_changes_parameters_only(sindyc_model, pendulum_data):
+def test_parametric_nmpc_update_changes_parameters_only(pendulum_sindyc, pendulum_data):
     task = ic.control.pendulum_task().with_(horizon=15)
-    ctrl = NonlinearMPC(sindyc_model, task, parametric=True, tol=1e-9, warm_start=False)
+    ctrl = NonlinearMPC(pendulum_sindyc, task, parametric=True, tol=1e-9, warm_start=False)
     solver = ctrl.solver
     x = np.array([0.1, 0.0, 0.06, 0.0])
     u0 = ctrl.act(x)
-    ref = ic.make_controller("nmpc", sindyc_model, task, tol=1e-9, warm_start=False)
+    ref = ic.make_controller("nmpc", pendulum_sindyc, task, tol=1e-9, warm_start=False)
     assert np.allclose(u0, ref.act(x), atol=1e-5)      # the same NLP as without parameters
     seg = pendulum_data.segment(0, 150)
     other = ic.identify("sindyc", seg, threshold=0.0)
@@ -249,11 +232,11 @@ def test_reference_schedule():
         ReferenceSchedule((1.0,), ((0.0,),))
 
 
-def test_run_online_records_updates_and_checks_the_controller(dmdc_model, pendulum_data):
+def test_run_online_records_updates_and_checks_the_controller(pendulum_dmdc, pendulum_data):
     task = ic.control.pendulum_task()
     env = ParameterChange(ic.make_env("pendulum"), 20, {"length": 1.5})
-    est = RecursiveDMDc(dmdc_model, data=pendulum_data)
-    res = run_online(env, LinearMPC(as_parametric(dmdc_model), task), task, 40, estimator=est,
+    est = RecursiveDMDc(pendulum_dmdc, data=pendulum_data)
+    res = run_online(env, LinearMPC(as_parametric(pendulum_dmdc), task), task, 40, estimator=est,
                      x0=[0, 0, 0.05, 0])
     assert res.n_steps == 40 and res.updated.all() and res.theta.shape == (41, 20)
     assert np.all(res.update_times > 0) and res.update_time_stats()["n"] == 40
@@ -268,10 +251,10 @@ def test_run_online_records_updates_and_checks_the_controller(dmdc_model, pendul
     with pytest.raises(DataError, match="update_model"):
         run_online(env, FixedPolicy(), task, 5, estimator=est)
     with pytest.raises(OptionError, match="estimater"):
-        run_online(env, LinearMPC(as_parametric(dmdc_model), task), task, 5, estimater=est)
+        run_online(env, LinearMPC(as_parametric(pendulum_dmdc), task), task, 5, estimater=est)
 
 
-def test_an_estimator_goes_to_run_closed_loop_directly(dmdc_model, pendulum_data):
+def test_an_estimator_goes_to_run_closed_loop_directly(pendulum_dmdc, pendulum_data):
     task = ic.control.pendulum_task()
     ref = ReferenceSchedule.shuttle([0.2, 0, 0, 0], [0, 0, 0, 0], 0.3, 1.0)
 
@@ -279,14 +262,15 @@ def test_an_estimator_goes_to_run_closed_loop_directly(dmdc_model, pendulum_data
         return ParameterChange(ic.make_env("pendulum"), 10, {"length": 1.5})
 
     def ctrl():
-        return LinearMPC(as_parametric(dmdc_model), task)
+        return LinearMPC(as_parametric(pendulum_dmdc), task)
 
-    res = ic.run_closed_loop(plant(), ctrl(), task, 30, 0, model_update=RecursiveDMDc(dmdc_model, data=pendulum_data),
-                             reference=ref, x0=[0, 0, 0.05, 0])
+    res = ic.run_closed_loop(plant(), ctrl(), task, 30, 0,
+                             model_update=RecursiveDMDc(pendulum_dmdc, data=pendulum_data), reference=ref,
+                             x0=[0, 0, 0.05, 0])
     assert res.updated.all() and res.update_times.shape == (30,)
     assert res.references[14, 0] == 0.2 and res.references[15, 0] == 0.0      # 0.3 s = step 15
     # run_online is this loop: without a dither its wrapper changes nothing
-    online = run_online(plant(), ctrl(), task, 30, estimator=RecursiveDMDc(dmdc_model, data=pendulum_data),
+    online = run_online(plant(), ctrl(), task, 30, estimator=RecursiveDMDc(pendulum_dmdc, data=pendulum_data),
                         reference=ref, x0=[0, 0, 0.05, 0])
     np.testing.assert_array_equal(online.x, res.x)
     np.testing.assert_array_equal(online.u, res.u)

@@ -111,13 +111,6 @@ def test_riccati_falls_back_without_crashing_on_redundant_coordinates():
 
 # --- the cart ------------------------------------------------------------------------------------
 
-@pytest.fixture(scope="module")
-def cart():
-    env = ic.make_env("cart")
-    traj = ic.collect(env, ic.signals.PRBS(amplitude=10.0), n_steps=500, seed=0)
-    return env, traj, cart_task()
-
-
 def _least_squares_model(traj):
     X, U, Y = traj.transitions()
     AB = np.linalg.lstsq(np.hstack([X, U]), Y, rcond=None)[0].T

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _data import record_cart_prbs
 
 import idcontrol as ic
 from idcontrol.control import make_controller
@@ -13,16 +14,8 @@ TIGHT = dict(eps_abs=1e-9, eps_rel=1e-9, max_iter=100000, warm_start=False)
 
 
 @pytest.fixture(scope="module")
-def pendulum_data():
-    env = ic.make_env("pendulum")
-    exc = ic.signals.closed_loop_excitation(env, dither=ic.signals.PRBS(amplitude=3.0, min_hold=3))
-    return ic.collect(env, exc, n_steps=400, seed=0)
-
-
-@pytest.fixture(scope="module")
 def cart_data():
-    env = ic.make_env("cart")
-    return ic.collect(env, ic.signals.PRBS(amplitude=10.0), n_steps=400, seed=0)
+    return record_cart_prbs(0, n_steps=400)
 
 
 def test_koopman_mpc_update_in_place_equals_a_rebuild(pendulum_data):

@@ -17,11 +17,12 @@ import warnings
 
 import numpy as np
 import pytest
+from _data import record_cart_prbs
 
 import idcontrol as ic
 from idcontrol.control import Task, make_controller
 from idcontrol.control.linear_mpc import LinearMPC
-from idcontrol.models import LiftedLinearModel
+from idcontrol.models.interop import IdentityLifted
 
 #: the contract: |u - u_exact| <= TOL * (u_max - u_min) at every step
 TOL = 0.01
@@ -37,18 +38,6 @@ def _dm(M):
     M = M.tocsc()
     M.sort_indices()
     return ca.DM(ca.Sparsity(M.shape[0], M.shape[1], M.indptr.tolist(), M.indices.tolist()), M.data)
-
-
-class IdentityLift(LiftedLinearModel):
-    """A linear model in the form of a lifted one (z = x): koopman_mpc on it is plain linear MPC."""
-
-    name = "identity_lift"
-
-    def _lift(self, x):
-        return x
-
-    def _casadi_lift(self, x):
-        return x
 
 
 class ExactQP:
@@ -71,15 +60,9 @@ class ExactQP:
 
 
 @pytest.fixture(scope="module")
-def data():
+def data(pendulum_data):
     """Training data per plant (the cart: PRBS; the pendulum: LQR plus dither)."""
-    out = {}
-    env = ic.make_env("cart")
-    out["cart"] = ic.collect(env, ic.signals.PRBS(amplitude=10.0), n_steps=400, seed=0)
-    env = ic.make_env("pendulum")
-    exc = ic.signals.closed_loop_excitation(env, dither=ic.signals.PRBS(amplitude=3.0, min_hold=3))
-    out["pendulum"] = ic.collect(env, exc, n_steps=400, seed=0)
-    return out
+    return {"cart": record_cart_prbs(0, n_steps=400), "pendulum": pendulum_data}
 
 
 def _closed_loop_errors(ctrl, task: Task, plant: str, x0, n_steps: int, on_step=None) -> np.ndarray:
@@ -195,8 +178,7 @@ def test_unconstrained_mpc_equals_dlqr_at_the_default_settings(seed, qp_solver, 
     task = Task(x_ref=np.zeros(n_x), Q=Q, R=R, horizon=15)
     K, _, _ = control.dlqr(A, B, Q, R)
     for name in ("mpc", "koopman_mpc"):
-        model = ic.LinearModel(A, B, dt=0.1) if name == "mpc" else IdentityLift(A, B, np.eye(n_x), dt=0.1, n_x=n_x,
-                                                                                n_u=1)
+        model = ic.LinearModel(A, B, dt=0.1) if name == "mpc" else IdentityLifted(A, B, dt=0.1)
         ctrl = make_controller(name, model, task, qp_solver=qp_solver)
         for _ in range(3):
             x0 = rng.normal(size=n_x)

@@ -2,41 +2,21 @@
 
 import numpy as np
 import pytest
+from _data import k_step_nrmse, record_cart_prbs
 
 import idcontrol as ic
 from idcontrol.errors import DataError, IncompatibleError, OptionError, UnknownNameError
 
-# --- data -------------------------------------------------------------------------------------------
-
-def _cart(seed):
-    return [ic.collect(ic.make_env("cart"), ic.signals.PRBS(amplitude=10.0), n_steps=500, seed=seed)]
-
-
-def _pendulum(seeds):
-    A, B = ic.identify("true", plant="pendulum").linearize(np.zeros(4), np.zeros(1))
-    K = ic.signals.stabilizing_gain(A, B)
-    excitation = ic.signals.ClosedLoopExcitation(gain=K, dither=ic.signals.PRBS(amplitude=3.0, min_hold=3))
-    return [ic.collect(ic.make_env("pendulum"), excitation, n_steps=500, seed=s) for s in seeds]
-
+# --- data: cart_prbs, pendulum_train, pendulum_val (tests/conftest.py) ------------------------------
 
 @pytest.fixture(scope="module")
-def cart_train():
-    return _cart(0)
+def cart_train(cart_prbs):
+    return [cart_prbs]
 
 
 @pytest.fixture(scope="module")
 def cart_val():
-    return _cart(5)
-
-
-@pytest.fixture(scope="module")
-def pendulum_train():
-    return _pendulum([0, 1])
-
-
-@pytest.fixture(scope="module")
-def pendulum_val():
-    return _pendulum([10, 11])
+    return [record_cart_prbs(5)]
 
 
 @pytest.fixture(scope="module")
@@ -59,18 +39,6 @@ def persistence_rms(trajs):
     """Error of the baseline that predicts x_{k+1} = x_k."""
     X, _, Y = ic.data.stack_transitions(trajs)
     return np.sqrt(np.mean((X - Y) ** 2, axis=0))
-
-
-def k_step_nrmse(model, trajs, k=25):
-    errors = []
-    for tr in trajs:
-        starts = np.arange(tr.n_steps - k + 1)
-        x = tr.x[starts]
-        for i in range(k):
-            x = model.predict(x, tr.u[starts + i])
-        errors.append(x - tr.x[starts + k])
-    e = np.concatenate(errors)
-    return np.sqrt(np.mean(e ** 2, axis=0)) / np.concatenate([tr.x for tr in trajs]).std(axis=0)
 
 
 def assert_casadi_matches_predict(model, scale, u_scale, n=20, seed=0):

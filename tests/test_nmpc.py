@@ -14,16 +14,11 @@ DT = 0.02
 
 
 @pytest.fixture(scope="module")
-def plant():
-    env = ic.make_env("pendulum")
-    true = ic.identify("true", plant="pendulum")
-    A, B = true.linearize(np.zeros(4), np.zeros(1))
-    excitation = ic.signals.ClosedLoopExcitation(gain=ic.signals.stabilizing_gain(A, B),
-                                                 dither=ic.signals.PRBS(amplitude=3.0, min_hold=3))
+def plant(pendulum_train):
     # 1000 closed-loop-excited steps: two episodes of 500 (the plant truncates at 500)
-    data = [ic.collect(env, excitation, n_steps=500, seed=s) for s in (0, 1)]
-    assert sum(tr.n_steps for tr in data) <= 1000
-    return env, true, ic.identify("sindyc", data), pendulum_task()
+    assert sum(tr.n_steps for tr in pendulum_train) <= 1000
+    return (ic.make_env("pendulum"), ic.identify("true", plant="pendulum"), ic.identify("sindyc", pendulum_train),
+            pendulum_task())
 
 
 def _reaches_target(res, task, within_s=5.0, band=0.02):

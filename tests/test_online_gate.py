@@ -18,7 +18,6 @@ import numpy as np
 import pytest
 
 import idcontrol as ic
-from idcontrol import signals
 from idcontrol.config import from_mapping
 from idcontrol.control.linear_mpc import LinearMPC
 from idcontrol.errors import ConfigError, DataError
@@ -251,18 +250,6 @@ def test_gate_checks_its_options():
 
 # --- in the online loop ----------------------------------------------------------------------------------
 
-@pytest.fixture(scope="module")
-def pendulum_data():
-    env = ic.make_env("pendulum", max_steps=400)
-    exc = signals.closed_loop_excitation(env, dither=signals.PRBS(amplitude=3.0, min_hold=3))
-    return ic.collect(env, exc, n_steps=400, seed=0)
-
-
-@pytest.fixture(scope="module")
-def dmdc_model(pendulum_data):
-    return ic.identify("dmdc", pendulum_data)
-
-
 class Corrupted:
     """Recursive least squares whose every new model has the input matrix's sign flipped (a broken update)."""
 
@@ -282,12 +269,12 @@ class Corrupted:
         return self.rls.update(x, u, x_next)
 
 
-def test_run_online_records_the_gate_decisions(dmdc_model, pendulum_data):
+def test_run_online_records_the_gate_decisions(pendulum_dmdc, pendulum_data):
     task = ic.control.pendulum_task()
     env = ParameterChange(ic.make_env("pendulum"), 20, {"length": 1.5})
-    gate = GatedUpdate(RecursiveDMDc(dmdc_model, data=pendulum_data), holdout=10, horizon=5, margin=0.0,
+    gate = GatedUpdate(RecursiveDMDc(pendulum_dmdc, data=pendulum_data), holdout=10, horizon=5, margin=0.0,
                        tolerance=1e6)
-    res = run_online(env, LinearMPC(as_parametric(dmdc_model), task), task, 60, estimator=gate,
+    res = run_online(env, LinearMPC(as_parametric(pendulum_dmdc), task), task, 60, estimator=gate,
                      x0=[0, 0, 0.05, 0])
     assert res.decisions == tuple(gate.decisions) and all(isinstance(d, GateDecision) for d in res.decisions)
     assert len(res.decisions) == 60 - 10                        # one judgement per step once the window is full
@@ -298,30 +285,30 @@ def test_run_online_records_the_gate_decisions(dmdc_model, pendulum_data):
     assert not res.rejected[:10].any() and not res.updated[:10].any()    # the window filling: nothing judged
     # a second run with the same gate counts only its own decisions
     again = run_online(ParameterChange(ic.make_env("pendulum"), 20, {"length": 1.5}),
-                       LinearMPC(as_parametric(dmdc_model), task), task, 15, estimator=gate, x0=[0, 0, 0.05, 0])
+                       LinearMPC(as_parametric(pendulum_dmdc), task), task, 15, estimator=gate, x0=[0, 0, 0.05, 0])
     assert len(again.decisions) == 15 and again.n_rejected + again.n_accepted + again.n_reverted == 15
     # without a gate: no decisions, nothing rejected, accepted = updates
     plain = run_online(ParameterChange(ic.make_env("pendulum"), 20, {"length": 1.5}),
-                       LinearMPC(as_parametric(dmdc_model), task), task, 20,
-                       estimator=RecursiveDMDc(dmdc_model, data=pendulum_data), x0=[0, 0, 0.05, 0])
+                       LinearMPC(as_parametric(pendulum_dmdc), task), task, 20,
+                       estimator=RecursiveDMDc(pendulum_dmdc, data=pendulum_data), x0=[0, 0, 0.05, 0])
     assert plain.decisions == () and plain.n_rejected == 0 and plain.n_accepted == 20
 
 
-def test_gate_keeps_a_broken_update_out_of_the_closed_loop(dmdc_model, pendulum_data):
+def test_gate_keeps_a_broken_update_out_of_the_closed_loop(pendulum_dmdc, pendulum_data):
     """A broken learner (its models' input sign flipped) brings the pole down ungated; gated, the run is fixed."""
     task = ic.control.pendulum_task()
     n = 150
 
     def run(estimator):
         env = ParameterChange(ic.make_env("pendulum", max_steps=n + 1), 50, {"masscart": 1.8, "masspole": 0.15})
-        return run_online(env, LinearMPC(as_parametric(dmdc_model), task), task, n, estimator=estimator,
+        return run_online(env, LinearMPC(as_parametric(pendulum_dmdc), task), task, n, estimator=estimator,
                           x0=[0.3, 0, 0.05, 0])
 
     fixed = run(None)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        ungated = run(Corrupted(RecursiveDMDc(dmdc_model, data=pendulum_data)))
-    gated = run(GatedUpdate(Corrupted(RecursiveDMDc(dmdc_model, data=pendulum_data)), holdout=20, horizon=10,
+        ungated = run(Corrupted(RecursiveDMDc(pendulum_dmdc, data=pendulum_data)))
+    gated = run(GatedUpdate(Corrupted(RecursiveDMDc(pendulum_dmdc, data=pendulum_data)), holdout=20, horizon=10,
                             reference=pendulum_data))
     assert not fixed.terminated
     assert ungated.terminated or ungated.cost > 2 * fixed.cost

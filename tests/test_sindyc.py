@@ -2,53 +2,18 @@
 
 import numpy as np
 import pytest
+from _data import k_step_nrmse
 
 import idcontrol as ic
 from idcontrol.errors import DataError, IncompatibleError, OptionError, UnknownNameError
 from idcontrol.models.sindy_library import LIBRARIES, build_library, features_casadi, features_numpy
 from idcontrol.models.sindyc import stlsq
 
-# --- data -------------------------------------------------------------------------------------------
-
-@pytest.fixture(scope="module")
-def cart_traj():
-    return ic.collect(ic.make_env("cart"), ic.signals.PRBS(amplitude=10.0), n_steps=500, seed=0)
-
-
-def _pendulum_episodes(seeds, n_steps=500):
-    A, B = ic.identify("true", plant="pendulum").linearize(np.zeros(4), np.zeros(1))
-    K = ic.signals.stabilizing_gain(A, B)
-    excitation = ic.signals.ClosedLoopExcitation(gain=K, dither=ic.signals.PRBS(amplitude=3.0, min_hold=3))
-    return [ic.collect(ic.make_env("pendulum"), excitation, n_steps=n_steps, seed=s) for s in seeds]
-
-
-@pytest.fixture(scope="module")
-def pendulum_train():
-    return _pendulum_episodes([0, 1])          # 1000 steps in all
-
-
-@pytest.fixture(scope="module")
-def pendulum_val():
-    return _pendulum_episodes([10, 11])
-
+# --- data: cart_prbs, pendulum_train, pendulum_val (tests/conftest.py) ------------------------------
 
 @pytest.fixture(scope="module")
 def pendulum_model(pendulum_train):
     return ic.identify("sindyc", pendulum_train)
-
-
-def k_step_nrmse(model, trajs, k=25):
-    """RMS error of the k-step prediction from every validation state (recorded inputs
-    replayed), divided by each state's standard deviation over the validation data."""
-    errors = []
-    for tr in trajs:
-        starts = np.arange(tr.n_steps - k + 1)
-        x = tr.x[starts]
-        for i in range(k):
-            x = model.predict(x, tr.u[starts + i])
-        errors.append(x - tr.x[starts + k])
-    e = np.concatenate(errors)
-    return np.sqrt(np.mean(e ** 2, axis=0)) / np.concatenate([tr.x for tr in trajs]).std(axis=0)
 
 
 def _coef(model, state, feature):
@@ -57,9 +22,9 @@ def _coef(model, state, feature):
 
 # --- required results -------------------------------------------------------------------------------
 
-def test_cart_identity_library_recovers_the_double_integrator(cart_traj):
-    assert cart_traj.clipped.any(), "the PRBS should drive the cart into a wall (what the masking is for)"
-    model = ic.identify("sindyc", cart_traj, library="identity")
+def test_cart_identity_library_recovers_the_double_integrator(cart_prbs):
+    assert cart_prbs.clipped.any(), "the PRBS should drive the cart into a wall (what the masking is for)"
+    model = ic.identify("sindyc", cart_prbs, library="identity")
     print(f"\ncart SINDYc fit_time {model.fit_time:.3f} s\n{model.equations(precision=6)}")
     assert model.feature_names_ == ["position", "velocity", "force"]
     # The notes got 1.002 and 0.980; masking the wall hits and the ZOH-consistent
@@ -73,18 +38,18 @@ def test_cart_identity_library_recovers_the_double_integrator(cart_traj):
     assert model.is_linear
 
 
-def test_cart_clipped_transitions_are_masked(cart_traj):
-    masked = ic.identify("sindyc", cart_traj, library="identity")
+def test_cart_clipped_transitions_are_masked(cart_prbs):
+    masked = ic.identify("sindyc", cart_prbs, library="identity")
     # Forward differences use one transition per row: exactly the clipped ones are left out.
-    assert masked.info["n_rows"] == cart_traj.n_steps - int(cart_traj.clipped.sum())
-    kept = ic.identify("sindyc", cart_traj, library="identity", keep_clipped=True)
-    assert kept.info["n_rows"] == cart_traj.n_steps
+    assert masked.info["n_rows"] == cart_prbs.n_steps - int(cart_prbs.clipped.sum())
+    kept = ic.identify("sindyc", cart_prbs, library="identity", keep_clipped=True)
+    assert kept.info["n_rows"] == cart_prbs.n_steps
     # The wall hits bias the fit when they are kept (what the notes saw).
     assert abs(_coef(kept, "velocity", "force") - 1.0) > 0.01
 
 
-def test_cart_default_options_find_the_same_sparse_equations(cart_traj):
-    model = ic.identify("sindyc", cart_traj)
+def test_cart_default_options_find_the_same_sparse_equations(cart_prbs):
+    model = ic.identify("sindyc", cart_prbs)
     assert set(model.feature_names_) >= {"1", "position", "velocity", "force", "position^2", "force velocity"}
     active = {(s, f) for i, s in enumerate(model.state_names)
               for f, c in zip(model.feature_names_, model.coefficients_[i]) if c != 0}
@@ -93,17 +58,17 @@ def test_cart_default_options_find_the_same_sparse_equations(cart_traj):
 
 
 @pytest.mark.parametrize("options", [{"fd_order": 2}, {"differentiation": "smoothed"}])
-def test_cart_other_differentiation_schemes_see_the_right_input(cart_traj, options):
+def test_cart_other_differentiation_schemes_see_the_right_input(cart_prbs, options):
     # Central and smoothed derivatives respond to an average of u_{k-1} and u_k; pairing
     # them with u_k alone would halve the gain (0.56) or worse (0.29, smoothed).
-    model = ic.identify("sindyc", cart_traj, library="identity", **options)
+    model = ic.identify("sindyc", cart_prbs, library="identity", **options)
     assert abs(_coef(model, "position", "velocity") - 1.0) < 0.01
     assert abs(_coef(model, "velocity", "force") - 1.0) < 0.01
 
 
-def test_cart_discrete_variant_recovers_the_exact_zoh_step(cart_traj):
-    model = ic.identify("sindyc", cart_traj, library="identity", discrete=True)
-    dt = cart_traj.dt
+def test_cart_discrete_variant_recovers_the_exact_zoh_step(cart_prbs):
+    model = ic.identify("sindyc", cart_prbs, library="identity", discrete=True)
+    dt = cart_prbs.dt
     assert model.discrete
     assert _coef(model, "position", "velocity") == pytest.approx(dt, rel=1e-6)
     assert _coef(model, "position", "force") == pytest.approx(0.5 * dt ** 2, rel=1e-6)
@@ -222,37 +187,37 @@ def test_own_stlsq_equals_pysindy_stlsq():
         np.testing.assert_allclose(ours, theirs, atol=1e-9)
 
 
-def test_pysindy_optimizer_and_stlsq_options_are_passed_through(cart_traj):
+def test_pysindy_optimizer_and_stlsq_options_are_passed_through(cart_prbs):
     import pysindy as ps
     opt = ps.STLSQ(threshold=0.1)
-    model = ic.identify("sindyc", cart_traj, library="identity", optimizer=opt)
+    model = ic.identify("sindyc", cart_prbs, library="identity", optimizer=opt)
     assert abs(_coef(model, "velocity", "force") - 1.0) < 1e-3
     assert not hasattr(opt, "coef_")                          # the caller's optimizer is not fitted
-    model = ic.identify("sindyc", cart_traj, library="identity", threshold=0.1, ridge_kw={"solver": "svd"})
+    model = ic.identify("sindyc", cart_prbs, library="identity", threshold=0.1, ridge_kw={"solver": "svd"})
     assert abs(_coef(model, "velocity", "force") - 1.0) < 1e-3
     with pytest.raises(IncompatibleError, match="threshold"):
-        ic.identify("sindyc", cart_traj, optimizer=opt, threshold=0.1)
+        ic.identify("sindyc", cart_prbs, optimizer=opt, threshold=0.1)
 
 
 # --- errors -----------------------------------------------------------------------------------------
 
-def test_unknown_option_is_rejected(cart_traj):
+def test_unknown_option_is_rejected(cart_prbs):
     with pytest.raises(OptionError, match="treshold"):
-        ic.identify("sindyc", cart_traj, treshold=0.1)
+        ic.identify("sindyc", cart_prbs, treshold=0.1)
 
 
-def test_unknown_library_lists_the_valid_ones(cart_traj):
+def test_unknown_library_lists_the_valid_ones(cart_prbs):
     with pytest.raises(UnknownNameError, match="control_affine"):
-        ic.identify("sindyc", cart_traj, library="chebyshev")
+        ic.identify("sindyc", cart_prbs, library="chebyshev")
 
 
-def test_bad_option_values_are_rejected(cart_traj):
+def test_bad_option_values_are_rejected(cart_prbs):
     with pytest.raises(DataError, match="degree"):
-        ic.identify("sindyc", cart_traj, degree=0)
+        ic.identify("sindyc", cart_prbs, degree=0)
     with pytest.raises(DataError, match="threshold"):
-        ic.identify("sindyc", cart_traj, threshold="big")
+        ic.identify("sindyc", cart_prbs, threshold="big")
     with pytest.raises(IncompatibleError, match="discrete"):
-        ic.identify("sindyc", cart_traj, discrete=True, fd_order=2)
+        ic.identify("sindyc", cart_prbs, discrete=True, fd_order=2)
 
 
 def test_too_few_transitions_for_the_library_names_the_counts():

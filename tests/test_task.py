@@ -10,6 +10,7 @@ import pytest
 import idcontrol as ic
 from idcontrol.control import CONTROLLERS, TASKS, Task, cart_task, make_controller, pendulum_task
 from idcontrol.errors import DataError, IncompatibleError, OptionError, ShapeError, UnknownNameError
+from idcontrol.models.interop import IdentityLifted
 
 
 def _task(**kw):
@@ -168,23 +169,6 @@ def test_unknown_controller_lists_the_valid_ones():
         make_controller("pid", model, _task())
 
 
-def _identity_lifted(A, B, dt):
-    """A linear model seen as lifted with the identity: every controller accepts it."""
-    from idcontrol.models import LiftedLinearModel
-
-    class Identity(LiftedLinearModel):
-        name = "identity_lift"
-
-        def _lift(self, x):
-            return x
-
-        def _casadi_lift(self, x):
-            return x
-
-    A = np.asarray(A, float)
-    return Identity(A, B, np.eye(A.shape[0]), dt=dt, n_x=A.shape[0], n_u=np.shape(B)[1])
-
-
 _DT = 0.1
 _A = [[1.0, _DT], [0.0, 1.0]]
 _B = [[0.5 * _DT**2], [_DT]]
@@ -193,7 +177,7 @@ _B = [[0.5 * _DT**2], [_DT]]
 @pytest.mark.parametrize("name", sorted(CONTROLLERS))
 def test_every_controller_rejects_unknown_options(name):
     """As python-control's kwargs test: a misspelled option is an error, never ignored."""
-    model = _identity_lifted(_A, _B, _DT)
+    model = IdentityLifted(_A, _B, dt=_DT)
     task = _task(horizon=5, u_min=[-1.0], u_max=[1.0])
     ctrl = make_controller(name, model, task)
     assert ctrl.name == name and ctrl.model is model and ctrl.task is task
@@ -217,7 +201,7 @@ def test_every_controller_rejects_unknown_options(name):
 ])
 def test_bad_option_values_raise_option_error(name, options, fragment):
     with pytest.raises(OptionError, match=fragment):
-        make_controller(name, _identity_lifted(_A, _B, _DT), _task(horizon=5), **options)
+        make_controller(name, IdentityLifted(_A, _B, dt=_DT), _task(horizon=5), **options)
 
 
 def test_model_and_task_dimensions_must_agree():

@@ -19,23 +19,12 @@ import pytest
 
 import idcontrol as ic
 from idcontrol.control import Reference, Task, make_controller
-from idcontrol.models import LiftedLinearModel, LinearModel
+from idcontrol.models import LinearModel
+from idcontrol.models.interop import IdentityLifted
 
 DT = 0.1
 SPRING, DAMPING = 2.0, 0.5
 TIGHT = dict(eps_abs=1e-10, eps_rel=1e-10, max_iter=200000, warm_start=False)
-
-
-class IdentityLift(LiftedLinearModel):
-    """A linear model in the form of a lifted one (z = x): koopman_mpc on it is condensed linear MPC."""
-
-    name = "identity_lift"
-
-    def _lift(self, x):
-        return x
-
-    def _casadi_lift(self, x):
-        return x
 
 
 def _spring():
@@ -88,7 +77,7 @@ def _spring_task(**changes):
 def test_unconstrained_tracking_mpc_is_the_lq_tracking_solution(name, qp_solver):
     A, B = _spring()
     task = _spring_task()
-    model = LinearModel(A, B, dt=DT) if name == "mpc" else IdentityLift(A, B, np.eye(2), dt=DT, n_x=2, n_u=1)
+    model = LinearModel(A, B, dt=DT) if name == "mpc" else IdentityLifted(A, B, dt=DT)
     ctrl = make_controller(name, model, task, qp_solver=qp_solver, **TIGHT)
     rng = np.random.default_rng(0)
     x = np.array([0.3, -0.2])
