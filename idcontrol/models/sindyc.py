@@ -10,7 +10,7 @@ instead (the increment is regressed, see :func:`fit_sindyc`).
 
 Every library term is a symbolic description (a product of factors such as
 ``theta^2`` or ``force cos(theta)``) that one evaluator turns into numpy arrays *and*
-CasADi expressions (:mod:`idcontrol.models.sindy_library`, re-exported here), so the
+CasADi expressions (:mod:`idcontrol.models.sindy_library`), so the
 CasADi step of a fitted model is rebuilt from the coefficients and the terms alone,
 never by calling pysindy, and equals ``predict`` to rounding.  This module is the fit:
 the regression rows, STLSQ and the choice of the threshold.
