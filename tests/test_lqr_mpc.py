@@ -111,13 +111,6 @@ def test_riccati_falls_back_without_crashing_on_redundant_coordinates():
 
 # --- the cart ------------------------------------------------------------------------------------
 
-@pytest.fixture(scope="module")
-def cart():
-    env = ic.make_env("cart")
-    traj = ic.collect(env, ic.signals.PRBS(amplitude=10.0), n_steps=500, seed=0)
-    return env, traj, cart_task()
-
-
 def _least_squares_model(traj):
     X, U, Y = traj.transitions()
     AB = np.linalg.lstsq(np.hstack([X, U]), Y, rcond=None)[0].T
@@ -175,6 +168,22 @@ def test_solver_is_set_up_once_and_only_updated(cart, monkeypatch):
     assert calls == {"setup": 0, "update": 20}
 
 
+def test_the_controller_solves_the_formulation_it_chose(cart):
+    """osqp: the sparse QP (qp_sparse); daqp: the condensed one (qp_condensed); the same problem either way."""
+    from idcontrol.control.qp_condensed import CondensedQP
+    from idcontrol.control.qp_sparse import SparseQP
+    env, traj, task = cart
+    model = ic.identify("true", traj)
+    sparse = make_controller("mpc", model, task, qp_solver="osqp", **TIGHT)
+    condensed = make_controller("mpc", model, task, qp_solver="daqp")
+    assert type(sparse.qp) is SparseQP and sparse.solver is sparse.qp.solver and not sparse.condensed
+    assert type(condensed.qp) is CondensedQP and condensed.qp.qp_solver == "daqp" and condensed.condensed
+    assert condensed.qp.sparse.layout == sparse.qp.layout          # condensed from the same assembly
+    # at the bounds (accelerating, braking past the goal, 0.25 m from the wall) and inside them
+    for x in ([0.0, 0.0], [29.5, 1.0], [28.5, 0.5], [28.9, -0.3]):
+        np.testing.assert_allclose(sparse.act(x), condensed.act(x), atol=1e-5)
+
+
 def test_daqp_is_set_up_once_and_only_updated(cart):
     """The DAQP path: one setup at construction, then per step one update of the linear term
     and bounds (no matrices, no active set while the previous plan is one step old) and one solve."""
@@ -199,7 +208,7 @@ def test_daqp_is_set_up_once_and_only_updated(cart):
             self.calls["solve"] += 1
             return self.model.solve()
 
-    counting = ctrl._dloop.model = Counting(ctrl._dloop.model)
+    counting = ctrl.qp._dloop.model = Counting(ctrl.qp._dloop.model)
     rollout(env, ctrl, task, [0.0, 0.0], 20)
     # the first step starts cold (an explicit empty active set), the others from DAQP's own
     assert counting.calls == {"setup": 0, "update": 20, "solve": 20, "sense": 1}
@@ -233,7 +242,7 @@ def test_osqp_failure_is_recorded_and_the_fallbacks_used(cart):
         u = ctrl.act(x)
     info = ctrl.last_info
     assert not info.success and info.fallback == "lqr" and "maximum iterations" in info.status
-    np.testing.assert_allclose(u, np.clip(ctrl.u_s - ctrl._backup.K @ (x - ctrl.x_s), -10, 10))
+    np.testing.assert_allclose(u, np.clip(ctrl.u_s - ctrl.target.riccati.K @ (x - ctrl.x_s), -10, 10))
     # with a previous plan: its next input, while it lasts
     ctrl = make_controller("mpc", model, task, qp_solver="osqp")
     ctrl.act(x)
@@ -259,7 +268,7 @@ def test_daqp_failure_is_recorded_and_the_fallbacks_used(cart):
     with pytest.warns(ic.control.ControllerWarning, match="fallback 'lqr'"):
         u = ctrl.act(x)          # cold: the saturated bounds of this state take tens of iterations
     assert not ctrl.last_info.success and ctrl.last_info.status == "iteration limit"
-    np.testing.assert_allclose(u, np.clip(ctrl.u_s - ctrl._backup.K @ (x - ctrl.x_s), -10, 10))
+    np.testing.assert_allclose(u, np.clip(ctrl.u_s - ctrl.target.riccati.K @ (x - ctrl.x_s), -10, 10))
     ok = make_controller("mpc", model, task, qp_solver="daqp")
     ok.act(x)
     plan = ok.last_info.predicted_u

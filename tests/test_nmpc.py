@@ -14,16 +14,11 @@ DT = 0.02
 
 
 @pytest.fixture(scope="module")
-def plant():
-    env = ic.make_env("pendulum")
-    true = ic.identify("true", plant="pendulum")
-    A, B = true.linearize(np.zeros(4), np.zeros(1))
-    excitation = ic.signals.ClosedLoopExcitation(gain=ic.signals.stabilizing_gain(A, B),
-                                                 dither=ic.signals.PRBS(amplitude=3.0, min_hold=3))
+def plant(pendulum_train):
     # 1000 closed-loop-excited steps: two episodes of 500 (the plant truncates at 500)
-    data = [ic.collect(env, excitation, n_steps=500, seed=s) for s in (0, 1)]
-    assert sum(tr.n_steps for tr in data) <= 1000
-    return env, true, ic.identify("sindyc", data), pendulum_task()
+    assert sum(tr.n_steps for tr in pendulum_train) <= 1000
+    return (ic.make_env("pendulum"), ic.identify("true", plant="pendulum"), ic.identify("sindyc", pendulum_train),
+            pendulum_task())
 
 
 def _reaches_target(res, task, within_s=5.0, band=0.02):
@@ -59,10 +54,10 @@ def test_relinearized_mpc_updates_matrix_values_in_place(plant):
     """With relinearize=True the constraint matrix values change, the pattern does not."""
     env, true, _, task = plant
     ctrl = make_controller("mpc", true, task, relinearize=True)
-    A0 = ctrl._Acon.csc_data().copy()
+    A0 = ctrl.qp.Acon.csc_data().copy()
     res = rollout(env, ctrl, task, [0.0, 0.0, 0.3, 0.0], 60)            # 17 degrees: visibly nonlinear
     assert not res.terminated and all(i.success for i in res.infos)
-    A1 = ctrl._Acon.csc_data()
+    A1 = ctrl.qp.Acon.csc_data()
     assert A1.shape == A0.shape and not np.allclose(A1, A0)
 
 
@@ -130,7 +125,7 @@ def test_nmpc_jit_gives_the_same_inputs(plant):
 @pytest.mark.slow
 def test_hard_pendulum_task_separates_the_controllers(plant):
     """pendulum_hard: NMPC keeps the pole up inside the bounds, the saturated LQR lets it fall."""
-    from idcontrol.control.task import pendulum_hard_task
+    from idcontrol.control import pendulum_hard_task
     from idcontrol.experiment import TASK_X0
     env, true, _, _ = plant
     task = pendulum_hard_task()

@@ -12,7 +12,7 @@ on a tracking task, the targets ``(x_t,k, u_t,k)`` along the reference's preview
 The one-step map is that of a :class:`~idcontrol.models.parametric.ModelFamily`,
 ``f(x, u; theta)``.  By default ``theta`` is empty and ``f`` is the model's own
 ``casadi_step()`` (its coefficients are constants of the NLP); with
-``parametric=True`` (and in :class:`idcontrol.learning.ParametricNMPC`) the model is
+``parametric=True`` the model is
 taken as a member of its natural family -- DMDc's ``[A B]``, SINDYc's coefficients
 over its library -- and ``theta`` is a parameter of the NLP, so
 :meth:`~idcontrol.control.base.Controller.update_model` writes a refit's
@@ -389,11 +389,11 @@ class NonlinearMPC(Controller):
         N, k = self._dims[0], self.options.stage_steps
         if k == 1:
             pre = self._preview(N)
-        elif self._along is None:
+        elif self.target.along is None:
             pre = None
         else:                       # the reference at the stage boundaries, k plant steps apart
             dt = float(self.model.dt)
-            X, U = self._along(self.task.reference.window(self._k * dt, N, k * dt))
+            X, U = self.target.along(self.task.reference.window(self._k * dt, N, k * dt))
             pre = None, X, U
         if pre is None:
             return np.concatenate([x, self._p_rest])

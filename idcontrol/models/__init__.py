@@ -9,9 +9,7 @@ method is used, so ``import idcontrol`` never pays for pysindy or torch.
 
 from __future__ import annotations
 
-import importlib
-
-from ..errors import check_name
+from ..registry import registered
 from .base import LiftedLinearModel, LinearModel, Model
 from .interop import CasadiModel, as_model, to_statespace
 from .outputs import fit_from_outputs, require_states
@@ -55,9 +53,7 @@ def identify(name: str, data=None, *, delays: int | None = None, reconstruct=Fal
         Its output map (``output_matrix``, ``output_names``) says what of its state is
         measured: all of it for a full-state model.
     """
-    check_name("identifier", name, IDENTIFIERS)
-    module, func, _ = IDENTIFIERS[name]
-    fit = getattr(importlib.import_module(module if "." in module else f"{__name__}.{module}"), func)
+    fit = registered("identifier", name, IDENTIFIERS, __name__)
     if delays is not None or reconstruct is not False:
         return fit_from_outputs(name, fit, data, delays, reconstruct, options)
     require_states(name, fit, data)
