@@ -30,7 +30,7 @@ LAYERS = [
     ("models",          {"models", "evaluation", "plotting", "spectra"}),
     ("estimation",      {"estimation"}),    # state estimators on models; control may build on them, not they on it
     ("control",         {"control"}),
-    ("closed loop",     {"closed_loop", "experiment"}),
+    ("closed loop",     {"closed_loop", "experiment", "verdict"}),
     ("learning",        {"learning"}),
     ("results",         {"results", "benchmark", "provenance"}),
     ("report",          {"report"}),

@@ -24,6 +24,7 @@ from idcontrol.report import figures as report_figures
 from idcontrol.report import write_report
 from idcontrol.report.tables import why_not
 from idcontrol.results import read_results
+from idcontrol.verdict import describe_rule, judge
 
 OLD_ROWS = Path(__file__).resolve().parent / "data" / "results_before_schema.jsonl"
 _ORACLE, _CELL, _FAILED = read_results(OLD_ROWS).values()
@@ -69,12 +70,14 @@ def _row(base: Path, key: str, role: str, identifier: str, x: np.ndarray, *, see
         "state_names": np.array(["x", "x_dot", "theta", "theta_dot"]), "input_names": np.array(["force"])})
     metrics = dataclasses.replace(_CELL.metrics, cost=cost, success=success, terminated=False, n_steps=N,
                                   time_to_upright=t_up, n_violations=int(np.sum(viol > 1e-9)),
-                                  max_violation=float(viol.max()), n_invalid_actions=0)
+                                  max_violation=float(viol.max()), n_invalid_actions=0,
+                                  rule_passed=bool(RULE.passed(x, DT)), rule=describe_rule(RULE))
     template = _ORACLE if role == "oracle" else _CELL
+    ratio = 1.0 if role == "oracle" else cost / oracle_cost
     return dataclasses.replace(
         template, key=key, role=role, condition="" if role == "oracle" else "nominal", experiment=exp,
-        oracle_key=oracle_key, cost=cost, terminated=False, metrics=metrics,
-        cost_ratio=1.0 if role == "oracle" else cost / oracle_cost, oracle_cost=oracle_cost,
+        oracle_key=oracle_key, cost=cost, terminated=False, metrics=metrics, verdict=judge(metrics, cost_ratio=ratio),
+        cost_ratio=ratio, oracle_cost=oracle_cost,
         oracle_terminated=None if role == "oracle" else False,
         solve_time=dataclasses.replace(_CELL.solve_time, dt=DT), trajectory=f"trajectories/{key}.npz")
 
@@ -133,7 +136,8 @@ def test_the_report_of_a_swingup_grid_has_upright_times_reasons_and_a_filmstrip(
     assert "best sindyc + nmpc" in headline and f"upright after {t_up:.2f} s" in headline
     assert "dmdc + nmpc: never held upright" in headline
     # the failures section lists the cells that ran to the end without succeeding, with the reason
-    assert "| pendulum_swingup | nominal | dmdc | nmpc | 0 | never held upright and broke a state bound |" in md
+    assert ("| pendulum_swingup | nominal | dmdc | nmpc | 0 | never held upright and broke a state bound "
+            "(by up to 0.2) |") in md
     # the filmstrip: best successful identified model, its oracle, a failing linear model (DMDc, listed first)
     name = "filmstrip_pendulum_swingup"
     assert paths.figures[name].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -195,14 +199,21 @@ def test_why_not_names_the_reason_a_seed_did_not_succeed(swingup_store):
     _, rows, _ = swingup_store
     ok, never = rows["s0"], rows["d0"]
     assert why_not(ok) is None
-    assert why_not(never) == "never held upright and broke a state bound"
-    late = dataclasses.replace(ok, metrics=dataclasses.replace(ok.metrics, success=False, time_to_upright=5.5))
-    assert why_not(late) == "upright too late"
-    off = dataclasses.replace(never, terminated=True, metrics=dataclasses.replace(never.metrics, terminated=True))
-    assert why_not(off) == "cart left the track"
+    assert why_not(never) == "never held upright and broke a state bound (by up to 0.2)"
+
+    def rejudged(row, **changes):
+        metrics = dataclasses.replace(row.metrics, **changes)
+        return dataclasses.replace(row, metrics=metrics, verdict=judge(metrics))
+
+    assert why_not(rejudged(ok, rule_passed=False, time_to_upright=5.5)) == "upright too late"
+    assert why_not(rejudged(never, terminated=True)) == "cart left the track"
+    # the same rows stored before rows carried a verdict or the rule: judged from the stored metrics alone
+    late = dataclasses.replace(ok, verdict=None, metrics=dataclasses.replace(
+        ok.metrics, success=False, time_to_upright=5.5, rule_passed=None, rule=""))
+    assert why_not(late) == "upright too late" and late.judged.judged == "stored metrics"
     # without a success rule (the cart): a bound broken; a failed cell: its error
     cart = dataclasses.replace(_CELL, metrics=dataclasses.replace(_CELL.metrics, success=False, max_violation=0.5))
-    assert why_not(cart) == "broke a state bound"
+    assert why_not(cart) == "broke a state bound (by up to 0.5)"
     assert why_not(_FAILED).startswith("error: OptionError: identify('dmdc') got unknown option(s)")
 
 

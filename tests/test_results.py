@@ -46,8 +46,9 @@ def test_rows_written_before_the_schema_load_and_are_written_back_unchanged():
         if doc.get("metrics") is not None:
             old_m, new_m = doc["metrics"], again["metrics"]
             assert {k: new_m[k] for k in old_m} == old_m
-            defaults = {f.name: f.default for f in dataclasses.fields(ClosedLoopMetrics)
-                        if f.default is not dataclasses.MISSING}
+            defaults = {f.name: f.default if f.default is not dataclasses.MISSING else f.default_factory()
+                        for f in dataclasses.fields(ClosedLoopMetrics)
+                        if f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING}
             assert set(new_m) - set(old_m) <= set(defaults)
             assert all(new_m[k] == defaults[k] for k in set(new_m) - set(old_m))
         # the fields an old row left out (a failed row has no cost, no estimator) are written empty

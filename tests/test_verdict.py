@@ -13,8 +13,9 @@ from idcontrol.benchmark import load_results
 from idcontrol.errors import DataError
 from idcontrol.experiment import Experiment, identifier_label, make_task, run_experiment
 from idcontrol.report.document import _headline
-from idcontrol.report.tables import best_rows, distinguishable, leaderboard
+from idcontrol.report.tables import best_rows, leaderboard
 from idcontrol.results import closed_loop_group, read_results, with_absolute_ratios
+from idcontrol.verdict import told_apart
 
 OLD_ROWS = Path(__file__).resolve().parent / "data" / "results_before_schema.jsonl"
 _, _CELL, _FAILED = read_results(OLD_ROWS).values()
@@ -163,7 +164,7 @@ def test_only_rows_that_kept_every_bound_are_ranked_and_a_ratio_below_one_is_nev
     assert board[-1].identifier == "mlp"  # not ranked: after every ranked row, cheap as it is
     best = best_rows(board)
     assert [b.identifier for b in best] == ["sindyc", "dmdc"]  # neither the lucky ones nor the ruler
-    assert not distinguishable(best[0], best[1])  # IQRs 1.0015-1.0025 and 1.0025-1.0035 touch
+    assert not told_apart(best[0], best[1], None).apart  # IQRs 1.0015-1.0025 and 1.0025-1.0035 touch
     text = _headline("cart_tracking", "nominal", board, "")
     assert "best sindyc + mpc" in text and "not told apart" in text
     assert "below 1 (beat their oracle, never called best): residual + mpc 0.9700" in text
@@ -171,7 +172,7 @@ def test_only_rows_that_kept_every_bound_are_ranked_and_a_ratio_below_one_is_nev
     assert "rulers: true (mass ×1.3) + mpc 1.2000" in text
     far = [_cell(f"f{i}", "mpc", 10.0, 1.05 + 0.001 * i, ident="edmdc") for i in range(3)]
     board2 = leaderboard([r for r in rows if r.identifier == "sindyc"] + far, "cart", "nominal")
-    assert distinguishable(*best_rows(board2))
+    assert told_apart(*best_rows(board2), None).apart
     assert "by more than their spread over seeds" in _headline("cart_tracking", "nominal", board2, "")
     # nothing ranked: the headline says so rather than naming a best
     bad = leaderboard(rows[:3], "cart", "nominal")

@@ -1,4 +1,5 @@
-"""One cell of a benchmark, computed in a worker: :func:`compute_cell` returns its :class:`CellResult`."""
+"""One cell of a benchmark, computed in a worker: :func:`compute_cell` returns its :class:`CellResult`,
+with the cell's :class:`~idcontrol.verdict.Verdict` stored in it."""
 
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ from ..evaluation import ModelScores
 from ..experiment import run_experiment
 from ..provenance import current_provenance
 from ..results import CellResult, SolveTimeStats
+from ..verdict import judge, judge_failure
 from .executors import limit_threads
 from .grid import Cell
 
@@ -79,15 +81,18 @@ def compute_cell(cell: Cell, oracle: OracleSummary | None, evaluate: bool, traje
         ratio = res.cost_ratio
         if ratio is not None and isinstance(ratio, float) and math.isnan(ratio):
             ratio = None
-        fields.update(cost=float(r.cost), terminated=bool(r.terminated), metrics=r.metrics,
-                      cost_ratio={"oracle": 1.0, "horizon_check": None}.get(cell.role, ratio),
-                      solve_time=SolveTimeStats.from_times(r.solve_times, r.dt), scores=_scores(res.scores))
+        ratio = {"oracle": 1.0, "horizon_check": None}.get(cell.role, ratio)
+        fields.update(cost=float(r.cost), terminated=bool(r.terminated), metrics=r.metrics, cost_ratio=ratio,
+                      solve_time=SolveTimeStats.from_times(r.solve_times, r.dt), scores=_scores(res.scores),
+                      verdict=judge(r.metrics, cost_ratio=ratio))
         if trajectories:
             arrays = {"x": r.x, "u": r.u, "y": r.y, "x_ref": r.x_ref, "u_ref": r.u_ref,
                       "solve_times": np.asarray(r.solve_times, dtype=float), "dt": np.array(r.dt),
                       **{k: getattr(r, k) for k in ("x_min", "x_max", "u_min", "u_max") if getattr(r, k) is not None},
                       "state_names": np.array(r.state_names, dtype=str),
                       "input_names": np.array(r.input_names, dtype=str)}
+    else:
+        fields.update(verdict=judge_failure(res.error))
     if oracle is not None:
         fields.update(oracle_cost=oracle.cost, oracle_terminated=oracle.terminated)
     return ComputedCell(result=CellResult(**fields), arrays=arrays)

@@ -291,7 +291,8 @@ class _ClosedLoop:
                   **dict(options.get("labels") or {})}
         times = np.array(self.times)
         metrics = compute_metrics(X, U, dt, task, times, self.infos, self.terminated, self.invalid,
-                                  settle_band=float(options.get("settle_band", 0.02)), x_ref=R, u_ref=U_ref)
+                                  settle_band=float(options.get("settle_band", 0.02)), x_ref=R, u_ref=U_ref,
+                                  solver=str(getattr(controller, "solver_name", "") or ""))
         X_hat = None
         if estimator is not None:
             X_hat = np.array(self.x_hats).reshape(len(self.x_hats), n_x)

@@ -4,25 +4,24 @@ Every controller is scored the same way, from the true plant's states and the in
 actually applied, never from its own predictions: :func:`stage_costs` is the task's
 stage cost at each step (about the reference in force there), :func:`compute_metrics`
 the whole :class:`ClosedLoopMetrics` of a run, :func:`estimation_metrics` its estimation
-fields, and :func:`cost_ratio` a run's cost against its oracle's.  A run succeeds only if
-no state bound is violated by more than :data:`VIOLATION_TOL`.
+fields, and :func:`cost_ratio` a run's cost against its oracle's.  Whether a run succeeded
+is :func:`idcontrol.verdict.judge`'s to say (:attr:`ClosedLoopMetrics.success`).
 """
 
 from __future__ import annotations
 
 import dataclasses
+from collections import Counter
 from dataclasses import dataclass
 
 import numpy as np
 
+from .. import verdict
 from ..errors import ShapeError
+from ..verdict import VIOLATION_TOL
 
 __all__ = ["ClosedLoopMetrics", "compute_metrics", "stage_costs", "estimation_metrics", "cost_ratio",
            "VIOLATION_TOL"]
-
-#: a state-bound violation up to this size (state units) still counts as success: soft-constrained
-#: QPs are solved to ~1e-4 and the bounds themselves carry margins
-VIOLATION_TOL = 1e-3
 
 
 @dataclass(frozen=True)
@@ -59,10 +58,12 @@ class ClosedLoopMetrics:
         Steps where the controller used a fallback, reported a failed solve, or
         returned a non-finite input (replaced by the clipped reference input).
     success : bool
-        Not terminated, finite cost, no action had to be replaced, and no state bound
-        of the task violated by more than ``VIOLATION_TOL`` (a cart that reaches its
-        goal by hitting the wall -- which stops it for free -- has not succeeded, even
-        if its quadratic cost is low).
+        The verdict of :func:`idcontrol.verdict.judge`: not terminated, finite cost, no
+        action had to be replaced, no state bound of the task violated by more than
+        ``VIOLATION_TOL`` (a cart that reaches its goal by hitting the wall -- which
+        stops it for free -- has not succeeded, even if its quadratic cost is low), the
+        task's own rule passed, and a fallback used in at most
+        :data:`~idcontrol.verdict.FALLBACK_SHARE` (5 %) of the steps.
     n_steps : int
         Steps run.
     estimation_rmse : tuple of float or None
@@ -80,6 +81,16 @@ class ClosedLoopMetrics:
         With a task that carries a ``success_rule`` (the swing-up): the time from which
         the pole stays upright to the end of the run, s; None if it never does (or the
         task has no rule).  ``success`` then also requires the rule to pass.
+    rule_passed : bool or None
+        The task's own success rule passed; None for a task without one.
+    rule : str
+        What that rule asks (:func:`idcontrol.verdict.describe_rule`), "" without one.
+    solver : str
+        The controller's solver (``controller.solver_name``: "osqp", "daqp", "ipopt",
+        ...), "" where it has none.
+    failed_statuses : dict
+        The status of each failed solve as the solver gave it -> the number of steps
+        that ended so (empty when every solve succeeded).
     """
 
     cost: float
@@ -107,6 +118,10 @@ class ClosedLoopMetrics:
     estimate_time_max: float = 0.0
     n_estimator_fallbacks: int = 0
     time_to_upright: float | None = None
+    rule_passed: bool | None = None
+    rule: str = ""
+    solver: str = ""
+    failed_statuses: dict[str, int] = dataclasses.field(default_factory=dict)
 
     def to_dict(self) -> dict:
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(self).items()}
@@ -140,7 +155,7 @@ def stage_costs(task, x, u, x_ref=None, u_ref=None) -> np.ndarray:
 
 
 def compute_metrics(X, U, dt, task, solve_times, infos=(), terminated=False, invalid=0,
-                    settle_band: float = 0.02, x_ref=None, u_ref=None) -> ClosedLoopMetrics:
+                    settle_band: float = 0.02, x_ref=None, u_ref=None, solver: str = "") -> ClosedLoopMetrics:
     """Metrics of a run from true states ``X`` (n+1, n_x) and applied inputs ``U`` (n, n_u).
 
     ``x_ref`` (n+1, n_x) is the reference in force at each step (a reference schedule,
@@ -148,7 +163,10 @@ def compute_metrics(X, U, dt, task, solve_times, infos=(), terminated=False, inv
     input reference of each step's cost; None: the task's ``u_ref``.  The settling time and the overshoot are
     those of the last reference step: from the initial state to ``x_ref`` without a
     schedule; with one, the last change of the reference, judged from its switching
-    time on (the settling time still counted from t = 0).
+    time on (the settling time still counted from t = 0).  ``infos`` are the
+    controller's per-step records (``StepInfo``: their ``fallback``, ``success`` and
+    ``status`` are counted), ``solver`` the name of its solver; ``success`` is
+    :func:`idcontrol.verdict.judge`'s.
     """
     n = U.shape[0]
     refs = np.broadcast_to(task.x_ref, X.shape) if x_ref is None else np.asarray(x_ref, dtype=float)
@@ -179,12 +197,12 @@ def compute_metrics(X, U, dt, task, solve_times, infos=(), terminated=False, inv
     viol = np.max(np.maximum(0.0, np.maximum(X - hi, lo - X)), axis=1)
     tol = 1e-9
     fallbacks = sum(1 for i in infos if i is not None and getattr(i, "fallback", None))
-    failures = sum(1 for i in infos if i is not None and not getattr(i, "success", True))
+    failed = [str(getattr(i, "status", "?")) for i in infos if i is not None and not getattr(i, "success", True)]
     st = np.asarray(solve_times, dtype=float)
     # A task may state its own success rule (the swing-up's UprightRule): it judges the true states.
     rule = getattr(task, "success_rule", None)
-    rule_passed = True if rule is None else bool(rule.passed(X, dt))
-    return ClosedLoopMetrics(
+    rule_passed = None if rule is None else bool(rule.passed(X, dt))
+    metrics = ClosedLoopMetrics(
         cost=cost, cost_ratio=None, rmse=rmse, settling_time=settling, overshoot=overshoot,
         n_violations=int(np.sum(viol > tol)), max_violation=float(viol.max(initial=0.0)),
         total_violation=float(viol.sum()), terminated=bool(terminated),
@@ -193,10 +211,11 @@ def compute_metrics(X, U, dt, task, solve_times, infos=(), terminated=False, inv
         solve_time_p95=float(np.percentile(st, 95)) if st.size else 0.0,
         solve_time_max=float(st.max(initial=0.0)),
         realtime_share=float(np.mean(st < dt)) if st.size else 1.0,
-        n_fallbacks=int(fallbacks), n_solver_failures=int(failures), n_invalid_actions=int(invalid),
-        success=bool(not terminated and np.isfinite(cost) and invalid == 0 and viol.max(initial=0.0) <= VIOLATION_TOL
-                     and rule_passed),
-        n_steps=int(n), time_to_upright=None if rule is None else rule.time_to_upright(X, dt))
+        n_fallbacks=int(fallbacks), n_solver_failures=len(failed), n_invalid_actions=int(invalid),
+        success=False, n_steps=int(n), time_to_upright=None if rule is None else rule.time_to_upright(X, dt),
+        rule_passed=rule_passed, rule=verdict.describe_rule(rule), solver=str(solver or ""),
+        failed_statuses=dict(Counter(failed)))
+    return dataclasses.replace(metrics, success=verdict.judge(metrics).success)
 
 
 def estimation_metrics(X, Y, X_hat, estimate_times, history=()) -> dict:
@@ -214,13 +233,10 @@ def estimation_metrics(X, Y, X_hat, estimate_times, history=()) -> dict:
 
 
 def cost_ratio(result, oracle) -> float:
-    """``result.cost / oracle.cost``; ``inf`` if only ``result`` terminated early.
+    """``result.cost / oracle.cost``; ``inf`` if only ``result`` terminated early (the rule of
+    :func:`idcontrol.verdict.cost_ratio`).
 
     ``result`` and ``oracle`` are :class:`~idcontrol.closed_loop.ClosedLoopResult` runs, or
     anything else with their ``cost`` and ``terminated`` (a stored oracle's summary).
     """
-    if result.terminated and not oracle.terminated:
-        return float("inf")
-    if oracle.cost <= 0:
-        return 1.0 if result.cost <= 0 else float("inf")
-    return float(result.cost / oracle.cost)
+    return verdict.cost_ratio(result.cost, result.terminated, oracle.cost, oracle.terminated)

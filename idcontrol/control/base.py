@@ -442,6 +442,12 @@ class Controller(abc.ABC):
         self._reset()
 
     @property
+    def solver_name(self) -> str:
+        """The name of the solver behind ``act`` ("osqp", "daqp", "ipopt", ...), "" for a controller without
+        one; the closed loop names the statuses of the failed solves with it."""
+        return ""
+
+    @property
     def last_info(self) -> StepInfo | None:
         """The :class:`StepInfo` of the last ``act`` call (None before the first)."""
         return self.history[-1] if self.history else None

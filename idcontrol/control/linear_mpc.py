@@ -242,6 +242,10 @@ class LinearMPC(Controller):
     def P(self) -> np.ndarray:
         return terminal_weight(self)
 
+    @property
+    def solver_name(self) -> str:
+        return self.qp_solver
+
     # --- build once -------------------------------------------------------------------------
     def _setup(self) -> None:
         import osqp

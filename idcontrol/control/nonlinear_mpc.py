@@ -213,6 +213,10 @@ class NonlinearMPC(Controller):
             return terminal_weight(self)
         return np.array(self._stage_lqr.P)
 
+    @property
+    def solver_name(self) -> str:
+        return self.options.solver
+
     def act(self, x) -> np.ndarray:
         """As :meth:`Controller.act`; also records the CPU time of the calling thread
         (``time.thread_time``) in ``last_info.cpu_time``."""

@@ -24,20 +24,20 @@ from ..errors import DataError
 from ..provenance import library_versions, machine_info
 from ..results import RESULTS_FILE, CellResult
 from ..storage import atomic_write_text
+from ..verdict import FALLBACK_SHARE, JUDGED_FROM_METRICS, format_statuses, horizon_error, horizon_errors, told_apart
 from . import figures as fig
 from .html import Doc, to_html, to_markdown
 from .tables import (
     MPC_KINDS,
     LeaderboardRow,
     best_rows,
-    distinguishable,
     fmt,
     fmt_ratio,
+    fmt_share,
     leaderboard,
     leaderboard_table,
     ratio,
     row_stats,
-    success_rule,
     why_not,
 )
 
@@ -106,10 +106,19 @@ class _Context:
         """The skipped (task, identifier, controller) combinations."""
         return {(t, i, k) for t, p in self.task_plant.items() for (sp, i, k) in self.skipped if sp == p}
 
-    def rule(self, task: str):
-        """The success rule of ``task`` (the swing-up's upright rule), None for a task without one."""
-        row = next((r for r in self.rows if r.task == task), None)
-        return None if row is None else success_rule(row.experiment)
+    def rule(self, task: str) -> str | None:
+        """What the own success rule of ``task`` asks (the swing-up's upright rule), from its rows' verdicts;
+        None for a task without one, "" when its rows did not record the rule's words."""
+        verdicts = [r.judged for r in self.rows if r.task == task and r.ok]
+        text = next((v.rule for v in verdicts if v.rule), None)
+        if text:
+            return text
+        return "" if any(v.has_rule for v in verdicts) else None
+
+    def horizon(self, task: str) -> dict[str, float | None]:
+        """Controller kind -> the horizon error of ``task``'s oracle (None: its check has no figure); a kind
+        without a check is missing."""
+        return {k: e for (t, k), e in horizon_errors(self.checks, self.oracles).items() if t == task}
 
     @property
     def oracles_by_key(self) -> dict[str, CellResult]:
@@ -197,7 +206,17 @@ def _overview(doc: Doc, c: _Context) -> None:
           "1 is as good as knowing the plant (the model regret). The **absolute ratio** divides by the best "
           "controller on the true model for the task (the cheapest oracle that kept every bound), so controller "
           "kinds are comparable. A cell that failed or whose plant terminated early (a fallen pole) counts as ∞. "
-          "Spreads are interquartile ranges over seeds.")
+          "Spreads are interquartile ranges over seeds. A cell **succeeds** when it ran, its plant did not "
+          "terminate, its cost is finite, no input had to be replaced, it kept every state bound of its task, "
+          "it passed its task's own rule (if any) and its controller used a fallback (the solver failed and a "
+          f"backup gave the input) in at most {100 * FALLBACK_SHARE:g} % of its steps; each cell's verdict is "
+          "stored with its row when it is computed. **Fallback steps** are the share of a cell's steps on a "
+          "fallback, median / max over seeds.")
+    old = [r for r in c.rows + c.checks if r.judged.judged == JUDGED_FROM_METRICS]
+    if old:
+        doc.p(f"{len(old)} of {len(c.rows) + len(c.checks)} rows were written before rows stored their verdict: "
+              f"they are judged from their stored metrics (their success as stored, the fallback share from their "
+              f"counts; the solvers' statuses were not recorded), listed under Failures.")
 
 
 def _describe_row(b: LeaderboardRow) -> str:
@@ -205,11 +224,13 @@ def _describe_row(b: LeaderboardRow) -> str:
             f"(IQR {fmt_ratio(b.ratio_p25)} – {fmt_ratio(b.ratio_p75)}; absolute {fmt_ratio(b.median_absolute)})")
 
 
-def _headline(task: str, cond: str, board: list[LeaderboardRow], sig_note: str, upright: bool = False) -> str:
+def _headline(task: str, cond: str, board: list[LeaderboardRow], sig_note: str, upright: bool = False,
+              horizon: dict[str, float | None] | None = None) -> str:
     """One task x condition: the best ranked identified model, whether it stands out, what was not ranked and why.
 
     ``upright``: the task has an upright rule (the swing-up): the best row's time to upright is given, and
-    success means the pole was held upright too.
+    success means the pole was held upright too.  ``horizon``: controller kind -> the horizon error of the
+    task's oracle (:func:`idcontrol.verdict.told_apart` asks the gap to the second to exceed it too).
     """
     text = f"**{task}, {cond}**{sig_note}: "
     best = best_rows(board)
@@ -217,17 +238,22 @@ def _headline(task: str, cond: str, board: list[LeaderboardRow], sig_note: str, 
         text += f"best {_describe_row(best[0])}"
         if upright and not math.isnan(best[0].time_to_upright):
             text += f", upright after {fmt(best[0].time_to_upright)} s (median)"
+        if best[0].fallback_max > 0:
+            text += f", fallback steps {fmt_share(best[0].fallback_median, best[0].fallback_max)} (median / max)"
         # the second-best identified *model*: another identifier, with the same controller kind if there is one
         others = [b for b in best[1:] if b.identifier != best[0].identifier]
         others = [b for b in others if b.controller == best[0].controller] or others
         if others:
             second = others[0]
-            if distinguishable(best[0], second):
+            horizon = horizon or {}
+            errors = [horizon.get(b.controller) for b in (best[0], second)]
+            sep = told_apart(best[0], second, None if None in errors else max(errors))
+            if sep.apart:
                 text += (f"; it differs from the second, {second.identifier} + {second.controller} "
-                         f"({fmt_ratio(second.median_ratio)}), by more than their spread over seeds")
+                         f"({fmt_ratio(second.median_ratio)}), {sep.why()}")
             else:
                 text += (f"; the second, {second.identifier} + {second.controller} ({fmt_ratio(second.median_ratio)}),"
-                         f" is within their spread over seeds: the two are not told apart")
+                         f" {sep.why()}")
     elif upright:
         text += "no identified model swung the pole up and held it upright in every seed"
     else:
@@ -260,14 +286,17 @@ def _headlines(doc: Doc, c: _Context) -> None:
     doc.h(2, "Headlines")
     doc.p("Ranked: identifier + controller pairs whose every seed ran, kept every state bound and did not terminate; "
           "best: the lowest median cost ratio among them that is not below 1 (a ratio below 1 beat its oracle: the "
-          "oracle is not optimal there, luck is not skill). Rulers are the true model with deliberately wrong "
+          "oracle is not optimal there, luck is not skill). The best two are told apart only when the gap between "
+          "their medians exceeds both their spread over seeds and the oracle's horizon error (the cost change at "
+          "twice the horizon, in the oracle tables). Rulers are the true model with deliberately wrong "
           "parameters: what a known error costs.")
     items = []
     for task in c.tasks:
         for cond in c.conditions:
             board = [b for b in leaderboard(c.on_main, None, cond, task=task) if not math.isnan(b.median_ratio)]
             if board:
-                items.append(_headline(task, cond, board, c.sig_note_of(task), upright=c.rule(task) is not None))
+                items.append(_headline(task, cond, board, c.sig_note_of(task), upright=c.rule(task) is not None,
+                                       horizon=c.horizon(task)))
     doc.bullets(items)
 
 
@@ -336,15 +365,12 @@ def _leaderboards(doc: Doc, c: _Context, figures: dict[str, Path]) -> None:
             _filmstrip(doc, c, task, figures)
 
 
-def _rule_text(rule) -> str:
-    """What a task's success rule asks, for the leaderboard's paragraph ("" without a rule)."""
+def _rule_text(rule: str | None) -> str:
+    """What a task's success rule asks (its words from the rows' verdicts), for the leaderboard's paragraph
+    ("" without a rule)."""
     if rule is None:
         return ""
-    if all(hasattr(rule, a) for a in ("angle_tol", "rate_tol", "deadline")):
-        asks = (f"the pole upright (wrapped angle within {rule.angle_tol:g} rad, angular velocity within "
-                f"{rule.rate_tol:g} rad/s) from some time ≤ {rule.deadline:g} s to the end of the run")
-    else:
-        asks = f"the task's success rule ({type(rule).__name__})"
+    asks = rule or "the task's own success rule (its words are not recorded in these rows)"
     return (f" The task has a success rule: a run succeeds only if it also keeps {asks}; 'upright [s]' is the "
             f"median time to upright over the seeds that succeeded, 'why not' the reasons seeds did not "
             f"succeed, each with its count (a run that never held the pole upright still has a finite cost ratio, "
@@ -419,10 +445,11 @@ def _oracle_table(doc: Doc, c: _Context, task: str) -> None:
         st = row_stats("true", kind, mine, oracle=True)
         check = _horizon_figure(c, task, kind)
         body.append([kind, f"{len(mine)}", f"{100 * st.success_rate:.0f} %"]
-                    + ([fmt(st.time_to_upright)] if upright else []) + [fmt(st.violations),
-                                                                        fmt_ratio(st.median_absolute), check])
+                    + ([fmt(st.time_to_upright)] if upright else [])
+                    + [fmt(st.violations), fmt_share(st.fallback_median, st.fallback_max),
+                       fmt_ratio(st.median_absolute), check])
     doc.table(["oracle (true model +)", "runs", "success"] + (["upright [s]"] if upright else [])
-              + ["violations [steps]", "absolute ratio", "cost change at twice the horizon"], body,
+              + ["violations [steps]", "fallback steps", "absolute ratio", "cost change at twice the horizon"], body,
               note="The absolute ratio of an oracle compares controller kinds on the true model (1: the best kind "
                    "for the task). The last column is |cost(2N) − cost(N)| / cost(N) of the oracle run again with "
                    "its horizon N doubled (first seed, nominal conditions): below 1 % the oracle is near-optimal "
@@ -440,7 +467,7 @@ def _horizon_figure(c: _Context, task: str, kind: str) -> str:
         if not (chk.ok and o.ok) or chk.terminated or o.terminated:
             figures.append("no figure (a run failed or terminated)")
             continue
-        change = abs(chk.cost - o.cost) / o.cost
+        change = horizon_error(o.cost, chk.cost)
         # the controller's own horizon (NMPC's, in stages) where it sets one, else the task's
         own = chk.experiment.controller_options.get("horizon")
         n2 = int(own if own is not None else chk.experiment.task_options.get("horizon"))
@@ -533,6 +560,12 @@ def _failures(doc: Doc, c: _Context) -> None:
         doc.table(["task", "condition", "identifier", "controller", "seeds", "why not"],
                   [[t, cond, i, k, ", ".join(map(str, sorted(s))), why]
                    for (t, cond, i, k, why), s in sorted(short.items())])
+    _fallback_table(doc, c)
+    old = [r for r in c.rows + c.checks if r.judged.judged == JUDGED_FROM_METRICS]
+    if old:
+        doc.p(f"{len(old)} rows carry no stored verdict (written before rows stored one) and are judged from "
+              f"their stored metrics: " + ", ".join(sorted({f"{r.task}/{r.identifier_label}+{r.controller}"
+                                                            for r in old}))[:600] + ".")
     no_ratio: dict[tuple, int] = defaultdict(int)
     for r in c.cells:
         if r.ok and r.cost_ratio is None:
@@ -554,6 +587,34 @@ def _failures(doc: Doc, c: _Context) -> None:
     if c.run.skipped:
         doc.table(["plant", "identifier", "controller", "skipped: why"],
                   [[s.plant, s.identifier, s.controller, s.reason] for s in c.run.skipped])
+
+
+def _fallback_table(doc: Doc, c: _Context) -> None:
+    """The cells and oracles whose controller used a fallback in some step: how often, and the solver's words."""
+    groups: dict[tuple, list[CellResult]] = defaultdict(list)
+    for r in c.rows:
+        if r.ok and r.judged.n_fallbacks:
+            groups[(r.task, r.condition or "(oracle)", r.identifier_label, r.controller)].append(r)
+    if not groups:
+        doc.p("No controller used a fallback in any step.")
+        return
+    body = []
+    for (task, cond, ident, ctrl), rs in sorted(groups.items()):
+        rs = sorted(rs, key=lambda r: r.seed)
+        statuses: dict[str, dict[str, int]] = {}
+        for r in rs:
+            mine = statuses.setdefault(r.judged.solver, {})
+            for status, n in r.judged.failed_statuses.items():
+                mine[status] = mine.get(status, 0) + n
+        told = "; ".join(t for t in (format_statuses(k, v) for k, v in statuses.items()) if t) or "not recorded"
+        steps = ", ".join(f"{r.seed}: {r.judged.n_fallbacks}/{r.judged.n_steps}" for r in rs)
+        over = sum(1 for r in rs if "fallback" in r.judged.reasons)
+        body.append([task, cond, ident, ctrl, steps, f"{over} of {len(rs)}", told])
+    doc.p(f"Cells and oracle runs whose controller used a fallback (its solve failed; the shifted previous plan "
+          f"or the backup LQR gave the input) in some step; above {100 * FALLBACK_SHARE:g} % of its steps a run is "
+          f"not a success of its controller:")
+    doc.table(["task", "condition", "identifier", "controller", "fallback steps by seed", "over the limit",
+               "solver status of the failed steps"], body)
 
 
 def _reproduce(doc: Doc, c: _Context) -> None:

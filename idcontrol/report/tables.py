@@ -7,32 +7,29 @@ the absolute ratio divides by the best controller on the true model for the task
 early (fallen pole) or that failed counts as infinite (∞), so a method that breaks is
 never cheap.  The spread is the interquartile range over the cells of a row (seeds).
 
-Ranking rules: a leaderboard row is *ranked* only when every one of its cells ran, kept
-every state bound and did not terminate (success in every seed); the rows that are not
-are listed after the ranked ones, with their violations.  A median ratio below 1
-(beyond :data:`BELOW_ONE`) means the cell beat its oracle -- the oracle is not optimal
-there, or the cell broke a bound -- and is never called best (:func:`best_rows`).
+Ranking rules (:mod:`idcontrol.verdict`, which every rule here calls): a leaderboard row is
+*ranked* only when every one of its cells succeeded (the cell's stored verdict: ran, did
+not terminate, kept every state bound, passed its task's rule, used a fallback in at most
+5 % of its steps); the rows that are not are listed after the ranked ones, with their
+violations, fallback steps and why not.  A median ratio below 1 (beyond :data:`BELOW_ONE`)
+means the cell beat its oracle -- the oracle is not optimal there, or the cell broke a
+bound -- and is never called best (:func:`best_rows`).
 """
 
 from __future__ import annotations
 
-import json
 import math
-from collections import Counter, defaultdict
+from collections import defaultdict
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..closed_loop import VIOLATION_TOL
-from ..experiment import Experiment, make_task
+from .. import verdict
 from ..results import CellResult
+from ..verdict import BELOW_ONE
 
 __all__ = ["LeaderboardRow", "leaderboard", "leaderboard_table", "row_stats", "fit_score", "ratio", "fmt",
-           "fmt_ratio", "MPC_KINDS", "BELOW_ONE", "best_rows", "distinguishable", "success_rule", "why_not",
-           "main_reason"]
-
-#: a median cost ratio below ``1 - BELOW_ONE`` beat its oracle (closer to 1 is the same cost, to rounding)
-BELOW_ONE = 1e-4
+           "fmt_ratio", "fmt_share", "MPC_KINDS", "BELOW_ONE", "best_rows", "why_not", "main_reason"]
 
 #: controllers that plan over a horizon (for the "MPC within 2 % of the oracle" headline)
 MPC_KINDS = ("mpc", "nmpc", "koopman_mpc")
@@ -75,6 +72,11 @@ class LeaderboardRow:
         Why the cells that did not succeed did not, each reason with its count
         (``"never held upright (5/5), broke a state bound (2/5)"``, :func:`main_reason`);
         None when every cell succeeded.
+    fallback_median, fallback_max : float
+        Share of steps on a fallback (the controller's solve failed), median and maximum
+        over the cells that ran (NaN if none ran).
+    successes : tuple of bool
+        The cells' verdicts (:attr:`ranked` asks :func:`idcontrol.verdict.ranked`).
     """
 
     identifier: str
@@ -95,16 +97,19 @@ class LeaderboardRow:
     oracle: bool = False
     time_to_upright: float = math.nan
     why_not: str | None = None
+    fallback_median: float = math.nan
+    fallback_max: float = math.nan
+    successes: tuple = ()
 
     @property
     def ranked(self) -> bool:
-        """Every cell ran, kept every bound and did not terminate: the row may be ranked."""
-        return self.n > 0 and self.success_rate == 1.0
+        """Every cell succeeded (:func:`idcontrol.verdict.ranked`): the row may be ranked."""
+        return verdict.ranked(self.successes)
 
     @property
     def below_one(self) -> bool:
         """The median ratio is below 1 (beyond :data:`BELOW_ONE`): the row beat its oracle."""
-        return self.median_ratio < 1.0 - BELOW_ONE
+        return verdict.below_one(self.median_ratio)
 
     @property
     def identified(self) -> bool:
@@ -138,68 +143,23 @@ def fit_score(row: CellResult) -> tuple[float, str]:
     return math.nan, "open-loop NRMSE"
 
 
-_RULES: dict[tuple, object] = {}
-
-
-def success_rule(exp: Experiment):
-    """The success rule of an experiment's task (the swing-up's ``UprightRule``), None when its task has none."""
-    key = (exp.task, json.dumps(exp.task_options, sort_keys=True, default=str))
-    if key not in _RULES:
-        _RULES[key] = getattr(make_task(exp), "success_rule", None)
-    return _RULES[key]
-
-
 def why_not(row: CellResult) -> str | None:
-    """Why a cell did not succeed, in a few words; None when it succeeded.
+    """Why a cell did not succeed, from its verdict (:func:`idcontrol.verdict.why_not`); None when it did.
 
-    A cell that raised: ``"error: ..."``; whose plant terminated early: that (on a task
-    with an upright rule -- the swing-up plant ends an episode only at the track limit
-    -- ``"cart left the track"``).  Otherwise every reason that applies, joined by
-    "and": the task's own rule first (``"never held upright"`` when the pole was not
-    upright at the end, ``"upright too late"`` when it got there after the rule's
-    deadline), then ``"non-finite inputs replaced"``, ``"broke a state bound"`` and
-    ``"non-finite cost"``.
+    Every reason that applies, joined by "and", each with the cell's own counts: an
+    error, a terminated plant ("cart left the track" on a task with an upright rule),
+    the task's own rule ("never held upright", "upright too late"), replaced inputs, a
+    broken state bound, a non-finite cost, and "ran on its fallback in 154 of 200 steps
+    (OSQP: primal infeasible x154)".
     """
-    reasons = _reasons(row)
-    return " and ".join(reasons) if reasons else None
-
-
-def _reasons(row: CellResult) -> list[str]:
-    """The reasons of :func:`why_not`, one string each (empty when the cell succeeded)."""
-    if not row.ok:
-        return ["error: " + str(row.error or "?").split(" | ")[0][:80]]
-    if row.success:
-        return []
-    m = row.metrics
-    rule = success_rule(row.experiment)
-    if m.terminated:
-        return ["cart left the track" if rule is not None else "terminated early (pole fell or cart left the track)"]
-    reasons = []
-    if rule is not None and (m.time_to_upright is None or not _in_time(rule, m.time_to_upright)):
-        reasons.append("never held upright" if m.time_to_upright is None else "upright too late")
-    if m.n_invalid_actions:
-        reasons.append("non-finite inputs replaced")
-    if m.max_violation > VIOLATION_TOL:
-        reasons.append("broke a state bound")
-    if not math.isfinite(m.cost):
-        reasons.append("non-finite cost")
-    return reasons or ["did not succeed"]
-
-
-def _in_time(rule, t: float) -> bool:
-    """The time to upright ``t`` meets the rule's deadline (a rule without one: any time does)."""
-    deadline = getattr(rule, "deadline", None)
-    return deadline is None or t <= deadline + 1e-9
+    return verdict.why_not(row.judged)
 
 
 def main_reason(rows: list[CellResult]) -> str | None:
-    """Why the cells of ``rows`` that did not succeed did not: each reason of :func:`why_not` with the number
-    of cells it applies to, most frequent first, ``"never held upright (5/5), broke a state bound (2/5)"``;
-    None when every cell succeeded."""
-    counts = Counter(reason for row in rows for reason in _reasons(row))
-    if not counts:
-        return None
-    return ", ".join(f"{reason} ({n}/{len(rows)})" for reason, n in counts.most_common())
+    """Why the cells of ``rows`` that did not succeed did not (:func:`idcontrol.verdict.main_reason`): each
+    reason with the number of cells it applies to, most frequent first,
+    ``"never held upright (5/5), broke a state bound (2/5)"``; None when every cell succeeded."""
+    return verdict.main_reason(r.judged for r in rows)
 
 
 def _median(values) -> float:
@@ -207,26 +167,13 @@ def _median(values) -> float:
     return float(np.median(v)) if v.size else math.nan
 
 
-def _quartiles(values: np.ndarray) -> tuple[float, float, float]:
-    """25th, 50th, 75th percentiles of values that may contain inf (interpolating with inf gives NaN).
-
-    A percentile that falls between a finite value and an inf one is inf: it lies above
-    every finite value, and no finite number stands for "between 1.0 and a fall".
-    """
-    finite = values[np.isfinite(values)]
-    top = float(finite.max()) if finite.size else -math.inf
-    q = np.percentile(np.where(np.isinf(values), 1e300, values), [25, 50, 75])
-    return tuple(math.inf if v > top else float(v) for v in q)
-
-
 def row_stats(identifier: str, controller: str, rows: list[CellResult], signal: str | None = None,
               *, oracle: bool = False) -> LeaderboardRow:
     """The statistics of one leaderboard row over its cells (seeds)."""
-    ratios = np.array([ratio(r) for r in rows], float)
-    known = ratios[~np.isnan(ratios)]
-    p25, med, p75 = _quartiles(known) if known.size else (math.nan,) * 3
+    p25, med, p75 = verdict.quartiles([ratio(r) for r in rows])
     ran = [r for r in rows if r.ok]
     success = [r.success for r in rows]
+    shares = [r.judged.fallback_share for r in ran]
     return LeaderboardRow(
         identifier=identifier, controller=controller, n=len(rows), median_ratio=med, ratio_p25=p25, ratio_p75=p75,
         success_rate=float(np.mean(success)) if rows else math.nan,
@@ -238,7 +185,8 @@ def row_stats(identifier: str, controller: str, rows: list[CellResult], signal: 
         median_absolute=_quartiles_or_nan([_absolute(r) for r in rows])[1],
         ruler=any(r.is_ruler for r in rows), oracle=oracle,
         time_to_upright=_median([r.metrics.time_to_upright for r in ran if r.success]),
-        why_not=main_reason(rows))
+        why_not=main_reason(rows), fallback_median=_median(shares),
+        fallback_max=float(max(shares)) if shares else math.nan, successes=tuple(success))
 
 
 def _absolute(row: CellResult) -> float:
@@ -248,15 +196,7 @@ def _absolute(row: CellResult) -> float:
 
 
 def _quartiles_or_nan(values) -> tuple[float, float, float]:
-    v = np.asarray(values, float)
-    v = v[~np.isnan(v)]
-    return _quartiles(v) if v.size else (math.nan,) * 3
-
-
-def _sort_key(row: LeaderboardRow):
-    med = row.median_ratio if not math.isnan(row.median_ratio) else math.inf
-    p75 = row.ratio_p75 if not math.isnan(row.ratio_p75) else math.inf
-    return (not row.ranked, med, p75, -row.success_rate, row.identifier, row.controller)
+    return verdict.quartiles(values)
 
 
 def leaderboard(rows: list[CellResult], plant: str | None = None, condition: str | None = None, *,
@@ -300,19 +240,13 @@ def leaderboard(rows: list[CellResult], plant: str | None = None, condition: str
             if r.role == "oracle" and (plant is None or r.plant == plant) and (task is None or r.task == task):
                 og[r.controller].append(r)
         out += [row_stats("true", c, g, oracle=True) for c, g in og.items()]
-    return sorted(out, key=_sort_key)
+    return sorted(out, key=verdict.sort_key)
 
 
 def best_rows(board: list[LeaderboardRow]) -> list[LeaderboardRow]:
     """The identified rows that may be called best, best first: ranked, with a median ratio not below 1."""
     return sorted([b for b in board if b.identified and b.ranked and not b.below_one
-                   and not math.isnan(b.median_ratio)], key=_sort_key)
-
-
-def distinguishable(first: LeaderboardRow, second: LeaderboardRow) -> bool:
-    """The two rows differ by more than their spread over seeds: their interquartile ranges are apart by more
-    than :data:`BELOW_ONE` (the tables' resolution)."""
-    return second.ratio_p25 - first.ratio_p75 > BELOW_ONE
+                   and not math.isnan(b.median_ratio)], key=verdict.sort_key)
 
 
 def fmt_ratio(v: float) -> str:
@@ -322,6 +256,15 @@ def fmt_ratio(v: float) -> str:
     if math.isinf(v):
         return "∞"
     return f"{v:.4f}" if v < 10 else f"{v:.3g}"
+
+
+def fmt_share(median: float, top: float) -> str:
+    """Fallback steps in a table: ``"0 %"`` without any, else ``"1.5 % / 77 %"`` (median / max over cells)."""
+    if math.isnan(median):
+        return "–"
+    if top == 0:
+        return "0 %"
+    return f"{fmt(100 * median)} % / {fmt(100 * top)} %"
 
 
 def fmt(v: float) -> str:
@@ -344,14 +287,16 @@ def leaderboard_table(board: list[LeaderboardRow], with_signal: bool = False,
     terminated or broke a bound; a ratio below 1 beat its oracle and is shown with its violations).
 
     ``with_upright`` adds the median time to upright of the successful cells (a task with
-    an upright rule: the swing-up).  A "why not" column (:attr:`LeaderboardRow.why_not`)
-    is added when some row has a cell that did not succeed.
+    an upright rule: the swing-up).  "fallback steps" is the share of steps on a fallback,
+    median / max over the cells.  A "why not" column (:attr:`LeaderboardRow.why_not`) is
+    added when some row has a cell that did not succeed.
     """
     with_why = any(r.why_not for r in board)
     head = ["identifier", "controller"] + (["signal"] if with_signal else []) + [
         "cells", "median cost ratio", "IQR over seeds", "rank", "absolute ratio", "success"] + (
         ["upright [s]"] if with_upright else []) + [
-        "violations [steps]", "solve p50 [ms]", "solve p95 [ms]", "fit [ms]"] + (["why not"] if with_why else [])
+        "violations [steps]", "fallback steps", "solve p50 [ms]", "solve p95 [ms]", "fit [ms]"] + (
+        ["why not"] if with_why else [])
     body = []
     rank = 0
     for r in board:
@@ -366,6 +311,7 @@ def leaderboard_table(board: list[LeaderboardRow], with_signal: bool = False,
         body.append([ident, r.controller] + ([r.signal or "–"] if with_signal else []) + [
             f"{r.n}", fmt_ratio(r.median_ratio), spread, place, fmt_ratio(r.median_absolute),
             f"{100 * r.success_rate:.0f} %{fails}"] + ([fmt(r.time_to_upright)] if with_upright else []) + [
-            fmt(r.violations), fmt(r.solve_p50_ms), fmt(r.solve_p95_ms), fmt(r.fit_ms)]
+            fmt(r.violations), fmt_share(r.fallback_median, r.fallback_max), fmt(r.solve_p50_ms),
+            fmt(r.solve_p95_ms), fmt(r.fit_ms)]
             + ([r.why_not or "–"] if with_why else []))
     return head, body

@@ -7,7 +7,10 @@ writer and readers cannot drift apart: a cell's key and role, its
 controller, condition, seed, ...), fit time, open-loop
 :class:`~idcontrol.evaluation.ModelScores`, closed-loop
 :class:`~idcontrol.closed_loop.ClosedLoopMetrics`, :class:`SolveTimeStats`, the cost ratio
-to its oracle, failure and reason, the path of its stored trajectory.
+to its oracle, failure and reason, the path of its stored trajectory, and its
+:class:`~idcontrol.verdict.Verdict` (success, reasons, fallbacks), stored when the cell is
+computed.  A row written before rows stored a verdict is judged from its stored metrics
+when it is read (:attr:`CellResult.judged`), never by rebuilding its task.
 
 On disk a row is flat JSON: the Experiment's fields sit beside the cell's own, the layout
 of the oldest stores, which still load.  Reading a row checks every field
@@ -27,9 +30,11 @@ from typing import Any
 import numpy as np
 
 from ..closed_loop import ClosedLoopMetrics
+from ..errors import DataError
 from ..evaluation import ModelScores
 from ..experiment import Experiment, identifier_label
 from ..provenance import Provenance
+from ..verdict import JUDGED_FROM_METRICS, Verdict, judge_failure, judge_stored, ranking_ratio
 from .json_values import (
     ResultsError,
     check_keys,
@@ -152,6 +157,9 @@ _EXPERIMENT_ADDED = ("task_options",)
 #: fields computed from the other rows when a store is loaded, never written
 _DERIVED = ("absolute_ratio", "absolute_oracle")
 
+#: nested dataclasses of a row, read by their own schema
+_NESTED = ("metrics", "solve_time", "scores", "provenance", "verdict")
+
 #: a row that ran (status "ok") has these
 _REQUIRED_WHEN_OK = ("cost", "terminated", "metrics", "solve_time")
 
@@ -217,6 +225,10 @@ class CellResult:
         oracle.  Not stored: it depends on the other rows of the grid.
     absolute_oracle : str or None
         The controller kind of that best oracle.
+    verdict : Verdict or None
+        The verdict on the cell (:func:`idcontrol.verdict.judge`), stored when it was
+        computed; None in rows written before rows stored one (:attr:`judged` then
+        judges it from the stored metrics).
     """
 
     key: str
@@ -246,6 +258,8 @@ class CellResult:
     provenance: Provenance | None = None
     absolute_ratio: float | None = dataclasses.field(default=None, compare=False)
     absolute_oracle: str | None = dataclasses.field(default=None, compare=False)
+    verdict: Verdict | None = None
+    _judged: Verdict | None = dataclasses.field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self):
         if self.role not in ROLES:
@@ -261,6 +275,11 @@ class CellResult:
                 raise ResultsError(f"CellResult.{missing[0]}: expected a value in a row with status 'ok', "
                                    f"received None")
         object.__setattr__(self, "warnings", tuple(self.warnings))
+        judged = self.verdict
+        if judged is None:
+            judged = judge_stored(self.metrics, cost_ratio=self.cost_ratio) if self.ok and self.metrics is not None \
+                else judge_failure(self.error, judged=JUDGED_FROM_METRICS)
+        object.__setattr__(self, "_judged", judged)
 
     # the axes, read often enough to deserve a name of their own
     @property
@@ -317,16 +336,21 @@ class CellResult:
         return not e.mismatch and e.noise == 0.0 and e.train_noise == 0.0
 
     @property
+    def judged(self) -> Verdict:
+        """The cell's :class:`~idcontrol.verdict.Verdict`: the stored one, or for a row written before rows
+        stored one, the verdict on its stored metrics (``judged == "stored metrics"``)."""
+        return self._judged
+
+    @property
     def success(self) -> bool:
-        """Ran, kept every state bound, did not terminate (``ClosedLoopMetrics.success``)."""
-        return self.metrics is not None and bool(self.metrics.success)
+        """The verdict's success (:mod:`idcontrol.verdict`): ran, did not terminate, kept every state bound,
+        passed the task's rule, and used a fallback in at most 5 % of its steps."""
+        return self._judged.success
 
     def ranking_ratio(self) -> float:
-        """The cost ratio for ranking: inf when the cell failed (a method that breaks is never cheap),
+        """The cost ratio for ranking (:func:`idcontrol.verdict.ranking_ratio`): inf when the cell failed,
         NaN when unknown, else :attr:`cost_ratio` (inf when the plant terminated early)."""
-        if not self.ok:
-            return math.inf
-        return math.nan if self.cost_ratio is None else float(self.cost_ratio)
+        return ranking_ratio(self.ok, self.cost_ratio)
 
     # --- (de)serialisation ---
 
@@ -352,6 +376,7 @@ class CellResult:
             "oracle_cost": self.oracle_cost, "oracle_terminated": self.oracle_terminated,
             "oracle_error": self.oracle_error,
             "provenance": None if self.provenance is None else self.provenance.to_dict(),
+            "verdict": None if self.verdict is None else self.verdict.to_dict(),
         }
 
     def to_json(self) -> str:
@@ -376,12 +401,12 @@ class CellResult:
             A field missing, unknown or of the wrong type (the message names it and
             ``where``).
         """
-        own = [f.name for f in dataclasses.fields(cls) if f.name not in ("experiment",) + _DERIVED]
+        own = [f.name for f in dataclasses.fields(cls) if f.init and f.name not in ("experiment",) + _DERIVED]
         check_keys(doc, own + list(_EXPERIMENT_FIELDS), where, "", ("key", "role", "status"))
         hints = typing.get_type_hints(cls)
         plain = {}
         for name in own:
-            if name in ("metrics", "solve_time", "scores", "provenance") or name not in doc:
+            if name in _NESTED or name not in doc:
                 continue
             plain[name] = read_value(doc[name], hints[name], where, name)
         if plain.get("role") == "oracle":
@@ -406,6 +431,13 @@ class CellResult:
             nested["scores"] = _scores_from_dict(doc["scores"], where)
         if doc.get("provenance") is not None:
             nested["provenance"] = read_dataclass(Provenance, doc["provenance"], where, "provenance")
+        if doc.get("verdict") is not None:
+            try:
+                nested["verdict"] = read_dataclass(Verdict, doc["verdict"], where, "verdict")
+            except ResultsError:
+                raise
+            except DataError as exc:
+                raise ResultsError(f"{where}: verdict: {exc}") from None
         return cls(experiment=_experiment_from_dict(doc, where), **plain, **nested)
 
 

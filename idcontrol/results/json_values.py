@@ -121,7 +121,9 @@ def read_value(value, hint, where: str, path: str):
     if origin is dict:
         if not isinstance(value, dict):
             raise schema_error(where, path, "a table", value)
-        return dict(value)
+        if not args:
+            return dict(value)
+        return {read_str(k, where, path): read_value(v, args[1], where, f"{path}.{k}") for k, v in value.items()}
     raise ResultsError(f"{where}: {path}: the schema has a field of type {hint!r} that cannot be read")
 
 
