@@ -332,3 +332,75 @@ def _filmstrip_row(axes, x, idx, dt, bounds, pole_length, half, t_ended=None):
         ax.plot([cx, tip[0]], [0, tip[1]], color="C1", lw=3, solid_capstyle="round", gid="pole")
         ax.plot(*tip, "o", color="C1", ms=5)
         ax.set_title(f"t = {k * dt:.2f} s", fontsize="small")
+
+
+# --- sweeps over a setting: the figures of the sweep scenarios -------------------------------------------
+
+def plot_ratio_bars(groups, series: Mapping[str, list], *, xlabel: str, cap: float = 10.0,
+                    title: str | None = None):
+    """Median cost ratios as grouped bars on a log axis: one group per entry of ``groups`` (an excitation
+    signal, say), one bar per ``series`` label (an identification method), capped at ``cap``; dashed: the
+    oracle (1)."""
+    plt = _plt()
+    groups = list(groups)
+    fig, ax = plt.subplots(figsize=(8, 4))
+    width = 0.8 / max(len(series), 1)
+    for i, (name, values) in enumerate(series.items()):
+        vals = [np.nan if v is None else min(v, cap) for v in values]
+        ax.bar(np.arange(len(groups)) + i * width, vals, width, label=name)
+    ax.axhline(1.0, color="k", ls="--", lw=1, label="oracle")
+    ax.set_xticks(np.arange(len(groups)) + width * (len(series) - 1) / 2, groups)
+    ax.set_ylabel(f"median closed-loop cost ratio (capped at {cap:g})")
+    ax.set_xlabel(xlabel)
+    ax.set_yscale("log")
+    ax.legend(fontsize="small")
+    ax.grid(alpha=0.3, axis="y", which="both")
+    if title:
+        ax.set_title(title)
+    fig.tight_layout()
+    return fig
+
+
+def plot_ratio_curves(curves: Mapping[str, tuple], *, xlabel: str, cap: float = 100.0, title: str | None = None):
+    """Cost ratio against a setting (the training length, say), one curve per label: ``curves[label] = (x,
+    median, p25, p75)``, the band between the quartiles; log axes, capped at ``cap``; dashed: the oracle."""
+    plt = _plt()
+
+    def capped(values):
+        return [np.nan if v is None else min(v, cap) for v in values]
+
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for name, (x, med, p25, p75) in curves.items():
+        line, = ax.plot(x, capped(med), "o-", label=name)
+        ax.fill_between(x, capped(p25), capped(p75), color=line.get_color(), alpha=0.15)
+    ax.axhline(1.0, color="k", ls="--", lw=1, label="oracle")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("closed-loop cost ratio (median, band p25-p75)")
+    if title:
+        ax.set_title(title)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize="small")
+    fig.tight_layout()
+    return fig
+
+
+def plot_percent_grid(row_labels, column_labels, values, *, label: str, title: str | None = None):
+    """A table of percentages as a red-yellow-green map, the numbers written in its cells: ``values[i][j]``
+    (NaN: no runs) for row ``row_labels[i]`` (a method) and column ``column_labels[j]`` (a condition)."""
+    plt = _plt()
+    grid = np.asarray(values, dtype=float).reshape(len(row_labels), len(column_labels))
+    fig, ax = plt.subplots(figsize=(1.3 * len(column_labels) + 2.5, 0.55 * len(row_labels) + 1.6))
+    im = ax.imshow(grid, vmin=0, vmax=100, cmap="RdYlGn", aspect="auto")
+    for i in range(grid.shape[0]):
+        for j in range(grid.shape[1]):
+            if np.isfinite(grid[i, j]):
+                ax.text(j, i, f"{grid[i, j]:.0f}", ha="center", va="center", fontsize=9)
+    ax.set_xticks(range(len(column_labels)), column_labels, rotation=30, ha="right")
+    ax.set_yticks(range(len(row_labels)), list(row_labels))
+    fig.colorbar(im, ax=ax, label=label)
+    if title:
+        ax.set_title(title)
+    fig.tight_layout()
+    return fig

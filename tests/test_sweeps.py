@@ -18,13 +18,19 @@ OLD_ROWS = Path(__file__).resolve().parent / "data" / "results_before_schema.jso
 def test_a_failed_or_fallen_cell_counts_as_infinitely_costly_and_a_cell_without_yardstick_is_left_out():
     _, cell, failed = read_results(OLD_ROWS).values()
     rows = [dataclasses.replace(cell, cost_ratio=1.0), dataclasses.replace(cell, cost_ratio=1.2),
-            dataclasses.replace(cell, cost_ratio=math.inf, terminated=True), failed,
+            dataclasses.replace(cell, cost_ratio=math.inf, terminated=True,
+                                metrics=dataclasses.replace(cell.metrics, terminated=True)), failed,
             dataclasses.replace(cell, cost_ratio=None, oracle_error="the oracle terminated early")]
     s = summarize(rows)
     assert s.n == 5 and s.failed == 1
     # ratios 1.0, 1.2, inf (fell), inf (failed); the cell without a ratio is not a number to rank
     assert s.median_ratio == math.inf and s.p25 == 1.2 and s.p75 == math.inf
-    assert s.success_pct == pytest.approx(100 * 3 / 5)  # ran and did not terminate
+    assert s.kept_up_pct == pytest.approx(100 * 3 / 5)  # ran and did not terminate
+    # the verdict: the fallen and the failed cells did not succeed, nor did the one of the unknown ratio
+    assert s.success_pct == pytest.approx(100 * 3 / 5)
+    assert s.why_not.startswith("terminated early (pole fell or cart left the track) (1/5), error: ")
+    heavy = dataclasses.replace(cell, cost_ratio=1.0, metrics=dataclasses.replace(cell.metrics, n_fallbacks=20))
+    assert summarize([heavy]).success_pct == 0.0 and summarize([heavy]).kept_up_pct == 100.0
     assert summarize(rows[:3]).median_ratio == 1.2  # without the failure the median is finite
     assert summarize([rows[-1]]).median_ratio is None
 

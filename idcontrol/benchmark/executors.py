@@ -13,7 +13,7 @@ import sys
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 
-__all__ = ["EXECUTORS", "THREAD_VARS", "limit_threads", "make_executor"]
+__all__ = ["EXECUTORS", "THREAD_VARS", "limit_threads", "make_executor", "map_jobs"]
 
 #: how cells are run: local processes, in this process, or on a Dask cluster
 EXECUTORS = ("process", "serial", "dask")
@@ -128,3 +128,32 @@ def make_executor(executor: str, workers: int, scheduler_address: str | None):
     if executor == "process":
         return _Processes(workers)
     return _Dask(workers, scheduler_address)
+
+
+def map_jobs(fn, jobs, workers: int = 1, executor: str = "process", scheduler_address: str | None = None) -> list:
+    """``[fn(*job) for job in jobs]``, on the executor a benchmark runs its cells on.
+
+    Parameters
+    ----------
+    fn : callable
+        A module-level function (the workers import it: ``"process"`` spawns them).
+    jobs : iterable of tuple
+        The arguments of each call.
+    workers : int
+        Worker processes (1: in this process, in turn).
+    executor : {"process", "serial", "dask"}
+    scheduler_address : str, optional
+        A Dask scheduler (``executor="dask"``).
+
+    Returns
+    -------
+    list
+        The results in the order of ``jobs``; the first job that raised re-raises here.
+    """
+    jobs = [tuple(job) for job in jobs]
+    ex = make_executor(executor, max(1, min(int(workers), len(jobs) or 1)), scheduler_address)
+    try:
+        futures = [ex.submit(fn, *job) for job in jobs]
+        return [f.result() for f in futures]
+    finally:
+        ex.close()

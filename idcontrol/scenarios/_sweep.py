@@ -3,7 +3,8 @@
 Each sweep is a small benchmark grid -- run by :func:`idcontrol.benchmark.run_benchmark`,
 so it runs in parallel, stores one :class:`~idcontrol.results.CellResult` per cell and
 resumes when interrupted -- followed by a table of :class:`Summary` rows over seeds and
-the figure that answers its question.
+the figure that answers its question.  Whether a cell succeeded is its stored verdict
+(:mod:`idcontrol.verdict`), the rule of the benchmark and the report.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from .. import verdict
 from ..benchmark import BenchmarkConfig, load_results, run_benchmark
 from ..errors import ConfigError, check_int, check_name
 from ..results import CellResult
@@ -41,11 +43,17 @@ class Summary:
         Quantiles of the cost ratio to the oracle (nearest rank; None when no cell has
         a ratio).
     success_pct : float or None
+        Share of cells that succeeded (their verdict: ran, did not terminate, kept every
+        bound, passed the task's rule, used a fallback in at most 5 % of the steps), %.
+    kept_up_pct : float or None
         Share of cells that ran and whose plant did not terminate (pole kept up), %.
     failed : int
         Cells that raised (their reason is in the grid's store).
     violations : float or None
         Mean number of steps outside a state bound, over the cells that ran.
+    why_not : str or None
+        Why the cells that did not succeed did not, each reason with its count
+        (:func:`idcontrol.verdict.main_reason`); None when every cell succeeded.
     """
 
     n: int
@@ -55,6 +63,8 @@ class Summary:
     success_pct: float | None
     failed: int
     violations: float | None
+    kept_up_pct: float | None = None
+    why_not: str | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -77,8 +87,10 @@ def summarize(rows: list[CellResult]) -> Summary:
     kept_up = [r for r in ran if not r.terminated]
     return Summary(
         n=len(rows), median_ratio=_quantile(known, 0.5), p25=_quantile(known, 0.25), p75=_quantile(known, 0.75),
-        success_pct=100.0 * len(kept_up) / len(rows) if rows else None, failed=len(rows) - len(ran),
-        violations=float(np.mean([r.metrics.n_violations for r in ran])) if ran else None)
+        success_pct=100.0 * sum(r.success for r in rows) / len(rows) if rows else None,
+        kept_up_pct=100.0 * len(kept_up) / len(rows) if rows else None, failed=len(rows) - len(ran),
+        violations=float(np.mean([r.metrics.n_violations for r in ran])) if ran else None,
+        why_not=verdict.main_reason(r.judged for r in rows))
 
 
 def group(rows: list[CellResult], key: Callable[[CellResult], tuple]) -> dict[tuple, list[CellResult]]:
@@ -139,9 +151,3 @@ def sweep_main(name: str, description: str, base, run: Callable, argv=None, *, s
     """A sweep's ``main(argv)``: every scenario's :func:`~idcontrol.scenarios.common.cli_main`, on 2 workers
     by default (a sweep's cells are independent)."""
     return cli_main(name, description, base, run, argv, smoke=smoke, default_workers=2)
-
-
-def save_figure(fig, path: Path) -> None:
-    import matplotlib.pyplot as plt
-    fig.savefig(path, dpi=110)
-    plt.close(fig)

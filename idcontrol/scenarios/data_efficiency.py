@@ -10,23 +10,18 @@ method x length x seed, one controller, one excitation signal.
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any
-
-import numpy as np
 
 from ..control import CONTROLLERS, TASKS
 from ..envs import PLANTS
 from ..errors import ConfigError, check_int, check_name
 from ..models import IDENTIFIERS
-from ..plotting import _plt
+from ..plotting import plot_ratio_curves
 from ..signals import SIGNALS
 from . import _sweep
-from ._sweep import Summary, group, run_grid, save_figure, summarize, sweep_main
-from .common import table, write_json
+from ._sweep import Summary, group, run_grid, summarize, sweep_main
+from .base import Result, Row
 
 NAME = "data_efficiency"
 DESCRIPTION = "closed-loop cost ratio against training length"
@@ -79,51 +74,23 @@ class Config:
 SMOKE = {"seeds": 2, "n_steps": 60, "n_train": [40, 200], "identifiers": ["dmdc", "sindyc"]}
 
 COLUMNS = [("identifier", "model"), ("n_train", "samples"), ("median_ratio", "median cost ratio"), ("p25", "p25"),
-           ("p75", "p75"), ("success_pct", "kept up %"), ("failed", "failed")]
+           ("p75", "p75"), ("success_pct", "success %"), ("kept_up_pct", "kept up %"), ("failed", "failed")]
 
 
 @dataclass(frozen=True)
-class EfficiencyRow:
+class EfficiencyRow(Row):
     """One identification method at one training length, over seeds."""
+
+    KEY = ("identifier", "n_train")
 
     identifier: str
     n_train: int
     summary: Summary
 
-    def to_dict(self) -> dict[str, Any]:
-        return {"identifier": self.identifier, "n_train": self.n_train, **self.summary.to_dict()}
-
-
-@dataclass(frozen=True)
-class Result:
-    """What the ``data_efficiency`` scenario found.
-
-    Attributes
-    ----------
-    config : Config
-    rows : tuple of EfficiencyRow
-        Sorted by identification method, then length.
-    wall_time : float
-        s.
-    """
-
-    config: Config
-    rows: tuple[EfficiencyRow, ...]
-    wall_time: float
-
-    def to_dict(self) -> dict[str, Any]:
-        """What ``results.json`` holds."""
-        return {"config": dataclasses.asdict(self.config), "rows": [r.to_dict() for r in self.rows]}
-
-    def summary(self) -> str:
-        """The table ``main`` prints."""
-        c = self.config
-        return (f"data efficiency: {c.controller} on {c.plant} ({c.task}), {c.seeds} seeds\n\n"
-                + table([r.to_dict() for r in self.rows], COLUMNS))
-
 
 def run(config: Config = Config(), *, out=None, workers: int = 1) -> Result:
-    """Run the ``data_efficiency`` scenario; with ``out``, write ``results.json`` and ``data_efficiency.png``.
+    """Run the ``data_efficiency`` scenario (a :class:`~idcontrol.scenarios.base.Result` of
+    :class:`EfficiencyRow`); with ``out``, write ``results.json`` and ``data_efficiency.png``.
 
     Parameters
     ----------
@@ -135,43 +102,25 @@ def run(config: Config = Config(), *, out=None, workers: int = 1) -> Result:
     """
     t0 = time.perf_counter()
     cfg = config
-    out = None if out is None else Path(out)
     cells = run_grid(plant=cfg.plant, task=cfg.task, n_steps=cfg.n_steps, seeds=cfg.seeds, out=out, workers=workers,
                      name="data efficiency", signals=(cfg.signal,), identifiers=tuple(cfg.identifiers),
                      controllers=(cfg.controller,), n_train=tuple(cfg.n_train))
     rows = tuple(EfficiencyRow(identifier=ident, n_train=n, summary=summarize(g))
                  for (ident, n), g in sorted(group(cells, lambda r: (r.identifier, r.n_train)).items()))
-    result = Result(config=cfg, rows=rows, wall_time=time.perf_counter() - t0)
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-        _figure(rows, out / "data_efficiency.png", cfg)
-        write_json(out / "results.json", result.to_dict())
+    result = Result(NAME, cfg, rows, wall_time=time.perf_counter() - t0, columns=tuple(COLUMNS),
+                    header=f"data efficiency: {cfg.controller} on {cfg.plant} ({cfg.task}), {cfg.seeds} seeds")
+    result.write(out, {"data_efficiency.png": lambda: _figure(rows, cfg)})
     return result
 
 
-def _capped(v: float | None) -> float:
-    return np.nan if v is None else min(v, 100.0)
-
-
-def _figure(rows: tuple[EfficiencyRow, ...], path: Path, cfg: Config) -> None:
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(7, 4.2))
+def _figure(rows: tuple[EfficiencyRow, ...], cfg: Config):
+    curves = {}
     for ident in sorted({r.identifier for r in rows}):
         rs = sorted((r for r in rows if r.identifier == ident), key=lambda r: r.n_train)
-        n = [r.n_train for r in rs]
-        line, = ax.plot(n, [_capped(r.summary.median_ratio) for r in rs], "o-", label=ident)
-        ax.fill_between(n, [_capped(r.summary.p25) for r in rs], [_capped(r.summary.p75) for r in rs],
-                        color=line.get_color(), alpha=0.15)
-    ax.axhline(1.0, color="k", ls="--", lw=1, label="oracle")
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_xlabel("training samples")
-    ax.set_ylabel("closed-loop cost ratio (median, band p25-p75)")
-    ax.set_title(f"data efficiency: {cfg.controller} on {cfg.plant} ({cfg.task})")
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize="small")
-    fig.tight_layout()
-    save_figure(fig, path)
+        curves[ident] = ([r.n_train for r in rs], [r.summary.median_ratio for r in rs], [r.summary.p25 for r in rs],
+                         [r.summary.p75 for r in rs])
+    return plot_ratio_curves(curves, xlabel="training samples",
+                             title=f"data efficiency: {cfg.controller} on {cfg.plant} ({cfg.task})")
 
 
 def main(argv=None) -> int:

@@ -1,4 +1,4 @@
-"""Scenario ``robustness``: success rate (pole kept up) under measurement noise and parameter mismatch.
+"""Scenario ``robustness``: success rate under measurement noise and parameter mismatch.
 
 One small benchmark grid whose conditions are the noise levels and the plant changes:
 every identification method x controller x condition x seed (the raw rows), and one grid
@@ -17,20 +17,19 @@ import dataclasses
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from ..control import CONTROLLERS, TASKS
-from ..envs import PLANTS, CartParams, PendulumParams, make_env
+from ..envs import PLANTS, make_env
 from ..errors import ConfigError, IdcontrolError, check_int, check_name
 from ..experiment import Experiment
 from ..models import IDENTIFIERS
-from ..plotting import _plt
+from ..plotting import plot_percent_grid
 from ..signals import SIGNALS
 from . import _sweep
-from ._sweep import Summary, group, run_grid, save_figure, summarize, sweep_main
-from .common import table, write_json
+from ._sweep import Summary, group, run_grid, summarize, sweep_main
+from .base import Result, Row
 
 NAME = "robustness"
 DESCRIPTION = "success rate under measurement noise and parameter mismatch"
@@ -38,11 +37,13 @@ DESCRIPTION = "success rate under measurement noise and parameter mismatch"
 
 @dataclass(frozen=True)
 class Config:
-    """Success rate (pole kept up) under measurement noise and plant parameter mismatch.
+    """Success rate under measurement noise and plant parameter mismatch.
 
     A noise level is applied to the training data and in closed loop, as a fraction
-    of each state's scale (``experiment.STATE_SCALES``); a mismatch changes the
+    of each state's scale (the plant's ``PlantSpec.state_scales``); a mismatch changes the
     plant's parameters in closed loop only (the data is recorded on the nominal plant).
+    A run succeeds by its verdict (:mod:`idcontrol.verdict`); the table also gives the
+    share of runs that kept the pole up (did not terminate).
 
     Attributes
     ----------
@@ -112,7 +113,7 @@ class Config:
     def conditions(self) -> tuple[dict, ...]:
         """The grid's conditions: one per noise level, then one per mismatch."""
         return (tuple({"name": f"noise {lvl:g}", "train_noise": lvl, "noise": lvl} for lvl in self.noise_levels)
-                + tuple({"name": mismatch_name(m), "mismatch": m} for m in self.mismatch))
+                + tuple({"name": mismatch_name(m, self.plant), "mismatch": m} for m in self.mismatch))
 
 
 #: the noise-robust variants the scenario runs by default (issue 16, item 4): a noise-robust
@@ -179,15 +180,16 @@ SMOKE = {"seeds": 2, "n_steps": 60, "n_train": 400, "identifiers": ["sindyc"], "
                        "controller": "mpc", "estimator": "kf"}]}
 
 COLUMNS = [("identifier", "model"), ("controller", "controller"), ("condition", "condition"), ("n", "runs"),
-           ("success_pct", "kept up %"), ("median_ratio", "median cost ratio"), ("failed", "failed")]
+           ("success_pct", "success %"), ("kept_up_pct", "kept up %"), ("median_ratio", "median cost ratio"),
+           ("failed", "failed"), ("why_not", "why not")]
 
-#: a method "holds" in a condition when at least this share of its runs kept the pole up, %
+#: a method "holds" in a condition when at least this share of its runs succeeded, %
 HOLDS_PCT = 95
 
 
-def mismatch_name(m: dict) -> str:
-    """``{"masspole": 0.13}`` -> ``"masspole +30%"`` (relative to the default parameters)."""
-    defaults = {**dataclasses.asdict(CartParams()), **dataclasses.asdict(PendulumParams())}
+def mismatch_name(m: dict, plant: str = "pendulum") -> str:
+    """``{"masspole": 0.13}`` -> ``"masspole +30%"`` (relative to the plant's default parameters)."""
+    defaults = dataclasses.asdict(make_env(plant).unwrapped.params)
     parts = []
     for k, v in m.items():
         base = defaults.get(k)
@@ -196,59 +198,34 @@ def mismatch_name(m: dict) -> str:
 
 
 @dataclass(frozen=True)
-class RobustnessRow:
+class RobustnessRow(Row):
     """One identification method x controller in one condition, over seeds."""
+
+    KEY = ("identifier", "controller", "condition")
 
     identifier: str
     controller: str
     condition: str
     summary: Summary
 
-    def to_dict(self) -> dict[str, Any]:
-        return {"identifier": self.identifier, "controller": self.controller, "condition": self.condition,
-                **self.summary.to_dict()}
-
 
 @dataclass(frozen=True)
-class Result:
-    """What the ``robustness`` scenario found.
+class Findings:
+    """What the robustness grid concluded beside its rows.
 
     Attributes
     ----------
-    config : Config
-    rows : tuple of RobustnessRow
-        Sorted by identification method (a variant's name for a variant's rows),
-        controller, then the conditions' order.
     breaks : tuple of str
         Per method x controller, the conditions in which fewer than :data:`HOLDS_PCT` %
-        of the runs kept the pole up.
-    wall_time : float
-        s.
+        of the runs succeeded.
     """
 
-    config: Config
-    rows: tuple[RobustnessRow, ...]
     breaks: tuple[str, ...]
-    wall_time: float
-
-    def to_dict(self) -> dict[str, Any]:
-        """What ``results.json`` holds."""
-        return {"config": dataclasses.asdict(self.config), "rows": [r.to_dict() for r in self.rows],
-                "breaks": list(self.breaks)}
-
-    def summary(self) -> str:
-        """The table ``main`` prints."""
-        c = self.config
-        text = (f"robustness: {c.plant} ({c.task}), {c.seeds} seeds per condition; success = pole kept up\n\n"
-                + table([r.to_dict() for r in self.rows], COLUMNS))
-        if self.breaks:
-            text += f"\n\nwhere each method breaks (success < {HOLDS_PCT} %):\n" + "\n".join(
-                "  " + line for line in self.breaks)
-        return text
 
 
 def run(config: Config = Config(), *, out=None, workers: int = 1) -> Result:
-    """Run the ``robustness`` scenario; with ``out``, write ``results.json`` and ``robustness.png`` there.
+    """Run the ``robustness`` scenario (a :class:`~idcontrol.scenarios.base.Result` of :class:`RobustnessRow`,
+    its :class:`Findings` the breaking points); with ``out``, write ``results.json`` and ``robustness.png``.
 
     Parameters
     ----------
@@ -274,11 +251,14 @@ def run(config: Config = Config(), *, out=None, workers: int = 1) -> Result:
         rows += _variant_rows(cfg, v, conditions, out, workers)
     order = {c["name"]: i for i, c in enumerate(conditions)}
     rows.sort(key=lambda r: (r.identifier, r.controller, order.get(r.condition, 99)))
-    result = Result(config=cfg, rows=tuple(rows), breaks=_breaking_points(rows), wall_time=time.perf_counter() - t0)
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-        _figure(result.rows, conditions, out / "robustness.png")
-        write_json(out / "results.json", result.to_dict())
+    breaks = _breaking_points(rows)
+    result = Result(NAME, cfg, rows, Findings(breaks=breaks), wall_time=time.perf_counter() - t0,
+                    columns=tuple(COLUMNS),
+                    header=f"robustness: {cfg.plant} ({cfg.task}), {cfg.seeds} seeds per condition; success = the "
+                           f"verdict (kept every bound, no fallback-carried run), kept up = did not terminate",
+                    footer=f"where each method breaks (success < {HOLDS_PCT} %):\n"
+                           + "\n".join("  " + line for line in breaks) if breaks else "")
+    result.write(out, {"robustness.png": lambda: _figure(result.rows, conditions)})
     return result
 
 
@@ -313,26 +293,15 @@ def _breaking_points(rows: list[RobustnessRow]) -> tuple[str, ...]:
     return tuple(lines)
 
 
-def _figure(rows: tuple[RobustnessRow, ...], conditions, path: Path) -> None:
-    plt = _plt()
+def _figure(rows: tuple[RobustnessRow, ...], conditions):
     combos = sorted({(r.identifier, r.controller) for r in rows})
     names = [c["name"] for c in conditions]
     grid = np.full((len(combos), len(names)), np.nan)
     for r in rows:
         pct = r.summary.success_pct
         grid[combos.index((r.identifier, r.controller)), names.index(r.condition)] = np.nan if pct is None else pct
-    fig, ax = plt.subplots(figsize=(1.3 * len(names) + 2.5, 0.55 * len(combos) + 1.6))
-    im = ax.imshow(grid, vmin=0, vmax=100, cmap="RdYlGn", aspect="auto")
-    for i in range(len(combos)):
-        for j in range(len(names)):
-            if np.isfinite(grid[i, j]):
-                ax.text(j, i, f"{grid[i, j]:.0f}", ha="center", va="center", fontsize=9)
-    ax.set_xticks(range(len(names)), names, rotation=30, ha="right")
-    ax.set_yticks(range(len(combos)), [f"{a} + {b}" for a, b in combos])
-    fig.colorbar(im, ax=ax, label="pole kept up [% of runs]")
-    ax.set_title("robustness: success rate per condition")
-    fig.tight_layout()
-    save_figure(fig, path)
+    return plot_percent_grid([f"{a} + {b}" for a, b in combos], names, grid, label="success [% of runs]",
+                             title="robustness: success rate per condition")
 
 
 def main(argv=None) -> int:

@@ -13,12 +13,9 @@ compared with "better for control".
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -28,11 +25,11 @@ from ..envs import PLANTS
 from ..errors import ConfigError, check_int, check_name
 from ..experiment import Experiment, collect_training_data
 from ..models import IDENTIFIERS
-from ..plotting import _plt
+from ..plotting import plot_ratio_bars
 from ..signals import SIGNALS
 from . import _sweep
-from ._sweep import Summary, group, run_grid, save_figure, summarize, sweep_main
-from .common import table, write_json
+from ._sweep import Summary, group, run_grid, summarize, sweep_main
+from .base import Result, Row
 
 NAME = "signals"
 DESCRIPTION = "which excitation signal gives the best closed loop for a data budget"
@@ -95,12 +92,12 @@ class Config:
 SMOKE = {"seeds": 2, "n_steps": 60, "signals": ["step", "prbs", "schroeder"], "identifiers": ["edmdc"]}
 
 COLUMNS = [("signal", "signal"), ("identifier", "model"), ("median_ratio", "median cost ratio"), ("p25", "p25"),
-           ("p75", "p75"), ("success_pct", "kept up %"), ("violations", "violations/run"), ("pe_order", "PE order"),
-           ("log_det", "log det(Φ'Φ/n)"), ("failed", "failed")]
+           ("p75", "p75"), ("success_pct", "success %"), ("kept_up_pct", "kept up %"), ("violations", "violations/run"),
+           ("pe_order", "PE order"), ("log_det", "log det(Φ'Φ/n)"), ("failed", "failed")]
 
 
 @dataclass(frozen=True)
-class SignalRow:
+class SignalRow(Row):
     """One signal x identification method: the closed loop over seeds and the signal's informativity.
 
     Attributes
@@ -113,47 +110,18 @@ class SignalRow:
         ``log det(Φ'Φ / n)`` of seed 0's regressors ``Φ = [x, u]`` (``-inf`` when singular).
     """
 
+    KEY = ("signal", "identifier")
+
     signal: str
     identifier: str
     summary: Summary
     pe_order: int
     log_det: float
 
-    def to_dict(self) -> dict[str, Any]:
-        return {"signal": self.signal, "identifier": self.identifier, **self.summary.to_dict(),
-                "pe_order": self.pe_order, "log_det": self.log_det}
-
-
-@dataclass(frozen=True)
-class Result:
-    """What the ``signals`` scenario found.
-
-    Attributes
-    ----------
-    config : Config
-    rows : tuple of SignalRow
-        Sorted by signal, then identification method.
-    wall_time : float
-        s.
-    """
-
-    config: Config
-    rows: tuple[SignalRow, ...]
-    wall_time: float
-
-    def to_dict(self) -> dict[str, Any]:
-        """What ``results.json`` holds."""
-        return {"config": dataclasses.asdict(self.config), "rows": [r.to_dict() for r in self.rows]}
-
-    def summary(self) -> str:
-        """The table ``main`` prints."""
-        c = self.config
-        return (f"signals: {c.controller} on models from {c.n_train} samples per signal, {c.plant} ({c.task}), "
-                f"{c.seeds} seeds\n\n" + table([r.to_dict() for r in self.rows], COLUMNS))
-
 
 def run(config: Config = Config(), *, out=None, workers: int = 1) -> Result:
-    """Run the ``signals`` scenario; with ``out``, write ``results.json`` and ``signals.png`` there.
+    """Run the ``signals`` scenario (a :class:`~idcontrol.scenarios.base.Result` of :class:`SignalRow`); with
+    ``out``, write ``results.json`` and ``signals.png`` there.
 
     Parameters
     ----------
@@ -165,7 +133,6 @@ def run(config: Config = Config(), *, out=None, workers: int = 1) -> Result:
     """
     t0 = time.perf_counter()
     cfg = config
-    out = None if out is None else Path(out)
     cells = run_grid(plant=cfg.plant, task=cfg.task, n_steps=cfg.n_steps, seeds=cfg.seeds, out=out, workers=workers,
                      name="signals", signals=tuple(cfg.signals), identifiers=tuple(cfg.identifiers),
                      controllers=(cfg.controller,),
@@ -174,11 +141,10 @@ def run(config: Config = Config(), *, out=None, workers: int = 1) -> Result:
     info = _informativity(cfg)
     rows = tuple(SignalRow(signal=sig, identifier=ident, summary=summarize(g), **info[sig])
                  for (sig, ident), g in sorted(group(cells, lambda r: (r.signal, r.identifier)).items()))
-    result = Result(config=cfg, rows=rows, wall_time=time.perf_counter() - t0)
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-        _figure(rows, out / "signals.png")
-        write_json(out / "results.json", result.to_dict())
+    result = Result(NAME, cfg, rows, wall_time=time.perf_counter() - t0, columns=tuple(COLUMNS),
+                    header=f"signals: {cfg.controller} on models from {cfg.n_train} samples per signal, {cfg.plant} "
+                           f"({cfg.task}), {cfg.seeds} seeds")
+    result.write(out, {"signals.png": lambda: _figure(rows)})
     return result
 
 
@@ -196,27 +162,13 @@ def _informativity(cfg: Config) -> dict[str, dict]:
     return out
 
 
-def _figure(rows: tuple[SignalRow, ...], path: Path) -> None:
-    plt = _plt()
+def _figure(rows: tuple[SignalRow, ...]):
     idents = sorted({r.identifier for r in rows})
     sigs = list(dict.fromkeys(r.signal for r in rows))
-    fig, ax = plt.subplots(figsize=(8, 4))
-    width = 0.8 / max(len(idents), 1)
-    for i, ident in enumerate(idents):
-        vals = [next((r.summary.median_ratio for r in rows if r.signal == s and r.identifier == ident), np.nan)
-                for s in sigs]
-        vals = [np.nan if v is None else min(v, 10.0) for v in vals]
-        ax.bar(np.arange(len(sigs)) + i * width, vals, width, label=ident)
-    ax.axhline(1.0, color="k", ls="--", lw=1, label="oracle")
-    ax.set_xticks(np.arange(len(sigs)) + width * (len(idents) - 1) / 2, sigs)
-    ax.set_ylabel("median closed-loop cost ratio (capped at 10)")
-    ax.set_xlabel("excitation signal")
-    ax.set_yscale("log")
-    ax.legend(fontsize="small")
-    ax.grid(alpha=0.3, axis="y", which="both")
-    ax.set_title("which signal makes a model good enough for control")
-    fig.tight_layout()
-    save_figure(fig, path)
+    series = {ident: [next((r.summary.median_ratio for r in rows if r.signal == s and r.identifier == ident), None)
+                      for s in sigs] for ident in idents}
+    return plot_ratio_bars(sigs, series, xlabel="excitation signal",
+                           title="which signal makes a model good enough for control")
 
 
 def main(argv=None) -> int:
