@@ -202,7 +202,7 @@ def test_online_scenario_smoke(tmp_path):
     assert not onl["pole_fell"] and not oracle["pole_fell"]
     assert fixed["pole_fell"] or fixed["cost_after"] > onl["cost_after"]
     assert onl["ratio_last"] < 1.5 and onl["n_updates"] > 0 and onl["update_p50_ms"] > 0
-    assert res.row(online.ONLINE) == onl
+    assert res.row(online.ONLINE).to_dict() == onl
     for fig in ("online_dmdc_states.png", "online_dmdc_parameters.png"):
         assert (out / fig).stat().st_size > 10_000
 

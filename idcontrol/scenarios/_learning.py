@@ -2,17 +2,9 @@
 
 from __future__ import annotations
 
-import numpy as np
+import math
 
-from ..experiment import TASK_X0
-
-#: what one unit of measurement noise means on the pendulum: a scale per state (m, m/s, rad, rad/s)
-STATE_SCALES = (3.0, 2.0, 0.42, 2.0)
-
-
-def x0_of(cfg) -> tuple | None:
-    """The config's initial state, else its task preset's."""
-    return tuple(cfg.x0) if cfg.x0 is not None else TASK_X0.get(cfg.task)
+from ..verdict import cost_ratio
 
 
 def fmt_changes(changes: dict) -> str:
@@ -25,8 +17,7 @@ def fmt_signal(name: str, options: dict) -> str:
     return f"{name}({fmt_changes(options).replace(' = ', '=')})" if options else "none"
 
 
-def ratio(cost: float, oracle_cost: float) -> float:
-    """``cost / oracle_cost``; ``inf`` for a run that diverged, nan without an oracle cost."""
-    if not np.isfinite(cost):
-        return float("inf")
-    return float(cost / oracle_cost) if oracle_cost > 0 else float("nan")
+def window_ratio(cost: float, oracle_cost: float) -> float:
+    """The cost ratio of a run's cost over a window to the oracle's over the same window
+    (:func:`idcontrol.verdict.cost_ratio`): a window cut short by a fall costs ``inf``."""
+    return cost_ratio(cost, not math.isfinite(cost), oracle_cost, not math.isfinite(oracle_cost))

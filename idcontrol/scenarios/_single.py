@@ -8,16 +8,16 @@ controller kind built on the true model.  :mod:`~idcontrol.scenarios.cart` and
 
 from __future__ import annotations
 
-import dataclasses
 import sys
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 from .. import plotting
 from ..experiment import Experiment, ExperimentResult, check_compatible, run_experiment
-from .common import check_names, check_positive_ints, prepare_out, save_figure, table, write_json
+from ..verdict import judge, why_not
+from .base import Result, Row
+from .common import check_names, check_positive_ints, prepare_out
 
 
 @dataclass(frozen=True)
@@ -62,66 +62,58 @@ class SingleConfig:
 
 
 COLUMNS = [("identifier", "model"), ("controller", "controller"), ("cost", "cost"), ("oracle_cost", "oracle cost"),
-           ("cost_ratio", "cost ratio"), ("violations", "violations"), ("settling_time", "settling [s]"),
-           ("terminated", "terminated"), ("solve_p50_ms", "solve p50 [ms]"), ("solve_p95_ms", "solve p95 [ms]"),
-           ("fit_ms", "fit [ms]"), ("error", "error")]
+           ("cost_ratio", "cost ratio"), ("success", "success"), ("violations", "violations"),
+           ("fallback_pct", "fallback steps %"), ("settling_time", "settling [s]"), ("terminated", "terminated"),
+           ("solve_p50_ms", "solve p50 [ms]"), ("solve_p95_ms", "solve p95 [ms]"), ("fit_ms", "fit [ms]"),
+           ("error", "error")]
 
 
 @dataclass(frozen=True)
-class SingleResult:
-    """What one cart / pendulum run found.
+class ControllerRow(Row):
+    """One controller on the scenario's model, against the same controller on the true model.
 
-    Attributes
-    ----------
-    name : str
-        The scenario ("cart" or "pendulum").
-    config : SingleConfig
-    rows : list of dict
-        One row per controller (the table's columns; ``error`` for one that failed or
-        was skipped).
-    scores : ModelScores or None
-        Open-loop scores of the model on validation data.
-    equations : str or None
-        The identified model, as text.
-    wall_time : float
-        s.
-    runs : dict
-        Controller -> :class:`~idcontrol.experiment.ExperimentResult` of the runs that
-        worked (closed loops, oracle runs, the model); not part of :meth:`to_dict`.
+    ``error`` says why a controller failed or was skipped (its other fields are None then,
+    and left out of ``results.json``); ``success`` and ``why_not`` are its verdict
+    (:mod:`idcontrol.verdict`), ``fallback_pct`` its share of steps on a fallback, %.
     """
 
-    name: str
-    config: SingleConfig
-    rows: list[dict]
+    KEY = ("controller",)
+    OMIT_NONE = True
+
+    identifier: str
+    controller: str
+    cost: float | None = None
+    oracle_cost: float | None = None
+    cost_ratio: float | None = None
+    success: bool | None = None
+    why_not: str | None = None
+    violations: int | None = None
+    fallback_pct: float | None = None
+    settling_time: float | None = None
+    terminated: bool | None = None
+    solve_p50_ms: float | None = None
+    solve_p95_ms: float | None = None
+    fit_ms: float | None = None
+    oracle_terminated: bool | None = None
+    error: str | None = None
+
+
+@dataclass(frozen=True)
+class SingleFindings:
+    """What the run found beside its rows: the model's open-loop ``scores`` on validation data (None if
+    no controller ran) and its ``equations`` (text)."""
+
     scores: Any
     equations: str | None
-    wall_time: float
-    runs: dict[str, ExperimentResult] = field(default_factory=dict, repr=False, compare=False)
-
-    def row(self, controller: str) -> dict:
-        """The row of ``controller``."""
-        return next(r for r in self.rows if r["controller"] == controller)
-
-    def to_dict(self) -> dict:
-        """What ``results.json`` holds."""
-        return {"config": dataclasses.asdict(self.config), "rows": self.rows,
-                "scores": self.scores.to_dict() if self.scores is not None else None, "wall_time": self.wall_time}
-
-    def summary(self) -> str:
-        """The header, the table, the open-loop scores and the model's equations."""
-        cfg = self.config
-        parts = [f"{self.name}: {cfg.identifier} identified from {cfg.n_train} samples of {cfg.signal} "
-                 f"(seed {cfg.seed}); each controller against the same controller on the true model\n",
-                 table(self.rows, COLUMNS)]
-        if self.scores is not None and hasattr(self.scores, "summary"):
-            parts.append("\nopen-loop scores on validation data:\n" + self.scores.summary())
-        if self.equations is not None:
-            parts.append("\nidentified model:\n" + self.equations)
-        return "\n".join(parts)
 
 
-def run_single(name: str, config: SingleConfig, out=None) -> SingleResult:
-    """The cart / pendulum scenario ``name`` with ``config``; writes results and figures to ``out``."""
+def run_single(name: str, config: SingleConfig, out=None) -> Result:
+    """The cart / pendulum scenario ``name`` with ``config``; writes results and figures to ``out``.
+
+    A :class:`~idcontrol.scenarios.base.Result` of :class:`ControllerRow` with
+    :class:`SingleFindings`; ``result.runs`` maps each controller that ran to its
+    :class:`~idcontrol.experiment.ExperimentResult` (closed loop, oracle run, model).
+    """
     cfg = config
     out = prepare_out(out)
     controllers = [cfg.controller] + [c for c in cfg.compare if c != cfg.controller]
@@ -133,7 +125,7 @@ def run_single(name: str, config: SingleConfig, out=None) -> SingleResult:
         try:
             check_compatible(cfg.identifier, ctrl)
         except Exception as exc:  # a compared controller that does not apply is skipped, with the reason
-            rows.append({"identifier": cfg.identifier, "controller": ctrl, "error": f"skipped: {exc}"})
+            rows.append(ControllerRow(identifier=cfg.identifier, controller=ctrl, error=f"skipped: {exc}"))
             continue
         exp = Experiment(plant=cfg.plant, task=cfg.task, signal=cfg.signal, signal_options=cfg.signal_options,
                          n_train=cfg.n_train, n_episodes=cfg.n_episodes, identifier=cfg.identifier,
@@ -148,40 +140,49 @@ def run_single(name: str, config: SingleConfig, out=None) -> SingleResult:
             model = model or er.model
             runs[ctrl] = er
     first_ok = next((r for r in runs.values() if r.scores is not None), None)
-    result = SingleResult(name=name, config=cfg, rows=rows, scores=first_ok.scores if first_ok else None,
-                          equations=model.equations() if model is not None else None,
-                          wall_time=time.perf_counter() - t0, runs=runs)
+    findings = SingleFindings(scores=first_ok.scores if first_ok else None,
+                              equations=model.equations() if model is not None else None)
+    result = Result(name, cfg, rows, findings, wall_time=time.perf_counter() - t0, columns=tuple(COLUMNS),
+                    header=f"{name}: {cfg.identifier} identified from {cfg.n_train} samples of {cfg.signal} (seed "
+                           f"{cfg.seed}); each controller against the same controller on the true model",
+                    footer=_footer(findings), artifacts={"runs": runs})
+    result.write(out, _figures(runs, name))
     if out is not None:
-        _figures(runs, out, name)
-        write_json(out / "results.json", result.to_dict())
         for ctrl, er in runs.items():
             er.result.save(out / f"{ctrl}")
             er.oracle.save(out / f"{ctrl}_oracle")
     return result
 
 
-def _row(er: ExperimentResult) -> dict:
+def _footer(findings: SingleFindings) -> str:
+    parts = []
+    if findings.scores is not None and hasattr(findings.scores, "summary"):
+        parts.append("open-loop scores on validation data:\n" + findings.scores.summary())
+    if findings.equations is not None:
+        parts.append("identified model:\n" + findings.equations)
+    return "\n\n".join(parts)
+
+
+def _row(er: ExperimentResult) -> ControllerRow:
     exp = er.experiment
-    row = {"identifier": exp.identifier, "controller": exp.controller}
     if not er.ok:
-        row["error"] = er.error
-        return row
+        return ControllerRow(identifier=exp.identifier, controller=exp.controller, error=er.error)
     m = er.result.metrics
-    row.update(cost=m.cost, oracle_cost=er.oracle.cost, cost_ratio=m.cost_ratio, violations=m.n_violations,
-               settling_time=m.settling_time, terminated=m.terminated, solve_p50_ms=1e3 * m.solve_time_median,
-               solve_p95_ms=1e3 * m.solve_time_p95, fit_ms=1e3 * er.fit_time,
-               oracle_terminated=er.oracle.terminated)
-    return row
+    v = judge(m, cost_ratio=m.cost_ratio)
+    return ControllerRow(identifier=exp.identifier, controller=exp.controller, cost=m.cost, oracle_cost=er.oracle.cost,
+                         cost_ratio=m.cost_ratio, success=v.success, why_not=why_not(v), violations=m.n_violations,
+                         fallback_pct=100 * v.fallback_share, settling_time=m.settling_time, terminated=m.terminated,
+                         solve_p50_ms=1e3 * m.solve_time_median, solve_p95_ms=1e3 * m.solve_time_p95,
+                         fit_ms=1e3 * er.fit_time, oracle_terminated=er.oracle.terminated)
 
 
-def _figures(runs: dict[str, ExperimentResult], out: Path, name: str) -> None:
+def _figures(runs: dict[str, ExperimentResult], name: str) -> dict:
     if not runs:
-        return
+        return {}
     main = next(iter(runs))
     er = runs[main]
     pair = {f"{er.experiment.identifier} + {main}": er.result,
             f"true model + {er.oracle.labels.get('controller')}": er.oracle}
-    for fname, fig in (("closed_loop.png", plotting.plot_closed_loop(pair, title=f"{name}: {main} on the true plant")),
-                       ("phase.png", plotting.plot_closed_loop_phase(pair, 0, 1)),
-                       ("solve_times.png", plotting.plot_solve_times({c: r.result for c, r in runs.items()}))):
-        save_figure(fig, out / fname)
+    return {"closed_loop.png": lambda: plotting.plot_closed_loop(pair, title=f"{name}: {main} on the true plant"),
+            "phase.png": lambda: plotting.plot_closed_loop_phase(pair, 0, 1),
+            "solve_times.png": lambda: plotting.plot_solve_times({c: r.result for c, r in runs.items()})}

@@ -103,7 +103,8 @@ class Result:
         The table's columns (default: every field of the first row).
     artifacts : dict
         What Python callers may want and ``results.json`` does not hold (closed loops,
-        models: ``result.runs``); read as attributes of the result too.
+        models: ``result.runs``); read as attributes of the result too, before a finding
+        of the same name.
     """
 
     name: str
@@ -123,12 +124,12 @@ class Result:
         # only reached when the normal lookup fails: a finding or an artifact by its name
         if name.startswith("__"):
             raise AttributeError(name)
-        findings = self.__dict__.get("findings")
-        if findings is not None and name in {f.name for f in dataclasses.fields(findings)}:
-            return getattr(findings, name)
         artifacts = self.__dict__.get("artifacts") or {}
         if name in artifacts:
             return artifacts[name]
+        findings = self.__dict__.get("findings")
+        if findings is not None and name in {f.name for f in dataclasses.fields(findings)}:
+            return getattr(findings, name)
         raise AttributeError(f"{type(self).__name__} of scenario {self.__dict__.get('name')!r} has no {name!r}")
 
     @property

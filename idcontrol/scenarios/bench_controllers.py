@@ -14,7 +14,7 @@ to see the spread.  (``idcontrol speed`` compares against the peer libraries.)
 
 from __future__ import annotations
 
-import dataclasses
+import functools
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -22,15 +22,16 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import plotting
-from ..closed_loop import ClosedLoopResult, run_closed_loop
-from ..control import CONTROLLERS, cart_task, make_controller, pendulum_task
+from ..closed_loop import run_closed_loop
+from ..control import CONTROLLERS, TASKS, make_controller
 from ..control.lifted import is_lifted
 from ..data import collect
 from ..envs import make_env
 from ..errors import ConfigError, check_bool, check_name
 from ..models import identify
 from ..signals import PRBS, ClosedLoopExcitation, stabilizing_gain
-from .common import Flag, check_positive_ints, cli_main, prepare_out, save_figure, table, write_json
+from .base import Result, Row, task_start
+from .common import Flag, check_positive_ints, cli_main, prepare_out
 
 NAME = "bench_controllers"
 DESCRIPTION = "per-step solve times of every controller on both plants (OSQP set up once, checked)"
@@ -96,36 +97,24 @@ COLUMNS = [("plant", "plant"), ("model", "model"), ("controller", "controller"),
 
 
 @dataclass(frozen=True)
-class Result:
-    """What ``bench_controllers`` measured.
+class BenchRow(Row):
+    """One plant, model and controller variant: build time (s), ``act`` wall time median / p95 / max (ms),
+    median solver iterations, fallbacks, closed-loop cost of the last run, OSQP ``setup`` calls in the loop
+    (0)."""
 
-    Attributes
-    ----------
-    config : Config
-    rows : list of dict
-        One row per plant, model and controller variant: build time (s), ``act`` wall
-        time median / p95 / max (ms), median solver iterations, fallbacks, closed-loop
-        cost of the last run, OSQP ``setup`` calls in the loop (0).
-    wall_time : float
-        s.
-    runs : dict
-        Plant -> "model / controller" -> the first closed loop; not in :meth:`to_dict`.
-    """
+    KEY = ("plant", "model", "controller")
 
-    config: Config
-    rows: list[dict]
-    wall_time: float
-    runs: dict[str, dict[str, ClosedLoopResult]] = field(default_factory=dict, repr=False, compare=False)
-
-    def to_dict(self) -> dict:
-        """What ``results.json`` holds."""
-        return {"config": dataclasses.asdict(self.config), "rows": self.rows, "wall_time": self.wall_time}
-
-    def summary(self) -> str:
-        cfg = self.config
-        return (f"bench_controllers: act() wall time per step, {cfg.n_steps} steps x {cfg.repeat} run(s) per "
-                f"controller on the true plant (wall clock on this machine)\n\n" + table(self.rows, COLUMNS)
-                + f"\n\nwall time {self.wall_time:.1f} s")
+    plant: str
+    model: str
+    controller: str
+    build_s: float
+    median_ms: float
+    p95_ms: float
+    max_ms: float
+    iterations_median: float | None
+    fallbacks: int
+    cost: float
+    osqp_setups_in_loop: int
 
 
 def _models(plant: str, quick: bool, seed: int):
@@ -135,7 +124,7 @@ def _models(plant: str, quick: bool, seed: int):
         models = {"true": identify("true", traj), "dmdc": identify("dmdc", traj)}
         if not quick:
             models["edmdc(poly)"] = identify("edmdc", traj, observables="polynomial")
-        return env, models, cart_task(), [0.0, 0.0]
+        return env, models, TASKS["cart"](), task_start("cart")
     true = identify("true", plant="pendulum")
     A, B = true.linearize(np.zeros(4), np.zeros(1))
     exc = ClosedLoopExcitation(gain=stabilizing_gain(A, B), dither=PRBS(amplitude=3.0, min_hold=3))
@@ -143,7 +132,7 @@ def _models(plant: str, quick: bool, seed: int):
     models = {"true": true, "sindyc": identify("sindyc", data)}
     if not quick:
         models["edmdc"] = identify("edmdc", data)
-    return env, models, pendulum_task(), [0.0, 0.0, 0.1, 0.0]
+    return env, models, TASKS["pendulum"](), task_start("pendulum")
 
 
 class _SetupCounter:
@@ -168,7 +157,9 @@ class _SetupCounter:
 
 
 def run(config: Config = Config(), *, out=None, workers: int = 1) -> Result:
-    """Run ``bench_controllers``; with ``out``, write ``results.json`` and one solve-time figure per plant there.
+    """Run ``bench_controllers`` (a :class:`~idcontrol.scenarios.base.Result` of :class:`BenchRow`;
+    ``result.runs`` maps plant -> "model / controller" -> its first closed loop); with ``out``, write
+    ``results.json`` and one solve-time figure per plant there.
 
     The controllers run in turn in this process (``workers`` is accepted for the common
     signature; timing them side by side in several processes would measure the contention).
@@ -206,18 +197,19 @@ def run(config: Config = Config(), *, out=None, workers: int = 1) -> Result:
                     if setups.n:
                         raise RuntimeError(f"{label}: OSQP.setup was called {setups.n} times in the loop")
                     t = np.asarray(times) * 1e3
-                    rows.append({"plant": plant, "model": mname, "controller": label, "build_s": build,
-                                 "median_ms": float(np.median(t)), "p95_ms": float(np.percentile(t, 95)),
-                                 "max_ms": float(t.max()),
-                                 "iterations_median": float(np.median(iters)) if iters else None,
-                                 "fallbacks": int(fallbacks), "cost": cost, "osqp_setups_in_loop": setups.n})
-    result = Result(config=cfg, rows=rows, wall_time=time.perf_counter() - t_start, runs=runs)
-    if out is not None:
-        for plant, plant_runs in runs.items():
-            if plant_runs:
-                save_figure(plotting.plot_solve_times(plant_runs, title=f"{plant}: act() wall time per step"),
-                            out / f"solve_times_{plant}.png")
-        write_json(out / "results.json", result.to_dict())
+                    rows.append(BenchRow(plant=plant, model=mname, controller=label, build_s=build,
+                                         median_ms=float(np.median(t)), p95_ms=float(np.percentile(t, 95)),
+                                         max_ms=float(t.max()),
+                                         iterations_median=float(np.median(iters)) if iters else None,
+                                         fallbacks=int(fallbacks), cost=cost, osqp_setups_in_loop=setups.n))
+    wall = time.perf_counter() - t_start
+    result = Result(NAME, cfg, rows, wall_time=wall, columns=tuple(COLUMNS), artifacts={"runs": runs},
+                    header=f"bench_controllers: act() wall time per step, {cfg.n_steps} steps x {cfg.repeat} run(s) "
+                           f"per controller on the true plant (wall clock on this machine)",
+                    footer=f"wall time {wall:.1f} s")
+    result.write(out, {f"solve_times_{plant}.png": functools.partial(
+        plotting.plot_solve_times, plant_runs, title=f"{plant}: act() wall time per step")
+        for plant, plant_runs in runs.items() if plant_runs})
     return result
 
 

@@ -13,12 +13,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ._single import SingleConfig, SingleResult, run_single
+from ._single import SingleConfig, run_single
+from .base import Result
 from .common import cli_main
 
 NAME = "cart"
 DESCRIPTION = "cart: collect, identify, control, compare with the oracle"
-Result = SingleResult
 
 
 @dataclass(frozen=True)
@@ -31,7 +31,7 @@ class Config(SingleConfig):
 SMOKE = {"n_train": 200, "n_steps": 60}
 
 
-def run(config: Config = Config(), *, out=None, workers: int = 1) -> SingleResult:
+def run(config: Config = Config(), *, out=None, workers: int = 1) -> Result:
     """Run the ``cart`` scenario; with ``out``, write ``results.json``, the closed loops and figures there.
 
     ``workers`` is accepted for the common signature; the runs are a handful and run in turn.

@@ -6,8 +6,9 @@ Every scenario module ``idcontrol.scenarios.NAME`` has the same shape:
   an unknown key is an error naming it);
 * ``run(config, *, out=None, workers=1) -> Result``: the scenario from Python, no argv;
   with ``out`` it writes ``results.json`` and its figures there;
-* ``Result``: a dataclass with the rows / summary, ``to_dict()`` (what
-  ``results.json`` holds) and ``summary()`` (the short text ``main`` prints);
+* ``Result``: :class:`idcontrol.scenarios.base.Result`, the one result of every scenario:
+  its rows (dataclasses), findings, ``to_dict()`` (what ``results.json`` holds),
+  ``summary()`` (the short text ``main`` prints) and ``write(out, figures)``;
 * ``main(argv=None) -> int``: the command line, one call to :func:`cli_main`.
 """
 
@@ -234,7 +235,7 @@ def check_signal_options(field_name: str, signal: str, options: dict) -> None:
         raise ConfigError(f"{field_name}: {exc}") from None
 
 
-def check_plant_params(field_name: str, changes: dict, plant: str = "pendulum") -> None:
+def check_plant_params(field_name: str, changes: dict, plant: str) -> None:
     """Plant parameters to change must exist and be valid."""
     try:
         make_env(plant, **changes)

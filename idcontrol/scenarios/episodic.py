@@ -13,7 +13,6 @@ whole circle, and the model is refitted after each attempt.
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from dataclasses import dataclass, field
 
@@ -28,7 +27,8 @@ from ..errors import ConfigError, check_choice, check_name
 from ..learning import EpisodicResult, learn_episodic
 from ..learning.plots import plot_cost_ratios
 from ..plotting import plot_closed_loop
-from ._learning import fmt_changes, fmt_signal, x0_of
+from ._learning import fmt_changes, fmt_signal
+from .base import Result, Row, task_start
 from .common import (
     check_names,
     check_plant_params,
@@ -38,9 +38,6 @@ from .common import (
     cli_main,
     fmt,
     prepare_out,
-    save_figure,
-    table,
-    write_json,
 )
 
 NAME = "episodic"
@@ -133,63 +130,51 @@ class Config:
 # long: the nominal model loses it); the full run's heavier pole hardly matters there.
 SMOKE = {"task": "pendulum", "controller": "mpc", "n_episodes": 3, "n_steps": 150, "mismatch": {"length": 2.0}}
 
-COLUMNS = [("episode", "episode"), ("n_train", "samples"), ("cost", "cost"), ("oracle_cost", "oracle cost"),
-           ("cost_ratio", "cost ratio"), ("terminated", "terminated"), ("success", "success"),
-           ("time_to_upright", "upright [s]"), ("violations", "violations"),
+COLUMNS = [("run", "run"), ("episode", "episode"), ("n_train", "samples"), ("cost", "cost"),
+           ("oracle_cost", "oracle cost"), ("cost_ratio", "cost ratio"), ("terminated", "terminated"),
+           ("success", "success"), ("time_to_upright", "upright [s]"), ("violations", "violations"),
            ("fit_ms", "fit [ms]"), ("error", "refit error")]
 
 
 @dataclass(frozen=True)
-class Result:
-    """What the ``episodic`` scenario found.
+class EpisodeRow(Row):
+    """One episode of one run ("poor data", "mismatch"): the data it was fitted on, its cost and cost ratio,
+    its verdict (``success``), time to upright, violations, refit time and error."""
 
-    Attributes
-    ----------
-    config : Config
-    labels : dict
-        Run name ("poor data", "mismatch") -> its description.
-    runs : dict
-        Run name -> :class:`~idcontrol.learning.EpisodicResult` (episodes, models, closed loops).
-    wall_time : float
-        s.
-    """
+    KEY = ("run", "episode")
 
-    config: Config
-    labels: dict[str, str]
-    runs: dict[str, EpisodicResult] = field(repr=False)
-    wall_time: float = 0.0
+    run: str
+    episode: int
+    n_train: int
+    cost: float
+    oracle_cost: float | None
+    cost_ratio: float
+    terminated: bool
+    success: bool
+    time_to_upright: float | None
+    steps: int
+    violations: int
+    fit_ms: float
+    error: str | None
 
-    def run_summary(self, name: str) -> dict:
-        """One run's rows and its first, last and best cost ratio."""
-        res = self.runs[name]
-        ratios = res.cost_ratios
-        return {"label": self.labels[name], "rows": res.rows(), "cost_ratios": ratios.tolist(),
-                "first_ratio": float(ratios[0]), "last_ratio": float(ratios[-1]), "best_ratio": float(np.min(ratios))}
 
-    def to_dict(self) -> dict:
-        """What ``results.json`` holds."""
-        return {"config": dataclasses.asdict(self.config), "runs": {k: self.run_summary(k) for k in self.runs},
-                "wall_time": self.wall_time}
+@dataclass(frozen=True)
+class Findings:
+    """Per run: ``runs[name]`` = its label, its rows, its cost ratios and its first, last and best ratio."""
 
-    def summary(self) -> str:
-        """The header, one table per run and its first / last / best ratio."""
-        cfg = self.config
-        window = "so far" if cfg.data_window is None else f"of the last {cfg.data_window} data sets"
-        parts = [f"episodic: {cfg.identifier} + {cfg.controller} on task {cfg.task!r}, refitted on all data "
-                 f"{window} after each of {cfg.n_episodes} episodes of {cfg.n_steps} steps "
-                 f"(dither {fmt_signal(cfg.dither_signal, cfg.dither_options)}); cost ratio against "
-                 f"{cfg.controller} on the true model of the episodes' plant\n"]
-        for name in self.runs:
-            s = self.run_summary(name)
-            parts.append(f"{s['label']}\n" + table(s["rows"], COLUMNS) + "\n")
-            parts.append(f"  -> cost ratio {fmt(s['first_ratio'])} in episode 0, {fmt(s['last_ratio'])} in episode "
-                         f"{len(s['cost_ratios']) - 1} (best {fmt(s['best_ratio'])})\n")
-        parts.append(f"wall time {self.wall_time:.1f} s")
-        return "\n".join(parts)
+    runs: dict
+
+
+def _run_summary(label: str, res: EpisodicResult) -> dict:
+    ratios = res.cost_ratios
+    return {"label": label, "rows": res.rows(), "cost_ratios": ratios.tolist(), "first_ratio": float(ratios[0]),
+            "last_ratio": float(ratios[-1]), "best_ratio": float(np.min(ratios))}
 
 
 def run(config: Config = Config(), *, out=None, workers: int = 1) -> Result:
-    """Run the ``episodic`` scenario; with ``out``, write ``results.json`` and the figures there.
+    """Run the ``episodic`` scenario (a :class:`~idcontrol.scenarios.base.Result` of :class:`EpisodeRow`, with
+    :class:`Findings`; ``result.runs`` are the :class:`~idcontrol.learning.EpisodicResult` of each run); with
+    ``out``, write ``results.json`` and the figures there.
 
     The episodes depend on each other: ``workers`` must be 1.
     """
@@ -198,7 +183,7 @@ def run(config: Config = Config(), *, out=None, workers: int = 1) -> Result:
     out = prepare_out(out)
     t_start = time.perf_counter()
     task = TASKS[cfg.task]()
-    x0 = x0_of(cfg)
+    x0 = task_start(cfg.task, cfg.x0)
     dither = signals.make_signal(cfg.dither_signal, **cfg.dither_options) if cfg.dither_options else None
     common = dict(dither=dither, n_steps=cfg.n_steps, x0=x0, seed=cfg.seed, identifier_options=cfg.identifier_options,
                   controller_options=cfg.controller_options, data_window=cfg.data_window)
@@ -224,24 +209,34 @@ def run(config: Config = Config(), *, out=None, workers: int = 1) -> Result:
     kind = "open-loop" if cfg.initial == "open_loop" else "dither"
     labels = {"poor data": f"poor data: {recorded}, {kind} amplitude {cfg.signal_options.get('amplitude', '?')}",
               "mismatch": f"mismatch: data from the nominal plant, episodes with {fmt_changes(cfg.mismatch)}"}
-    result = Result(config=cfg, labels={k: labels[k] for k in runs}, runs=runs,
-                    wall_time=time.perf_counter() - t_start)
-    if out is not None:
-        save_figure(plot_cost_ratios({labels[k]: v for k, v in runs.items()},
-                                     title=f"episodic learning: {cfg.identifier} + {cfg.controller}, task {cfg.task}"),
-                    out / "cost_ratio.png")
-        _episode_figure(runs["poor data"], out / "episodes.png", cfg)
-        write_json(out / "results.json", result.to_dict())
+    summaries = {k: _run_summary(labels[k], res) for k, res in runs.items()}
+    rows = [EpisodeRow(run=k, **r) for k, s in summaries.items() for r in s["rows"]]
+    wall = time.perf_counter() - t_start
+    window = "so far" if cfg.data_window is None else f"of the last {cfg.data_window} data sets"
+    header = (f"episodic: {cfg.identifier} + {cfg.controller} on task {cfg.task!r}, refitted on all data {window} "
+              f"after each of {cfg.n_episodes} episodes of {cfg.n_steps} steps (dither "
+              f"{fmt_signal(cfg.dither_signal, cfg.dither_options)}); cost ratio against {cfg.controller} on the "
+              f"true model of the episodes' plant; runs: " + "; ".join(f"{k}: {s['label']}"
+                                                                       for k, s in summaries.items()))
+    footer = "\n".join(f"{k}: cost ratio {fmt(s['first_ratio'])} in episode 0, {fmt(s['last_ratio'])} in episode "
+                        f"{len(s['cost_ratios']) - 1} (best {fmt(s['best_ratio'])})" for k, s in summaries.items())
+    result = Result(NAME, cfg, rows, Findings(runs=summaries), wall_time=wall, columns=tuple(COLUMNS),
+                    header=header, footer=footer + f"\nwall time {wall:.1f} s", artifacts={"runs": runs})
+    result.write(out, {
+        "cost_ratio.png": lambda: plot_cost_ratios({labels[k]: v for k, v in runs.items()},
+                                                   title=f"episodic learning: {cfg.identifier} + {cfg.controller}, "
+                                                         f"task {cfg.task}"),
+        "episodes.png": lambda: _episode_figure(runs["poor data"], cfg)})
     return result
 
 
-def _episode_figure(res: EpisodicResult, path, cfg: Config) -> None:
+def _episode_figure(res: EpisodicResult, cfg: Config):
     eps = res.episodes
     pair = {f"episode 0 ({eps[0].n_train} samples)": eps[0].result,
             f"episode {len(eps) - 1} ({eps[-1].n_train} samples)": eps[-1].result,
             "oracle": eps[-1].oracle}
     pair = {k: v for k, v in pair.items() if v is not None}
-    save_figure(plot_closed_loop(pair, title=f"{cfg.identifier} + {cfg.controller}: first and last episode"), path)
+    return plot_closed_loop(pair, title=f"{cfg.identifier} + {cfg.controller}: first and last episode")
 
 
 def main(argv=None) -> int:

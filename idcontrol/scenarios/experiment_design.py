@@ -7,14 +7,13 @@ judged in closed loop by the cost ratio to the same controller on the true model
 
 from __future__ import annotations
 
-import dataclasses
 import time
 import warnings
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..benchmark.executors import map_jobs
 from ..closed_loop import run_closed_loop
 from ..control import TASKS, make_controller
 from ..envs import make_env
@@ -22,18 +21,8 @@ from ..errors import ConfigError, IdcontrolError, check_choice
 from ..learning.design import CRITERIA, Candidate, candidate_grid, design_excitation, evaluate_excitation
 from ..learning.plots import plot_informativity
 from ..models import identify
-from ._learning import STATE_SCALES, x0_of
-from .common import (
-    check_names,
-    check_positive_ints,
-    check_signal_options,
-    cli_main,
-    fmt,
-    prepare_out,
-    save_figure,
-    table,
-    write_json,
-)
+from .base import Result, Row, plant_of, state_scales, task_start
+from .common import check_names, check_positive_ints, check_signal_options, cli_main, fmt, prepare_out
 
 NAME = "experiment_design"
 DESCRIPTION = "excitation chosen by informativity for a fixed budget and bound, judged in closed loop"
@@ -58,8 +47,9 @@ class Config:
     u_bound : float
         Bound on the excitation signal, N (the feedback needs the rest of the 10 N).
     noise : float
-        Measurement noise on the recorded data, as a fraction of each state's range
-        (3 m, 2 m/s, 0.42 rad, 2 rad/s): 0.002 is 6 mm, 4 mm/s, 0.8 mrad, 4 mrad/s.
+        Measurement noise on the recorded data, as a fraction of each state's range (the
+        plant's ``PlantSpec.state_scales``; the pendulum's 3 m, 2 m/s, 0.42 rad, 2 rad/s:
+        0.002 is 6 mm, 4 mm/s, 0.8 mrad, 4 mrad/s).
         Without noise a linear model is recovered exactly from any full-rank data, and
         no criterion can matter.
     criterion : {"logdet", "min_eig", "pe_order"}
@@ -118,16 +108,30 @@ COLUMNS = [("rank", "rank"), ("candidate", "excitation"), ("score", "score"), ("
 
 
 @dataclass(frozen=True)
-class Result:
-    """What the ``experiment_design`` scenario found.
+class CandidateRow(Row):
+    """One candidate excitation: its rank by score (most informative first), the score, and the cost ratios
+    over the evaluation seeds (``fails``: seeds whose pole fell, as "k/n")."""
+
+    KEY = ("candidate",)
+
+    rank: int
+    candidate: str
+    score: float
+    ratio_median: float
+    ratio_p75: float
+    ratio_max: float
+    fails: str
+    note: str
+
+
+@dataclass(frozen=True)
+class Findings:
+    """What the design found beside its rows.
 
     Attributes
     ----------
-    config : Config
     features : str
         The regression the criterion was computed on.
-    rows : list of dict
-        One row per candidate, most informative first: score, cost ratio median / p75 / max.
     designed, default : dict
         The chosen candidate and idcontrol's default: score, ratios over the evaluation seeds.
     spearman : float
@@ -138,49 +142,39 @@ class Result:
         Cost ratio per candidate and evaluation seed (``inf``: the pole fell).
     n_complete : int
         Candidates with a finite score and finite ratios on every seed.
-    wall_time : float
-        s.
     """
 
-    config: Config
     features: str
-    rows: list[dict]
     designed: dict
     default: dict
     spearman: float
     scores: list
     ratios: list
     n_complete: int
-    wall_time: float
 
-    def to_dict(self) -> dict:
-        """What ``results.json`` holds."""
-        return {"config": dataclasses.asdict(self.config), "rows": self.rows, "designed": self.designed,
-                "default": self.default, "spearman": self.spearman, "scores": self.scores, "ratios": self.ratios,
-                "n_complete": self.n_complete, "wall_time": self.wall_time}
 
-    def summary(self) -> str:
-        cfg, d, b = self.config, self.designed, self.default
-        return "\n".join([
-            f"experiment_design: {cfg.identifier} + {cfg.controller} on task {cfg.task!r}; budget {cfg.n_train} "
-            f"samples of closed-loop excitation, dither |u| <= {cfg.u_bound:g} N, measurement noise {cfg.noise:g} of "
-            f"each state's range; criterion {cfg.criterion} of the {self.features} regression's information matrix "
-            f"(median over design seeds {list(cfg.design_seeds)}); each candidate judged on {cfg.n_seeds} other "
-            f"seeds by the closed-loop cost ratio to {cfg.controller} on the true model\n",
-            table(self.rows, COLUMNS), "",
-            f"designed {d['candidate']}: score {fmt(d['score'])}, cost ratio median {fmt(d['ratio_median'])}, "
-            f"p75 {fmt(d['ratio_p75'])}, max {fmt(d['ratio_max'])}, pole fell {d['fails']}/{cfg.n_seeds}",
-            f"default  {b['candidate']}: score {fmt(b['score'])}, cost ratio median {fmt(b['ratio_median'])}, "
-            f"p75 {fmt(b['ratio_p75'])}, max {fmt(b['ratio_max'])}, pole fell {b['fails']}/{cfg.n_seeds}",
-            f"rank correlation (Spearman) between score and median cost ratio over the candidates: "
-            f"{fmt(self.spearman)} (negative: more informative data, cheaper closed loop)",
-            f"wall time {self.wall_time:.1f} s"])
+def _summary_text(cfg: Config, f: Findings) -> tuple[str, str]:
+    d, b = f.designed, f.default
+    header = (f"experiment_design: {cfg.identifier} + {cfg.controller} on task {cfg.task!r}; budget {cfg.n_train} "
+              f"samples of closed-loop excitation, dither |u| <= {cfg.u_bound:g} N, measurement noise {cfg.noise:g} "
+              f"of each state's range; criterion {cfg.criterion} of the {f.features} regression's information "
+              f"matrix (median over design seeds {list(cfg.design_seeds)}); each candidate judged on {cfg.n_seeds} "
+              f"other seeds by the closed-loop cost ratio to {cfg.controller} on the true model")
+    footer = "\n".join([
+        f"designed {d['candidate']}: score {fmt(d['score'])}, cost ratio median {fmt(d['ratio_median'])}, "
+        f"p75 {fmt(d['ratio_p75'])}, max {fmt(d['ratio_max'])}, pole fell {d['fails']}/{cfg.n_seeds}",
+        f"default  {b['candidate']}: score {fmt(b['score'])}, cost ratio median {fmt(b['ratio_median'])}, "
+        f"p75 {fmt(b['ratio_p75'])}, max {fmt(b['ratio_max'])}, pole fell {b['fails']}/{cfg.n_seeds}",
+        f"rank correlation (Spearman) between score and median cost ratio over the candidates: "
+        f"{fmt(f.spearman)} (negative: more informative data, cheaper closed loop)"])
+    return header, footer
 
 
 def _plants(cfg: Config):
     """(data plant with measurement noise, noise-free closed-loop plant, task)."""
-    env = make_env("pendulum", max_steps=cfg.n_train, measurement_noise=cfg.noise * np.asarray(STATE_SCALES))
-    plant = make_env("pendulum", max_steps=max(cfg.n_steps, 1))
+    name = plant_of(cfg.task)
+    env = make_env(name, max_steps=cfg.n_train, measurement_noise=cfg.noise * state_scales(name))
+    plant = make_env(name, max_steps=max(cfg.n_steps, 1))
     return env, plant, TASKS[cfg.task]()
 
 
@@ -190,13 +184,15 @@ def _evaluate(job):
     env, plant, task = _plants(cfg)
     return evaluate_excitation(env, cand, cfg.n_train, cfg.identifier, cfg.controller, task,
                                range(cfg.seed, cfg.seed + cfg.n_seeds), plant=plant, oracle=oracle,
-                               u_bound=cfg.u_bound, n_closed_loop=cfg.n_steps, x0=x0_of(cfg))
+                               u_bound=cfg.u_bound, n_closed_loop=cfg.n_steps, x0=task_start(cfg.task, cfg.x0))
 
 
 def run(config: Config = Config(), *, out=None, workers: int = 1) -> Result:
     """Run the ``experiment_design`` scenario; with ``out``, write ``results.json`` and the figure there.
 
-    ``workers`` > 1 evaluates the candidates in that many processes (same numbers).
+    A :class:`~idcontrol.scenarios.base.Result` of :class:`CandidateRow` with :class:`Findings`.
+    ``workers`` > 1 evaluates the candidates in that many processes (the benchmark's executors; same
+    numbers).
     """
     cfg = config
     out = prepare_out(out)
@@ -215,21 +211,16 @@ def run(config: Config = Config(), *, out=None, workers: int = 1) -> Result:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         oracle = run_closed_loop(plant, make_controller(cfg.controller, identify("true", plant=plant), task), task,
-                                 n_steps=cfg.n_steps, seed=cfg.seed, x0=x0_of(cfg))
-    jobs = [(cfg, c, oracle) for c in candidates]
-    if workers > 1:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            ratios = np.array(list(pool.map(_evaluate, jobs)))
-    else:
-        ratios = np.array([_evaluate(j) for j in jobs])
+                                 n_steps=cfg.n_steps, seed=cfg.seed, x0=task_start(cfg.task, cfg.x0))
+    ratios = np.array(map_jobs(_evaluate, [((cfg, c, oracle),) for c in candidates], workers))
     scores = design.score
     rows = []
     for rank, i in enumerate(np.argsort(-scores), 1):
         r = ratios[i]
         note = " / ".join(n for n, j in (("designed", i_best), ("default", i_default)) if i == j)
-        rows.append({"rank": rank, "candidate": candidates[i].label, "score": float(scores[i]),
-                     "ratio_median": _q(r, 0.5), "ratio_p75": _q(r, 0.75),
-                     "ratio_max": float(np.max(r)), "fails": f"{int(np.sum(~np.isfinite(r)))}/{len(r)}", "note": note})
+        rows.append(CandidateRow(rank=rank, candidate=candidates[i].label, score=float(scores[i]),
+                                 ratio_median=_q(r, 0.5), ratio_p75=_q(r, 0.75), ratio_max=float(np.max(r)),
+                                 fails=f"{int(np.sum(~np.isfinite(r)))}/{len(r)}", note=note))
     finite = np.isfinite(scores) & np.all(np.isfinite(ratios), axis=1)
     med = np.array([_q(r, 0.5) for r in ratios])
     corr = _spearman(scores, np.where(np.isfinite(med), med, np.nanmax(med[np.isfinite(med)], initial=1.0) * 10))
@@ -240,15 +231,16 @@ def run(config: Config = Config(), *, out=None, workers: int = 1) -> Result:
                          "ratio_median": _q(r, 0.5), "ratio_mean": float(np.mean(r)),
                          "ratio_p75": _q(r, 0.75), "ratio_max": float(np.max(r)),
                          "fails": int(np.sum(~np.isfinite(r))), "ratios": r.tolist()}
-    result = Result(config=cfg, features=features, rows=rows, designed=summary["designed"],
-                    default=summary["default"], spearman=corr, scores=design.scores.tolist(), ratios=ratios.tolist(),
-                    n_complete=int(np.sum(finite)), wall_time=time.perf_counter() - t_start)
-    if out is not None:
-        save_figure(plot_informativity(scores, ratios, [c.label for c in candidates], designed=i_best,
-                                       default=i_default, criterion=cfg.criterion,
-                                       title=f"{cfg.identifier} + {cfg.controller}, {cfg.n_train} samples, "
-                                             f"|dither| <= {cfg.u_bound:g} N"), out / "informativity.png")
-        write_json(out / "results.json", result.to_dict())
+    findings = Findings(features=features, designed=summary["designed"], default=summary["default"],
+                        spearman=corr, scores=design.scores.tolist(), ratios=ratios.tolist(),
+                        n_complete=int(np.sum(finite)))
+    header, footer = _summary_text(cfg, findings)
+    wall = time.perf_counter() - t_start
+    result = Result(NAME, cfg, rows, findings, wall_time=wall, columns=tuple(COLUMNS), header=header,
+                    footer=footer + f"\nwall time {wall:.1f} s")
+    result.write(out, {"informativity.png": lambda: plot_informativity(
+        scores, ratios, [c.label for c in candidates], designed=i_best, default=i_default, criterion=cfg.criterion,
+        title=f"{cfg.identifier} + {cfg.controller}, {cfg.n_train} samples, |dither| <= {cfg.u_bound:g} N")})
     return result
 
 

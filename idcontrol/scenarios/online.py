@@ -18,7 +18,6 @@ library function :func:`idcontrol.learning.run_online`.
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import time
 import warnings
@@ -35,7 +34,6 @@ from ..envs import make_env
 from ..errors import ConfigError, check_bool, check_fraction, check_positive
 from ..learning import (
     GatedUpdate,
-    OnlineResult,
     ParameterChange,
     RecursiveDMDc,
     ReferenceSchedule,
@@ -46,7 +44,8 @@ from ..learning import (
 )
 from ..learning.plots import plot_online_parameters, plot_online_runs
 from ..models import identify
-from ._learning import fmt_changes, ratio
+from ._learning import fmt_changes, window_ratio
+from .base import Result, Row, plant_of
 from .common import (
     check_names,
     check_plant_params,
@@ -55,9 +54,6 @@ from .common import (
     check_workers,
     cli_main,
     prepare_out,
-    save_figure,
-    table,
-    write_json,
 )
 
 NAME = "online"
@@ -113,7 +109,7 @@ class Config:
         With the gate, also run the learner without it (row "online, ungated").
     max_excess : float or None
         Goal: the online run's ratio after the change at most the fixed model's plus
-        this; :attr:`Result.ok` (and the exit status) says whether it held.
+        this; :attr:`Findings.ok` (and the exit status) says whether it held.
     x0 : list
     seed : int
     """
@@ -158,7 +154,7 @@ class Config:
         check_signal_options("signal_options", self.signal, self.signal_options)
         if self.dither_options:
             check_signal_options("dither_options", "prbs", self.dither_options)
-        check_plant_params("changes", self.changes)
+        check_plant_params("changes", self.changes, plant_of(self.task))
         check_fraction("Config", "forgetting", self.forgetting, 0.0, 1.0, error=ConfigError)
         check_bool("Config", "gate", self.gate, error=ConfigError)
         check_bool("Config", "compare_ungated", self.compare_ungated, error=ConfigError)
@@ -196,76 +192,54 @@ _PARAMETER_ENTRIES = [(1, 2, "A[x_dot, theta]"), (3, 2, "A[theta_dot, theta]"), 
 
 
 @dataclass(frozen=True)
-class Result:
-    """What the ``online`` scenario found.
+class OnlineRow(Row):
+    """One run of one variant (oracle, fixed model, online updates, online ungated): whether the pole fell,
+    the cost before and after the change, the ratios to the oracle over the same windows (after the change;
+    its last third), the updates accepted, rejected and reverted, update and solve times."""
+
+    KEY = ("run", "identifier")
+
+    variant: str
+    run: str
+    identifier: str
+    pole_fell: bool
+    cost_before: float
+    cost_after: float
+    ratio_after: float
+    ratio_last: float
+    n_updates: int
+    n_rejected: int
+    n_reverted: int
+    update_p50_ms: float | None
+    update_p95_ms: float | None
+    solve_p50_ms: float
+    solve_p95_ms: float
+    steps: int
+
+
+@dataclass(frozen=True)
+class Findings:
+    """What the run found beside its rows.
 
     Attributes
     ----------
-    config : Config
-    rows : list of dict
-        One row per variant and run (oracle, fixed model, online updates, and with
-        ``compare_ungated`` online ungated): pole fell, cost before and after the
-        change, ratios to the oracle, updates accepted (``n_updates``) and rejected
-        (``n_rejected``), update and solve times.
     true_linearization : dict
         ``{"before": [A B], "after": [A B]}`` of the true plant at the upright.
-    wall_time : float
-        s.
-    runs : dict
-        Identifier -> run name -> :class:`~idcontrol.learning.OnlineResult`; not in :meth:`to_dict`.
+    excess : dict
+        Identifier -> online ratio after the change minus the fixed model's (> 0: online is worse).
+    ok : bool
+        The ``max_excess`` goal held for every identifier (True without a goal).
     """
 
-    config: Config
-    rows: list[dict]
     true_linearization: dict
-    wall_time: float
-    runs: dict[str, dict[str, OnlineResult]] = field(default_factory=dict, repr=False, compare=False)
-
-    @property
-    def excess(self) -> dict[str, float]:
-        """Identifier -> online ratio after the change minus the fixed model's (> 0: online is worse)."""
-        return {ident: self.row(ONLINE, ident)["ratio_after"] - self.row(FIXED, ident)["ratio_after"]
-                for ident in self.config.identifiers}
-
-    @property
-    def ok(self) -> bool:
-        """The ``max_excess`` goal held for every identifier (True without a goal)."""
-        cfg = self.config
-        return cfg.max_excess is None or all(e <= cfg.max_excess for e in self.excess.values())
-
-    def row(self, run: str, identifier: str | None = None) -> dict:
-        """The row of ``run`` (of the first variant, or of ``identifier``'s)."""
-        ident = identifier or self.config.identifiers[0]
-        kind = f"{ident} + {VARIANTS[ident][1]}"
-        return next(r for r in self.rows if r["run"] == run and r["variant"] == kind)
-
-    def to_dict(self) -> dict:
-        """What ``results.json`` holds."""
-        return {"config": dataclasses.asdict(self.config), "rows": self.rows, "wall_time": self.wall_time,
-                "true_linearization": self.true_linearization, "excess": self.excess, "ok": self.ok}
-
-    def summary(self) -> str:
-        cfg = self.config
-        gate = (f"; updates gated: accepted only when the new model's {cfg.gate_horizon}-step prediction error on "
-                f"the last {cfg.holdout} transitions (held back from the learner) is at least {cfg.margin:.0%} "
-                f"below the current model's and at most {cfg.tolerance:g} (in units of the data's variance), and "
-                f"so is its error on the initial data; 'reverted' = back to the initial model"
-                if cfg.gate else "; updates not gated")
-        goal = "" if cfg.max_excess is None else (
-            "\ngoal: online ratio after <= fixed + " + f"{cfg.max_excess:g}: "
-            + ", ".join(f"{k} {v:+.4f}" for k, v in self.excess.items()) + (" (met)" if self.ok else " (NOT met)"))
-        return (f"online: pendulum, task {cfg.task!r} weights, the cart shuttling between {cfg.positions} m every "
-                f"{cfg.period:g} s for {cfg.duration:g} s; at t = {cfg.change_time:g} s the plant changes "
-                f"({fmt_changes(cfg.changes)}).  Initial model from {cfg.n_initial} samples of the nominal plant; "
-                f"dither {cfg.dither_options or 'none'} on every run.  'ratio' = cost / oracle cost over the same "
-                f"window (after the change; last third of the run){gate}\n\n" + table(self.rows, COLUMNS)
-                + "\n\nupdate time = the estimator's update plus the controller's update_model (new values into the "
-                  "same solver), per step that changed the model; solve time = controller.act"
-                + goal + f"\nwall time {self.wall_time:.1f} s")
+    excess: dict
+    ok: bool
 
 
 def run(config: Config = Config(), *, out=None, workers: int = 1) -> Result:
-    """Run the ``online`` scenario; with ``out``, write ``results.json`` and the figures there.
+    """Run the ``online`` scenario (a :class:`~idcontrol.scenarios.base.Result` of :class:`OnlineRow`, with
+    :class:`Findings`; ``result.runs`` maps identifier -> run name -> :class:`~idcontrol.learning.OnlineResult`);
+    with ``out``, write ``results.json`` and the figures there.
 
     The runs share one initial model and are compared step by step: ``workers`` must be 1.
     """
@@ -274,24 +248,25 @@ def run(config: Config = Config(), *, out=None, workers: int = 1) -> Result:
     out = prepare_out(out)
     t_start = time.perf_counter()
     task = TASKS[cfg.task]()
-    nominal = make_env("pendulum")
+    plant_name = plant_of(cfg.task)
+    nominal = make_env(plant_name)
     dt = nominal.unwrapped.dt
     n = int(round(cfg.duration / dt))
     k_change = int(round(cfg.change_time / dt))
     exc = signals.closed_loop_excitation(nominal, dither=signals.make_signal(cfg.signal, **cfg.signal_options))
-    data = collect(make_env("pendulum", max_steps=cfg.n_initial), exc, n_steps=cfg.n_initial, seed=cfg.seed)
+    data = collect(make_env(plant_name, max_steps=cfg.n_initial), exc, n_steps=cfg.n_initial, seed=cfg.seed)
     n_x = task.n_x
     refs = [[p] + [0.0] * (n_x - 1) for p in cfg.positions]
     reference = ReferenceSchedule.shuttle(refs[0], refs[1 % len(refs)], cfg.period, cfg.duration) \
         if len(refs) > 1 else ReferenceSchedule((0.0,), (tuple(refs[0]),))
     dither = signals.PRBS(**cfg.dither_options).sample(n, dt, cfg.seed + 1) if cfg.dither_options else None
     true_before = identify("true", plant=nominal)
-    true_after = identify("true", plant=make_env("pendulum", **cfg.changes))
+    true_after = identify("true", plant=make_env(plant_name, **cfg.changes))
     truth = [(0.0, cfg.change_time, np.hstack(true_before.linearize(np.zeros(n_x), np.zeros(task.n_u)))),
              (cfg.change_time, cfg.duration, np.hstack(true_after.linearize(np.zeros(n_x), np.zeros(task.n_u))))]
 
     def plant():
-        return ParameterChange(make_env("pendulum", max_steps=n + 1), k_change, cfg.changes)
+        return ParameterChange(make_env(plant_name, max_steps=n + 1), k_change, cfg.changes)
 
     rows, runs = [], {}
     for ident in cfg.identifiers:
@@ -328,31 +303,56 @@ def run(config: Config = Config(), *, out=None, workers: int = 1) -> Result:
         t_last = cfg.change_time + 2.0 / 3.0 * (cfg.duration - cfg.change_time)
         for run_name, r in variant.items():
             ut, st = r.update_time_stats(), r.solve_time_stats()
-            rows.append({"variant": kind, "run": run_name, "pole_fell": r.terminated,
-                         "cost_before": r.window_cost(0.0, cfg.change_time),
-                         "cost_after": r.window_cost(cfg.change_time),
-                         "ratio_after": ratio(r.window_cost(cfg.change_time), oracle.window_cost(cfg.change_time)),
-                         "ratio_last": ratio(r.window_cost(t_last), oracle.window_cost(t_last)),
-                         "n_updates": ut["n"], "n_rejected": r.n_rejected, "n_reverted": r.n_reverted,
-                         "update_p50_ms": 1e3 * ut["median"] if ut["n"] else None,
-                         "update_p95_ms": 1e3 * ut["p95"] if ut["n"] else None,
-                         "solve_p50_ms": 1e3 * st["median"], "solve_p95_ms": 1e3 * st["p95"], "steps": r.n_steps})
+            rows.append(OnlineRow(
+                variant=kind, run=run_name, identifier=ident, pole_fell=r.terminated,
+                cost_before=r.window_cost(0.0, cfg.change_time), cost_after=r.window_cost(cfg.change_time),
+                ratio_after=window_ratio(r.window_cost(cfg.change_time), oracle.window_cost(cfg.change_time)),
+                ratio_last=window_ratio(r.window_cost(t_last), oracle.window_cost(t_last)),
+                n_updates=ut["n"], n_rejected=r.n_rejected, n_reverted=r.n_reverted,
+                update_p50_ms=1e3 * ut["median"] if ut["n"] else None,
+                update_p95_ms=1e3 * ut["p95"] if ut["n"] else None,
+                solve_p50_ms=1e3 * st["median"], solve_p95_ms=1e3 * st["p95"], steps=r.n_steps))
         runs[ident] = variant
-    result = Result(config=cfg, rows=rows, wall_time=time.perf_counter() - t_start, runs=runs,
-                    true_linearization={"before": truth[0][2].tolist(), "after": truth[1][2].tolist()})
-    if out is not None:
-        for ident, variant in runs.items():
-            save_figure(plot_online_runs(variant, change_time=cfg.change_time, colors=_RUN_COLORS,
-                                         title=f"online: {ident} + {VARIANTS[ident][1]}, plant changes at "
-                                               f"t = {cfg.change_time:g} s"), out / f"online_{ident}_states.png")
-            est = {k: v for k, v in variant.items() if k != ORACLE}
-            save_figure(plot_online_parameters(est, _PARAMETER_ENTRIES, truth, change_time=cfg.change_time,
-                                               colors=_RUN_COLORS,
-                                               title=f"{ident}: controller's model, [A B] at the upright, "
-                                                     f"across the change"),
-                        out / f"online_{ident}_parameters.png")
-        write_json(out / "results.json", result.to_dict())
+    by = {(r.run, r.identifier): r for r in rows}
+    excess = {ident: by[(ONLINE, ident)].ratio_after - by[(FIXED, ident)].ratio_after for ident in cfg.identifiers}
+    findings = Findings(true_linearization={"before": truth[0][2].tolist(), "after": truth[1][2].tolist()},
+                        excess=excess,
+                        ok=cfg.max_excess is None or all(e <= cfg.max_excess for e in excess.values()))
+    wall = time.perf_counter() - t_start
+    result = Result(NAME, cfg, rows, findings, wall_time=wall, columns=tuple(COLUMNS), header=_header(cfg),
+                    footer=_footer(cfg, findings) + f"\nwall time {wall:.1f} s", artifacts={"runs": runs})
+    figures = {}
+    for ident, variant in runs.items():
+        est = {k: v for k, v in variant.items() if k != ORACLE}
+        figures[f"online_{ident}_states.png"] = functools.partial(
+            plot_online_runs, variant, change_time=cfg.change_time, colors=_RUN_COLORS,
+            title=f"online: {ident} + {VARIANTS[ident][1]}, plant changes at t = {cfg.change_time:g} s")
+        figures[f"online_{ident}_parameters.png"] = functools.partial(
+            plot_online_parameters, est, _PARAMETER_ENTRIES, truth, change_time=cfg.change_time, colors=_RUN_COLORS,
+            title=f"{ident}: controller's model, [A B] at the upright, across the change")
+    result.write(out, figures)
     return result
+
+
+def _header(cfg: Config) -> str:
+    gate = (f"; updates gated: accepted only when the new model's {cfg.gate_horizon}-step prediction error on "
+            f"the last {cfg.holdout} transitions (held back from the learner) is at least {cfg.margin:.0%} "
+            f"below the current model's and at most {cfg.tolerance:g} (in units of the data's variance), and "
+            f"so is its error on the initial data; 'reverted' = back to the initial model"
+            if cfg.gate else "; updates not gated")
+    return (f"online: {plant_of(cfg.task)}, task {cfg.task!r} weights, the cart shuttling between {cfg.positions} m "
+            f"every {cfg.period:g} s for {cfg.duration:g} s; at t = {cfg.change_time:g} s the plant changes "
+            f"({fmt_changes(cfg.changes)}).  Initial model from {cfg.n_initial} samples of the nominal plant; "
+            f"dither {cfg.dither_options or 'none'} on every run.  'ratio' = cost / oracle cost over the same "
+            f"window (after the change; last third of the run){gate}")
+
+
+def _footer(cfg: Config, findings: Findings) -> str:
+    goal = "" if cfg.max_excess is None else (
+        "\ngoal: online ratio after <= fixed + " + f"{cfg.max_excess:g}: "
+        + ", ".join(f"{k} {v:+.4f}" for k, v in findings.excess.items()) + (" (met)" if findings.ok else " (NOT met)"))
+    return ("update time = the estimator's update plus the controller's update_model (new values into the same "
+            "solver), per step that changed the model; solve time = controller.act" + goal)
 
 
 def main(argv=None) -> int:

@@ -10,12 +10,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from ._single import SingleConfig, SingleResult, run_single
+from ._single import SingleConfig, run_single
+from .base import Result
 from .common import cli_main
 
 NAME = "pendulum"
 DESCRIPTION = "inverted pendulum (closed-loop excitation): collect, identify, control, compare with the oracle"
-Result = SingleResult
 
 
 @dataclass(frozen=True)
@@ -38,7 +38,7 @@ class Config(SingleConfig):
 SMOKE = {"n_train": 400, "n_steps": 50, "n_episodes": 1}
 
 
-def run(config: Config = Config(), *, out=None, workers: int = 1) -> SingleResult:
+def run(config: Config = Config(), *, out=None, workers: int = 1) -> Result:
     """Run the ``pendulum`` scenario; with ``out``, write ``results.json``, the closed loops and figures there.
 
     ``workers`` is accepted for the common signature; the runs are a handful and run in turn.

@@ -187,7 +187,7 @@ COLUMNS = [("identifier", "model"), ("controller", "controller"), ("condition", 
 HOLDS_PCT = 95
 
 
-def mismatch_name(m: dict, plant: str = "pendulum") -> str:
+def mismatch_name(m: dict, plant: str) -> str:
     """``{"masspole": 0.13}`` -> ``"masspole +30%"`` (relative to the plant's default parameters)."""
     defaults = dataclasses.asdict(make_env(plant).unwrapped.params)
     parts = []

@@ -28,31 +28,22 @@ physics) and ``true``.
 
 from __future__ import annotations
 
-import dataclasses
 import signal
 import sys
 import threading
 import time
-from concurrent.futures import ProcessPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
 from .. import plotting
+from ..benchmark.executors import map_jobs
 from ..errors import ConfigError, check_name
 from ..experiment import Experiment, ExperimentResult, run_experiment
-from .common import (
-    check_names,
-    check_positive_ints,
-    check_signal_options,
-    cli_main,
-    prepare_out,
-    save_figure,
-    table,
-    write_json,
-)
+from ..verdict import Verdict, judge, judge_failure, main_reason, why_not
+from .base import Result, Row
+from .common import check_names, check_positive_ints, check_signal_options, cli_main, prepare_out
 
 NAME = "swingup"
 DESCRIPTION = "cart-pole swing-up from hanging: every identifier + NMPC against the oracle, over seeds"
@@ -157,46 +148,66 @@ COLUMNS = [("identifier", "model"), ("controller", "controller"), ("n_seeds", "s
 
 
 @dataclass(frozen=True)
-class Result:
-    """What the swing-up scenario found.
+class SeedRecord(Row):
+    """One (model, seed) run: its verdict, cost, cost ratio, time to upright and times (None where it failed:
+    ``error`` says why, and the other fields are left out of ``results.json``)."""
 
-    Attributes
-    ----------
-    config : Config
-    rows : list of dict
-        One row per model (the table's columns), aggregated over the seeds.
-    runs : list of dict
-        One record per (model, seed): success, cost, cost ratio, time to upright,
-        terminated, fallbacks, solve times, error.
-    wall_time : float
-        s.
-    best : ClosedLoopResult or None
-        The first successful swing-up on an identified model (else the oracle's), drawn
-        in the filmstrip; not part of :meth:`to_dict`.
-    """
+    KEY = ("identifier", "seed")
+    OMIT_NONE = True
 
-    config: Config
-    rows: list[dict]
-    runs: list[dict]
-    wall_time: float
-    best: Any = field(default=None, repr=False, compare=False)
-    best_label: str | None = None
+    identifier: str
+    controller: str
+    seed: int
+    n_train: int
+    success: bool
+    error: str | None = None
+    why_not: str | None = None
+    cost: float | None = None
+    cost_ratio: float | None = None
+    time_to_upright: float | None = None
+    terminated: bool | None = None
+    n_fallbacks: int | None = None
+    n_solver_failures: int | None = None
+    cpu_p50_ms: float | None = None
+    cpu_p95_ms: float | None = None
+    solve_p50_ms: float | None = None
+    solve_p95_ms: float | None = None
+    period_ms: float | None = None
+    wall_time: float | None = None
 
-    def row(self, label: str) -> dict:
-        """The row of model ``label``."""
-        return next(r for r in self.rows if r["identifier"] == label)
 
-    def to_dict(self) -> dict:
-        """What ``results.json`` holds."""
-        return {"config": dataclasses.asdict(self.config), "rows": self.rows, "runs": self.runs,
-                "wall_time": self.wall_time, "filmstrip": self.best_label}
+@dataclass(frozen=True)
+class ModelRow(Row):
+    """One model over the seeds: success, median cost ratio over the successful seeds, median time to upright,
+    CPU and wall time per step (p50 / p95 over the seeds' medians), and why the seeds that failed did
+    (``failure``, :func:`idcontrol.verdict.main_reason`)."""
 
-    def summary(self) -> str:
-        cfg = self.config
-        return (f"swingup: {len(cfg.identifiers)} models x {cfg.n_seeds} seeds, {cfg.n_train} samples of "
-                f"{cfg.signal} each, {cfg.controller} from hanging on the true plant ({cfg.n_steps} steps); "
-                f"cost ratio to NMPC on the true model, over the successful seeds\n\n" + table(self.rows, COLUMNS)
-                + f"\n\nwall time {self.wall_time:.0f} s")
+    KEY = ("identifier",)
+
+    identifier: str
+    controller: str
+    n_seeds: int
+    success_rate: float
+    successes: str
+    cost_ratio: float | None
+    cost_ratio_max: float | None
+    time_to_upright: float | None
+    n_train: int
+    cpu_p50_ms: float | None
+    cpu_p95_ms: float | None
+    solve_p50_ms: float | None
+    solve_p95_ms: float | None
+    period_ms: float | None
+    failure: str | None
+
+
+@dataclass(frozen=True)
+class Findings:
+    """Beside the rows: ``runs``, one :class:`SeedRecord` per (model, seed), and ``filmstrip``, the label of
+    the run drawn (the first successful swing-up on an identified model, else the oracle's)."""
+
+    runs: tuple[SeedRecord, ...]
+    filmstrip: str | None
 
 
 def _experiment(cfg: Config, label: str, seed: int) -> Experiment:
@@ -209,25 +220,25 @@ def _experiment(cfg: Config, label: str, seed: int) -> Experiment:
                       n_steps=cfg.n_steps, seed=seed)
 
 
-def _record(label: str, seed: int, er: ExperimentResult, n_train: int) -> dict:
-    rec = {"identifier": label, "controller": er.experiment.controller, "seed": seed,
-           "n_train": 0 if label == "true" else n_train}
+def _record(label: str, seed: int, er: ExperimentResult, n_train: int) -> tuple[SeedRecord, Verdict]:
+    common = dict(identifier=label, controller=er.experiment.controller, seed=seed,
+                  n_train=0 if label == "true" else n_train)
     if not er.ok:
-        rec.update(success=False, error=er.error)
-        return rec
+        v = judge_failure(er.error)
+        return SeedRecord(**common, success=False, error=er.error), v
     m = er.result.metrics
     ratio = 1.0 if label == "true" else m.cost_ratio       # the oracle against itself
+    v = judge(m, cost_ratio=ratio)
     # the solving thread's CPU time a step (StepInfo.cpu_time, measured by the NMPC; 0 elsewhere)
     cpu = np.array([getattr(i, "cpu_time", 0.0) for i in er.result.step_info or ()], dtype=float)
     measured = cpu.size > 0 and bool(np.all(cpu > 0))
-    rec.update(success=bool(m.success), cost=m.cost, cost_ratio=ratio, time_to_upright=m.time_to_upright,
-               terminated=bool(m.terminated), n_fallbacks=int(m.n_fallbacks),
-               n_solver_failures=int(m.n_solver_failures),
-               cpu_p50_ms=1e3 * float(np.median(cpu)) if measured else None,
-               cpu_p95_ms=1e3 * float(np.percentile(cpu, 95)) if measured else None,
-               solve_p50_ms=1e3 * m.solve_time_median,
-               solve_p95_ms=1e3 * m.solve_time_p95, period_ms=1e3 * er.result.dt, wall_time=er.wall_time)
-    return rec
+    return SeedRecord(**common, success=v.success, why_not=why_not(v), cost=m.cost, cost_ratio=ratio,
+                      time_to_upright=m.time_to_upright, terminated=bool(m.terminated), n_fallbacks=int(m.n_fallbacks),
+                      n_solver_failures=int(m.n_solver_failures),
+                      cpu_p50_ms=1e3 * float(np.median(cpu)) if measured else None,
+                      cpu_p95_ms=1e3 * float(np.percentile(cpu, 95)) if measured else None,
+                      solve_p50_ms=1e3 * m.solve_time_median, solve_p95_ms=1e3 * m.solve_time_p95,
+                      period_ms=1e3 * er.result.dt, wall_time=er.wall_time), v
 
 
 class RunTimeLimitExceeded(BaseException):
@@ -259,14 +270,14 @@ def _time_limit(seconds: float):
         signal.signal(signal.SIGALRM, previous)
 
 
-def _run_seed(cfg: Config, seed: int) -> tuple[list[dict], Any, str | None]:
+def _run_seed(cfg: Config, seed: int) -> tuple[list[SeedRecord], list[Verdict], object, str | None]:
     """Every model on one seed: the oracle first (NMPC on the true model), then each model against it.
 
-    Returns the records and the first successful identified-model run (for the filmstrip)."""
+    Returns the records, their verdicts and the first successful identified-model run (for the filmstrip)."""
     oracle_exp = _experiment(cfg, "true", seed)
     print(f"seed {seed}: oracle (true model + {cfg.controller}) ...", file=sys.stderr, flush=True)
     oracle = run_experiment(oracle_exp, evaluate=False)
-    records, best, best_label = [], None, None
+    records, verdicts, best, best_label = [], [], None, None
     for label in cfg.identifiers:
         if label == "true":
             er = oracle
@@ -280,16 +291,17 @@ def _run_seed(cfg: Config, seed: int) -> tuple[list[dict], Any, str | None]:
             except RunTimeLimitExceeded as exc:
                 er = ExperimentResult(experiment=exp, error=f"RunTimeLimitExceeded: {exc}",
                                       wall_time=time.perf_counter() - t0)
-        rec = _record(label, seed, er, cfg.n_train)
+        rec, v = _record(label, seed, er, cfg.n_train)
         records.append(rec)
-        verdict = "success" if rec["success"] else f"failed ({_why([rec]).rsplit(' (', 1)[0]})"
-        print(f"seed {seed}: {label}: {verdict}, cost ratio {rec.get('cost_ratio')}, "
-              f"upright at {rec.get('time_to_upright')} s", file=sys.stderr, flush=True)
-        if rec["success"] and best is None and label != "true":
+        verdicts.append(v)
+        told = "success" if v.success else f"failed ({why_not(v)})"
+        print(f"seed {seed}: {label}: {told}, cost ratio {rec.cost_ratio}, "
+              f"upright at {rec.time_to_upright} s", file=sys.stderr, flush=True)
+        if v.success and best is None and label != "true":
             best, best_label = er.result, f"{label}, seed {seed}"
     if best is None and oracle.ok:
         best, best_label = oracle.result, f"true, seed {seed}"
-    return records, best, best_label
+    return records, verdicts, best, best_label
 
 
 def _median(values) -> float | None:
@@ -297,72 +309,50 @@ def _median(values) -> float | None:
     return float(np.median(vals)) if vals else None
 
 
-def _why(recs: list[dict]) -> str | None:
-    """The most common failure of a model's seeds, in a few words."""
-    reasons = []
-    for r in recs:
-        if r["success"]:
-            continue
-        if "error" in r:
-            reasons.append(r["error"].split(" | ")[0][:80])
-        elif r["terminated"]:
-            reasons.append("cart left the track")
-        elif r["time_to_upright"] is None:
-            reasons.append("never held upright")
-        else:
-            reasons.append("upright too late")
-    if not reasons:
-        return None
-    top = max(set(reasons), key=reasons.count)
-    return f"{top} ({reasons.count(top)}/{len(recs)})"
-
-
-def _aggregate(cfg: Config, records: list[dict]) -> list[dict]:
+def _aggregate(cfg: Config, records: list[SeedRecord], verdicts: list[Verdict]) -> list[ModelRow]:
     rows = []
     for label in cfg.identifiers:
-        recs = [r for r in records if r["identifier"] == label]
-        ok = [r for r in recs if r["success"]]
-        ran = [r for r in recs if "error" not in r]
-        ratios = [r["cost_ratio"] for r in ok]
-        rows.append({"identifier": label, "controller": recs[0]["controller"], "n_seeds": len(recs),
-                     "success_rate": len(ok) / len(recs), "successes": f"{len(ok)}/{len(recs)}",
-                     "cost_ratio": _median(ratios),
-                     "cost_ratio_max": max(ratios) if ratios else None,
-                     "time_to_upright": _median(r["time_to_upright"] for r in ok),
-                     "n_train": recs[0]["n_train"],
-                     "cpu_p50_ms": _median(r["cpu_p50_ms"] for r in ran),
-                     "cpu_p95_ms": _median(r["cpu_p95_ms"] for r in ran),
-                     "solve_p50_ms": _median(r["solve_p50_ms"] for r in ran),
-                     "solve_p95_ms": _median(r["solve_p95_ms"] for r in ran),
-                     "period_ms": _median(r.get("period_ms") for r in ran), "failure": _why(recs)})
+        mine = [(r, v) for r, v in zip(records, verdicts) if r.identifier == label]
+        recs = [r for r, _ in mine]
+        ok = [r for r in recs if r.success]
+        ran = [r for r in recs if r.error is None]
+        ratios = [r.cost_ratio for r in ok]
+        rows.append(ModelRow(
+            identifier=label, controller=recs[0].controller, n_seeds=len(recs), success_rate=len(ok) / len(recs),
+            successes=f"{len(ok)}/{len(recs)}", cost_ratio=_median(ratios),
+            cost_ratio_max=max(ratios) if ratios else None, time_to_upright=_median(r.time_to_upright for r in ok),
+            n_train=recs[0].n_train, cpu_p50_ms=_median(r.cpu_p50_ms for r in ran),
+            cpu_p95_ms=_median(r.cpu_p95_ms for r in ran), solve_p50_ms=_median(r.solve_p50_ms for r in ran),
+            solve_p95_ms=_median(r.solve_p95_ms for r in ran), period_ms=_median(r.period_ms for r in ran),
+            failure=main_reason(v for _, v in mine)))
     return rows
 
 
 def run(config: Config = Config(), *, out=None, workers: int = 1) -> Result:
-    """Run the ``swingup`` scenario; with ``out``, write ``results.json``, ``swingup_filmstrip.png``
-    and ``swingup_states.png`` there.  ``workers`` processes run seeds in parallel."""
+    """Run the ``swingup`` scenario: a :class:`~idcontrol.scenarios.base.Result` of :class:`ModelRow` with
+    :class:`Findings` (``result.best`` is the run drawn); with ``out``, write ``results.json``,
+    ``swingup_filmstrip.png`` and ``swingup_states.png`` there.  ``workers`` processes run seeds in parallel
+    (the benchmark's executors)."""
     cfg = config
     out = prepare_out(out)
     t0 = time.perf_counter()
     seeds = [cfg.seed + i for i in range(cfg.n_seeds)]
-    if workers > 1 and len(seeds) > 1:
-        with ProcessPoolExecutor(max_workers=min(workers, len(seeds))) as pool:
-            per_seed = list(pool.map(_run_seed, [cfg] * len(seeds), seeds))
-    else:
-        per_seed = [_run_seed(cfg, s) for s in seeds]
-    records = [r for recs, _, _ in per_seed for r in recs]
-    drawn = [(b, lab) for _, b, lab in per_seed if b is not None]     # an identified model's swing-up first
+    per_seed = map_jobs(_run_seed, [(cfg, s) for s in seeds], workers)
+    records = [r for recs, _, _, _ in per_seed for r in recs]
+    verdicts = [v for _, vs, _, _ in per_seed for v in vs]
+    drawn = [(b, lab) for _, _, b, lab in per_seed if b is not None]     # an identified model's swing-up first
     drawn.sort(key=lambda pair: pair[1].startswith("true"))
     best, best_label = drawn[0] if drawn else (None, None)
-    result = Result(config=cfg, rows=_aggregate(cfg, records), runs=records, wall_time=time.perf_counter() - t0,
-                    best=best, best_label=best_label)
-    if out is not None:
-        write_json(out / "results.json", result.to_dict())
-        if best is not None:
-            save_figure(plotting.plot_filmstrip(best, title=f"swing-up: {best_label}"),
-                        out / "swingup_filmstrip.png")
-            save_figure(plotting.plot_closed_loop({best_label: best}, title=f"swing-up: {best_label}"),
-                        out / "swingup_states.png")
+    result = Result(NAME, cfg, _aggregate(cfg, records, verdicts), Findings(runs=tuple(records), filmstrip=best_label),
+                    wall_time=time.perf_counter() - t0, columns=tuple(COLUMNS), artifacts={"best": best},
+                    header=f"swingup: {len(cfg.identifiers)} models x {cfg.n_seeds} seeds, {cfg.n_train} samples of "
+                           f"{cfg.signal} each, {cfg.controller} from hanging on the true plant ({cfg.n_steps} steps); "
+                           f"cost ratio to NMPC on the true model, over the successful seeds",
+                    footer=f"wall time {time.perf_counter() - t0:.0f} s")
+    figures = {} if best is None else {
+        "swingup_filmstrip.png": lambda: plotting.plot_filmstrip(best, title=f"swing-up: {best_label}"),
+        "swingup_states.png": lambda: plotting.plot_closed_loop({best_label: best}, title=f"swing-up: {best_label}")}
+    result.write(out, figures)
     return result
 
 
