@@ -30,7 +30,7 @@ _EXPORTS = {
 }
 _SUBMODULES = {"signals", "envs", "data", "models", "evaluation", "control", "closed_loop", "plotting",
                "errors", "benchmark", "report", "scenarios", "learning", "config", "experiment",
-               "estimation"}
+               "estimation", "verdict"}
 
 # Registering the Gymnasium ids needs only the (light) envs module.
 from . import envs as envs  # noqa: E402

@@ -176,7 +176,7 @@ def test_only_rows_that_kept_every_bound_are_ranked_and_a_ratio_below_one_is_nev
     assert "by more than their spread over seeds" in _headline("cart_tracking", "nominal", board2, "")
     # nothing ranked: the headline says so rather than naming a best
     bad = leaderboard(rows[:3], "cart", "nominal")
-    assert "no identified model kept every bound" in _headline("cart_tracking", "nominal", bad, "")
+    assert "no identified model succeeded in every seed" in _headline("cart_tracking", "nominal", bad, "")
 
 
 # --- the report of a grid with rulers ------------------------------------------------------------------

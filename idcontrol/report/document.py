@@ -257,7 +257,7 @@ def _headline(task: str, cond: str, board: list[LeaderboardRow], sig_note: str, 
     elif upright:
         text += "no identified model swung the pole up and held it upright in every seed"
     else:
-        text += "no identified model kept every bound in every seed without terminating"
+        text += "no identified model succeeded in every seed"
     beat = [b for b in board if b.identified and b.below_one]
     if beat:
         text += "; below 1 (beat their oracle, never called best): " + ", ".join(
@@ -284,9 +284,10 @@ def _headline(task: str, cond: str, board: list[LeaderboardRow], sig_note: str, 
 def _headlines(doc: Doc, c: _Context) -> None:
     """The best identified model per task and condition, on the main signal."""
     doc.h(2, "Headlines")
-    doc.p("Ranked: identifier + controller pairs whose every seed ran, kept every state bound and did not terminate; "
-          "best: the lowest median cost ratio among them that is not below 1 (a ratio below 1 beat its oracle: the "
-          "oracle is not optimal there, luck is not skill). The best two are told apart only when the gap between "
+    doc.p("Ranked: identifier + controller pairs whose every seed succeeded (ran, did not terminate, kept every "
+          "state bound, passed the task's rule, ran on a fallback in at most 5 % of its steps); best: the lowest "
+          "median cost ratio among them that is not below 1 (a ratio below 1 beat its oracle: the oracle is not "
+          "optimal there, luck is not skill). The best two are told apart only when the gap between "
           "their medians exceeds both their spread over seeds and the oracle's horizon error (the cost change at "
           "twice the horizon, in the oracle tables). Rulers are the true model with deliberately wrong "
           "parameters: what a known error costs.")
