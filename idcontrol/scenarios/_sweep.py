@@ -19,11 +19,20 @@ import numpy as np
 
 from .. import verdict
 from ..benchmark import BenchmarkConfig, load_results, run_benchmark
+from ..control import CONTROLLERS, TASKS
+from ..envs import PLANTS
 from ..errors import ConfigError, check_int, check_name
+from ..models import IDENTIFIERS
 from ..results import CellResult
+from ..signals import SIGNALS
 from .common import cli_main
 
-__all__ = ["Summary", "summarize", "run_grid", "group", "check_seeds", "check_names", "sweep_main"]
+__all__ = ["Summary", "summarize", "run_grid", "group", "check_seeds", "check_names", "check_registered",
+           "sweep_main"]
+
+#: the registry each named setting of a sweep's config is checked against
+_REGISTRIES = {"plant": PLANTS, "task": TASKS, "signal": SIGNALS, "controller": CONTROLLERS,
+               "identifier": IDENTIFIERS}
 
 
 @dataclass(frozen=True)
@@ -103,7 +112,8 @@ def group(rows: list[CellResult], key: Callable[[CellResult], tuple]) -> dict[tu
 
 def run_grid(*, plant: str, task: str, n_steps: int, seeds, out: Path | None, workers: int,
              plant_extra: dict | None = None, **grid) -> list[CellResult]:
-    """The cells of a one-plant benchmark grid (``grid``: BenchmarkConfig fields), stored under ``out/grid``.
+    """The cells of a one-plant benchmark grid (``grid``: BenchmarkConfig fields) on ``workers`` processes,
+    stored under ``out/grid`` (a resumable store: a second run computes only what is missing).
 
     Without ``out`` the grid's store lives in a temporary folder (nothing resumes then).
     """
@@ -132,6 +142,16 @@ def check_seeds(where: str, seeds) -> None:
             or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds)):
         raise ConfigError(f"{where}: seeds: expected a count >= 1 or a list of distinct ints >= 0, "
                           f"received {seeds!r}")
+
+
+def check_registered(where: str, **names: str) -> None:
+    """Each ``kind=value`` (plant, task, signal, controller, identifier) a registered name; a
+    :class:`~idcontrol.errors.ConfigError` naming ``where`` otherwise."""
+    for kind, value in names.items():
+        try:
+            check_name(kind, value, _REGISTRIES[kind])
+        except Exception as exc:  # UnknownNameError: a configuration error naming the field
+            raise ConfigError(f"{where}: {exc}") from None
 
 
 def check_names(where: str, kind: str, names, valid) -> None:

@@ -13,12 +13,9 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
-from ..control import CONTROLLERS, TASKS
-from ..envs import PLANTS
-from ..errors import ConfigError, check_int, check_name
+from ..errors import ConfigError, check_int
 from ..models import IDENTIFIERS
 from ..plotting import plot_ratio_curves
-from ..signals import SIGNALS
 from . import _sweep
 from ._sweep import Summary, group, run_grid, summarize, sweep_main
 from .base import Result, Row
@@ -54,12 +51,8 @@ class Config:
 
     def __post_init__(self):
         where = "data_efficiency config"
-        for kind, value, valid in (("plant", self.plant, PLANTS), ("task", self.task, TASKS),
-                                   ("signal", self.signal, SIGNALS), ("controller", self.controller, CONTROLLERS)):
-            try:
-                check_name(kind, value, valid)
-            except Exception as exc:  # UnknownNameError: a configuration error naming the field
-                raise ConfigError(f"{where}: {exc}") from None
+        _sweep.check_registered(where, plant=self.plant, task=self.task, signal=self.signal,
+                                controller=self.controller)
         _sweep.check_names(f"{where}: identifiers", "identifier", self.identifiers, IDENTIFIERS)
         if not self.n_train or len(set(self.n_train)) != len(self.n_train):
             raise ConfigError(f"{where}: n_train: expected a non-empty list of distinct lengths, "
@@ -91,14 +84,7 @@ class EfficiencyRow(Row):
 def run(config: Config = Config(), *, out=None, workers: int = 1) -> Result:
     """Run the ``data_efficiency`` scenario (a :class:`~idcontrol.scenarios.base.Result` of
     :class:`EfficiencyRow`); with ``out``, write ``results.json`` and ``data_efficiency.png``.
-
-    Parameters
-    ----------
-    config : Config
-    out : path-like, optional
-        Output folder (the grid's resumable store goes to ``out/grid``).
-    workers : int
-        Parallel worker processes for the grid's cells.
+    Its grid (:func:`~idcontrol.scenarios._sweep.run_grid`) runs on ``workers`` processes.
     """
     t0 = time.perf_counter()
     cfg = config

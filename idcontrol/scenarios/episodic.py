@@ -37,7 +37,6 @@ from .common import (
     check_workers,
     cli_main,
     fmt,
-    prepare_out,
 )
 
 NAME = "episodic"
@@ -180,7 +179,6 @@ def run(config: Config = Config(), *, out=None, workers: int = 1) -> Result:
     """
     check_workers(NAME, workers)
     cfg = config
-    out = prepare_out(out)
     t_start = time.perf_counter()
     task = TASKS[cfg.task]()
     x0 = task_start(cfg.task, cfg.x0)

@@ -44,17 +44,9 @@ from ..learning import (
 )
 from ..learning.plots import plot_online_parameters, plot_online_runs
 from ..models import identify
+from . import common
 from ._learning import fmt_changes, window_ratio
 from .base import Result, Row, plant_of
-from .common import (
-    check_names,
-    check_plant_params,
-    check_positive_ints,
-    check_signal_options,
-    check_workers,
-    cli_main,
-    prepare_out,
-)
 
 NAME = "online"
 DESCRIPTION = ("model updated inside the loop (RLS DMDc + MPC in place; sliding-window SINDYc + NMPC parameters) "
@@ -140,7 +132,7 @@ class Config:
     seed: int = 0
 
     def __post_init__(self):
-        check_names(task=self.task, signal=self.signal)
+        common.check_names(task=self.task, signal=self.signal)
         for ident in self.identifiers:
             if ident not in VARIANTS:
                 raise ConfigError(f"identifiers: expected entries from {sorted(VARIANTS)}, received {ident!r}")
@@ -150,15 +142,15 @@ class Config:
         if not self.period > 0 or not self.positions:
             raise ConfigError(f"period, positions: expected period > 0 and at least one position, received "
                               f"{self.period!r}, {self.positions!r}")
-        check_positive_ints(self, "n_initial", "window", "every")
-        check_signal_options("signal_options", self.signal, self.signal_options)
+        common.check_positive_ints(self, "n_initial", "window", "every")
+        common.check_signal_options("signal_options", self.signal, self.signal_options)
         if self.dither_options:
-            check_signal_options("dither_options", "prbs", self.dither_options)
-        check_plant_params("changes", self.changes, plant_of(self.task))
+            common.check_signal_options("dither_options", "prbs", self.dither_options)
+        common.check_plant_params("changes", self.changes, plant_of(self.task))
         check_fraction("Config", "forgetting", self.forgetting, 0.0, 1.0, error=ConfigError)
         check_bool("Config", "gate", self.gate, error=ConfigError)
         check_bool("Config", "compare_ungated", self.compare_ungated, error=ConfigError)
-        check_positive_ints(self, "holdout", "gate_horizon")
+        common.check_positive_ints(self, "holdout", "gate_horizon")
         if self.gate_horizon > self.holdout:
             raise ConfigError(f"gate_horizon: expected at most holdout = {self.holdout}, "
                               f"received {self.gate_horizon!r}")
@@ -243,9 +235,8 @@ def run(config: Config = Config(), *, out=None, workers: int = 1) -> Result:
 
     The runs share one initial model and are compared step by step: ``workers`` must be 1.
     """
-    check_workers(NAME, workers)
+    common.check_workers(NAME, workers)
     cfg = config
-    out = prepare_out(out)
     t_start = time.perf_counter()
     task = TASKS[cfg.task]()
     plant_name = plant_of(cfg.task)
@@ -357,4 +348,4 @@ def _footer(cfg: Config, findings: Findings) -> str:
 
 def main(argv=None) -> int:
     """``idcontrol run online [options]``: the exit status (2 with one line for a bad option or config)."""
-    return cli_main(NAME, DESCRIPTION, Config(), run, argv, smoke=SMOKE, workers=False)
+    return common.cli_main(NAME, DESCRIPTION, Config(), run, argv, smoke=SMOKE, workers=False)

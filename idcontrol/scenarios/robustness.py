@@ -20,13 +20,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..control import CONTROLLERS, TASKS
-from ..envs import PLANTS, make_env
-from ..errors import ConfigError, IdcontrolError, check_int, check_name
+from ..control import CONTROLLERS
+from ..envs import make_env
+from ..errors import ConfigError, IdcontrolError, check_int
 from ..experiment import Experiment
 from ..models import IDENTIFIERS
 from ..plotting import plot_percent_grid
-from ..signals import SIGNALS
 from . import _sweep
 from ._sweep import Summary, group, run_grid, summarize, sweep_main
 from .base import Result, Row
@@ -87,12 +86,7 @@ class Config:
 
     def __post_init__(self):
         where = "robustness config"
-        for kind, value, valid in (("plant", self.plant, PLANTS), ("task", self.task, TASKS),
-                                   ("signal", self.signal, SIGNALS)):
-            try:
-                check_name(kind, value, valid)
-            except Exception as exc:  # UnknownNameError: a configuration error naming the field
-                raise ConfigError(f"{where}: {exc}") from None
+        _sweep.check_registered(where, plant=self.plant, task=self.task, signal=self.signal)
         _sweep.check_names(f"{where}: identifiers", "identifier", self.identifiers, IDENTIFIERS)
         _sweep.check_names(f"{where}: controllers", "controller", self.controllers, CONTROLLERS)
         for level in self.noise_levels:
@@ -226,14 +220,7 @@ class Findings:
 def run(config: Config = Config(), *, out=None, workers: int = 1) -> Result:
     """Run the ``robustness`` scenario (a :class:`~idcontrol.scenarios.base.Result` of :class:`RobustnessRow`,
     its :class:`Findings` the breaking points); with ``out``, write ``results.json`` and ``robustness.png``.
-
-    Parameters
-    ----------
-    config : Config
-    out : path-like, optional
-        Output folder (the grid's resumable store goes to ``out/grid``).
-    workers : int
-        Parallel worker processes for the grid's cells.
+    Each grid (:func:`~idcontrol.scenarios._sweep.run_grid`) runs on ``workers`` processes.
     """
     t0 = time.perf_counter()
     cfg = config

@@ -19,10 +19,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..control import CONTROLLERS, TASKS
 from ..data import informativity, stack_transitions
-from ..envs import PLANTS
-from ..errors import ConfigError, check_int, check_name
+from ..errors import ConfigError, check_int
 from ..experiment import Experiment, collect_training_data
 from ..models import IDENTIFIERS
 from ..plotting import plot_ratio_bars
@@ -75,12 +73,7 @@ class Config:
 
     def __post_init__(self):
         where = "signals config"
-        for kind, value, valid in (("plant", self.plant, PLANTS), ("task", self.task, TASKS),
-                                   ("controller", self.controller, CONTROLLERS)):
-            try:
-                check_name(kind, value, valid)
-            except Exception as exc:  # UnknownNameError: a configuration error naming the field
-                raise ConfigError(f"{where}: {exc}") from None
+        _sweep.check_registered(where, plant=self.plant, task=self.task, controller=self.controller)
         _sweep.check_names(f"{where}: signals", "signal", self.signals, SIGNALS)
         _sweep.check_names(f"{where}: identifiers", "identifier", self.identifiers, IDENTIFIERS)
         check_int(where, "n_train", self.n_train, 1, error=ConfigError)
@@ -122,14 +115,7 @@ class SignalRow(Row):
 def run(config: Config = Config(), *, out=None, workers: int = 1) -> Result:
     """Run the ``signals`` scenario (a :class:`~idcontrol.scenarios.base.Result` of :class:`SignalRow`); with
     ``out``, write ``results.json`` and ``signals.png`` there.
-
-    Parameters
-    ----------
-    config : Config
-    out : path-like, optional
-        Output folder (the grid's resumable store goes to ``out/grid``).
-    workers : int
-        Parallel worker processes for the grid's cells.
+    The grid (:func:`~idcontrol.scenarios._sweep.run_grid`) runs on ``workers`` processes.
     """
     t0 = time.perf_counter()
     cfg = config
