@@ -176,3 +176,7 @@ def test_report_of_rows_written_before_the_schema(tmp_path):
     assert "| cart | nominal | dmdc | mpc | 0 | OptionError: identify('dmdc') got unknown option(s) 'svd_rnak'" in md
     tables = [t for t in md_tables(md) if t[0][:4] == ["identifier", "controller", "cells", "median cost ratio"]]
     assert [row[:5] for row in tables[0][1:]] == [["dmdc", "mpc", "2", "∞", "∞ – ∞"]]
+    # none of them carries a stored verdict: each is judged from its stored metrics, and the report says so
+    assert "3 of 3 rows were written before rows stored their verdict" in md
+    assert "3 rows carry no stored verdict (written before rows stored one) and are judged from their stored " \
+           "metrics: cart/dmdc+mpc, cart/true+mpc." in md
