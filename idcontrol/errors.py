@@ -154,3 +154,40 @@ def check_fraction(where: str, name: str, value, low: float, high: float, *, low
         raise error(f"{where}: {name}: expected a number in {'(' if low_open else '['}{low}, {high}], "
                     f"received {value!r}")
     return float(value)
+
+
+def check_covariance(where: str, name: str, value, n: int, *, definite: bool = False) -> np.ndarray:
+    """``value`` as an (n, n) symmetric positive semidefinite (``definite``: definite) matrix.
+
+    A scalar or a vector of length ``n`` is taken as a diagonal.
+
+    Raises
+    ------
+    ShapeError
+        Not a scalar, a length-``n`` vector or an (n, n) matrix.
+    DataError
+        Not finite, not symmetric, or with a negative (``definite``: non-positive) eigenvalue.
+    """
+    label = f"{where}: {name}"
+    arr = as_array(label, value)
+    if arr.ndim == 0:
+        arr = float(arr) * np.eye(n)
+    elif arr.ndim == 1:
+        if arr.shape != (n,):
+            raise ShapeError(f"{label}: expected a scalar, a diagonal of length {n} or a matrix of shape ({n}, {n}), "
+                             f"received shape {arr.shape}")
+        arr = np.diag(arr)
+    elif arr.shape != (n, n):
+        raise ShapeError(f"{label}: expected a matrix of shape ({n}, {n}), received shape {arr.shape}")
+    scale = max(1.0, float(np.max(np.abs(arr)))) if arr.size else 1.0
+    if not np.allclose(arr, arr.T, rtol=0.0, atol=1e-10 * scale):
+        i, j = np.unravel_index(int(np.argmax(np.abs(arr - arr.T))), arr.shape)
+        raise DataError(f"{label}: expected a symmetric matrix, received [{i}, {j}] = {arr[i, j]!r} but "
+                        f"[{j}, {i}] = {arr[j, i]!r}")
+    arr = 0.5 * (arr + arr.T)
+    low = float(np.linalg.eigvalsh(arr).min()) if n else 1.0
+    if definite and low <= 0.0:
+        raise DataError(f"{label}: expected a positive definite matrix, received smallest eigenvalue {low:.4g}")
+    if low < -1e-12 * scale:
+        raise DataError(f"{label}: expected a positive semidefinite matrix, received smallest eigenvalue {low:.4g}")
+    return arr

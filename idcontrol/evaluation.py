@@ -30,7 +30,8 @@ from typing import Any
 import numpy as np
 
 from .data import Trajectory, as_trajectories, stack_transitions
-from .errors import DataError, IncompatibleError, ShapeError, check_options
+from .errors import DataError, IncompatibleError, ModelError, ShapeError, check_options
+from .models.uncertainty import check_level, normal_quantile, propagate
 from .signals import SIGNALS, OpenLoopSignal
 
 # --------------------------------------------------------------------------------------
@@ -453,6 +454,143 @@ def _regime_warnings(trajs, rho, tol) -> list[str]:
 # --------------------------------------------------------------------------------------
 # figure
 # --------------------------------------------------------------------------------------
+# calibration of the predicted uncertainty
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class Calibration:
+    """How often held-out trajectories fall inside a model's predicted band (:func:`calibration`).
+
+    For each held-out trajectory ``j`` the model propagates its one-step error covariance
+    from the trajectory's first state ``x_0`` along its recorded inputs ``u_0 .. u_{H-1}``
+    (:func:`~idcontrol.models.uncertainty.propagate`, mean ``m_k``, standard deviations
+    ``s_k``); the trajectory is *inside* at step ``k`` in state ``i`` when
+    ``|x_{j,k,i} - m_{j,k,i}| <= q s_{j,k,i}``, with ``q`` the two-sided normal quantile of
+    ``level`` (1.960 at 0.95).
+
+    Attributes
+    ----------
+    model : str
+    method : str
+        The propagation method used.
+    level : float
+        The nominal coverage of the band (0.95: a 95 % band).
+    horizon : int
+        H, steps predicted.
+    state_names : tuple of str
+    n_trajectories : int
+        Held-out trajectories scored.
+    n_failed : int
+        Of them, those whose prediction blew up; they count as outside at every step.
+    coverage : ndarray, shape (H, n_x)
+        ``coverage[k - 1, i]``: the share of trajectories inside at step ``k`` (1 .. H) in state ``i``.
+    half_width : ndarray, shape (H, n_x)
+        The band's mean half width ``q s_{k,i}`` over the trajectories, in the states' units.
+    inflated : bool
+        Whether the band was inflated (by ``inflation=`` or the model's calibrated factors).
+    """
+
+    model: str
+    method: str
+    level: float
+    horizon: int
+    state_names: tuple
+    n_trajectories: int
+    n_failed: int
+    coverage: np.ndarray
+    half_width: np.ndarray
+    inflated: bool = False
+
+    @property
+    def per_step(self) -> np.ndarray:
+        """Coverage at each step, averaged over the states, shape (H,)."""
+        return self.coverage.mean(axis=1)
+
+    @property
+    def mean(self) -> float:
+        """Coverage averaged over steps and states."""
+        return float(self.coverage.mean())
+
+    @property
+    def minimum(self) -> float:
+        """The smallest per-step coverage (:attr:`per_step`) over the horizon."""
+        return float(self.per_step.min())
+
+    def summary(self) -> str:
+        return (f"{self.model} ({self.method}): {100 * self.mean:.1f} % inside the {100 * self.level:g} % band on "
+                f"average, {100 * self.minimum:.1f} % at the worst step, {self.n_trajectories} trajectories, "
+                f"horizon {self.horizon}")
+
+
+def calibration(model, trajectories, horizon: int = 30, level: float = 0.95, *, method: str = "auto",
+                inflation=None) -> Calibration:
+    """The share of held-out trajectories inside a model's predicted ``level`` band over a horizon.
+
+    Parameters
+    ----------
+    model : Model
+        With a ``residual_covariance`` (every model from :func:`~idcontrol.models.identify`).
+    trajectories : Trajectory or list of Trajectory
+        Held-out records of the true plant (not seen in training), each of at least
+        ``horizon`` transitions; the first ``horizon`` steps of each are scored, predicted
+        from its first state with its recorded inputs.
+    horizon : int
+        Steps predicted (>= 1).
+    level : float
+        Nominal coverage of the band, in (0, 1).
+    method : str
+        The propagation method (:func:`~idcontrol.models.uncertainty.propagate`; "auto"
+        chooses per model).
+    inflation : float or array-like, optional
+        Factors on the propagated covariance (:func:`~idcontrol.models.uncertainty.propagate`);
+        default the model's calibrated ``covariance_inflation`` where it has one.
+
+    Returns
+    -------
+    Calibration
+        ``coverage`` pointwise per step and state; ``mean`` averages it over both and
+        ``minimum`` is the worst step (averaged over the states).
+    """
+    where = "calibration"
+    level = check_level(where, level)
+    if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
+        raise DataError(f"{where}: horizon: expected an int >= 1, received {horizon!r}")
+    trajs = as_trajectories(trajectories)
+    short = [j for j, tr in enumerate(trajs) if tr.n_steps < horizon]
+    if short:
+        raise DataError(f"{where}: expected trajectories of at least horizon={horizon} transitions, received "
+                        f"{trajs[short[0]].n_steps} in trajectory {short[0]}")
+    if (trajs[0].n_x, trajs[0].n_u) != (model.n_x, model.n_u):
+        raise ShapeError(f"{where}: the model has n_x={model.n_x}, n_u={model.n_u}; the trajectories have "
+                         f"n_x={trajs[0].n_x}, n_u={trajs[0].n_u}")
+    q = normal_quantile(level, two_sided=True)
+    inside = np.zeros((len(trajs), horizon, model.n_x), dtype=bool)
+    width = np.zeros((len(trajs), horizon, model.n_x))
+    used, failed = None, 0
+    for j, tr in enumerate(trajs):
+        try:
+            p = propagate(model, tr.x[0], tr.u[:horizon], method=method, inflation=inflation)
+        except ModelError:
+            failed += 1
+            width[j] = np.inf
+            continue
+        used = p.method
+        truth = tr.x[1:horizon + 1]
+        half = q * p.std[1:]
+        # a zero-width band (a model with no one-step error) still holds its own rounding
+        tol = 1e-9 * (1.0 + np.abs(truth))
+        inside[j] = np.abs(truth - p.mean[1:]) <= half + tol
+        width[j] = half
+    with np.errstate(invalid="ignore"):
+        half_width = width.mean(axis=0)
+    return Calibration(model=model.name, method=used or method, level=level, horizon=int(horizon),
+                       state_names=tuple(trajs[0].state_names), n_trajectories=len(trajs), n_failed=failed,
+                       coverage=inside.mean(axis=0), half_width=half_width,
+                       inflated=inflation is not None or getattr(model, "covariance_inflation", None) is not None)
+
+
+# --------------------------------------------------------------------------------------
 
 _UNITS = {"position": "m", "x": "m", "velocity": "m/s", "x_dot": "m/s", "theta": "rad", "theta_dot": "rad/s",
           "angle": "rad", "force": "N"}
@@ -523,4 +661,5 @@ def plot_simulation(models, traj, ax=None):
     return axes
 
 
-__all__ = ["ModelScores", "evaluate_model", "plot_simulation", "recorded_in_closed_loop", "state_unit"]
+__all__ = ["ModelScores", "evaluate_model", "Calibration", "calibration", "plot_simulation", "recorded_in_closed_loop",
+           "state_unit"]

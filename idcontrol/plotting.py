@@ -332,3 +332,49 @@ def _filmstrip_row(axes, x, idx, dt, bounds, pole_length, half, t_ended=None):
         ax.plot([cx, tip[0]], [0, tip[1]], color="C1", lw=3, solid_capstyle="round", gid="pole")
         ax.plot(*tip, "o", color="C1", ms=5)
         ax.set_title(f"t = {k * dt:.2f} s", fontsize="small")
+
+
+def plot_calibration(calibrations, *, ax=None, title: str | None = None, styles: Mapping | None = None,
+                     goal: float | None = 0.9):
+    """Coverage of the predicted band against the step of the horizon, one line per model.
+
+    Parameters
+    ----------
+    calibrations : dict label -> Calibration
+        From :func:`idcontrol.evaluation.calibration`, all at the same ``level``.
+    ax : matplotlib Axes, optional
+        Drawn into (a new figure otherwise).
+    title : str, optional
+    styles : dict label -> dict, optional
+        Keyword arguments of ``ax.plot`` per line (colour, line style).
+    goal : float or None
+        A dotted line at this share (default 0.9), for a goal below the band's level.
+
+    Returns
+    -------
+    matplotlib Figure
+    """
+    plt = _plt()
+    if not isinstance(calibrations, Mapping) or not calibrations:
+        raise TypeError(f"plot_calibration: calibrations: expected a non-empty dict label -> Calibration, received "
+                        f"{type(calibrations).__name__}")
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(7, 4))
+    else:
+        fig = ax.figure
+    styles = dict(styles or {})
+    level = next(iter(calibrations.values())).level
+    for name, cal in calibrations.items():
+        k = np.arange(1, cal.horizon + 1)
+        ax.plot(k, 100 * cal.per_step, label=name, **styles.get(name, {}))
+    ax.axhline(100 * level, color="black", ls="--", lw=1, label=f"target {100 * level:g} %")
+    if goal is not None:
+        ax.axhline(100 * goal, color="grey", ls=":", lw=1, label=f"goal {100 * goal:g} %")
+    ax.set_xlabel("step of the horizon k [-]")
+    ax.set_ylabel(f"held-out trajectories inside the {100 * level:g} % band [%]")
+    ax.set_ylim(0, 102)
+    ax.grid(alpha=0.3)
+    if title:
+        ax.set_title(title)
+    ax.legend(fontsize="x-small", ncol=2, loc="lower left")
+    return fig

@@ -13,6 +13,8 @@ import importlib
 
 from ..errors import check_name
 from .base import LiftedLinearModel, LinearModel, Model
+from .ensemble import EnsembleModel
+from .fitting import fit_with_uncertainty
 from .interop import CasadiModel, as_model, to_statespace
 
 #: name -> ("module", "function", one-line description)
@@ -36,6 +38,16 @@ def identify(name: str, data=None, **options) -> Model:
     data : Trajectory or list of Trajectory
         Several episodes form one data set.  Transitions where the plant reported an
         active limit are left out unless ``keep_clipped=True``.
+    ensemble : int, optional
+        Also fit this many members (>= 2) on resamples of ``data`` and return an
+        :class:`~idcontrol.models.ensemble.EnsembleModel` (see :mod:`idcontrol.models.ensemble`;
+        ``ensemble_seed``, ``ensemble_method``, ``ensemble_block_length`` are its
+        :class:`~idcontrol.models.ensemble.EnsembleOptions`).  Its predictions are those of the
+        model fitted on all the data.
+    calibrate : int, optional
+        Also measure, on held-out folds of ``data``, per-stage factors that make the predicted
+        95 % band over this many steps hold (``model.covariance_inflation``; see
+        :func:`~idcontrol.models.uncertainty.calibrated_inflation`).  Costs one more fit per fold.
     **options
         Method options (see each ``fit_*`` function); an unknown one raises
         :class:`~idcontrol.errors.OptionError` naming it.
@@ -43,12 +55,15 @@ def identify(name: str, data=None, **options) -> Model:
     Returns
     -------
     Model
+        With ``residual_covariance`` (and ``lifted_residual_covariance`` for a lifted
+        model): the one-step error covariance from the residuals on ``data``
+        (:mod:`idcontrol.models.uncertainty`).
     """
     check_name("identifier", name, IDENTIFIERS)
     module, func, _ = IDENTIFIERS[name]
     fit = getattr(importlib.import_module(module if "." in module else f"{__name__}.{module}"), func)
-    return fit(data, **options)
+    return fit_with_uncertainty(name, fit, data, options)
 
 
-__all__ = ["identify", "IDENTIFIERS", "Model", "LinearModel", "LiftedLinearModel", "as_model", "to_statespace",
-           "CasadiModel"]
+__all__ = ["identify", "IDENTIFIERS", "Model", "LinearModel", "LiftedLinearModel", "EnsembleModel", "as_model",
+           "to_statespace", "CasadiModel"]

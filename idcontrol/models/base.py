@@ -8,7 +8,10 @@ controller that applies to it:
 * ``linearize(x_eq, u_eq)`` -- discrete ``(A, B)`` (exact CasADi Jacobians of the
   one-step map where the model has one, else central differences);
 * ``casadi_step()`` -- ``casadi.Function("f", [x, u], [x_next])``, what NMPC calls;
-* ``equations()`` -- a readable summary; ``fit_time`` -- seconds spent fitting.
+* ``equations()`` -- a readable summary; ``fit_time`` -- seconds spent fitting;
+* ``residual_covariance`` -- the covariance (n_x, n_x) of the one-step error, from the
+  residuals on the training data (set by :func:`~idcontrol.models.identify`;
+  :mod:`idcontrol.models.uncertainty` propagates it along a plan).
 
 Models that are linear in a lifted space (DMDc, EDMDc) are :class:`LiftedLinearModel`
 and also expose ``A, B, C`` of ``z_{k+1} = A z_k + B u_k, x_k = C z_k`` and the lifting
@@ -24,8 +27,9 @@ from typing import Any
 import numpy as np
 
 from ..data import as_trajectories, require_informative, stack_transitions
-from ..errors import DataError, ModelError, ShapeError, as_array, check_options
+from ..errors import DataError, ModelError, ShapeError, as_array, check_covariance, check_options
 from .steady import steady_state
+from .uncertainty import check_inflation, residual_covariances
 
 
 class Model(abc.ABC):
@@ -123,6 +127,40 @@ class Model(abc.ABC):
                 break
             out[k + 1] = nxt
         return out
+
+    @property
+    def residual_covariance(self) -> np.ndarray | None:
+        """Covariance of the one-step error, shape (n_x, n_x), or None when unknown.
+
+        :func:`~idcontrol.models.identify` sets it from the model's one-step residuals
+        ``x_{k+1} - predict(x_k, u_k)`` on its training data, less the measurement noise they
+        carry (:func:`~idcontrol.models.uncertainty.residual_covariances`); a model built by hand
+        has None until one is assigned.  An assigned value is checked: a scalar or a
+        diagonal is accepted, a matrix must be symmetric positive semidefinite
+        (:class:`~idcontrol.errors.DataError` otherwise).
+        """
+        return self.__dict__.get("_residual_covariance")
+
+    @residual_covariance.setter
+    def residual_covariance(self, value) -> None:
+        self.__dict__["_residual_covariance"] = None if value is None else \
+            _read_only(check_covariance(f"{self.name}.residual_covariance", "value", value, self.n_x))
+
+    @property
+    def covariance_inflation(self) -> np.ndarray | None:
+        """Per-stage factors on the propagated covariance, shape (H,), or None.
+
+        Measured on held-out folds of the training data by ``identify(..., calibrate=H)``
+        (:func:`~idcontrol.models.uncertainty.calibrated_inflation`) for the propagation method
+        in ``info["calibration"]["method"]``; :func:`~idcontrol.models.uncertainty.propagate`
+        applies them by default with that method.
+        """
+        return self.__dict__.get("_covariance_inflation")
+
+    @covariance_inflation.setter
+    def covariance_inflation(self, value) -> None:
+        self.__dict__["_covariance_inflation"] = None if value is None else \
+            check_inflation(f"{self.name}.covariance_inflation", value)
 
     def casadi_step(self):
         """``casadi.Function("f", [x, u], [x_next])`` of the one-step map (built once)."""
@@ -261,6 +299,22 @@ class LiftedLinearModel(Model):
     def n_z(self) -> int:
         return self.A.shape[0]
 
+    @property
+    def lifted_residual_covariance(self) -> np.ndarray | None:
+        """Covariance of the one-step error in the lifted space, shape (n_z, n_z), or None.
+
+        From the residuals ``lift(x_{k+1}) - (A lift(x_k) + B u_k)`` on the training data, less
+        the measurement noise they carry (set by :func:`~idcontrol.models.identify`), what the
+        lifted linear-Gaussian
+        propagation adds each step; checked like :attr:`residual_covariance`.
+        """
+        return self.__dict__.get("_lifted_residual_covariance")
+
+    @lifted_residual_covariance.setter
+    def lifted_residual_covariance(self, value) -> None:
+        self.__dict__["_lifted_residual_covariance"] = None if value is None else \
+            _read_only(check_covariance(f"{self.name}.lifted_residual_covariance", "value", value, self.n_z))
+
     @abc.abstractmethod
     def _lift(self, x: np.ndarray) -> np.ndarray:
         """Lifting (N, n_x) -> (N, n_z)."""
@@ -303,6 +357,37 @@ class LiftedLinearModel(Model):
             z = self.A @ z + self.B @ u
             out.append(self.C @ z)
         return np.array(out)
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+def attach_residual_covariances(model: Model, data) -> Model:
+    """Set ``model``'s one-step error covariances from its residuals on ``data`` (in place).
+
+    Also records the measurement noise estimated in the data as
+    ``model.info["measurement_noise_std"]`` (per state).
+
+    The one place every identifier's covariance is computed
+    (:func:`~idcontrol.models.uncertainty.residual_covariances`): the state's, and the
+    lifted one for a model linear in a lifted space.  Without data (the oracle built from
+    ``plant=``) the one-step error is zero by construction.  Returns ``model``.
+    """
+    if data is None:
+        model.residual_covariance = np.zeros((model.n_x, model.n_x))
+        model.info["measurement_noise_std"] = [0.0] * model.n_x
+        if isinstance(model, LiftedLinearModel):
+            model.lifted_residual_covariance = np.zeros((model.n_z, model.n_z))
+        return model
+    cov = residual_covariances(model, data)
+    model.residual_covariance = cov.W
+    model.info["measurement_noise_std"] = np.sqrt(np.diag(cov.R)).tolist()
+    if cov.W_z is not None and isinstance(model, LiftedLinearModel):
+        model.lifted_residual_covariance = cov.W_z
+    return model
 
 
 def check_data_for_model(name: str, n_transitions: int, n_params_per_state: int) -> None:

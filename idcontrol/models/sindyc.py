@@ -46,6 +46,7 @@ Choices that matter (and why):
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import inspect
 import time
@@ -450,7 +451,8 @@ def fit_sindyc(data, **options) -> SINDyCModel:
         grid = _AUTO_THRESHOLDS if isinstance(threshold, str) else tuple(threshold)
         threshold, info["threshold_scores"] = _select_threshold(grid, trajs, parts, theta, Y, opts,
                                                                 passthrough, make_model, G)
-    coef = _fit_coefficients(theta, Y, G, threshold, opts, passthrough)
+    members = []
+    coef = _fit_coefficients(theta, Y, G, threshold, opts, passthrough, members)
 
     resid = Y - make_model(coef)._rhs(X, U) if G is not None else Y - theta @ coef.T
     ss_tot = np.maximum(np.sum((Y - Y.mean(0)) ** 2, axis=0), 1e-300)
@@ -463,7 +465,78 @@ def fit_sindyc(data, **options) -> SINDyCModel:
         info["empty_equations"] = empty
     model = make_model(coef, info)
     model.fit_time = time.perf_counter() - t0
+    # the models of an ensembling optimizer, in data units (fit_sindyc_members makes them members)
+    model.ensemble_coefficients_ = tuple(members)
     return model
+
+
+#: the STLSQ settings an ensemble's inner optimizer takes from identify's options
+_INNER_STLSQ = ("threshold", "alpha", "max_iter", "unbias")
+
+
+def fit_sindyc_members(nominal: SINDyCModel, data, options: dict, n_models: int, seed: int, *,
+                       library: bool = False) -> list[SINDyCModel]:
+    """The members of a SINDYc ensemble by pysindy's ``EnsembleOptimizer`` (``identify(..., ensemble_method=)``).
+
+    pysindy's ensembling wraps STLSQ at the nominal model's threshold (the one
+    ``threshold="auto"`` chose on all the data) and refits it ``n_models`` times on the same
+    regression rows as the nominal fit: bagged with replacement (``library=False``, E-SINDy) or
+    with one randomly chosen library term dropped per model (``library=True``).
+
+    Parameters
+    ----------
+    nominal : SINDyCModel
+        The model fitted on all of ``data`` with ``options``.
+    data : list of Trajectory
+    options : dict
+        The options ``nominal`` was fitted with.
+    n_models : int
+    seed : int
+        Seeds numpy's global generator, which pysindy's ensembling draws from, for the fit
+        only (the state is restored after it).
+    library : bool
+
+    Returns
+    -------
+    list of SINDyCModel
+    """
+    import pysindy as ps
+    where = f"identify('sindyc', ensemble={n_models}, ensemble_method={'library' if library else 'bagging'!r})"
+    for name in ("optimizer", "denominator"):
+        if options.get(name) is not None:
+            raise IncompatibleError(f"{where}: pysindy's ensembling wraps the default STLSQ of a model without a "
+                                    f"denominator; {name}= does not apply (use ensemble_method='bootstrap')")
+    stlsq_params = set(inspect.signature(ps.STLSQ.__init__).parameters) - _STLSQ_OWNED
+    inner = {k: options[k] for k in _INNER_STLSQ[1:] if k in options}
+    inner.update({k: v for k, v in options.items() if k in stlsq_params})
+    rest = {k: v for k, v in options.items() if k not in inner and k != "threshold"}
+    threshold = float(nominal.info["threshold"])
+    stlsq_opt = ps.STLSQ(threshold=threshold, alpha=inner.pop("alpha", _DEFAULTS["alpha"]),
+                         max_iter=inner.pop("max_iter", _DEFAULTS["max_iter"]),
+                         unbias=inner.pop("unbias", _DEFAULTS["unbias"]), **inner)
+    opt = ps.EnsembleOptimizer(stlsq_opt, bagging=not library, library_ensemble=library, n_models=n_models)
+    with numpy_global_seed(seed):
+        fitted = fit_sindyc(data, optimizer=opt, **rest)
+    return [SINDyCModel(fitted.terms, coef, discrete=fitted.discrete, substeps=fitted.substeps, dt=fitted.dt,
+                        n_x=fitted.n_x, n_u=fitted.n_u, state_names=fitted.state_names,
+                        input_names=fitted.input_names, info={"member": j, "threshold": threshold})
+            for j, coef in enumerate(fitted.ensemble_coefficients_)]
+
+
+@contextlib.contextmanager
+def numpy_global_seed(seed: int):
+    """Seed numpy's global generator inside the block and restore its state after it.
+
+    pysindy's ``EnsembleOptimizer`` draws its resamples from ``np.random`` and takes no
+    generator; this makes it follow ``ensemble_seed`` without changing the state anyone else
+    sees.
+    """
+    state = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        yield
+    finally:
+        np.random.set_state(state)
 
 
 _DEFAULTS = {"library": "control_affine", "degree": 2, "include_bias": True, "n_frequencies": 1,
@@ -552,8 +625,12 @@ def _solve(G, b):
     return np.linalg.lstsq(G, b, rcond=None)[0]
 
 
-def _sparse_fit(theta, Y, threshold, opts, passthrough) -> np.ndarray:
-    """Sparse regression on the RMS-scaled problem; coefficients (n_x, n_features) in data units."""
+def _sparse_fit(theta, Y, threshold, opts, passthrough, members=None) -> np.ndarray:
+    """Sparse regression on the RMS-scaled problem; coefficients (n_x, n_features) in data units.
+
+    With a pysindy ``EnsembleOptimizer`` as the optimizer, the coefficients of each of its
+    models (its ``coef_list``) are appended to ``members`` in data units too.
+    """
     col_scale, tgt_scale = _rms(theta), _rms(Y)
     theta_s, Y_s = theta / col_scale, Y / tgt_scale
     opt = opts["optimizer"]
@@ -575,10 +652,13 @@ def _sparse_fit(theta, Y, threshold, opts, passthrough) -> np.ndarray:
             warnings.filterwarnings("ignore", message="Sparsity parameter is too big")
             opt.fit(theta_s, Y_s)
         coef_scaled = np.asarray(opt.coef_, dtype=float).reshape(Y.shape[1], theta.shape[1])
+        if members is not None:
+            members.extend(np.asarray(c, dtype=float).reshape(coef_scaled.shape) * tgt_scale[:, None]
+                           / col_scale[None, :] for c in getattr(opt, "coef_list", ()))
     return coef_scaled * tgt_scale[:, None] / col_scale[None, :]
 
 
-def _fit_coefficients(theta, Y, G, threshold, opts, passthrough) -> np.ndarray:
+def _fit_coefficients(theta, Y, G, threshold, opts, passthrough, members=None) -> np.ndarray:
     """Sparse coefficients ``[Xi | D]`` (n_x, n_features + n_denominator) in data units.
 
     Without a denominator (``G`` None) one multi-target fit.  With one, the rational
@@ -587,7 +667,7 @@ def _fit_coefficients(theta, Y, G, threshold, opts, passthrough) -> np.ndarray:
     on ``[theta, -y_i G]``.
     """
     if G is None:
-        return _sparse_fit(theta, Y, threshold, opts, passthrough)
+        return _sparse_fit(theta, Y, threshold, opts, passthrough, members)
     out = np.zeros((Y.shape[1], theta.shape[1] + G.shape[1]))
     for i in range(Y.shape[1]):
         y = Y[:, i:i + 1]
@@ -719,5 +799,5 @@ def _validate(opts, given, passthrough):
         opts["threshold"] = float("nan")  # the optimizer brings its own; no threshold search
 
 
-__all__ = ["fit_sindyc", "SINDyCModel", "SINDyCOptions", "Term", "build_library", "features_numpy", "features_casadi",
-           "LIBRARIES"]
+__all__ = ["fit_sindyc", "fit_sindyc_members", "SINDyCModel", "SINDyCOptions", "Term", "build_library",
+           "features_numpy", "features_casadi", "LIBRARIES"]
