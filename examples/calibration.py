@@ -79,11 +79,16 @@ def measure(seeds, n_held_out):
             for name in MODELS:
                 for variant, kw in VARIANTS.items():
                     t0 = time.perf_counter()
-                    model = ic.identify(name, data, **spec["options"].get(name, {}), **kw)
+                    try:
+                        model = ic.identify(name, data, **spec["options"].get(name, {}), **kw)
+                    except ic.IdcontrolError as exc:       # calibrate= refuses when the fold models blow up
+                        rows.setdefault((cond, name, variant), []).append(f"{type(exc).__name__}: {exc}")
+                        continue
                     cal = calibration(model, held, HORIZON, LEVEL)
                     width = cal.half_width[-1, list(cal.state_names).index("theta")]
                     rows.setdefault((cond, name, variant), []).append(
                         (cal.mean, cal.minimum, width, cal.per_step, cal.method, time.perf_counter() - t0))
+                    print(f"  seed {seed} {cond} {name} {variant}: {cal.summary()}", flush=True)
     return rows
 
 
@@ -92,12 +97,26 @@ def print_table(rows, seeds, n_held_out):
           f"mean over data seeds {list(seeds)}")
     print("| condition | model | variant | propagation | mean | worst step | half width theta, k=30 [rad] |")
     print("|---|---|---|---|---|---|---|")
-    for (cond, name, variant), vals in rows.items():
-        mean = np.mean([v[0] for v in vals])
-        worst = np.mean([v[1] for v in vals])
-        width = np.median([v[2] for v in vals])
-        print(f"| {cond} | {name} | {variant} | {vals[0][4]} | {100 * mean:.1f} % | {100 * worst:.1f} % | "
-              f"{width:.3g} |")
+    for (cond, name, variant), runs in rows.items():
+        vals = [v for v in runs if not isinstance(v, str)]
+        if len(vals) < len(runs):
+            print(f"| {cond} | {name} | {variant} | refused on {len(runs) - len(vals)} of {len(runs)} seeds | "
+                  f"{_scores(vals)} |")
+            continue
+        print(f"| {cond} | {name} | {variant} | {vals[0][4]} | {_scores(vals)} |")
+    for (cond, name, variant), runs in rows.items():
+        for v in runs:
+            if isinstance(v, str):
+                print(f"{cond}, {name}, {variant}: {v}")
+
+
+def _scores(vals) -> str:
+    if not vals:
+        return "- | - | -"
+    mean = np.mean([v[0] for v in vals])
+    worst = np.mean([v[1] for v in vals])
+    width = np.median([v[2] for v in vals])
+    return f"{100 * mean:.1f} % | {100 * worst:.1f} % | {width:.3g}"
 
 
 def figure(rows, path):
@@ -110,7 +129,9 @@ def figure(rows, path):
         cals, styles = {}, {}
         for name in MODELS:
             for variant, ls in (("plain, calibrated", "-"), ("ensemble, calibrated", "--"), ("plain", ":")):
-                vals = rows[(cond, name, variant)]
+                vals = [v for v in rows[(cond, name, variant)] if not isinstance(v, str)]
+                if not vals:
+                    continue
                 per_step = np.mean([v[3] for v in vals], axis=0)
                 label = f"{name}, {variant}"
                 cals[label] = _Curve(per_step)

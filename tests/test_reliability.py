@@ -13,6 +13,8 @@ _ENV = ic.make_env("cart")
 _GOOD = ic.collect(_ENV, ic.signals.PRBS(amplitude=10.0), n_steps=200, seed=0)
 _CONST = ic.collect(_ENV, ic.signals.Step(amplitude=3.0), n_steps=200, seed=0)
 _TINY = ic.collect(_ENV, ic.signals.PRBS(amplitude=10.0), n_steps=2, seed=0)
+_PEND = ic.collect(ic.make_env("pendulum"), ic.signals.closed_loop_excitation(ic.make_env("pendulum")), n_steps=100,
+                   seed=0)
 _TASK = ic.control.cart_task()
 _X = np.zeros((11, 2))
 _U = np.zeros((10, 1))
@@ -122,6 +124,27 @@ BAD_INPUTS = [
      lambda: ic.run_closed_loop(_ENV, ic.make_controller("lqr", _model(), _TASK), _TASK, n_steps=3,
                                 estimator=ic.make_estimator("kf", ic.LinearModel(np.eye(2), np.ones((2, 1)), dt=0.5))),
      errors.IncompatibleError, "steps dt=0.5 s but the plant 'cart' is sampled every"),
+    ("an ensemble of 1", "identify", lambda: ic.identify("dmdc", _GOOD, ensemble=1),
+     errors.DataError, "identify('dmdc'): ensemble: expected an int >= 2 members"),
+    ("an ensemble larger than the data allows (segments too short)", "identify",
+     lambda: ic.identify("dmdc", _GOOD, ensemble=50),
+     errors.DataError, "cuts into segments of 4 transitions for 50 members, shorter than the 5 a segment needs"),
+    ("an ensemble larger than the data allows (fewer segments than members)", "identify",
+     lambda: ic.identify("dmdc", _GOOD, ensemble=10, ensemble_block_length=100),
+     errors.DataError, "expected at least 10 segments of 100 transitions (one per member), received 2"),
+    ("an ensemble whose members disagree in size", "EnsembleModel",
+     lambda: __import__("idcontrol.models.ensemble").models.ensemble.EnsembleModel(
+         _model(), [_model(), ic.identify("dmdc", _PEND)]),
+     errors.ShapeError, "member 1: expected the nominal model's sizes n_x=2, n_u=1, dt=0.0333333, n_z=2, received "
+                        "n_x=4"),
+    ("a model covariance that is not positive semidefinite", "Model.residual_covariance",
+     lambda: setattr(_model(), "residual_covariance", np.diag([1.0, -1.0])),
+     errors.DataError, "dmdc.residual_covariance: value: expected a positive semidefinite matrix, received smallest "
+                       "eigenvalue -1"),
+    ("a start covariance that is not positive semidefinite", "propagate",
+     lambda: __import__("idcontrol.models.uncertainty").models.uncertainty.propagate(
+         _model(), np.zeros(2), np.zeros((3, 1)), Sigma0=np.diag([1.0, -1.0])),
+     errors.DataError, "propagate('dmdc'): Sigma0: expected a positive semidefinite matrix"),
 ]
 
 

@@ -179,9 +179,10 @@ class EnsembleOptions:
     block_length : int or None
         ``ensemble_block_length=``: transitions per segment of the block bootstrap (>=
         :data:`MIN_SEGMENT`); default the longest giving at least K segments.
+    where : str
+        The caller's name in error messages.
     """
 
-    where: ClassVar[str] = "identify"
     #: identify's keyword -> field
     KEYWORDS: ClassVar[dict[str, str]] = {"ensemble": "size", "ensemble_seed": "seed", "ensemble_method": "method",
                                           "ensemble_block_length": "block_length"}
@@ -190,9 +191,10 @@ class EnsembleOptions:
     seed: int | None = 0
     method: str = "bootstrap"
     block_length: int | None = None
+    where: str = "identify"
 
     def __post_init__(self):
-        where = "identify"
+        where = self.where
         k = self.size
         if isinstance(k, (bool, np.bool_)) or not isinstance(k, (int, np.integer)) or k < 2:
             raise DataError(f"{where}: ensemble: expected an int >= 2 members (an ensemble of one model has no "
@@ -208,16 +210,15 @@ class EnsembleOptions:
                             f"received {L!r}")
 
     @classmethod
-    def pop_from(cls, options: dict) -> "EnsembleOptions | None":
+    def pop_from(cls, options: dict, where: str = "identify") -> "EnsembleOptions | None":
         """Take the ensemble keywords out of identify's ``options``; None without ``ensemble=``."""
         given = {field: options.pop(key) for key, field in cls.KEYWORDS.items() if key in options}
         if given.get("size") is None:
             extra = sorted(k for k, f in cls.KEYWORDS.items() if f in given and f != "size")
             if extra:
-                raise IncompatibleError(f"identify: {', '.join(extra)} apply with ensemble=K only, received no "
-                                        "ensemble=")
+                raise IncompatibleError(f"{where}: {', '.join(extra)} only with ensemble=K, received no ensemble=")
             return None
-        return cls(**given)
+        return cls(**given, where=where)
 
 
 def fit_ensemble(name: str, fit, nominal: Model, data, options: dict, ens: EnsembleOptions) -> EnsembleModel:
@@ -267,9 +268,9 @@ def _resamples(where, trajs, ens, rng):
     total = sum(tr.n_steps for tr in trajs)
     L = ens.block_length if ens.block_length is not None else _default_block_length(trajs, K)
     if L < MIN_SEGMENT:
-        raise DataError(f"{where}: the data ({total} transitions in {len(trajs)} trajectories) cuts into segments of "
-                        f"{L} transitions for {K} members, shorter than the {MIN_SEGMENT} a segment needs; expected "
-                        "fewer members or more data")
+        raise DataError(f"{where}: the data ({total} transitions in {_n(len(trajs), 'trajectory')}) cuts into "
+                        f"segments of {L} transitions for {K} members, shorter than the {MIN_SEGMENT} a segment needs; "
+                        "expected fewer members or more data")
     blocks = []
     for tr in trajs:
         n = tr.n_steps // L
@@ -277,12 +278,16 @@ def _resamples(where, trajs, ens, rng):
             blocks.append(tr.segment(b * L, (b + 1) * L if b < n - 1 else tr.n_steps))
     if len(blocks) < K:
         raise DataError(f"{where}: expected at least {K} segments of {L} transitions (one per member), received "
-                        f"{len(blocks)} from {total} transitions in {len(trajs)} trajectories; expected fewer members, "
-                        "a shorter ensemble_block_length or more data")
+                        f"{len(blocks)} from {total} transitions in {_n(len(trajs), 'trajectory')}; expected fewer "
+                        "members, a shorter ensemble_block_length or more data")
     n = len(blocks)
     samples = [[blocks[i] for i in rng.integers(0, n, n)] for _ in range(K)]
     return samples, {"method": "block bootstrap", "n_units": n, "block_length": int(L),
                      "seed": ens.seed, "description": f"{n} segments of {L} transitions"}
+
+
+def _n(count: int, noun: str) -> str:
+    return f"{count} {noun}" if count == 1 else f"{count} {noun[:-1]}ies" if noun.endswith("y") else f"{count} {noun}s"
 
 
 def _default_block_length(trajs, K) -> int:

@@ -35,7 +35,7 @@ def fit_with_uncertainty(name: str, fit, data, options: dict) -> Model:
     ``ensemble_block_length`` and ``calibrate`` are taken out, the rest goes to ``fit``.
     """
     options = dict(options)
-    ensemble = EnsembleOptions.pop_from(options)
+    ensemble = EnsembleOptions.pop_from(options, f"identify({name!r})")
     horizon = _check_calibrate(name, options.pop("calibrate", None))
 
     def one(d) -> Model:

@@ -28,17 +28,15 @@ back-off ``b_{k,i} = q sigma_{k,i}`` a constraint tightening needs (``q`` the st
 normal quantile of the level: a one-sided chance constraint ``P(x_i > x_max) <= 1 - level``
 holds for the tightened ``x_i <= x_max - b_{k,i}`` when the error is Gaussian).
 
-The residual covariance is the second moment of the residuals about zero, so a model that
-is wrong in the mean (biased) counts its bias as error; it is estimated on the training data
-because the nominal model is fitted on all of it.  On noise-free data of a model that can
-represent the plant exactly (the true model) it is zero, and so is every propagated
-covariance: the band has zero width and a back-off of zero.  On noisy data the residuals also
-carry the measurement noise of both ends of each transition, which makes the covariance larger
-than the error of the noise-free dynamics (conservative).  One-step errors of a biased model
-are correlated in time, so the linear-Gaussian sum of independent steps can understate the
-multi-step error: :func:`~idcontrol.evaluation.calibration` measures how often held-out
-trajectories fall inside the band, and ``inflation=`` scales the covariance by a factor
-measured on held-out data (:func:`calibrated_inflation`).
+The residual covariance is estimated on the training data (the nominal model is fitted on all
+of it), with the measurement noise the residuals carry taken out
+(:func:`residual_covariances`).  On noise-free data of a model that can represent the plant
+exactly (the true model) it is zero, and so is every propagated covariance: the band has zero
+width and a back-off of zero.  One-step errors of a biased model are correlated in time, so the
+linear-Gaussian sum of independent steps understates the multi-step error:
+:func:`~idcontrol.evaluation.calibration` measures how often held-out trajectories fall inside
+the band, and :func:`calibrated_inflation` (``identify(..., calibrate=H)``) measures per-stage
+factors on the covariance that make it hold.
 """
 
 from __future__ import annotations
