@@ -486,7 +486,8 @@ class Calibration:
     coverage : ndarray, shape (H, n_x)
         ``coverage[k - 1, i]``: the share of trajectories inside at step ``k`` (1 .. H) in state ``i``.
     half_width : ndarray, shape (H, n_x)
-        The band's mean half width ``q s_{k,i}`` over the trajectories, in the states' units.
+        The band's mean half width ``q s_{k,i}`` over the trajectories whose prediction did not
+        blow up, in the states' units (inf when none).
     inflated : bool
         Whether the band was inflated (by ``inflation=`` or the model's calibrated factors).
     """
@@ -573,7 +574,7 @@ def calibration(model, trajectories, horizon: int = 30, level: float = 0.95, *, 
             p = propagate(model, tr.x[0], tr.u[:horizon], method=method, inflation=inflation)
         except ModelError:
             failed += 1
-            width[j] = np.inf
+            width[j] = np.nan
             continue
         used = p.method
         truth = tr.x[1:horizon + 1]
@@ -582,8 +583,8 @@ def calibration(model, trajectories, horizon: int = 30, level: float = 0.95, *, 
         tol = 1e-9 * (1.0 + np.abs(truth))
         inside[j] = np.abs(truth - p.mean[1:]) <= half + tol
         width[j] = half
-    with np.errstate(invalid="ignore"):
-        half_width = width.mean(axis=0)
+    ok = ~np.isnan(width[:, 0, 0])
+    half_width = width[ok].mean(axis=0) if np.any(ok) else np.full((horizon, model.n_x), np.inf)
     return Calibration(model=model.name, method=used or method, level=level, horizon=int(horizon),
                        state_names=tuple(trajs[0].state_names), n_trajectories=len(trajs), n_failed=failed,
                        coverage=inside.mean(axis=0), half_width=half_width,

@@ -1,5 +1,7 @@
 """Uncertainty from the data: residual covariances, propagation along a plan, back-offs, ensembles, calibration."""
 
+import pickle
+
 import numpy as np
 import pytest
 import scipy.linalg
@@ -212,6 +214,9 @@ def test_an_ensemble_predicts_like_the_plain_model_and_carries_members(name, pen
     assert np.ptp(preds, axis=0).max() > 0
     info = ens.info["ensemble"]
     assert info["method"] == "block bootstrap" and info["n_units"] >= 4
+    # a benchmark worker sends its model back pickled
+    back = pickle.loads(pickle.dumps(ens))
+    assert back.size == 4 and np.array_equal(back.predict(x, u), ens.predict(x, u))
 
 
 def test_an_ensemble_under_an_ordinary_controller_acts_like_the_plain_model(pendulum_data):

@@ -88,7 +88,7 @@ def second_difference_noise_std(data) -> np.ndarray:
     return _MAD_TO_STD * mad / np.sqrt(6.0)
 
 
-def noise_covariances(data, step, jacobian) -> SmootherNoise:
+def noise_covariances(data, step, jacobian, *, max_noise_std=None) -> SmootherNoise:
     """``Q`` and ``R`` of a smoother on the one-step model ``step``, estimated from ``data``.
 
     ``R = diag(R_j)`` solves ``Gamma_1 = -A diag(R)`` column by column in the least
@@ -107,6 +107,11 @@ def noise_covariances(data, step, jacobian) -> SmootherNoise:
         ``step(X (N, n_x), U (N, n_u)) -> (N, n_x)``, the model's one-step prediction.
     jacobian : callable
         ``jacobian(x (n_x,), u (n_u,)) -> (n_x, n_x)``, its Jacobian in ``x``.
+    max_noise_std : array-like, shape (n_x,), optional
+        An upper bound on each state's measurement-noise standard deviation (for instance
+        the second-difference estimate, :func:`second_difference_noise_std`): a lag-one
+        estimate above it is refuted (a model error correlated in time can inflate it) and
+        replaced by the bound.
 
     Returns
     -------
@@ -132,7 +137,10 @@ def noise_covariances(data, step, jacobian) -> SmootherNoise:
     if n_pairs:
         G = lag / n_pairs
         var = -np.einsum("ij,ij->j", A_mean, G) / np.maximum(np.einsum("ij,ij->j", A_mean, A_mean), 1e-300)
-    R = np.diag(np.maximum(var, 0.0))
+    var = np.maximum(var, 0.0)
+    if max_noise_std is not None:
+        var = np.minimum(var, np.square(np.asarray(max_noise_std, dtype=float)))
+    R = np.diag(var)
     M = r.T @ r / max(len(r), 1)
     carried = R + (np.mean([J @ R @ J.T for J in jac], axis=0) if jac else R)
     w, V = np.linalg.eigh(0.5 * ((M - carried) + (M - carried).T))

@@ -60,7 +60,7 @@ from ..errors import (
 )
 from .smoothing import _Q_ABS_FLOOR as Q_ABS_FLOOR
 from .smoothing import _Q_FLOOR as Q_FLOOR
-from .smoothing import noise_covariances
+from .smoothing import noise_covariances, second_difference_noise_std
 
 __all__ = ["Propagation", "ResidualCovariances", "propagate", "backoff", "residual_covariances", "PROPAGATION_METHODS",
            "normal_quantile", "check_level",
@@ -115,8 +115,10 @@ def residual_covariances(model, data, *, keep_clipped: bool = False) -> Residual
     The residuals ``r_k = y_{k+1} - f(y_k, u_k)`` of measured states ``y = x + v`` carry the
     model's error ``w_k`` and the measurement noise of both ends, ``r_k = w_k + v_{k+1} - A_k v_k``
     to first order.  The noise covariance ``R`` is estimated from the residuals' lag-one
-    autocovariance and the model's error covariance is their second moment less the noise they
-    carry, ``W = M - R - mean_k A_k R A_k'`` made positive semidefinite, by
+    autocovariance (at most the second-difference estimate of each state's noise, which bounds it
+    from above for a signal sampled fast compared with its dynamics) and the model's error
+    covariance is their second moment less the noise they carry, ``W = M - R - mean_k A_k R A_k'``
+    made positive semidefinite, by
     :func:`~idcontrol.models.smoothing.noise_covariances` (the estimate the smoothers of EDMDc
     use; its floor of ``1e-3 M_ii`` on the diagonal remains).  On noise-free data ``R`` is zero
     and ``W`` is the residuals' second moment about zero, so a model that is wrong in the mean
@@ -143,7 +145,8 @@ def residual_covariances(model, data, *, keep_clipped: bool = False) -> Residual
     X, U, Y = _transitions(trajs, keep_clipped)
     M = _second_moment(model, "residual_covariance", Y - model.predict(X, U))
     try:
-        noise = noise_covariances(trajs, model.predict, lambda x, u: model.linearize(x, u)[0])
+        noise = noise_covariances(trajs, model.predict, lambda x, u: model.linearize(x, u)[0],
+                                  max_noise_std=second_difference_noise_std(trajs))
         W, R = noise.Q, noise.R
     except ModelError:
         # no Jacobian where the model is not differentiable: the noise stays in the estimate
