@@ -268,6 +268,20 @@ def test_ensemble_spread_widens_the_band(pendulum_data):
     assert np.allclose(spread.cov, expected, rtol=1e-10, atol=1e-18)
 
 
+def test_a_member_that_diverges_along_the_plan_is_left_out_of_the_spread():
+    nominal = _linear_model()
+    members = []
+    for j, gain in enumerate((0.99, 1.0, 1.01, 1.02, 1.6)):        # the last one is unstable
+        m = ic.LinearModel(A_TRUE * [[1.0, 1.0], [1.0, gain]], B_TRUE, dt=DT)
+        m.residual_covariance = W_TRUE
+        members.append(m)
+    ens = EnsembleModel(nominal, members)
+    p = propagate(ens, np.array([0.1, 0.2]), np.zeros((30, 1)))
+    assert p.n_members == 4
+    kept = EnsembleModel(nominal, members[:4])
+    assert np.allclose(p.cov, propagate(kept, np.array([0.1, 0.2]), np.zeros((30, 1))).cov)
+
+
 # --- calibration -----------------------------------------------------------------------------------------
 
 def test_calibration_of_an_exact_linear_gaussian_model_is_the_nominal_level():

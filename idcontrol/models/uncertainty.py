@@ -18,8 +18,9 @@ inputs ``u_0 .. u_{N-1}`` from ``x_0``:
 * ``"ensemble"`` -- an :class:`~idcontrol.models.ensemble.EnsembleModel`: the nominal rollout
   is the mean; the covariance is the members' spread about it (the sample covariance of the
   members' rollouts plus the outer product of their mean's offset from the nominal rollout:
-  what the data leaves unknown about the model) plus the ``"linearized"`` propagation of
-  ``W`` and ``Sigma_0`` (what the model gets wrong in every step, and the uncertain start).
+  what the data leaves unknown about the model; a member that diverges along the plan is left
+  out) plus the ``"linearized"`` propagation of ``W`` and ``Sigma_0`` (what the model gets
+  wrong in every step, and the uncertain start).
 
 ``method="auto"`` picks ``"ensemble"`` for an ensemble, ``"linear"`` for a linear model,
 ``"lifted"`` for a lifted model with observables beyond the state and ``"linearized"`` for
@@ -65,7 +66,7 @@ from .smoothing import noise_covariances, second_difference_noise_std
 __all__ = ["Propagation", "ResidualCovariances", "propagate", "backoff", "residual_covariances", "PROPAGATION_METHODS",
            "normal_quantile", "check_level",
            "check_inflation", "calibrated_inflation", "auto_method",
-           "CALIBRATION_FOLDS", "calibration_folds"]
+           "CALIBRATION_FOLDS", "calibration_folds", "DIVERGED"]
 
 #: the propagation methods of :func:`propagate` ("auto" chooses one per model)
 PROPAGATION_METHODS = ("auto", "linear", "lifted", "linearized", "ensemble")
@@ -222,8 +223,9 @@ class Propagation:
     lifted_cov : ndarray, shape (N + 1, n_z, n_z), or None
         ``method="lifted"``: their covariances.
     n_members : int
-        ``method="ensemble"``: members whose rollout stayed finite (those that blew up are
-        left out); 0 otherwise.
+        ``method="ensemble"``: members used (those whose rollout blew up or strayed more than
+        :data:`DIVERGED` times the members' median deviation from the nominal one are left
+        out); 0 otherwise.
     """
 
     mean: np.ndarray
@@ -438,14 +440,29 @@ def _lift_jacobian(model, x0):
     return J
 
 
+#: a member whose rollout strays from the nominal one by more than this many times the members'
+#: median deviation (at any stage, in any state) has diverged along the plan and is left out
+DIVERGED = 10.0
+
+
 def _member_spread(where, model, x0, u_seq, nominal):
-    """The members' second moment about the nominal rollout, shape (N + 1, n_x, n_x), and how many were used."""
+    """The members' second moment about the nominal rollout, shape (N + 1, n_x, n_x), and how many were used.
+
+    A member whose rollout is not finite, or strays from the nominal one by more than
+    :data:`DIVERGED` times the members' median deviation, is left out: one diverging member
+    would make the spread (and every back-off) meaningless.
+    """
     runs = np.array([m.simulate(x0, u_seq) for m in model.members])
-    finite = np.all(np.isfinite(runs), axis=(1, 2))
-    runs = runs[finite]
+    runs = runs[np.all(np.isfinite(runs), axis=(1, 2))]
+    if runs.shape[0] >= 3:
+        with np.errstate(over="ignore", invalid="ignore"):
+            dev = np.abs(runs - nominal)
+            typical = np.median(dev, axis=0)
+            scale = 1e-9 * (1.0 + np.abs(nominal))
+            runs = runs[~np.any((dev > DIVERGED * typical) & (dev > scale), axis=(1, 2))]
     if runs.shape[0] < 2:
-        raise ModelError(f"{where}: fewer than 2 of the {len(model.members)} ensemble members stay finite along "
-                         "the plan; use method='linearized'")
+        raise ModelError(f"{where}: fewer than 2 of the {len(model.members)} ensemble members stay finite and near "
+                         "the others along the plan; use method='linearized'")
     with np.errstate(over="ignore", invalid="ignore"):   # members far apart give an inf spread, reported
         centre = runs.mean(axis=0)
         dev = runs - centre
