@@ -442,7 +442,7 @@ def _lift_jacobian(model, x0):
 
 #: a member whose rollout strays from the nominal one by more than this many times the members'
 #: median deviation (at any stage, in any state) has diverged along the plan and is left out
-DIVERGED = 10.0
+DIVERGED = 100.0
 
 
 def _member_spread(where, model, x0, u_seq, nominal):
