@@ -2,6 +2,7 @@
 
     python examples/calibration.py                 # 3 data seeds, 100 held-out trajectories each
     python examples/calibration.py --quick         # 1 seed, 30 trajectories (a smoke run)
+    python examples/calibration.py --bagging       # also pysindy's ensembling of SINDYc
 
 Training data is the benchmark's for ``pendulum_hard`` (``idcontrol.experiment.collect_training_data``:
 closed-loop excitation of the pendulum, one episode): "nominal" 500 samples, "low-data" 100 samples,
@@ -67,7 +68,13 @@ def held_out_trajectories(n: int, seed: int, horizon: int = HORIZON) -> list:
     return out
 
 
-def measure(seeds, n_held_out):
+#: ``--bagging``: pysindy's ensembling of SINDYc, beside the block bootstrap
+PYSINDY_VARIANTS = {f"ensemble ({m})": {"ensemble": 10, "ensemble_method": m} for m in ("bagging", "library")}
+PYSINDY_VARIANTS.update({f"ensemble ({m}), calibrated": {"ensemble": 10, "ensemble_method": m, "calibrate": HORIZON}
+                         for m in ("bagging", "library")})
+
+
+def measure(seeds, n_held_out, bagging=False):
     """rows[(condition, model, variant)] = list over seeds of (mean, minimum, half width theta, per_step)."""
     rows = {}
     for seed in seeds:
@@ -77,7 +84,8 @@ def measure(seeds, n_held_out):
                              n_train=spec["n_train"], train_noise=spec["train_noise"], seed=seed)
             data = collect_training_data(exp)
             for name in MODELS:
-                for variant, kw in VARIANTS.items():
+                variants = {**VARIANTS, **(PYSINDY_VARIANTS if bagging and name == "sindyc" else {})}
+                for variant, kw in variants.items():
                     t0 = time.perf_counter()
                     try:
                         model = ic.identify(name, data, **spec["options"].get(name, {}), **kw)
@@ -156,11 +164,13 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="1 data seed and 30 held-out trajectories")
     parser.add_argument("--figure", default="calibration.png", help="where the figure goes")
+    parser.add_argument("--bagging", action="store_true",
+                        help="also SINDYc ensembles by pysindy's EnsembleOptimizer (bagging, library)")
     args = parser.parse_args(argv)
     seeds, n_held_out = ((0,), 30) if args.quick else ((0, 1, 2), 100)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        rows = measure(seeds, n_held_out)
+        rows = measure(seeds, n_held_out, bagging=args.bagging)
     print_table(rows, seeds, n_held_out)
     figure(rows, args.figure)
 
