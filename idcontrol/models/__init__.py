@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from ..registry import registered
 from .base import LiftedLinearModel, LinearModel, Model
+from .ensemble import EnsembleModel
+from .fitting import fit_with_uncertainty
 from .interop import CasadiModel, as_model, to_statespace
 from .outputs import fit_from_outputs, require_states
 
@@ -43,6 +45,16 @@ def identify(name: str, data=None, *, delays: int | None = None, reconstruct=Fal
     reconstruct : bool or dict
         Fit it on the physical state rebuilt from measured positions (their rates
         estimated; a dict sets :class:`~idcontrol.models.reconstruct.ReconstructOptions`).
+    ensemble : int, optional
+        Also fit this many members (>= 2) on resamples of ``data`` and return an
+        :class:`~idcontrol.models.ensemble.EnsembleModel` (see :mod:`idcontrol.models.ensemble`;
+        ``ensemble_seed``, ``ensemble_method``, ``ensemble_block_length`` are its
+        :class:`~idcontrol.models.ensemble.EnsembleOptions`).  Its predictions are those of the
+        model fitted on all the data.
+    calibrate : int, optional
+        Also measure, on held-out folds of ``data``, per-stage factors that make the predicted
+        95 % band over this many steps hold (``model.covariance_inflation``; see
+        :func:`~idcontrol.models.uncertainty.calibrated_inflation`).  Costs one more fit per fold.
     **options
         Method options (see each ``fit_*`` function); an unknown one raises
         :class:`~idcontrol.errors.OptionError` naming it.
@@ -51,14 +63,19 @@ def identify(name: str, data=None, *, delays: int | None = None, reconstruct=Fal
     -------
     Model
         Its output map (``output_matrix``, ``output_names``) says what of its state is
-        measured: all of it for a full-state model.
+        measured: all of it for a full-state model.  With ``residual_covariance`` (and
+        ``lifted_residual_covariance`` for a lifted model): the one-step error covariance from
+        the residuals on ``data``, in the model's own state (delay coordinates, rebuilt
+        states) (:mod:`idcontrol.models.uncertainty`).
     """
-    fit = registered("identifier", name, IDENTIFIERS, __name__)
+    method = registered("identifier", name, IDENTIFIERS, __name__)
     if delays is not None or reconstruct is not False:
-        return fit_from_outputs(name, fit, data, delays, reconstruct, options)
-    require_states(name, fit, data)
-    return fit(data, **options)
+        # the uncertainty is taken on the data in the model's own state: the delay-coordinate or rebuilt trajectories
+        return fit_from_outputs(name, method, data, delays, reconstruct, options,
+                                fit=lambda d, **o: fit_with_uncertainty(name, method, d, o))
+    require_states(name, method, data)
+    return fit_with_uncertainty(name, method, data, options)
 
 
-__all__ = ["identify", "IDENTIFIERS", "Model", "LinearModel", "LiftedLinearModel", "as_model", "to_statespace",
-           "CasadiModel"]
+__all__ = ["identify", "IDENTIFIERS", "Model", "LinearModel", "LiftedLinearModel", "EnsembleModel", "as_model",
+           "to_statespace", "CasadiModel"]

@@ -250,6 +250,13 @@ class DelayModel(Model):
         self.name = inner.name
         self.is_linear = bool(getattr(inner, "is_linear", False))
         self.set_output_map(coords.output_matrix, coords.output_names)
+        # the inner model's one-step error is the delay model's: the shift rows it replaces are exact
+        if getattr(inner, "_residual_covariance", None) is not None:
+            W = np.array(inner.residual_covariance, dtype=float)
+            n_y = coords.n_y
+            W[n_y:, :] = 0.0
+            W[:, n_y:] = 0.0
+            self.residual_covariance = W
 
     def _predict(self, z, u):
         y_next = self.inner._predict(z, u)[:, :self.delays.n_y]

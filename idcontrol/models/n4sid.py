@@ -70,6 +70,14 @@ class N4SIDModel(LinearModel):
         self.noise = {k: np.asarray(v, dtype=float) for k, v in noise.items()}
         self.set_output_map(self.C, output_names)
 
+    def state_noise_covariance(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(Q, R)``: the process noise of the latent state and the measurement noise of the outputs, as
+        estimated from the subspace residuals (the one-step error covariance :func:`~idcontrol.models.identify`
+        attaches: a latent state has no measurements to take residuals against)."""
+        Q = 0.5 * (self.noise["Q"] + self.noise["Q"].T)
+        w, V = np.linalg.eigh(Q)
+        return (V * np.clip(w, 0.0, None)) @ V.T, self.noise["R"]
+
     def equations(self) -> str:
         with np.printoptions(precision=5, suppress=True):
             return (f"N4SID (order {self.n_x}): s[k+1] = A s[k] + B u[k] + K e[k], y[k] = C s[k] + D u[k] + e[k]\n"

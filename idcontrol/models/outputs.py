@@ -43,13 +43,19 @@ def require_states(name: str, fit, data) -> None:
                         f"rates of measured positions rebuilt), or use identify('n4sid', ...) (a latent state)")
 
 
-def fit_from_outputs(name: str, fit, data, delays, reconstruct, options: dict) -> Model:
-    """``identify(name, data, delays=..., reconstruct=..., **options)`` (module docstring)."""
+def fit_from_outputs(name: str, method, data, delays, reconstruct, options: dict, *, fit=None) -> Model:
+    """``identify(name, data, delays=..., reconstruct=..., **options)`` (module docstring).
+
+    ``method`` is the identifier's ``fit_<name>`` function; ``fit`` (default: ``method``) is what is
+    called on the delay-coordinate or rebuilt trajectories (``identify`` passes the fit with its
+    uncertainty, so the covariances are taken in the model's own state).
+    """
+    fit = method if fit is None else fit
     if delays is not None and reconstruct is not False:
         raise IncompatibleError(f"identify({name!r}): expected delays= or reconstruct=, received both (delay "
                                 f"coordinates replace the physical state that reconstruct= rebuilds)")
     how = "delays=" if delays is not None else "reconstruct="
-    if getattr(fit, "reads_outputs", False) or name in _PHYSICAL:
+    if getattr(method, "reads_outputs", False) or name in _PHYSICAL:
         why = "is the plant's physics" if name in _PHYSICAL else "identifies from the outputs itself"
         raise IncompatibleError(f"identify({name!r}, {how}...): expected an identifier of a state model "
                                 f"(dmdc, edmdc, sindyc, mlp, ...), received {name!r}, which {why}; leave {how} out")
