@@ -25,7 +25,8 @@ import pytest
 # (``idcontrol.models.spectra`` -> ``models``).  A new top-level module or subpackage goes in one row.
 LAYERS = [
     # layer             modules and subpackages
-    ("foundations",     {"errors", "config", "storage", "envs", "signals", "data", "task", "reference", "validation"}),
+    ("foundations",     {"errors", "config", "storage", "envs", "signals", "data", "task", "reference", "validation",
+                         "window"}),
     ("models",          {"models", "evaluation", "plotting", "spectra"}),
     ("estimation",      {"estimation"}),    # state estimators on models; control may build on them, not they on it
     ("control",         {"control"}),

@@ -22,6 +22,22 @@ def _model():
     return ic.identify("dmdc", _GOOD)
 
 
+# small PRBS episodes that stay clear of the walls and the speed clip (linear data), a sine, the position alone
+_PRBS_SMALL = [ic.collect(_ENV, ic.signals.PRBS(amplitude=3.0), n_steps=100, seed=s) for s in (0, 1)]
+_SINE = ic.collect(_ENV, ic.signals.make_signal("sine", amplitude=2.0, frequency=0.5), n_steps=300, seed=0)
+_LONG = ic.collect(_ENV, ic.signals.PRBS(amplitude=3.0), n_steps=200, seed=0)
+_POSITION = ic.Trajectory(x=_LONG.x[:, :1], u=_LONG.u, dt=_LONG.dt)
+
+
+def _nan_data():
+    """Recorded data with a NaN, as a duck-typed trajectory (a Trajectory refuses NaN itself)."""
+    import types
+    x = _LONG.x.copy()
+    x[10, 1] = np.nan
+    return types.SimpleNamespace(x=x, y=None, u=_LONG.u, dt=_LONG.dt, clipped=None, state_names=_LONG.state_names,
+                                 input_names=_LONG.input_names)
+
+
 #: (README row: what is wrong, entry point, call, expected error class, message fragment)
 BAD_INPUTS = [
     ("NaN in the states", "Trajectory", lambda: ic.Trajectory(x=np.full((11, 2), np.nan), u=_U, dt=0.1),
@@ -61,7 +77,7 @@ BAD_INPUTS = [
     ("unknown identifier", "identify", lambda: ic.identify("sindy", _GOOD),
      errors.UnknownNameError, "unknown identifier 'sindy'; expected one of: dmdc, edmdc, mlp, residual, sindyc, true"),
     ("unknown controller", "make_controller", lambda: ic.make_controller("pid", _model(), _TASK),
-     errors.UnknownNameError, "unknown controller 'pid'; expected one of: koopman_mpc, lqr, mpc, nmpc"),
+     errors.UnknownNameError, "unknown controller 'pid'; expected one of: deepc, koopman_mpc, lqr, mpc, nmpc, spc"),
     ("unknown option", "identify", lambda: ic.identify("dmdc", _GOOD, svd_rnk=2),
      errors.OptionError, "got unknown option(s) 'svd_rnk'"),
     ("a plant parameter out of range", "make_env", lambda: ic.make_env("pendulum", masspole=-1.0),
@@ -79,6 +95,29 @@ BAD_INPUTS = [
     ("a task for another plant", "make_controller",
      lambda: ic.make_controller("mpc", _model(), ic.control.pendulum_task()),
      ValueError, "n_x"),
+    ("too little data for the Hankel depth (DeePC, SPC)", "make_controller",
+     lambda: ic.make_controller("deepc", _PRBS_SMALL[0].segment(0, 30), _TASK),
+     errors.DataError, "too little data for the Hankel depth T_ini + N = 1 + 45 = 46"),
+    ("data not persistently exciting enough (too few samples)", "make_controller",
+     lambda: ic.make_controller("deepc", _PRBS_SMALL[0].segment(0, 60), _TASK),
+     errors.DataError, "35 more samples needed"),
+    ("data not persistently exciting enough (a poor input)", "make_controller",
+     lambda: ic.make_controller("spc", _SINE, _TASK.with_(horizon=20)),
+     errors.DataError, "persistently exciting of order 2 only"),
+    ("T_ini shorter than the system's lag", "make_controller",
+     lambda: ic.make_controller("deepc", _POSITION, ic.Task(x_ref=[1.0], Q=[[1.0]], R=[[0.01]], horizon=20)),
+     errors.DataError, "T_ini = 1 is shorter than the lag of the system in the data"),
+    ("data with NaN (DeePC, SPC)", "make_controller",
+     lambda: ic.make_controller("deepc", _nan_data(), _TASK.with_(horizon=20)),
+     errors.DataError, "data[0].x: expected finite values, received nan at sample 10"),
+    ("trajectories of different sampling periods", "make_controller",
+     lambda: ic.make_controller("spc", [_PRBS_SMALL[0], ic.Trajectory(x=_PRBS_SMALL[1].x, u=_PRBS_SMALL[1].u, dt=0.1)],
+                                _TASK.with_(horizon=20)),
+     errors.DataError, "data[1]: expected the sampling period of data[0], dt = 0.0333333 s, received dt = 0.1 s"),
+    ("a model given to a direct controller", "make_controller", lambda: ic.make_controller("deepc", _model(), _TASK),
+     errors.IncompatibleError, "a direct controller is built from recorded data, no model"),
+    ("data given to a model-based controller", "make_controller", lambda: ic.make_controller("mpc", _GOOD, _TASK),
+     errors.IncompatibleError, "expected a model (ic.identify(...) gives one), received recorded data (Trajectory)"),
     ("koopman_mpc on a model that is not lifted-linear", "make_controller",
      lambda: ic.make_controller("koopman_mpc", ic.identify("sindyc", _GOOD), _TASK),
      errors.IncompatibleError, "koopman_mpc needs a model that is linear in a lifted space"),
@@ -155,8 +194,9 @@ def _kwargs_entry_points():
     points += [(f"identify({m!r})", lambda m=m: ic.identify(m, _GOOD if m != "residual" else pend, bogus_kw=1))
                for m in IDENTIFIERS]
     lifted = ic.identify("edmdc", _GOOD)
-    points += [(f"make_controller({c!r})", lambda c=c: ic.make_controller(c, lifted if c == "koopman_mpc" else model,
-                                                                       _TASK, bogus_kw=1)) for c in CONTROLLERS]
+    data = {c: _GOOD for c in CONTROLLERS if getattr(ic.control.controller_class(c), "direct", False)}
+    points += [(f"make_controller({c!r})", lambda c=c: ic.make_controller(
+        c, data.get(c, lifted if c == "koopman_mpc" else model), _TASK, bogus_kw=1)) for c in CONTROLLERS]
     points += [
         ("collect", lambda: ic.collect(_ENV, ic.signals.PRBS(), n_steps=3, bogus_kw=1)),
         ("run_closed_loop", lambda: ic.run_closed_loop(_ENV, ic.make_controller("lqr", model, _TASK), _TASK,

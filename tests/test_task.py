@@ -156,7 +156,7 @@ def test_tasks_registry():
 # --- the controller registry --------------------------------------------------------------------
 
 def test_registry_names_and_lazy_import():
-    assert set(CONTROLLERS) == {"lqr", "mpc", "nmpc", "koopman_mpc"}
+    assert set(CONTROLLERS) == {"lqr", "mpc", "nmpc", "koopman_mpc", "deepc", "spc"}
     for module, cls, desc in CONTROLLERS.values():
         assert module and cls and desc
     assert ic.make_controller is make_controller
@@ -164,7 +164,7 @@ def test_registry_names_and_lazy_import():
 
 def test_unknown_controller_lists_the_valid_ones():
     model = ic.LinearModel(np.eye(2), [[0.0], [1.0]], dt=0.1)
-    with pytest.raises(UnknownNameError, match="koopman_mpc, lqr, mpc, nmpc"):
+    with pytest.raises(UnknownNameError, match="deepc, koopman_mpc, lqr, mpc, nmpc, spc"):
         make_controller("pid", model, _task())
 
 
@@ -190,13 +190,24 @@ _A = [[1.0, _DT], [0.0, 1.0]]
 _B = [[0.5 * _DT**2], [_DT]]
 
 
+def _linear_data(n_steps=60):
+    """Recorded data of the double integrator (x+ = A x + B u) under a random input: what a direct controller takes."""
+    rng = np.random.default_rng(0)
+    u = rng.uniform(-1.0, 1.0, (n_steps, 1))
+    x = np.zeros((n_steps + 1, 2))
+    for k in range(n_steps):
+        x[k + 1] = np.asarray(_A) @ x[k] + np.asarray(_B) @ u[k]
+    return ic.Trajectory(x=x, u=u, dt=_DT)
+
+
 @pytest.mark.parametrize("name", sorted(CONTROLLERS))
 def test_every_controller_rejects_unknown_options(name):
     """As python-control's kwargs test: a misspelled option is an error, never ignored."""
-    model = _identity_lifted(_A, _B, _DT)
+    direct = getattr(ic.control.controller_class(name), "direct", False)
+    model = _linear_data() if direct else _identity_lifted(_A, _B, _DT)
     task = _task(horizon=5, u_min=[-1.0], u_max=[1.0])
     ctrl = make_controller(name, model, task)
-    assert ctrl.name == name and ctrl.model is model and ctrl.task is task
+    assert ctrl.name == name and ctrl.task is task and (direct or ctrl.model is model)
     u = ctrl.act([0.0, 0.0])
     assert u.shape == (1,) and ctrl.last_info is ctrl.history[-1]
     with pytest.raises(OptionError, match=r"make_controller\('%s'\) got unknown option\(s\) 'horizonn'" % name):

@@ -1,4 +1,4 @@
-"""Controllers built on identified models: LQR, linear MPC, nonlinear MPC, Koopman MPC.
+"""Controllers built on identified models (LQR, linear MPC, nonlinear MPC, Koopman MPC) and from data (DeePC, SPC).
 
 >>> task = ic.control.cart_task()
 >>> ctrl = ic.make_controller("mpc", model, task)
@@ -17,6 +17,7 @@ import importlib
 
 import numpy as np
 
+from ..data import Trajectory
 from ..errors import IncompatibleError, check_bool, check_name
 from ..models.base import LinearModel
 from ..models.interop import as_lifted, as_model
@@ -33,6 +34,8 @@ CONTROLLERS: dict[str, tuple[str, str, str]] = {
     "nmpc": ("nonlinear_mpc", "NonlinearMPC", "nonlinear MPC, multiple shooting on the model (CasADi/IPOPT)"),
     "koopman_mpc": ("koopman_mpc", "KoopmanMPC",
                     "linear MPC in the lifted space of a DMDc/EDMDc model, condensed QP (DAQP or OSQP)"),
+    "deepc": ("deepc", "DeePC", "DeePC from recorded data, no model: g eliminated, QP in the inputs (DAQP or OSQP)"),
+    "spc": ("deepc", "SPC", "subspace predictive control from recorded data: the least-squares multi-step predictor"),
 }
 
 
@@ -45,17 +48,19 @@ def controller_class(name: str) -> type[Controller]:
 
 
 def make_controller(name: str, model, task: Task, *, offset_free: bool = False, **options) -> Controller:
-    """Build a controller on ``model`` for ``task``.
+    """Build a controller on ``model`` (or, for a direct controller, on recorded data) for ``task``.
 
     Parameters
     ----------
-    name : {"lqr", "mpc", "nmpc", "koopman_mpc"}
-    model : Model, control.StateSpace or casadi.Function
+    name : {"lqr", "mpc", "nmpc", "koopman_mpc", "deepc", "spc"}
+    model : Model, control.StateSpace, casadi.Function, or Trajectory / list of Trajectory
         Any idcontrol model (``"koopman_mpc"`` needs a lifted linear one: DMDc/EDMDc),
         e.g. ``ic.LinearModel(A, B, dt=...)``, or a discrete python-control
         ``StateSpace``; other forms (a continuous ``StateSpace``, a CasADi one-step
         ``Function``) need a ``dt``: convert them with
-        :func:`idcontrol.models.as_model` ``(obj, dt=...)`` first.
+        :func:`idcontrol.models.as_model` ``(obj, dt=...)`` first.  The direct
+        controllers ``"deepc"`` and ``"spc"`` (:mod:`idcontrol.control.deepc`) take the
+        recorded data instead: a Trajectory or a list of them, one sampling period.
     task : Task
         Reference, weights, bounds, horizon (see :func:`cart_task`, :func:`pendulum_task`).
     offset_free : bool
@@ -74,6 +79,12 @@ def make_controller(name: str, model, task: Task, *, offset_free: bool = False, 
         Call ``reset()`` at the start of an episode and ``act(x)`` every step.
     """
     cls = controller_class(name)
+    if getattr(cls, "direct", False):
+        return _direct_controller(name, cls, model, task, offset_free, options)
+    if _is_data(model):
+        raise IncompatibleError(f"make_controller({name!r}): expected a model (ic.identify(...) gives one), received "
+                                f"recorded data ({_what(model)}); identify a model first, or build a controller from "
+                                f"the data directly: {', '.join(repr(k) for k in _direct_names())}")
     model = as_model(model)
     if name == "koopman_mpc" and isinstance(model, LinearModel) and not np.any(model.c):
         model = as_lifted(model)        # a plain linear model is lifted-linear with the identity lift
@@ -89,6 +100,33 @@ def make_controller(name: str, model, task: Task, *, offset_free: bool = False, 
     ctrl = cls(offset_free_model(model), task, **options)
     ctrl.offset_free = True
     return ctrl
+
+
+def _is_data(obj) -> bool:
+    """A Trajectory or a non-empty list of them (recorded data, not a model)."""
+    if isinstance(obj, (list, tuple)):
+        return bool(obj) and all(isinstance(o, Trajectory) for o in obj)
+    return isinstance(obj, Trajectory)
+
+
+def _what(obj) -> str:
+    return f"a list of {len(obj)} Trajectory" if isinstance(obj, (list, tuple)) else type(obj).__name__
+
+
+def _direct_names() -> list[str]:
+    return [k for k, (module, cls, _) in CONTROLLERS.items() if module == "deepc"]
+
+
+def _direct_controller(name, cls, data, task, offset_free, options) -> Controller:
+    """A controller built from data: refuses a model, and offset-free control (it has no model to disturb)."""
+    if check_bool(f"make_controller({name!r})", "offset_free", offset_free):
+        raise IncompatibleError(f"make_controller({name!r}, offset_free=True): a direct controller has no model "
+                                f"with an input disturbance; expected offset_free=False")
+    if hasattr(data, "predict") or hasattr(data, "A") or callable(data):
+        raise IncompatibleError(f"make_controller({name!r}): a direct controller is built from recorded data, no "
+                                f"model; expected a Trajectory or a list of Trajectory (inputs and outputs), received "
+                                f"the model {getattr(data, 'name', type(data).__name__)!r} ({type(data).__name__})")
+    return cls(data, task, **options)       # the data are checked where the Hankel matrices are built
 
 
 __all__ = ["Task", "Reference", "cart_task", "pendulum_task", "pendulum_hard_task", "TASKS", "make_controller",

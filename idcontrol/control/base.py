@@ -231,6 +231,16 @@ class Controller(abc.ABC):
             self.options._validate(self._where)
         if not isinstance(task, Task):
             raise DataError(f"{self._where}: task: expected an idcontrol Task, received {type(task).__name__}")
+        self.model, self.task = self._check_model(model, task), task
+        self.history: list[StepInfo] = []
+        self._warned = False
+        self._set_target()
+        self._setup()
+        self.reset()
+
+    def _check_model(self, model, task: Task):
+        """The model the controller is built on, checked against ``task`` (a direct controller builds its
+        predictor from data here instead)."""
         for attr in ("n_x", "n_u", "predict", "linearize", "steady_state"):
             if not hasattr(model, attr):
                 raise IncompatibleError(f"{self._where}: model: expected an idcontrol Model (with {attr}), "
@@ -239,12 +249,7 @@ class Controller(abc.ABC):
             raise IncompatibleError(f"{self._where}: the task is for n_x={task.n_x}, n_u={task.n_u} but the model "
                                     f"{getattr(model, 'name', type(model).__name__)!r} has n_x={model.n_x}, "
                                     f"n_u={model.n_u}")
-        self.model, self.task = model, task
-        self.history: list[StepInfo] = []
-        self._warned = False
-        self._set_target()
-        self._setup()
-        self.reset()
+        return model
 
     # --- to implement ----------------------------------------------------------------------
     @abc.abstractmethod
