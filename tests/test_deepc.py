@@ -134,11 +134,12 @@ def _replay(ctrl, ys):
 # --- the reduced QP is the full DeePC problem ---------------------------------------------------------------
 
 @pytest.mark.parametrize("options", [
-    dict(lambda_g=1e-2, lambda_y=1e3),
-    dict(lambda_g=1e-3, lambda_y=np.inf, lambda_proj=10.0),
-    dict(lambda_g=1e-1, lambda_y=1e2, T_ini=2),
-    dict(lambda_g=1e-2, lambda_y=1e3, qp_solver="osqp"),
-], ids=["l2", "hard-sigma+projection", "T_ini=2", "osqp"])
+    dict(lambda_g=1e-2, lambda_y=1e3, lambda_proj=0.0, T_ini=1),
+    dict(lambda_g=1e-3, lambda_y=np.inf, lambda_proj=10.0, T_ini=1),
+    dict(lambda_g=1e-1, lambda_y=1e2, lambda_proj=0.0, T_ini=2),
+    dict(lambda_g=1e-2, lambda_y=1e3, lambda_proj=1e3, T_ini=3),
+    dict(lambda_g=1e-2, lambda_y=1e3, lambda_proj=0.0, T_ini=1, qp_solver="osqp"),
+], ids=["l2", "hard-sigma+projection", "T_ini=2", "defaults-like", "osqp"])
 def test_reduced_qp_is_the_full_deepc_problem(options):
     """g eliminated, the QP in (u, a): the same first input as the full problem in g, output bound active."""
     task = _BOUND_TASK
@@ -165,7 +166,8 @@ def test_l1_solves_the_full_l1_problem():
     task = _BOUND_TASK.with_(Q=np.diag([1.0, 0.1]), R=[[0.1]], horizon=8)
     data = _cart_data(60, noise=0.01, seed=1)
     lam = (1e-1, 1e3, 0.0)
-    ctrl = ic.make_controller("deepc", data, task, lambda_g=lam[0], lambda_y=lam[1], norm_g="l1", max_iter=100000)
+    ctrl = ic.make_controller("deepc", data, task, lambda_g=lam[0], lambda_y=lam[1], lambda_proj=0.0, norm_g="l1",
+                              T_ini=1, max_iter=100000)
     assert ctrl.reduced is None and ctrl.qp_solver == "osqp"
     res = ic.run_closed_loop(ic.make_env("cart"), ctrl, task, n_steps=6, x0=(0.0, 0.0))
     W = ctrl.output_weight()
@@ -189,14 +191,16 @@ def cart_tracking():
 
 
 @pytest.mark.parametrize("kind, options", [
-    ("deepc", dict(lambda_y=np.inf, lambda_g=0.0)),
-    ("deepc", dict(lambda_y=np.inf, lambda_g=0.0, lambda_proj=1.0)),
-    ("spc", {}),
+    ("deepc", dict(lambda_y=np.inf, lambda_g=0.0, lambda_proj=0.0, T_ini=1)),
+    ("deepc", dict(lambda_y=np.inf, lambda_g=0.0, lambda_proj=1.0, T_ini=1)),
+    ("spc", dict(T_ini=1)),
 ], ids=["deepc-hard-sigma", "deepc-projection", "spc"])
 def test_lti_exactness_against_mpc_on_the_true_model(cart_tracking, kind, options):
     """Theory: on noise-free data of a linear system, with sigma = 0, the data's predictor is the system's; with
     no regularisation of g in the row space of [U_p; Y_p; U_f] (lambda_g -> 0; the projection regulariser vanishes
-    there) DeePC is MPC on the true model, with the same horizon, weights, Riccati terminal cost and bounds."""
+    there) DeePC is MPC on the true model, with the same horizon, weights, Riccati terminal cost and bounds.
+    ``T_ini = 1``, the lag: a longer window makes the least-squares one-step predictor of noise-free data (and
+    so the steady states along the moving reference) non-unique."""
     task, x0, oracle, data = cart_tracking
     ctrl = ic.make_controller(kind, data, task, **options)
     assert ctrl.data.exact and ctrl.data.order == 2 and ctrl.reduced.n_a == 0
@@ -211,7 +215,7 @@ def test_lti_exactness_against_mpc_on_the_true_model(cart_tracking, kind, option
 def test_spc_predictor_is_the_true_models(cart_tracking):
     """SPC's multi-step predictor from noise-free cart data equals the true model's, to 1e-8."""
     task, _, _, data = cart_tracking
-    ctrl = ic.make_controller("spc", data, task.with_(horizon=20))
+    ctrl = ic.make_controller("spc", data, task.with_(horizon=20), T_ini=1)
     Phi_p, Phi_u = ctrl.predictor()
     A, B = ic.identify("true", plant=ic.make_env("cart")).linearize(np.zeros(2), np.zeros(1))
     N = 20
@@ -359,13 +363,13 @@ def test_bad_options_are_refused(options, fragment):
 
 def test_too_little_data_for_the_hankel_depth():
     with pytest.raises(DataError, match="too little data for the Hankel depth T_ini \\+ N = 1 \\+ 45 = 46"):
-        ic.make_controller("deepc", _cart_data(30), ic.control.cart_task())
+        ic.make_controller("deepc", _cart_data(30), ic.control.cart_task(), T_ini=1)
 
 
 def test_too_few_samples_for_persistency_of_excitation_says_how_many_more():
     with pytest.raises(DataError, match=r"needs at least \(m \+ 1\)\(T_ini \+ N \+ n\) - 1 = 95 samples, received 60: "
                                         r"35 more samples needed"):
-        ic.make_controller("deepc", _cart_data(60), ic.control.cart_task(horizon=45))
+        ic.make_controller("deepc", _cart_data(60), ic.control.cart_task(horizon=45), T_ini=1)
 
 
 def test_an_input_that_is_not_exciting_says_its_order():
@@ -380,7 +384,7 @@ def test_T_ini_shorter_than_the_lag_is_detected_from_noise_free_data():
     position = ic.Trajectory(x=tr.x[:, :1], u=tr.u, dt=tr.dt)      # the position alone: lag 2
     task = ic.Task(x_ref=[1.0], Q=[[1.0]], R=[[0.01]], u_min=[-10.0], u_max=[10.0], horizon=20)
     with pytest.raises(DataError, match="T_ini = 1 is shorter than the lag .* expected T_ini >= 2"):
-        ic.make_controller("deepc", position, task)
+        ic.make_controller("deepc", position, task, T_ini=1)
     assert ic.make_controller("deepc", position, task, T_ini=2).data.order == 2
 
 

@@ -102,7 +102,8 @@ class DirectOptions(LinearMPCOptions):
     Attributes
     ----------
     T_ini : int
-        Past window, samples (>= the lag of the system: 1 for full-state data).
+        Past window, samples (>= the lag of the system: 1 for noise-free full-state data;
+        a longer window averages the noise of the initial outputs).
     horizon : int or None
         Prediction horizon ``N``, steps; None: the task's.
     order : int or None
@@ -113,7 +114,7 @@ class DirectOptions(LinearMPCOptions):
 
     eps_abs: float = 1e-6
     eps_rel: float = 1e-6
-    T_ini: int = 1
+    T_ini: int = 3
     horizon: int | None = None
     order: int | None = None
 
@@ -141,6 +142,17 @@ def _check_lambda(where, name, value, *, allow_inf, allow_validate, positive=Fal
 class DeePCOptions(DirectOptions):
     """Options of ``"deepc"``: those of :class:`DirectOptions`, plus the regularisation.
 
+    The defaults (``T_ini = 3``, ``lambda_g = 1e-3``, ``lambda_y = 1e5``,
+    ``lambda_proj = 1e3``) were chosen on ``pendulum_tracking`` at a horizon of 30, from
+    1000 closed-loop-excited samples at measurement noise 0.01 of the state scales,
+    seeds 0-4: the pole stays up in all five, at 0.86-1.05 times the cost of MPC on the
+    true model with the same horizon.  Without the projection regulariser
+    (``lambda_proj = 0``, ``lambda_g`` from 1e-3 to 10, or chosen by :func:`tune`), with
+    ``lambda_proj = 1e2`` or with ``lambda_y = 1e3`` the pole falls in most seeds; with
+    ``lambda_proj = 1e4`` (closer to SPC) it stays up at 1.06-1.46.  The weights are not
+    scale-free (``g`` scales with the data): on another plant, validate them
+    (:func:`~idcontrol.control.deepc_tuning.tune`).
+
     Attributes
     ----------
     lambda_g : float or "validate"
@@ -160,7 +172,7 @@ class DeePCOptions(DirectOptions):
     lambda_g: float | str = 1e-3
     norm_g: str = "l2"
     lambda_y: float | str = 1e5
-    lambda_proj: float = 0.0
+    lambda_proj: float = 1e3
 
     def _validate(self, where: str) -> None:
         super()._validate(where)
@@ -423,6 +435,18 @@ class DeePC(Controller):
             return self._r0
         _, X, U = pre
         return np.concatenate([U[:self._N].ravel(), X[1:].ravel()])
+
+    def targets(self, k: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``(U_t (N, m), Y_t (N, p))``: the targets of the plan made at step ``k`` (default: the next ``act``'s) --
+        inputs ``u_0..u_{N-1}`` and outputs ``y_1..y_N`` -- the steady states of the data along the reference."""
+        N, m = self._N, self.data.n_u
+        k_now = self._k
+        try:
+            self._k = k_now if k is None else int(k)
+            r = self._target_vector()
+        finally:
+            self._k = k_now
+        return r[:N * m].reshape(N, m).copy(), r[N * m:].reshape(N, self.data.n_y).copy()
 
     def _solve(self, y: np.ndarray) -> Plan:
         N, m, p = self._N, self.data.n_u, self.data.n_y

@@ -68,7 +68,7 @@ class Tuning:
                 f"mean Q-weighted prediction error {float(np.min(self.errors)):.4g})")
 
 
-def tune(data, task, *, T_ini: int = 1, horizon: int | None = None, lambda_g: float | None = None,
+def tune(data, task, *, T_ini: int = 3, horizon: int | None = None, lambda_g: float | None = None,
          lambda_y: float | None = None, lambda_proj: float = 0.0, norm_g: str = "l2", order: int | None = None,
          grid_g=GRID_G, grid_y=GRID_Y, validation=None, train_fraction: float = 0.7) -> Tuning:
     """Choose ``lambda_g`` and/or ``lambda_y`` of DeePC by held-out prediction error.

@@ -28,7 +28,11 @@ def ipopt_options(ctrl) -> dict:
     checks that the hand-written NLP with these options takes the iterations idcontrol
     takes, so a change of the controller's settings shows up there.
     """
-    opts = ctrl.options
+    return ipopt_settings(ctrl.options)
+
+
+def ipopt_settings(opts) -> dict:
+    """:func:`ipopt_options` from the NMPC's options dataclass itself (no controller needed)."""
     o = {"print_time": False, "record_time": True, "error_on_fail": False,
          "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.max_iter": int(opts.max_iter), "ipopt.tol": float(opts.tol)}
     if opts.warm_start:
