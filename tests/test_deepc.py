@@ -18,94 +18,16 @@ import idcontrol as ic
 from idcontrol.control.deepc_tuning import tune
 from idcontrol.control.hankel import block_hankel, hankel_data
 from idcontrol.errors import ControllerWarning, DataError, IncompatibleError, OptionError, ShapeError
+from idcontrol.speed.peers.exact_deepc import deepc_objective, exact_deepc
 from idcontrol.window import IOWindow
 
-# --- references --------------------------------------------------------------------------------------------
+# --- references: the full problem in g by DAQP (idcontrol.speed.peers.exact_deepc) ------------------------------
 
-
-def _rows(task):
-    return np.flatnonzero(np.isfinite(task.x_min) | np.isfinite(task.x_max))
-
-
-def full_deepc(data, task, W, lam, p_vec, r, l1, l2, *, norm="l2", eps_prox=1e-3):
-    """The full DeePC problem in ``(g, [t,] sigma, s)`` by DAQP: ``(u_0, g, objective)``.
-
-    ``lam = (lambda_g, lambda_y, lambda_proj)``; ``norm="l1"`` adds ``t >= |g|`` (a
-    semidefinite QP: DAQP's proximal-point iterations).
-    """
-    import daqp
-    lam_g, lam_y, lam_proj = lam
-    Ti, N, m, p = data.T_ini, data.N, data.n_u, data.n_y
-    Up, Yp, Uf, Yf = data.U_p, data.Y_p, data.U_f, data.Y_f
-    n = data.n_col
-    b = _rows(task)
-    ns = N * len(b)
-    nsig = Ti * p if np.isfinite(lam_y) else 0
-    nt = n if norm == "l1" else 0
-    it, isg, is_ = n, n + nt, n + nt + nsig
-    nx = is_ + ns
-    Mw = np.vstack([Uf, Yf])
-    H, f = np.zeros((nx, nx)), np.zeros(nx)
-    H[:n, :n] = 2 * Mw.T @ W @ Mw
-    f[:n] = -2 * Mw.T @ W @ r
-    if norm == "l2":
-        H[:n, :n] += 2 * lam_g * np.eye(n)
-    else:
-        f[it:it + n] = lam_g
-    if lam_proj > 0:
-        H1 = np.vstack([Up, Yp, Uf])
-        IP = np.eye(n) - np.linalg.pinv(H1) @ H1
-        H[:n, :n] += 2 * lam_proj * IP.T @ IP
-    if nsig:
-        H[isg:is_, isg:is_] = 2 * lam_y * np.eye(nsig)
-    H[is_:, is_:] = 2 * l2 * np.eye(ns)
-    f[is_:] = l1
-    A, lo, hi = [], [], []
-
-    def row(blocks, lo_, hi_):
-        M = np.zeros((len(lo_), nx))
-        for c, B in blocks:
-            M[:, c:c + B.shape[1]] = B
-        A.append(M), lo.append(lo_), hi.append(hi_)
-    big = 1e30
-    row([(0, Up)], p_vec[:Ti * m], p_vec[:Ti * m])
-    row([(0, Yp)] + ([(isg, -np.eye(nsig))] if nsig else []), p_vec[Ti * m:], p_vec[Ti * m:])
-    row([(0, Uf)], np.tile(task.u_min, N), np.tile(task.u_max, N))
-    if ns:
-        Yb = Yf[[k * p + i for k in range(N) for i in b]]
-        row([(0, Yb), (is_, -np.eye(ns))], np.full(ns, -big), np.tile(task.x_max[b], N))
-        row([(0, Yb), (is_, np.eye(ns))], np.tile(task.x_min[b], N), np.full(ns, big))
-    if nt:
-        row([(0, np.eye(n)), (it, -np.eye(n))], np.full(n, -big), np.zeros(n))
-        row([(0, np.eye(n)), (it, np.eye(n))], np.zeros(n), np.full(n, big))
-    A, bl, bu = np.vstack(A), np.concatenate(lo), np.concatenate(hi)
-    bl = np.concatenate([np.full(is_, -big), np.zeros(ns), bl])
-    bu = np.concatenate([np.full(nx, big), bu])
-    sense = np.zeros(bl.size, dtype=np.int32)
-    sense[bl == bu] = 5                     # equality rows
-    model = daqp.Model()
-    settings = model.settings
-    settings.update(iter_limit=100000, **({"eps_prox": eps_prox} if nt else {}))
-    model.settings = settings
-    model.setup(H, f, A, bu, bl, sense)
-    x, fval, flag, _ = model.solve()
-    assert flag == 1, f"the reference QP: DAQP exit flag {flag}"
-    g = x[:n]
-    return (Uf @ g)[:m], g, _objective(data, task, W, lam, p_vec, r, l1, l2, g, norm)
-
-
-def _objective(data, task, W, lam, p_vec, r, l1, l2, g, norm):
-    """The full problem's objective at ``g`` (sigma and the slacks at their optimum for that g)."""
-    Ti, N, m, p = data.T_ini, data.N, data.n_u, data.n_y
-    w = np.vstack([data.U_f, data.Y_f]) @ g
-    cost = (w - r) @ W @ (w - r) + lam[0] * (np.abs(g).sum() if norm == "l1" else g @ g)
-    if np.isfinite(lam[1]):
-        sig = data.Y_p @ g - p_vec[Ti * m:]
-        cost += lam[1] * sig @ sig
-    b = _rows(task)
-    yb = (data.Y_f @ g).reshape(N, p)[:, b]
-    s = np.maximum(0.0, np.maximum(yb - task.x_max[b], task.x_min[b] - yb))
-    return float(cost + l1 * s.sum() + l2 * (s * s).sum())
+def full_deepc(data, task, W, lam, p_vec, r, l1, l2, *, norm="l2"):
+    """``(u_0, g, objective)`` of the full DeePC problem, solved exactly."""
+    u0, g, obj, ok = exact_deepc(data, task, W, lam, p_vec, r, l1, l2, norm=norm)
+    assert ok, "the reference QP was not solved"
+    return u0, g, obj
 
 
 # --- data -----------------------------------------------------------------------------------------------
@@ -174,7 +96,7 @@ def test_l1_solves_the_full_l1_problem():
     for _ in _replay(ctrl, res.y[:6]):
         p_vec, r = ctrl.last_problem()
         u0, g_ref, obj_ref = full_deepc(ctrl.data, task, W, lam, p_vec, r, 1e4, 1e2, norm="l1")
-        obj = _objective(ctrl.data, task, W, lam, p_vec, r, 1e4, 1e2, ctrl.last_g(), "l1")
+        obj = deepc_objective(ctrl.data, task, W, lam, p_vec, r, 1e4, 1e2, ctrl.last_g(), "l1")
         assert abs(obj - obj_ref) <= 1e-6 * max(1.0, abs(obj_ref)), (obj, obj_ref)
         assert abs(ctrl.last_info.predicted_u[0, 0] - u0[0]) / 6.0 < 1e-4
 

@@ -105,7 +105,7 @@ def test_smoke_run_compares_the_same_answers(smoke):
     labels = {(t["task"], t["noise"], t["controller"]) for t in doc["timings"]}
     assert {(c["task"], c["noise"], c["a"]) for c in checks} == labels    # every peer checked, on every set of states
     for c in checks:
-        assert c["b"] in ("exact QP (DAQP)", "converged IPOPT (tol 1e-10)")
+        assert c["b"] in ("exact QP (DAQP)", "converged IPOPT (tol 1e-10)", "exact DeePC problem in g (DAQP)")
         assert _finite(c["max_du"]) and c["max_du"] <= SAME_ANSWER_TOL and c["passed"], c
     assert doc["checks_passed"] is True
 

@@ -73,6 +73,10 @@ def main(argv=None) -> int:
                    help="options of mpc's near-limit variant, e.g. qp_solver=daqp (default: found)")
     p.add_argument("--nmpc-fast", type=_options("nmpc-fast"), default=None,
                    help="options of nmpc's fast mode, e.g. solver=rti (default: found)")
+    p.add_argument("--deepc-cases", type=_csv("deepc-cases"), default=None,
+                   help="cases of the DeePC section (default cart_tracking,deepctools_tutorial,pendulum_tracking)")
+    p.add_argument("--deepc-steps", type=int, default=None, help="closed-loop steps per DeePC case and peer "
+                                                                  "(default 100)")
     try:
         args = p.parse_args(argv)
         overrides = dict(SMOKE) if args.smoke else {}
@@ -81,7 +85,8 @@ def main(argv=None) -> int:
         for flag, name in (("linear_tasks", "linear_tasks"), ("nmpc_tasks", "nmpc_tasks"), ("noise", "noise"),
                            ("sections", "sections"), ("states", "n_states"), ("repeats", "repeats"),
                            ("fit_sizes", "fit_sizes"), ("fit_repeats", "fit_repeats"), ("grid", "grid"),
-                           ("workers", "workers"), ("mpc_fast", "mpc_fast"), ("nmpc_fast", "nmpc_fast")):
+                           ("workers", "workers"), ("mpc_fast", "mpc_fast"), ("nmpc_fast", "nmpc_fast"),
+                           ("deepc_cases", "deepc_cases"), ("deepc_steps", "deepc_steps")):
             value = getattr(args, flag)
             if value is not None:
                 overrides[name] = value

@@ -10,8 +10,11 @@ from ..envs import PLANTS
 from ..errors import ConfigError, check_name
 from ..models import IDENTIFIERS
 
+#: the cases of the DeePC section (their definitions: :func:`idcontrol.speed.direct.direct_case`)
+DIRECT_CASES = ("cart_tracking", "deepctools_tutorial", "pendulum_tracking")
+
 #: the parts of a run, in order
-SECTIONS = ("linear", "nmpc", "fit", "benchmark")
+SECTIONS = ("linear", "nmpc", "deepc", "fit", "benchmark")
 #: compared first inputs must agree within this fraction of the input range
 SAME_ANSWER_TOL = 1e-2
 #: the kinds of states a controller is timed on (each a subset of the closed loop's states)
@@ -71,6 +74,11 @@ class SpeedConfig:
         ``{"solver": "rti"}``); None: found from the options the controller has.
     seed : int
         Seed of the closed loops and the training data.
+    deepc_cases : tuple of str
+        Cases of the DeePC section (:data:`~idcontrol.speed.direct.DIRECT_CASES`): idcontrol's
+        ``"deepc"`` and deepctools in closed loop side by side.
+    deepc_steps : int
+        Closed-loop steps of each peer in each DeePC case.
     """
 
     linear_tasks: tuple[str, ...] = ("cart", "pendulum")
@@ -88,10 +96,12 @@ class SpeedConfig:
     mpc_fast: dict | None = None
     nmpc_fast: dict | None = None
     seed: int = 0
+    deepc_cases: tuple[str, ...] = ("cart_tracking", "deepctools_tutorial", "pendulum_tracking")
+    deepc_steps: int = 100
 
     def __post_init__(self):
         for name in ("linear_tasks", "nmpc_tasks", "noise", "sections", "fit_plants", "fit_methods", "fit_sizes",
-                     "workers"):
+                     "workers", "deepc_cases"):
             value = getattr(self, name)
             if isinstance(value, (str, bytes)) or not isinstance(value, (list, tuple)) or not value:
                 raise ConfigError(f"SpeedConfig.{name}: expected a non-empty list, received {value!r}")
@@ -100,6 +110,8 @@ class SpeedConfig:
             check_name("task", t, TASKS)
         for s in self.sections:
             check_name("section", s, SECTIONS)
+        for c in self.deepc_cases:
+            check_name("DeePC case", c, DIRECT_CASES)
         for p in self.fit_plants:
             check_name("plant", p, PLANTS)
         for m in self.fit_methods:
@@ -108,7 +120,7 @@ class SpeedConfig:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v < 1:
                 raise ConfigError(f"SpeedConfig.noise: expected fractions in [0, 1), received {v!r}")
         object.__setattr__(self, "noise", tuple(float(v) for v in self.noise))
-        for name, minimum in (("n_states", 2), ("repeats", 1), ("fit_repeats", 1), ("seed", 0)):
+        for name, minimum in (("n_states", 2), ("repeats", 1), ("fit_repeats", 1), ("seed", 0), ("deepc_steps", 2)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
                 raise ConfigError(f"SpeedConfig.{name}: expected an int >= {minimum}, received {v!r}")
@@ -131,4 +143,4 @@ class SpeedConfig:
 
 #: what ``--smoke`` changes: every code path, a few states, one pass, the smoke grid
 SMOKE = dict(n_states=8, repeats=1, fit_methods=("dmdc", "sindyc"), fit_plants=("cart",), fit_sizes=(100, 300),
-             fit_repeats=1, grid="smoke")
+             fit_repeats=1, grid="smoke", deepc_cases=("deepctools_tutorial",), deepc_steps=6)

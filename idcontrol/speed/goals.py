@@ -12,6 +12,9 @@ MPC_TARGETS = (2.0, 3.0)
 NMPC_TARGETS = (3.0, 5.0)
 #: the benchmark goal: the default grid on 2 workers in at most this many seconds
 GRID_TARGET_S = 180.0
+#: the DeePC goals: closed-loop cost at most this times deepctools' on equal settings; deepctools' step (CPU, median)
+#: at least this many times idcontrol's
+DEEPC_COST_TARGET, DEEPC_TIME_TARGET = 1.01, 10.0
 
 
 def goal(name, task, measured, target, at_least, detail="", states="") -> Goal:
@@ -57,6 +60,14 @@ def goals(extras: dict, grids) -> list[Goal]:
                         r = table.get(other, {}).get(kind)
                         found.append(goal(name, task, None if r is None else r[i], target, True, "",
                                           _states(noise, kind)))
+    for (case, _), e in extras.get("deepc", {}).items():
+        if "cost_ratio" not in e:
+            continue
+        found.append(goal("DeePC closed-loop cost / deepctools' (same data, horizon, T_ini, weights, regularisation)",
+                          case, e["cost_ratio"], DEEPC_COST_TARGET, False, states="closed loop, noise-free"))
+        for stat in ("median", "p95"):
+            found.append(goal(f"deepctools step / idcontrol deepc step (CPU, {stat})", case, e[f"time_{stat}"],
+                              DEEPC_TIME_TARGET, True, states="closed loop, noise-free"))
     for g in grids:
         if g.grid == "default" and g.workers == 2:
             found.append(goal("benchmark default grid on 2 workers, wall [s]", "default grid", g.wall_s, GRID_TARGET_S,

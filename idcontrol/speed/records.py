@@ -219,7 +219,8 @@ class Goal:
 
 @dataclass(frozen=True)
 class SpeedResult:
-    """Everything one speed run measured (see :func:`run_speed`)."""
+    """Everything one speed run measured (see :func:`run_speed`); ``direct`` holds the DeePC section's closed-loop
+    costs (:class:`~idcontrol.speed.direct.DirectCost`)."""
 
     config: SpeedConfig
     machine: dict
@@ -235,6 +236,7 @@ class SpeedResult:
     phases: tuple[PhaseTime, ...] = ()
     command: str = "idcontrol speed"
     ratios: tuple[Ratio, ...] = ()
+    direct: tuple = ()
 
     @property
     def checks_passed(self) -> bool:

@@ -45,6 +45,11 @@ alternating order from pass to pass.
   controller has one) against the **same NLP written by hand** with `casadi.nlpsol` (idcontrol's IPOPT options and
   its shifted primal-dual warm start), **do-mpc** given those same options and that warm start, and do-mpc with
   **its own defaults**.
+- **DeePC** ({", ".join(cfg.deepc_cases)}): idcontrol's `deepc` against **deepctools** (its Robust DeePC,
+  CasADi + IPOPT, given idcontrol's IPOPT options, and IPOPT's defaults) in closed loop, {cfg.deepc_steps} steps
+  each, on the same recorded trajectory, horizon, `T_ini`, weights, regularisation and targets: the costs side by
+  side and the time of every step (wall clock and the thread's CPU time); `pendulum_tracking` times idcontrol alone
+  at 1000 samples and a horizon of 30.
 - **The benchmark grid** on {", ".join(str(w) for w in cfg.workers)} worker(s) in a fresh process, and where its
   time goes; **fit times** of the identification methods.
 
@@ -104,6 +109,20 @@ def render_markdown(r) -> str:
                 f"{k.task} {_noise(k.noise)}: " + ", ".join(f"{name} {c}" for name, c in k.counts) for k in counts)
                 + ".  Transient: before the loop first comes within 5 % of each state's scale of the target; "
                   "bounds active: an input or state bound active in the reference plan."]
+    if getattr(r, "direct", ()):
+        tm = {(t.task, t.controller): t for t in r.timings if t.section == "DeePC" and t.kind == "all"}
+        rows = []
+        for c in r.direct:
+            t = tm.get((c.case, c.controller))
+            rows.append({"case": c.case, "peer": c.controller, "n": c.n_steps, "cost": c.cost, "ratio": c.ratio,
+                         "med": t and t.median_ms, "p95": t and t.p95_ms, "cmed": t and t.cpu_median_ms,
+                         "cp95": t and t.cpu_p95_ms, "it": t and t.iterations_median, "build": t and t.build_ms,
+                         "fail": c.failures, "term": "yes" if c.terminated else "no"})
+        lines += ["", "## DeePC against deepctools: closed loop side by side", "",
+                  table(rows, [("case", "case"), ("peer", "peer"), ("n", "steps"), ("cost", "closed-loop cost"),
+                               ("ratio", "cost / deepctools'"), ("med", "median [ms]"), ("p95", "p95 [ms]"),
+                               ("cmed", "CPU median [ms]"), ("cp95", "CPU p95 [ms]"), ("it", "iterations"),
+                               ("build", "build [ms]"), ("fail", "failures"), ("term", "terminated")])]
     if r.ratios:
         by = {}
         for q in r.ratios:

@@ -13,14 +13,15 @@ from pathlib import Path
 from ..provenance import machine_info
 from ..scenarios.common import default_out, write_json
 from .config import SpeedConfig
+from .direct import direct_section
 from .goals import goals as evaluate_goals
 from .grid import grid_breakdown, grid_section
 from .records import SpeedResult
 from .sections import fit_section, linear_section, nmpc_section
 
 #: packages whose versions the run records
-_VERSIONED = ("idcontrol", "numpy", "scipy", "osqp", "casadi", "daqp", "do-mpc", "pysindy", "pykoopman",
-              "scikit-learn", "torch", "gymnasium")
+_VERSIONED = ("idcontrol", "numpy", "scipy", "osqp", "casadi", "daqp", "do-mpc", "deepctools", "pysindy",
+              "pykoopman", "scikit-learn", "torch", "gymnasium")
 
 
 def machine_description() -> dict:
@@ -90,6 +91,19 @@ def run_speed(config: SpeedConfig | None = None, out=None, *, log=None,
                 kinds += kd
                 extras[section][(task, noise)] = ratios
                 notes += [n for n in nt if n not in notes]
+    direct = []
+    extras["deepc"] = {}
+    if "deepc" in config.sections:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            for case in config.deepc_cases:
+                tm, ck, pr, costs, ratios, nt = direct_section(config, case, log)
+                timings += tm
+                checks += ck
+                peers += pr
+                direct += costs
+                extras["deepc"][(case, 0.0)] = ratios
+                notes += [n for n in nt if n not in notes]
     load["after_controllers"] = _loadavg()
     if "fit" in config.sections:
         fits = fit_section(config, log)
@@ -102,7 +116,7 @@ def run_speed(config: SpeedConfig | None = None, out=None, *, log=None,
     result = SpeedResult(config=config, machine=machine, timings=tuple(timings), checks=tuple(checks),
                          fits=tuple(fits), grids=tuple(grids), goals=tuple(goals), notes=tuple(notes),
                          wall_time=time.perf_counter() - t_start, peers=tuple(peers), kinds=tuple(kinds),
-                         phases=tuple(phases), command=command, ratios=tuple(ratio_rows))
+                         phases=tuple(phases), command=command, ratios=tuple(ratio_rows), direct=tuple(direct))
     doc = result.to_dict()
     doc["goal_inputs"] = {sec: {f"{task}@noise={noise:g}": r for (task, noise), r in by.items()}
                      for sec, by in extras.items()}

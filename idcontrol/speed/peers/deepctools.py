@@ -77,7 +77,7 @@ class DeepcTools:
             idx["y"] = bidx
             bounds.update(lby=task.x_min[bidx].tolist(), uby=task.x_max[bidx].tolist())
         self.options = dict(options or {})
-        nlp = {**self.options, "ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": 0}
+        nlp = self.nlp_options(options)
         with contextlib.redirect_stdout(io.StringIO()):           # deepctools prints its set-up and timer
             self.dpc = deepctools.deepctools(m, p, T, Ti, N, u, y, Q, R, lambda_g=lam["lambda_g"] * np.eye(g_dim),
                                              lambda_y=lam["lambda_y"] * np.eye(Ti * p), sp_change=True,
@@ -88,17 +88,29 @@ class DeepcTools:
         self.u_pad = np.asarray(ctrl.u_s, dtype=float)
         self.reset()
 
+    @staticmethod
+    def nlp_options(options: dict | None) -> dict:
+        """The ``casadi.nlpsol`` options deepctools is given: ``options`` (None: IPOPT's defaults), IPOPT silenced."""
+        return {**(options or {}), "ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": 0}
+
+    def last_problem(self):
+        """``(p, r)`` of the last step, as :meth:`idcontrol.control.deepc.DeePC.last_problem`: the window and the
+        targets deepctools was given."""
+        return self._problem
+
     def reset(self) -> None:
         self.window.reset()
         self._k = 0
         self.last_info = None
         self.history = []
+        self._problem = None
 
     def act(self, y) -> np.ndarray:
         y = np.asarray(y, dtype=float).reshape(-1)
         self.window.push_output(y)
         u_ini, y_ini = self.window.past(self.u_pad)
         U_t, Y_t = self.ctrl.targets(self._k)
+        self._problem = (np.concatenate([u_ini.ravel(), y_ini.ravel()]), np.concatenate([U_t.ravel(), Y_t.ravel()]))
         col = (lambda a: np.asarray(a, dtype=float).reshape(-1, 1))  # noqa: E731 (deepctools takes columns)
         with contextlib.redirect_stdout(io.StringIO()):
             u_opt, _, _ = self.dpc.solver_step(col(u_ini), col(y_ini), col(U_t), col(Y_t))
