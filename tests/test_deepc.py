@@ -99,6 +99,7 @@ def test_l1_solves_the_full_l1_problem():
         obj = deepc_objective(ctrl.data, task, W, lam, p_vec, r, 1e4, 1e2, ctrl.last_g(), "l1")
         assert abs(obj - obj_ref) <= 1e-6 * max(1.0, abs(obj_ref)), (obj, obj_ref)
         assert abs(ctrl.last_info.predicted_u[0, 0] - u0[0]) / 6.0 < 1e-4
+    print(f"l1: OSQP took up to {max(i.iterations for i in ctrl.history)} iterations a step")
 
 
 # --- LTI exactness: DeePC on noise-free data of a linear plant is MPC on the true model ---------------------

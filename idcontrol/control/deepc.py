@@ -144,14 +144,14 @@ class DeePCOptions(DirectOptions):
 
     The defaults (``T_ini = 3``, ``lambda_g = 1e-3``, ``lambda_y = 1e5``,
     ``lambda_proj = 1e3``) were chosen on ``pendulum_tracking`` at a horizon of 30, from
-    1000 closed-loop-excited samples at measurement noise 0.01 of the state scales,
-    seeds 0-4: the pole stays up in all five, at 0.86-1.05 times the cost of MPC on the
-    true model with the same horizon.  Without the projection regulariser
-    (``lambda_proj = 0``, ``lambda_g`` from 1e-3 to 10, or chosen by :func:`tune`), with
-    ``lambda_proj = 1e2`` or with ``lambda_y = 1e3`` the pole falls in most seeds; with
-    ``lambda_proj = 1e4`` (closer to SPC) it stays up at 1.06-1.46.  The weights are not
-    scale-free (``g`` scales with the data): on another plant, validate them
-    (:func:`~idcontrol.control.deepc_tuning.tune`).
+    1000 closed-loop-excited samples at measurement noise 0.01 of the state scales
+    (measured with ``python examples/deepc_pendulum.py --seeds 5 --horizons 30
+    --controllers deepc [--options ...]``): with them the pole stays up in 5 of 5 seeds
+    (and in 20 of 20 with ``--seeds 20``, at a median cost ratio of 1.018 to MPC on the
+    true model with the same horizon); with ``lambda_proj=0``, ``lambda_proj=100`` or
+    ``lambda_y=1000`` it falls in 5 of 5; with ``lambda_proj=10000`` (closer to SPC) it
+    stays up at cost ratios 1.06-1.46.  The weights are not scale-free (``g`` scales with
+    the data): on another plant, validate them (:func:`~idcontrol.control.deepc_tuning.tune`).
 
     Attributes
     ----------
