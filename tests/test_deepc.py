@@ -238,13 +238,17 @@ def test_set_reference_moves_the_target_and_update_model_is_refused():
 
 
 def test_fixed_input_reference_takes_u_ref_as_the_target():
+    """``Task(input_reference="fixed")``: the targets are the reference and u_ref, not the data's steady state."""
     data = _cart_data(200)
-    task = ic.control.cart_task(goal_position=2.0, horizon=30)
-    fixed = types.SimpleNamespace(**{f: getattr(task, f) for f in ("x_ref", "u_ref")})
-    ctrl = ic.make_controller("deepc", data, task, lambda_y=np.inf)
-    y_s, u_s, *_ = ctrl._target_for(ctrl.data, _with_input_reference(task, "fixed"))
-    np.testing.assert_array_equal(y_s, fixed.x_ref)
-    np.testing.assert_array_equal(u_s, fixed.u_ref)
+    task = ic.control.cart_task(goal_position=2.0, horizon=30).with_(u_ref=[0.5])
+    steady = ic.make_controller("deepc", data, task, lambda_y=np.inf)
+    fixed = ic.make_controller("deepc", data, _with_input_reference(task, "fixed"), lambda_y=np.inf)
+    np.testing.assert_allclose(steady.u_s, [0.0], atol=1e-8)         # the cart rests with no force
+    np.testing.assert_array_equal(fixed.u_s, [0.5])
+    np.testing.assert_array_equal(fixed.x_s, task.x_ref)
+    U, Y = fixed.targets(0)
+    np.testing.assert_array_equal(U, np.full((30, 1), 0.5))
+    np.testing.assert_array_equal(Y, np.tile(task.x_ref, (30, 1)))
 
 
 def _with_input_reference(task, value):
