@@ -141,6 +141,23 @@ def test_goals_are_measured_or_say_why_not(smoke):
         assert any("nmpc" in n and "fast variant is not timed" in n for n in doc["notes"])
 
 
+def test_deepc_section_runs_deepctools_on_the_same_problem(smoke):
+    """idcontrol's deepc and deepctools in closed loop: the same costs, both checked against the exact problem."""
+    _, _, doc = smoke
+    rows = {(r["case"], r["controller"]): r for r in doc["direct"]}
+    case = doc["config"]["deepc_cases"][0]
+    labels = {c for k, c in rows if k == case}
+    assert labels == {"idcontrol deepc", "deepctools (idcontrol's IPOPT options)", "deepctools (IPOPT defaults)"}
+    for label in labels:
+        r = rows[(case, label)]
+        assert r["n_steps"] == doc["config"]["deepc_steps"] and not r["terminated"] and r["failures"] == 0
+        assert abs(r["ratio"] - 1.0) < 1e-4, r               # the same problem: the same closed loop
+    checks = [c for c in doc["checks"] if c["task"] == case]
+    assert {c["a"] for c in checks} == labels and all(c["b"] == "exact DeePC problem in g (DAQP)" for c in checks)
+    goals = [g for g in doc["goals"] if g["task"] == case]
+    assert len(goals) == 3 and all(g["met"] is not None for g in goals)
+
+
 def test_grid_time_is_split_into_phases_that_add_up(smoke):
     _, _, doc = smoke
     from idcontrol.speed.grid import PHASES
