@@ -77,8 +77,8 @@ def test_reduced_qp_is_the_full_deepc_problem(options):
         active += bool(np.any(ctrl.last_info.predicted_x[1:, 0] > 1.5 - 1e-4))
     assert ctrl.reduced.n_a == 10          # noisy data: every bounded output has its own direction of g
     assert active >= 4                     # the output bound is active in the plans
-    # DAQP solves the reduced QP exactly; OSQP to its tolerances, within the linear MPC's 1 % contract
-    tol = 1e-2 if ctrl.qp_solver == "osqp" else 1e-6
+    # DAQP solves the reduced QP exactly; OSQP to its tolerances (measured within 1e-4 under three BLAS kernels)
+    tol = 1e-3 if ctrl.qp_solver == "osqp" else 1e-6
     print(f"{ctrl.qp_solver}: first input within {worst:.1e} of the input range of the full problem's")
     assert worst < tol, f"first input off the full problem's by {worst:.2e} of the input range"
 

@@ -59,7 +59,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import ClassVar
 
 import numpy as np
@@ -78,7 +78,7 @@ from .base import Controller, Plan, Shift, soft_bounded
 from .daqp_qp import DAQPLoop, active_set, daqp_settings
 from .deepc_qp import SparseDeePC, future_index, reduce_deepc
 from .hankel import HankelData, check_task_outputs, hankel_data
-from .linear_mpc import DAQP_MAX_VARIABLES, LinearMPCOptions
+from .linear_mpc import _SLACK_SCALE, DAQP_MAX_VARIABLES, LinearMPCOptions
 from .riccati import riccati
 from .tracking import AffineModel, SteadyStates
 
@@ -93,11 +93,15 @@ class DirectOptions(LinearMPCOptions):
     """What both direct controllers take: the QP settings of :class:`~idcontrol.control.linear_mpc.LinearMPCOptions`
     (``qp_solver``, ``slack_l1``/``slack_l2`` of the soft output bounds, the OSQP and DAQP settings), plus:
 
-    The OSQP tolerances default to ``1e-6``: on the reduced QP (its Hessian's condition
-    number is the data's, 1e5-1e6 on the cart) OSQP's polished answer at ``1e-4`` was up
-    to 5 % of the input range off the exact one, at ``1e-6`` it is exact (to 1e-13) in at
-    most 330 iterations (40 closed-loop steps on the cart, an output bound active).
-    DAQP, the default up to ``DAQP_MAX_VARIABLES`` variables, has no tolerances to set.
+    OSQP's settings differ from the linear MPC's where the reduced QP needs it (its
+    Hessian's condition number is the data's, 1e5-1e6 on the cart): tolerances ``1e-6``
+    and ``osqp_settings={"polish_refine_iter": 10}`` (10 refinement steps of the polished
+    KKT solve, OSQP's default 3).  Measured on 40 closed-loop steps on the cart with an
+    output bound active, against the exact problem (``tests/test_deepc.py``): at ``1e-4``
+    the polished answer was up to 5 % of the input range off; at ``1e-6`` with 3
+    refinement steps up to 1.3 % under some BLAS kernels; with 10, within 1e-4 under
+    Haswell, SandyBridge and Prescott.  DAQP, the default up to ``DAQP_MAX_VARIABLES``
+    variables, has no tolerances to set.
 
     Attributes
     ----------
@@ -114,6 +118,7 @@ class DirectOptions(LinearMPCOptions):
 
     eps_abs: float = 1e-6
     eps_rel: float = 1e-6
+    osqp_settings: dict = field(default_factory=lambda: {"polish_refine_iter": 10})
     T_ini: int = 3
     horizon: int | None = None
     order: int | None = None
@@ -373,14 +378,21 @@ class DeePC(Controller):
             self._loop.set_refine((opts.eps_abs, opts.eps_rel), tight)
 
     def _setup_osqp_reduced(self) -> None:
-        """The reduced QP for OSQP: variables ``(v, s)``, the soft rows with explicit slacks ``s``."""
+        """The reduced QP for OSQP: variables ``(v, s / _SLACK_SCALE)``, the soft rows with explicit slacks.
+
+        The slack columns are scaled as the linear MPC's (:data:`~idcontrol.control.linear_mpc._SLACK_SCALE`):
+        with the exact penalty's ``slack_l1`` unscaled in ``q``, OSQP's relative dual tolerance
+        grows with it, and its polished answer was 4.6 % of the input range off the exact one
+        (one of 40 steps on the cart, another BLAS kernel); scaled, 2e-6.
+        """
         import scipy.sparse as sp
         red, opts = self.reduced, self.options
         n_v, n_s = red.n_v, red.G.shape[0]
-        P = sp.block_diag([sp.csc_matrix(red.H), 2.0 * opts.slack_l2 * sp.identity(n_s)], format="csc")
-        q = np.concatenate([np.zeros(n_v), np.full(n_s, opts.slack_l1)])
+        sc = _SLACK_SCALE
+        P = sp.block_diag([sp.csc_matrix(red.H), 2.0 * opts.slack_l2 * sc ** 2 * sp.identity(n_s)], format="csc")
+        q = np.concatenate([np.zeros(n_v), np.full(n_s, opts.slack_l1 * sc)])
         I_v = sp.identity(n_v, format="csc")
-        I_s = sp.identity(n_s, format="csc")
+        I_s = sc * sp.identity(n_s, format="csc")
         G = sp.csc_matrix(red.G)
         A = sp.vstack([sp.hstack([I_v, sp.csc_matrix((n_v, n_s))]), sp.hstack([G, -I_s]), sp.hstack([G, I_s]),
                        sp.hstack([sp.csc_matrix((n_s, n_v)), I_s])], format="csc")
@@ -471,7 +483,7 @@ class DeePC(Controller):
         else:
             n_s = red.G.shape[0]
             l, u = self._osqp_bounds(p_vec)
-            self._loop.update(q=np.concatenate([f, np.full(n_s, self.options.slack_l1)]), l=l, u=u)
+            self._loop.update(q=np.concatenate([f, np.full(n_s, self.options.slack_l1 * _SLACK_SCALE)]), l=l, u=u)
             x, yd, success, status, iters, t_solver = self._loop.solve()
             v, warm_vecs = x[:red.n_v], (x, yd)
         self._last_solution = v
