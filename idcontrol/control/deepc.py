@@ -77,6 +77,7 @@ from ._osqp import OSQPLoop, osqp_settings
 from .base import Controller, Plan, Shift, soft_bounded
 from .daqp_qp import DAQPLoop, active_set, daqp_settings
 from .deepc_qp import SparseDeePC, future_index, reduce_deepc
+from .deepc_tuning import tune
 from .hankel import HankelData, check_task_outputs, hankel_data
 from .linear_mpc import _SLACK_SCALE, DAQP_MAX_VARIABLES, LinearMPCOptions
 from .riccati import riccati
@@ -249,7 +250,6 @@ class DeePC(Controller):
         o = self.options
         lam = {"lambda_g": o.lambda_g, "lambda_y": o.lambda_y, "lambda_proj": o.lambda_proj}
         if "validate" in (o.lambda_g, o.lambda_y):
-            from .deepc_tuning import tune
             self.tuning = tune(data, task, T_ini=o.T_ini, horizon=hankel.N, lambda_proj=o.lambda_proj,
                                norm_g=o.norm_g,
                                lambda_g=None if o.lambda_g == "validate" else o.lambda_g,

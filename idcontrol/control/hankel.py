@@ -230,12 +230,17 @@ class HankelData:
                 f"trajectories={len(self.n_samples)}, order={self.order})")
 
 
+def _is_record(obj) -> bool:
+    """A Trajectory, or anything recorded like one (inputs ``u``, outputs ``y`` or ``x``, a ``dt``)."""
+    return isinstance(obj, Trajectory) or (hasattr(obj, "u") and hasattr(obj, "dt"))
+
+
 def _trajectories(data, where: str) -> list:
-    if isinstance(data, Trajectory) or (hasattr(data, "u") and hasattr(data, "dt") and not isinstance(data, (list,
-                                                                                                           tuple))):
+    if isinstance(data, (list, tuple)):
+        if data and all(_is_record(d) for d in data):
+            return list(data)
+    elif _is_record(data):
         return [data]
-    if isinstance(data, (list, tuple)) and data and all(hasattr(d, "u") and hasattr(d, "dt") for d in data):
-        return list(data)
     what = type(data).__name__ + (" (empty)" if isinstance(data, (list, tuple)) and not data else "")
     raise DataError(f"{where}: data: expected a Trajectory or a non-empty list of Trajectory (recorded inputs and "
                     f"outputs), received {what}")
