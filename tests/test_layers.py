@@ -26,7 +26,7 @@ import pytest
 LAYERS = [
     # layer             modules and subpackages
     ("foundations",     {"errors", "config", "storage", "registry", "envs", "signals", "data", "task", "reference",
-                         "validation"}),
+                         "validation", "window"}),
     ("models",          {"models", "evaluation", "plotting", "spectra"}),
     ("estimation",      {"estimation"}),    # state estimators on models; control may build on them, not they on it
     ("control",         {"control"}),

@@ -105,7 +105,7 @@ def test_smoke_run_compares_the_same_answers(smoke):
     labels = {(t["task"], t["noise"], t["controller"]) for t in doc["timings"]}
     assert {(c["task"], c["noise"], c["a"]) for c in checks} == labels    # every peer checked, on every set of states
     for c in checks:
-        assert c["b"] in ("exact QP (DAQP)", "converged IPOPT (tol 1e-10)")
+        assert c["b"] in ("exact QP (DAQP)", "converged IPOPT (tol 1e-10)", "exact DeePC problem in g (DAQP)")
         assert _finite(c["max_du"]) and c["max_du"] <= SAME_ANSWER_TOL and c["passed"], c
     assert doc["checks_passed"] is True
 
@@ -139,6 +139,23 @@ def test_goals_are_measured_or_say_why_not(smoke):
     if not has_fast:
         assert all("no fast NMPC mode" in g["detail"] for g in nmpc)
         assert any("nmpc" in n and "fast variant is not timed" in n for n in doc["notes"])
+
+
+def test_deepc_section_runs_deepctools_on_the_same_problem(smoke):
+    """idcontrol's deepc and deepctools in closed loop: the same costs, both checked against the exact problem."""
+    _, _, doc = smoke
+    rows = {(r["case"], r["controller"]): r for r in doc["direct"]}
+    case = doc["config"]["deepc_cases"][0]
+    labels = {c for k, c in rows if k == case}
+    assert labels == {"idcontrol deepc", "deepctools (idcontrol's IPOPT options)", "deepctools (IPOPT defaults)"}
+    for label in labels:
+        r = rows[(case, label)]
+        assert r["n_steps"] == doc["config"]["deepc_steps"] and not r["terminated"] and r["failures"] == 0
+        assert abs(r["ratio"] - 1.0) < 1e-4, r               # the same problem: the same closed loop
+    checks = [c for c in doc["checks"] if c["task"] == case]
+    assert {c["a"] for c in checks} == labels and all(c["b"] == "exact DeePC problem in g (DAQP)" for c in checks)
+    goals = [g for g in doc["goals"] if g["task"] == case]
+    assert len(goals) == 3 and all(g["met"] is not None for g in goals)
 
 
 def test_grid_time_is_split_into_phases_that_add_up(smoke):

@@ -208,6 +208,16 @@ class Controller(abc.ABC):
             self.options._validate(self._where)
         if not isinstance(task, Task):
             raise DataError(f"{self._where}: task: expected an idcontrol Task, received {type(task).__name__}")
+        self.model, self.task = self._check_model(model, task), task
+        self.history: list[StepInfo] = []
+        self._warned = False
+        self._set_target()
+        self._setup()
+        self.reset()
+
+    def _check_model(self, model, task: Task):
+        """The model the controller is built on, checked against ``task`` (a direct controller builds its
+        predictor from data here instead)."""
         for attr in ("n_x", "n_u", "predict", "linearize", "steady_state"):
             if not hasattr(model, attr):
                 raise IncompatibleError(f"{self._where}: model: expected an idcontrol Model (with {attr}), "
@@ -216,12 +226,7 @@ class Controller(abc.ABC):
             raise IncompatibleError(f"{self._where}: the task is for n_x={task.n_x}, n_u={task.n_u} but the model "
                                     f"{getattr(model, 'name', type(model).__name__)!r} has n_x={model.n_x}, "
                                     f"n_u={model.n_u}")
-        self.model, self.task = model, task
-        self.history: list[StepInfo] = []
-        self._warned = False
-        self._set_target()
-        self._setup()
-        self.reset()
+        return model
 
     # --- to implement ----------------------------------------------------------------------
     @abc.abstractmethod
@@ -271,8 +276,13 @@ class Controller(abc.ABC):
     def _set_target(self) -> None:
         """The target of the model and task given to ``__init__`` (warns when it is inexact or out of bounds)."""
         self.lifted = bool(self._lifted_space())
-        self.target = Target.compute(self.model, self.task, lifted=self.lifted, tracking=self._tracking,
-                                     where=self._where, warn=True)
+        self.target = self._compute_target(self.model, self.task, warn=True)
+
+    def _compute_target(self, model, task: Task, *, previous: Target | None = None, warn: bool = False) -> Target:
+        """The :class:`~idcontrol.control.target.Target` of ``(model, task)`` (a controller built from data
+        computes it from its data's predictor instead)."""
+        return Target.compute(model, task, lifted=self.lifted, tracking=self._tracking, where=self._where,
+                              previous=previous, warn=warn)
 
     @property
     def x_s(self) -> np.ndarray:
@@ -385,8 +395,7 @@ class Controller(abc.ABC):
                 warnings.simplefilter("ignore")
                 target = self.target.input_shifted(model) if task is self.task else None
                 if target is None:
-                    target = Target.compute(model, task, lifted=self.lifted, tracking=self._tracking,
-                                            where=self._where, previous=self.target)
+                    target = self._compute_target(model, task, previous=self.target)
         except (IdcontrolError,) + NUMERICAL_ERRORS:
             return False
         self.model, self.task, self.target = model, task, target
