@@ -27,7 +27,7 @@ import time
 import warnings
 
 import idcontrol as ic
-from idcontrol.experiment import Experiment, collect_training_data, make_task, task_x0
+from idcontrol.experiment import Experiment, collect_training_data, make_task
 
 MISMATCH = {"cart": {"mass": 1.15}, "pendulum": {"masspole": 0.13}}
 CASES = [("cart", "cart_tracking", "dmdc", "mpc"), ("cart", "cart_tracking", "sindyc", "mpc"),
@@ -37,7 +37,7 @@ CASES = [("cart", "cart_tracking", "dmdc", "mpc"), ("cart", "cart_tracking", "si
 N_STEPS = 200
 
 
-def _run(plant, task_name, task, model, data, controller, offset_free):
+def _run(plant, task, model, data, controller, offset_free):
     """Seconds per step of one closed loop on fresh objects, and the mean target-update time (s)."""
     ctrl = ic.make_controller(controller, model, task, offset_free=offset_free)
     est = ic.make_estimator("kf", model, data=data, disturbance="input") if offset_free else None
@@ -52,7 +52,7 @@ def _run(plant, task_name, task, model, data, controller, offset_free):
             return ok
         ctrl.update_model = timed
     t0 = time.perf_counter()
-    ic.run_closed_loop(env, ctrl, task, n_steps=N_STEPS, seed=0, x0=task_x0(task_name), estimator=est)
+    ic.run_closed_loop(env, ctrl, task, n_steps=N_STEPS, seed=0, estimator=est)    # from the task's start
     per_step = (time.perf_counter() - t0) / N_STEPS
     return per_step, (sum(updates) / N_STEPS if updates else 0.0)
 
@@ -69,11 +69,11 @@ def main(argv=None):
         data = collect_training_data(exp)
         model = ic.identify(identifier, data)
         task = make_task(exp)
-        _run(plant, task_name, task, model, data, controller, True)        # first-call costs (CasADi, imports) out
+        _run(plant, task, model, data, controller, True)        # first-call costs (CasADi, imports) out
         plain, free, upd = [], [], []
         for _ in range(args.repeats):
-            plain.append(_run(plant, task_name, task, model, data, controller, False)[0])
-            f, u = _run(plant, task_name, task, model, data, controller, True)
+            plain.append(_run(plant, task, model, data, controller, False)[0])
+            f, u = _run(plant, task, model, data, controller, True)
             free.append(f)
             upd.append(u)
         p, f, u = (statistics.median(v) for v in (plain, free, upd))

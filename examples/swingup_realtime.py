@@ -33,7 +33,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 import idcontrol as ic
-from idcontrol.experiment import collect_training_data, task_x0
+from idcontrol.experiment import collect_training_data
 from idcontrol.scenarios import swingup
 
 #: label -> NMPC options (on top of max_iter=1000 for the cold first solve)
@@ -65,9 +65,7 @@ def _loop(model, options: dict, seed: int):
     task = ic.control.TASKS[swingup.TASK]()
     ctrl = ic.make_controller("nmpc", model, task, max_iter=1000, **options)
     env = ic.make_env(swingup.PLANT, max_steps=N_STEPS)
-    res = ic.run_closed_loop(env, ctrl, task, n_steps=N_STEPS, seed=seed,
-                             x0=task_x0(swingup.TASK))
-    return res
+    return ic.run_closed_loop(env, ctrl, task, n_steps=N_STEPS, seed=seed)    # from the task's start
 
 
 def run_one(model_name: str, seed: int, configs: list[str]) -> list[dict]:

@@ -21,60 +21,54 @@ from . import signals
 from .closed_loop import run_closed_loop
 from .control import CONTROLLERS, TASKS, make_controller
 from .data import collect
-from .envs import PLANT_SPECS, PLANTS, make_env
+from .envs import PLANTS, make_env, plant_spec
 from .errors import ConfigError, IdcontrolError, IncompatibleError, check_name
 from .estimation import ESTIMATORS, make_estimator
 from .evaluation import evaluate_model
 from .models import IDENTIFIERS, identify
 from .signals import SIGNALS
 
-#: default excitation per plant: open loop on the (stable) cart, closed loop on the pendulum
-DEFAULT_SIGNAL_OPTIONS = {
-    "cart": {"prbs": {"amplitude": 10.0}},
-    "pendulum": {"prbs": {"amplitude": 3.0, "min_hold": 3}},
-}
-
-#: what one unit of `train_noise` / `noise` means per plant: a scale per state
-#: (the half-range the task allows), so 0.01 is "1 % of the state range"
-STATE_SCALES = {"cart": (30.0, 10.0), "pendulum": (3.0, 2.0, 0.42, 2.0)}
-
 #: lifted-space controllers need a model that is linear in a lifted space
 _LIFTED_ONLY = {"koopman_mpc"}
 _LIFTED_IDENTIFIERS = {"dmdc", "edmdc"}
-
-#: preset closed-loop starts (x0) per task preset
-TASK_X0 = {"cart": (0.0, 0.0), "pendulum": (0.0, 0.0, 0.1, 0.0), "pendulum_hard": (0.0, 0.0, 0.3, 0.0)}
 
 
 @dataclass(frozen=True)
 class Experiment:
     """What to run.
 
+    The plant's facts come from its :class:`~idcontrol.envs.PlantSpec`: the default
+    options of the signal, the scale of each state (what one unit of noise is) and
+    whether the data is recorded in closed loop.
+
     Attributes
     ----------
-    plant : {"cart", "pendulum"}
+    plant : str
+        A registered plant (``ic.envs.PLANTS``): "cart", "pendulum", "pendulum_swingup", ...
     task : str
         Task preset name (``ic.control.TASKS``): "cart", "pendulum", "pendulum_hard",
         "cart_tracking", "pendulum_tracking", ...
     task_options : dict
         Keyword options of the task preset (``{"horizon": 80}``).
     signal : str
-        Excitation signal name (``ic.signals.SIGNALS``); on the pendulum it is the
-        dither of a closed-loop excitation.
+        Excitation signal name (``ic.signals.SIGNALS``); on a plant whose spec sets
+        ``closed_loop_excitation`` (the pendulum) it is the dither of a closed-loop excitation.
     signal_options : dict
-        Options of the signal; default per plant (:data:`DEFAULT_SIGNAL_OPTIONS`).
+        Options of the signal, merged over the plant's defaults
+        (:meth:`PlantSpec.signal_defaults <idcontrol.envs.PlantSpec.signal_defaults>`).
     n_train : int
         Training samples (transitions) recorded.
     n_episodes : int
         Episodes the training samples are split into.
     train_noise : float
-        Measurement noise on the training data, as a fraction of each state's scale.
+        Measurement noise on the training data, as a fraction of each state's scale
+        (:meth:`PlantSpec.state_scale <idcontrol.envs.PlantSpec.state_scale>`).
     identifier, identifier_options, controller, controller_options
         What ``ic.identify`` and ``ic.make_controller`` get.
     n_steps : int
         Closed-loop steps.
     x0 : tuple or None
-        Closed-loop initial state (default: the task preset's).
+        Closed-loop initial state; None (default): the task preset's start (``Task.x0``).
     noise : float
         Closed-loop measurement noise, fraction of each state's scale.
     mismatch : dict
@@ -214,13 +208,13 @@ def make_task(exp: Experiment):
 
 
 def _scales(plant: str, n_x: int) -> np.ndarray:
-    return np.asarray(STATE_SCALES.get(plant, (1.0,) * n_x), dtype=float)
+    return plant_spec(plant).state_scale(n_x)
 
 
 def collect_training_data(exp: Experiment, env=None):
     """The training data set of ``exp``: ``n_train`` samples in ``n_episodes`` episodes."""
-    opts = {**DEFAULT_SIGNAL_OPTIONS.get(exp.plant, {}).get(exp.signal, {}), **exp.signal_options}
-    sig = signals.make_signal(exp.signal, **opts)
+    spec = plant_spec(exp.plant)
+    sig = signals.make_signal(exp.signal, **{**spec.signal_defaults(exp.signal), **exp.signal_options})
     base_env = env or make_env(exp.plant)
     n_x = base_env.unwrapped.n_x
     noisy = exp.train_noise > 0
@@ -232,7 +226,7 @@ def collect_training_data(exp: Experiment, env=None):
                           measurement_noise=exp.train_noise * _scales(exp.plant, n_x) if noisy else 0.0,
                           noise_seed=seed + 17 if noisy else None)
         policy = sig
-        if exp.plant == "pendulum":
+        if spec.closed_loop_excitation:
             policy = signals.closed_loop_excitation(ep_env, dither=sig)
         trajs.append(collect(ep_env, policy, n_steps=per_episode, seed=seed))
     return trajs
@@ -290,17 +284,6 @@ def run_experiment(exp: Experiment, *, oracle=None, evaluate: bool = True, catch
         return ExperimentResult(experiment=exp, error=reason, wall_time=time.perf_counter() - t0)
 
 
-def task_x0(task: str):
-    """The closed-loop start of a task preset: :data:`TASK_X0`, else its plant's ``PlantSpec.task_x0``
-    (None: the plant's own reset)."""
-    if task in TASK_X0:
-        return TASK_X0[task]
-    for spec in PLANT_SPECS.values():
-        if task in spec.task_x0:
-            return spec.task_x0[task]
-    return None
-
-
 def _estimator(exp: Experiment, model, data):
     """The estimator of ``exp`` on ``model``: covariances from the training data, or, for the
     true model (no data), the known closed-loop measurement noise as ``R_v``."""
@@ -315,8 +298,8 @@ def _estimator(exp: Experiment, model, data):
 
 def _closed_loop(exp: Experiment, ctrl, task, estimator=None):
     env = make_env(exp.plant, **exp.mismatch, max_steps=max(exp.n_steps, 1))
-    x0 = exp.x0 if exp.x0 is not None else task_x0(exp.task)
     n_x = env.unwrapped.n_x
-    return run_closed_loop(env, ctrl, task, n_steps=exp.n_steps, seed=exp.seed, x0=x0,
+    # x0 None: run_closed_loop starts from the task's own start
+    return run_closed_loop(env, ctrl, task, n_steps=exp.n_steps, seed=exp.seed, x0=exp.x0,
                            measurement_noise=exp.noise * _scales(exp.plant, n_x), estimator=estimator,
                            labels={"identifier": exp.identifier, "signal": exp.signal, "task": exp.task})

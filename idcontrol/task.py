@@ -8,11 +8,15 @@ models compare like with like.
 This module sits in the bottom layer (it needs only :mod:`idcontrol.errors`) so that a
 plant's file can declare its task presets next to the plant (see
 :mod:`idcontrol.envs.registry`); ``idcontrol.control.Task`` and ``ic.Task`` are this class.
+:func:`task_preset` marks such a preset: its keyword options are checked where they enter.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
+import inspect
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
 
@@ -21,7 +25,7 @@ import numpy as np
 from .errors import DataError, ShapeError, as_array, check_options
 from .reference import Reference
 
-__all__ = ["Task"]
+__all__ = ["Task", "task_preset", "preset_options"]
 
 # Relative tolerance of the symmetry / definiteness checks of the weights.
 _SYM_TOL = 1e-9
@@ -109,6 +113,11 @@ class Task:
         closed-loop cost is taken about ``reference.at(t_k)`` at each step; ``x_ref``
         stays the task's nominal point (the reference at t = 0 unless given).  None: a
         regulation task about the constant ``x_ref``.
+    x0 : ndarray, shape (n_x,) or None
+        Where a closed-loop run of the task starts, state units: every preset sets it (the
+        cart at rest at 0 for ``cart``, on the reference for a tracking task).
+        :func:`~idcontrol.closed_loop.run_closed_loop` starts there unless given an
+        ``x0=`` of its own; None: the plant's own reset decides.
     """
 
     x_ref: Any
@@ -124,6 +133,7 @@ class Task:
     tracked: Any = None
     name: str = ""
     reference: Any = None
+    x0: Any = None
 
     def __post_init__(self):
         x_ref = as_array("Task.x_ref", self.x_ref)
@@ -182,6 +192,9 @@ class Task:
             i = int(np.argmax(bad))
             raise DataError(f"Task.x_ref: expected tracked components inside [x_min, x_max], received "
                             f"x_ref[{i}] = {self.x_ref[i]} outside [{self.x_min[i]}, {self.x_max[i]}]")
+        # The start: any finite state (a run may start outside the state bounds on purpose).
+        if self.x0 is not None:
+            set_("x0", _frozen(as_array("Task.x0", self.x0, shape=(n_x,))))
 
     # --- dimensions --------------------------------------------------------------------------
     @property
@@ -258,3 +271,68 @@ class Task:
         with np.printoptions(precision=4, suppress=True):
             return (f"Task(name={self.name!r}, x_ref={self.x_ref}, horizon={self.horizon}, "
                     f"u=[{self.u_min}, {self.u_max}], x=[{self.x_min}, {self.x_max}])")
+
+
+# --- task presets ------------------------------------------------------------------------------
+
+def task_preset(fn: Callable[..., Task] | None = None, *, extends: Callable[..., Task] | None = None,
+                fixes: Iterable[str] = ()):
+    """Mark ``fn`` as a task preset: a keyword it does not take raises :class:`~idcontrol.errors.OptionError`.
+
+    The message names the bad keyword and the valid ones (``cart_task() got unknown
+    option(s) 'horizn'; valid options: ...``), instead of Python's bare ``TypeError``.
+
+    Parameters
+    ----------
+    fn : callable returning a Task
+        The preset.  Its valid keywords are its named parameters.
+    extends : callable, optional
+        The preset ``fn`` passes its ``**options`` on to: that preset's valid keywords are
+        ``fn``'s too (``cart_tracking_task(**options)`` calls ``cart_task``).
+    fixes : iterable of str
+        Keywords of ``extends`` that ``fn`` sets itself, so a caller may not.
+
+    Returns
+    -------
+    callable
+        ``fn`` with the check, and ``options``: the frozenset of its valid keywords (None
+        when it takes ``**options`` without saying where they go: then nothing is checked).
+
+    Examples
+    --------
+    >>> @task_preset(extends=cart_task, fixes=("goal_position",))
+    ... def shuttle_task(amplitude=2.0, **options):
+    ...     return cart_task(0.0, **options).with_(name="shuttle")
+    """
+    def wrap(f):
+        if getattr(f, "is_task_preset", False):
+            return f
+        params = inspect.signature(f).parameters.values()
+        own = {p.name for p in params if p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)}
+        forwards = any(p.kind is p.VAR_KEYWORD for p in params)
+        inherited = preset_options(extends) if extends is not None else None
+        if not forwards:
+            valid = frozenset(own)
+        elif inherited is not None:
+            valid = frozenset(own | (set(inherited) - set(fixes)))
+        else:
+            valid = None
+
+        @functools.wraps(f)
+        def preset(*args, **options):
+            if valid is not None:
+                check_options(f.__name__, options, valid)
+            return f(*args, **options)
+
+        preset.options = valid
+        preset.is_task_preset = True
+        return preset
+
+    return wrap if fn is None else wrap(fn)
+
+
+def preset_options(preset: Callable[..., Task]) -> frozenset[str] | None:
+    """The keywords a task preset takes (:func:`task_preset`); None when they cannot be told."""
+    if getattr(preset, "is_task_preset", False):
+        return preset.options
+    return task_preset(preset).options

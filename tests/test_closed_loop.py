@@ -128,6 +128,50 @@ def test_pendulum_termination_and_cost_ratio():
     assert up.with_oracle(up).metrics.cost_ratio == 1.0
 
 
+def test_a_run_starts_from_the_tasks_start_unless_told_otherwise():
+    """task.x0 when no x0 is given; an explicit x0 (or reset state) wins; no start: the plant's own reset."""
+    pend = Task(x_ref=[0, 0, 0, 0], Q=np.eye(4), R=[[0.1]], u_min=[-10], u_max=[10])
+    A, B = ic.identify("true", plant="pendulum").linearize(np.zeros(4), np.zeros(1))
+    K = ic.signals.stabilizing_gain(A, B)
+    env = ic.make_env("pendulum")
+    started = pend.with_(x0=[0.2, 0.0, 0.05, 0.0])
+    assert ic.run_closed_loop(env, Gain(K, started), started, n_steps=3, seed=0).x[0].tolist() == [0.2, 0, 0.05, 0]
+    explicit = ic.run_closed_loop(env, Gain(K, started), started, n_steps=3, seed=0, x0=[0.0, 0.0, -0.1, 0.0])
+    assert explicit.x[0].tolist() == [0.0, 0.0, -0.1, 0.0]
+    by_reset = ic.run_closed_loop(env, Gain(K, started), started, n_steps=3, seed=0,
+                                  reset_options={"state": [0.0, 0.1, 0.0, 0.0]})
+    assert by_reset.x[0].tolist() == [0.0, 0.1, 0.0, 0.0]
+    # without a start: the plant's seeded reset, as a plain reset gives it
+    drawn = ic.run_closed_loop(env, Gain(K, pend), pend, n_steps=3, seed=5).x[0]
+    np.testing.assert_array_equal(drawn, ic.make_env("pendulum").reset(seed=5)[1]["state"])
+    assert np.any(drawn != 0)
+
+
+def test_the_tracking_preset_starts_on_its_reference_and_a_ruler_costs_what_the_benchmark_says():
+    """``run_closed_loop(env, ctrl, TASKS["cart_tracking"]())``, as the README runs it, is the benchmark's cell:
+    the cart starts on the reference, and the true model with the cart mass x1.3 costs about 1.13 times the
+    oracle (the benchmark's ruler row); from rest the same ruler would look far better than it is."""
+    from idcontrol.experiment import Experiment, run_experiment
+    task = ic.control.TASKS["cart_tracking"]()
+    env = ic.make_env("cart")
+    oracle = ic.run_closed_loop(env, ic.make_controller("mpc", ic.identify("true", plant="cart"), task), task,
+                                n_steps=200)
+    ruler = ic.identify("true", plant=ic.make_env("cart", mass=1.3))
+    res = ic.run_closed_loop(env, ic.make_controller("mpc", ruler, task), task, n_steps=200, oracle=oracle)
+    assert res.x[0].tolist() == [2.5, 0.0]
+    np.testing.assert_allclose(res.x[0], task.reference.at(0.0), atol=1e-12)
+    assert 1.10 < res.metrics.cost_ratio < 1.17
+    cell = run_experiment(Experiment(plant="cart", task="cart_tracking", identifier="true",
+                                     identifier_options={"param_scale": {"mass": 1.3}}, controller="mpc",
+                                     n_steps=200), evaluate=False, catch=False)
+    assert cell.cost_ratio == pytest.approx(res.metrics.cost_ratio, rel=1e-9)
+    rest_oracle = ic.run_closed_loop(env, ic.make_controller("mpc", ic.identify("true", plant="cart"), task), task,
+                                     n_steps=200, x0=[0.0, 0.0])
+    from_rest = ic.run_closed_loop(env, ic.make_controller("mpc", ruler, task), task, n_steps=200, x0=[0.0, 0.0],
+                                   oracle=rest_oracle)
+    assert from_rest.metrics.cost_ratio < 1.05
+
+
 def test_invalid_actions_are_replaced_and_counted():
     task = cart_task()
     res = ic.run_closed_loop(ic.make_env("cart"), Gain([3.0, 3.0], task, nan_after=10), task, n_steps=30)

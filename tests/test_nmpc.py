@@ -126,10 +126,9 @@ def test_nmpc_jit_gives_the_same_inputs(plant):
 def test_hard_pendulum_task_separates_the_controllers(plant):
     """pendulum_hard: NMPC keeps the pole up inside the bounds, the saturated LQR lets it fall."""
     from idcontrol.control import pendulum_hard_task
-    from idcontrol.experiment import TASK_X0
     env, true, _, _ = plant
     task = pendulum_hard_task()
-    x0 = np.array(TASK_X0["pendulum_hard"])
+    x0 = task.x0
     nmpc = rollout(env, make_controller("nmpc", true, task), task, x0, 250)
     lqr = rollout(env, make_controller("lqr", true, task), task, x0, 250)
     assert not nmpc.terminated and np.all(task.violation(nmpc.x) < 1e-3) and abs(nmpc.x[-1, 0] - 2.5) < 0.02

@@ -68,11 +68,11 @@ class TankEnv(PlantEnv):
 
 def tank_task(level: float = 3.0, horizon: int = 20) -> ic.Task:
     return ic.Task(x_ref=[level], Q=[[1.0]], R=[[0.1]], u_min=[-2.0], u_max=[2.0], x_min=[-1.0], x_max=[5.0],
-                   horizon=horizon, name="tank")
+                   horizon=horizon, name="tank", x0=[0.5])
 
 
 TANK = PlantSpec("tank", TankEnv, "idcontrol_test/Tank-v0", "a leaky tank, dt = 0.1 s",
-                 tasks={"tank_fill": tank_task}, task_x0={"tank_fill": (0.0,)})
+                 tasks={"tank_fill": tank_task}, state_scales=(2.5,), signal_options={"prbs": {"amplitude": 1.5}})
 
 
 @pytest.fixture
@@ -147,7 +147,7 @@ def test_builtin_plants_declare_their_tasks_and_defaults():
     assert set(TASKS) >= {"cart", "pendulum", "pendulum_hard"}
     assert default_task("cart") == "cart" and default_task("pendulum") == "pendulum_hard"
     assert plant_spec("pendulum").closed_loop_excitation and not plant_spec("cart").closed_loop_excitation
-    assert plant_spec("pendulum").task_x0["pendulum_hard"] == (0.0, 0.0, 0.3, 0.0)
+    assert TASKS["pendulum_hard"]().x0.tolist() == [0.0, 0.0, 0.3, 0.0]
     assert ic.control.Task is ic.Task
     from idcontrol.task import Task
     assert Task is ic.Task

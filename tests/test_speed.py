@@ -19,7 +19,7 @@ from idcontrol import cli
 from idcontrol.control import TASKS, make_controller
 from idcontrol.speed import SAME_ANSWER_TOL, SECTIONS, SpeedConfig
 from idcontrol.speed.config import STATE_KINDS
-from idcontrol.speed.passes import Peer, PeerStep, closed_loop_states, passes, state_kinds, state_scales
+from idcontrol.speed.passes import Peer, PeerStep, closed_loop_states, passes, state_kinds
 from idcontrol.speed.sections import NMPC_FAST_CANDIDATES, supports
 
 LINEAR_TASK, NMPC_TASK = "cart", "pendulum_hard"
@@ -277,7 +277,7 @@ def test_noisy_states_are_the_noisy_measurements():
     model, task = ic.identify("true", plant="pendulum"), TASKS["pendulum"]()
     clean = closed_loop_states("mpc", model, task, "pendulum", 20, 0, 0.0)
     noisy = closed_loop_states("mpc", model, task, "pendulum", 20, 0, 0.01)
-    d0 = np.abs(noisy[0] - clean[0]) / state_scales("pendulum", 4)      # the same start, measured with noise
+    d0 = np.abs(noisy[0] - clean[0]) / ic.envs.plant_spec("pendulum").state_scale(4)  # the same start, with noise
     assert 0 < d0.max() < 0.05
     assert not np.allclose(noisy, clean)
 

@@ -98,12 +98,7 @@ def test_a_reduced_stress_run_counts_sound_and_broken_models_apart(monkeypatch):
 
     The pool keeps the true model and the broken ones (the identified models take long to fit)."""
     def fast_pool(plant, rng):
-        true = ic.identify("true", plant=plant)
-        A, B = true.linearize(np.zeros(true.n_x), np.zeros(true.n_u))
-        wrong = ic.models.LinearModel(A + 0.05 * np.eye(true.n_x), -0.5 * B, dt=true.dt)
-        wrong.name = "wrong_linear"
-        return {"true": true, "blows_up": stress._BlowUpModel(true, box=2.0 if plant == "pendulum" else 15.0),
-                "wrong_linear": wrong}
+        return {"true": ic.identify("true", plant=plant), **stress.broken_models(plant)}
     monkeypatch.setattr(stress, "_model_pool", fast_pool)
     res = stress.run_stress(StressConfig(total_steps=400, episode_steps=20, seed=3))
     assert res.nan_actions == 0 and res.out_of_bounds_actions == 0

@@ -38,7 +38,7 @@ def test_check_env_and_gymnasium_id():
     env = gym.make("idcontrol/CartPoleSwingUp-v0", masspole=0.3)
     assert type(env.unwrapped) is SwingUpEnv and env.unwrapped.params.masspole == 0.3
     assert ic.envs.default_task("pendulum_swingup") == "pendulum_swingup"
-    assert ic.envs.plant_spec("pendulum_swingup").task_x0["pendulum_swingup"] == (0.0, 0.0, math.pi, 0.0)
+    assert ic.control.TASKS["pendulum_swingup"]().x0.tolist() == [0.0, 0.0, math.pi, 0.0]
 
 
 def test_reset_hangs_down_with_a_seeded_perturbation():

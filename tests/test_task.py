@@ -62,6 +62,9 @@ def test_vector_weights_are_diagonals_and_scalar_bounds_broadcast():
     (dict(tracked=[1, 0]), "Task.tracked", "bool mask"),
     (dict(x_max=[0.5, np.inf]), "Task.x_ref", "outside"),
     (dict(name=3), "Task.name", "str"),
+    (dict(x0=[0.0, 0.0, 0.0]), "Task.x0", "shape (2)"),
+    (dict(x0=[0.0, np.nan]), "Task.x0", "finite"),
+    (dict(x0=[np.inf, 0.0]), "Task.x0", "finite"),
 ])
 def test_invalid_fields_are_named(changes, field, fragment):
     with pytest.raises((DataError, ShapeError)) as err:
@@ -152,6 +155,61 @@ def test_tasks_registry():
     for name, fn in TASKS.items():
         assert fn().name == name
     assert ic.Task is Task
+
+
+def test_a_task_carries_its_start_validated_and_read_only():
+    t = _task(x0=[2, 0])
+    assert t.x0.dtype == float and t.x0.tolist() == [2.0, 0.0] and not t.x0.flags.writeable
+    assert _task().x0 is None                                       # no start: the plant's reset decides
+    assert t.with_(horizon=5).x0.tolist() == [2.0, 0.0]             # kept through with_
+    assert t == _task(x0=[2.0, 0.0]) and t != _task() and t != _task(x0=[1.0, 0.0])
+
+
+def test_every_preset_starts_where_its_docstring_says_inside_the_plant():
+    starts = {"cart": [0.0, 0.0], "cart_tracking": [2.5, 0.0], "pendulum": [0.0, 0.0, 0.1, 0.0],
+              "pendulum_hard": [0.0, 0.0, 0.3, 0.0], "pendulum_tracking": [0.5, 0.0, 0.0, 0.0],
+              "pendulum_swingup": [0.0, 0.0, math.pi, 0.0]}
+    assert set(starts) == set(TASKS)
+    for name, fn in TASKS.items():
+        task = fn()
+        assert task.x0.tolist() == starts[name], name
+        plant = ic.make_env(ic.envs.task_plant(name)).unwrapped
+        assert not plant.terminates(task.x0), name
+        if task.reference is not None:      # a tracking task starts on its reference, also when it is moved
+            np.testing.assert_allclose(task.x0, task.reference.at(0.0), atol=1e-12)
+            moved = fn(amplitude=1.0)
+            np.testing.assert_allclose(moved.x0, moved.reference.at(0.0), atol=1e-12)
+
+
+@pytest.mark.parametrize("name", sorted(TASKS))
+def test_every_preset_rejects_an_unknown_keyword_naming_the_valid_ones(name):
+    preset = TASKS[name]
+    with pytest.raises(OptionError) as err:
+        preset(horizn=3)
+    message = str(err.value)
+    assert "'horizn'" in message and "valid options:" in message
+    valid = message.split("valid options: ")[1].split(", ")
+    assert "horizon" in valid and valid == sorted(preset.options)
+    for option in valid:                     # every option it lists is one it takes
+        assert preset(**{option: _A_VALID_VALUE[option]}).name == name, option
+
+
+#: a value every preset taking the option accepts
+_A_VALID_VALUE = {"Q": None, "R": None, "horizon": 7, "max_force": 9.0, "max_position": 30.0, "max_speed": None,
+                  "wall_margin": 0.25, "goal_position": 1.0, "amplitude": 0.4, "period": 3.0, "margin": 0.9,
+                  "theta_limit_deg": 24.0, "x_limit": 3.0, "x_target": 0.5, "angle_tol": 0.1, "deadline": 5.0,
+                  "rate_tol": 0.5}
+
+
+def test_a_preset_that_forwards_its_options_takes_its_bases_but_those_it_sets_itself():
+    tracking = TASKS["cart_tracking"]
+    assert {"amplitude", "period", "max_force", "Q"} <= tracking.options and "goal_position" not in tracking.options
+    assert tracking(max_force=5.0).u_max.tolist() == [5.0]
+    with pytest.raises(OptionError, match=r"cart_tracking_task\(\) got unknown option\(s\) 'goal_position'"):
+        tracking(goal_position=1.0)
+    with pytest.raises(OptionError, match=r"cart_task\(\) got unknown option\(s\) 'horizn'; valid options: Q, R, "
+                                          r"goal_position, horizon, max_force, max_position, max_speed, wall_margin$"):
+        cart_task(horizn=3)
 
 
 # --- the controller registry --------------------------------------------------------------------

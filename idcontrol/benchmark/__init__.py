@@ -28,10 +28,11 @@ Example
 
 from __future__ import annotations
 
+from ..envs import default_task  # the plant registry's: a plant's default task is a fact of its PlantSpec
 from ..provenance import VERSIONED_PACKAGES, library_versions, machine_info
 from ..results import RESULTS_FILE, CellResult
 from .compute import ComputedCell, OracleSummary, compute_cell
-from .config import BenchmarkConfig, default_config, default_task
+from .config import BenchmarkConfig, default_config
 from .executors import EXECUTORS
 from .grid import Cell, Grid, expand_grid
 from .record import RUN_FILE, load_results

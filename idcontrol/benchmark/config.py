@@ -17,7 +17,7 @@ from ..errors import ConfigError, check_name
 from ..models import IDENTIFIERS
 from ..signals import SIGNALS
 
-__all__ = ["BenchmarkConfig", "default_config", "default_task"]
+__all__ = ["BenchmarkConfig", "default_config"]
 
 #: Experiment fields a condition, a plant's options or an axis may set
 EXPERIMENT_OVERRIDES = ("task", "task_options", "signal", "signal_options", "n_train", "n_episodes", "train_noise",
@@ -85,8 +85,9 @@ class BenchmarkConfig:
         Optional axis of plant parameter changes in closed loop, ``({}, {"masspole": 0.13})``.
     plant_options : dict
         Plant name -> Experiment overrides for that plant (task preset, n_steps, x0,
-        n_train, ...); the task defaults to "cart" for the cart and "pendulum_hard"
-        (if that preset exists, else "pendulum") for the pendulum.
+        n_train, ...); the task defaults to the plant's ``PlantSpec.default_task``
+        (:func:`~idcontrol.envs.default_task`: "cart" for the cart, "pendulum_hard" for
+        the pendulum).
     signal_options, identifier_options, controller_options : dict
         Name -> options, for every cell using that name.  In ``plant_options`` and in
         a condition these keys also map a name to options, merged over these.
@@ -340,13 +341,6 @@ def _check_per_name(where, kind, value):
         _config_name(where, kind, name, valid)
         if not isinstance(opts, dict):
             raise ConfigError(f"{where}.{name}: expected a table of options, received {opts!r}")
-
-
-def default_task(plant: str) -> str:
-    """The task preset a plant gets unless ``plant_options`` says otherwise."""
-    if plant == "pendulum":
-        return "pendulum_hard" if "pendulum_hard" in TASKS else "pendulum"
-    return plant if plant in TASKS else next(iter(TASKS))
 
 
 def default_config(smoke: bool = False) -> BenchmarkConfig:

@@ -14,9 +14,10 @@ import dataclasses
 import itertools
 from dataclasses import dataclass
 
+from ..envs import default_task
 from ..errors import ConfigError, IncompatibleError
 from ..experiment import Experiment, check_compatible, make_task
-from .config import PER_NAME_OPTIONS, BenchmarkConfig, default_task
+from .config import PER_NAME_OPTIONS, BenchmarkConfig
 
 __all__ = ["Cell", "Grid", "expand_grid"]
 

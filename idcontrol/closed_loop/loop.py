@@ -90,7 +90,10 @@ def run_closed_loop(env, controller, task, n_steps: int = 300, seed: int | None 
     Other Parameters
     ----------------
     x0 : array-like
-        Initial state (idcontrol plants).
+        Initial state (idcontrol plants; any env whose reset takes ``options={"state": x0}``).
+        Default: the task's start ``task.x0`` (every preset has one) unless
+        ``reset_options`` names a ``"state"``; a task without a start leaves it to the
+        plant's own reset (the seed's draw).
     reset_options : dict
         Passed to ``env.reset(options=...)`` (other Gymnasium envs).
     measurement_noise : float or array-like
@@ -159,6 +162,8 @@ class _ClosedLoop:
             raise DataError("run_closed_loop: a state disturbance needs an idcontrol plant (with a settable state)")
         x0 = options.get("x0")
         self.reset_opts = dict(options.get("reset_options") or {})
+        if x0 is None and "state" not in self.reset_opts:
+            x0 = task.x0        # the task's start (None: the plant's reset decides)
         if x0 is not None:
             self.reset_opts["state"] = as_array("x0", x0, shape=(n_x,))
         self.env, self.controller, self.task, self.seed, self.dt = env, controller, task, seed, dt

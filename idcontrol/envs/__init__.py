@@ -26,6 +26,7 @@ from .registry import (
     default_task,
     plant_spec,
     register_plant,
+    task_plant,
     unregister_plant,
 )
 from .swingup import RuledTask, SwingUpEnv, SwingUpParams, UprightRule
@@ -62,5 +63,5 @@ __all__ = ["make_env", "Observe", "measures_state", "output_names_of",
            "CartEnv", "CartParams", "PendulumEnv", "PendulumParams", "PlantEnv", "LinearEnv",
            "LinearParams", "PLANTS",
            "PLANT_DESCRIPTIONS", "GYM_IDS", "PLANT_SPECS", "TASKS", "PlantSpec", "register_plant",
-           "unregister_plant", "plant_spec", "default_task", "cart_dynamics", "cart_dynamics_casadi",
+           "unregister_plant", "plant_spec", "default_task", "task_plant", "cart_dynamics", "cart_dynamics_casadi",
            "pendulum_dynamics", "pendulum_dynamics_casadi", "SwingUpEnv", "SwingUpParams", "UprightRule", "RuledTask"]

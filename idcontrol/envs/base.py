@@ -103,6 +103,10 @@ class PlantEnv(gym.Env):
         """Noise-free one-step map x_{k+1} = f(x_k, u_k), batched over leading axes."""
         return self._dynamics(np.asarray(x, dtype=float), np.asarray(u, dtype=float), self.params)[0]
 
+    def terminates(self, x) -> bool:
+        """True when the plant ends an episode in state ``x`` (n_x,) (the pole fallen, the cart off its track)."""
+        return bool(self._terminated(as_array("terminates: x", x, shape=(self.n_x,))))
+
     def casadi_dynamics(self, saturate: bool = True):
         """``casadi.Function(plant_name, [x, u], [x_next])`` of the true dynamics.
 

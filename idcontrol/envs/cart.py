@@ -9,7 +9,7 @@ from gymnasium import spaces
 
 from ..errors import DataError
 from ..reference import Reference
-from ..task import Task
+from ..task import Task, task_preset
 from .base import PlantEnv, make_params
 from .registry import PlantSpec
 
@@ -183,9 +183,12 @@ class CartEnv(PlantEnv):
 
 # --- task presets ------------------------------------------------------------------------------
 
+@task_preset
 def cart_task(goal_position: float = 29.0, max_position: float = 30.0, *, wall_margin: float = 0.25,
               max_force: float = 10.0, max_speed: float | None = None, horizon: int = 45, Q=None, R=None) -> Task:
     """The cart from rest at 0 to ``goal_position`` without touching the wall.
+
+    * Start (``x0``): at rest at 0.
 
     * Bounds: ``|force| <= max_force`` (the plant's clip, N).  The position must stay
       strictly below the wall: ``x_max[0] = max_position - wall_margin`` (29.75 m by
@@ -220,10 +223,11 @@ def cart_task(goal_position: float = 29.0, max_position: float = 30.0, *, wall_m
         R=np.array([[0.001]]) if R is None else R,
         u_min=[-max_force], u_max=[max_force],
         x_min=[-x_hi, -v_hi], x_max=[x_hi, v_hi],
-        horizon=horizon, name="cart",
+        horizon=horizon, name="cart", x0=[0.0, 0.0],
     )
 
 
+@task_preset(extends=cart_task, fixes=("goal_position",))
 def cart_tracking_task(amplitude: float = 2.5, period: float = 5.5, *, horizon: int = 60, **options) -> Task:
     """The cart follows ``x_ref(t) = amplitude cos(2 pi t / period)`` (and its velocity), from rest at ``amplitude``.
 
@@ -232,7 +236,7 @@ def cart_tracking_task(amplitude: float = 2.5, period: float = 5.5, *, horizon: 
     so the input does not saturate and the feed-forward the controller computes from
     its model decides the cost -- a wrong mass is a wrong feed-forward at every step
     (on the ``cart`` task any model with the right sign gives the same bang-bang input).
-    The start ``PLANT.task_x0["cart_tracking"] = (amplitude, 0)`` is on the reference.
+    The start ``x0 = (amplitude, 0)`` is on the reference.
 
     * Weights: ``Q = diag(1, 0.1)``, ``R = 0.01``: a tracking error of 0.1 m costs as
       much as 1 N of force.
@@ -245,7 +249,8 @@ def cart_tracking_task(amplitude: float = 2.5, period: float = 5.5, *, horizon: 
     options.setdefault("R", np.array([[0.01]]))
     base = cart_task(0.0, horizon=horizon, **options)
     reference = Reference.sines([0.0, 0.0], [amplitude, 0.0], period, phase=[np.pi / 2, 0.0], rates={0: 1})
-    return base.with_(x_ref=reference.at(0.0), reference=reference, name="cart_tracking")
+    return base.with_(x_ref=reference.at(0.0), reference=reference, name="cart_tracking",
+                      x0=[amplitude, 0.0])
 
 
 #: the cart's registry entry (registered in :mod:`idcontrol.envs`)
@@ -253,7 +258,6 @@ PLANT = PlantSpec(
     name="cart", env_class=CartEnv, gym_id="idcontrol/Cart-v0",
     description="frictionless double integrator between walls, dt = 1/30 s",
     tasks={"cart": cart_task, "cart_tracking": cart_tracking_task}, default_task="cart",
-    task_x0={"cart": (0.0, 0.0), "cart_tracking": (2.5, 0.0)},
     # the half-range a task allows, per state
     state_scales=(30.0, 10.0),
     # open loop on the (stable) cart

@@ -10,7 +10,7 @@ from gymnasium import spaces
 
 from ..errors import DataError
 from ..reference import Reference
-from ..task import Task
+from ..task import Task, task_preset
 from .base import PlantEnv, make_params
 from .registry import PlantSpec
 
@@ -182,10 +182,12 @@ class PendulumEnv(PlantEnv):
 
 # --- task presets ------------------------------------------------------------------------------
 
+@task_preset
 def pendulum_task(x_target: float = 1.0, *, x_limit: float = 3.0, theta_limit_deg: float = 24.0,
                   margin: float = 0.9, max_force: float = 10.0, horizon: int = 40, Q=None, R=None) -> Task:
     """Keep the pole upright while the cart moves to ``x_target``.
 
+    * Start (``x0``): the pole at 0.1 rad, the cart at rest at 0.
     * Bounds: ``|force| <= max_force`` (N); the cart position and the pole angle are
       bounded at ``margin`` (90 %) of the plant's termination thresholds (3 m, 24
       degrees), so a soft-constraint violation is visible before the episode ends.
@@ -207,14 +209,15 @@ def pendulum_task(x_target: float = 1.0, *, x_limit: float = 3.0, theta_limit_de
         R=np.array([[0.1]]) if R is None else R,
         u_min=[-max_force], u_max=[max_force],
         x_min=[-x_hi, -np.inf, -th_hi, -np.inf], x_max=[x_hi, np.inf, th_hi, np.inf],
-        horizon=horizon, name="pendulum",
+        horizon=horizon, name="pendulum", x0=[0.0, 0.0, 0.1, 0.0],
     )
 
 
+@task_preset(extends=pendulum_task)
 def pendulum_hard_task(x_target: float = 2.5, **options) -> Task:
     """The pendulum task where the constraints and the nonlinearity matter.
 
-    Start (``PLANT.task_x0["pendulum_hard"]``): the pole at 0.3 rad (17 degrees, 70 % of the
+    Start (``x0``): the pole at 0.3 rad (17 degrees, 70 % of the
     termination angle), the cart at rest at 0; target ``x = 2.5`` m, 0.2 m inside the
     2.7 m position bound; ``Q = diag(50, 1, 10, 1)``, ``R = 0.01``, horizon 40 (0.8 s);
     the other settings are those of :func:`pendulum_task`.  The optimal manoeuvre
@@ -231,15 +234,16 @@ def pendulum_hard_task(x_target: float = 2.5, **options) -> Task:
     options.setdefault("Q", np.diag([50.0, 1.0, 10.0, 1.0]))
     options.setdefault("R", np.array([[0.01]]))
     task = pendulum_task(x_target, **options)
-    return task.with_(name="pendulum_hard")
+    return task.with_(name="pendulum_hard", x0=[0.0, 0.0, 0.3, 0.0])
 
 
+@task_preset(extends=pendulum_task, fixes=("x_target",))
 def pendulum_tracking_task(amplitude: float = 0.5, period: float = 2.0, *, horizon: int = 100, **options) -> Task:
     """Keep the pole up while the cart follows ``x = amplitude cos(2 pi t / period)``.
 
     Like safe-control-gym's cart-pole tracking task: the cart position (and its
     velocity) follow a sinusoid, the pole angle and rate are held at 0.  Start
-    ``PLANT.task_x0["pendulum_tracking"] = (amplitude, 0, 0, 0)``, on the reference.
+    ``x0 = (amplitude, 0, 0, 0)``, on the reference.
     The weights and bounds are those of :func:`pendulum_task`
     (``Q = diag(10, 1, 10, 1)``, ``R = 0.1``, position 2.7 m, angle 21.6 degrees).
 
@@ -256,7 +260,8 @@ def pendulum_tracking_task(amplitude: float = 0.5, period: float = 2.0, *, horiz
     base = pendulum_task(0.0, horizon=horizon, **options)
     reference = Reference.sines([0.0, 0.0, 0.0, 0.0], [amplitude, 0.0, 0.0, 0.0], period,
                                 phase=[np.pi / 2, 0.0, 0.0, 0.0], rates={0: 1})
-    return base.with_(x_ref=reference.at(0.0), reference=reference, name="pendulum_tracking")
+    return base.with_(x_ref=reference.at(0.0), reference=reference, name="pendulum_tracking",
+                      x0=[amplitude, 0.0, 0.0, 0.0])
 
 
 #: the cart-pole's registry entry (registered in :mod:`idcontrol.envs`)
@@ -265,8 +270,6 @@ PLANT = PlantSpec(
     description="inverted pendulum on a cart, continuous force, dt = 0.02 s",
     tasks={"pendulum": pendulum_task, "pendulum_hard": pendulum_hard_task,
            "pendulum_tracking": pendulum_tracking_task}, default_task="pendulum_hard",
-    task_x0={"pendulum": (0.0, 0.0, 0.1, 0.0), "pendulum_hard": (0.0, 0.0, 0.3, 0.0),
-             "pendulum_tracking": (0.5, 0.0, 0.0, 0.0)},
     # the half-range a task allows, per state
     state_scales=(3.0, 2.0, 0.42, 2.0),
     # closed loop on the (unstable) pendulum: the signal is a dither on a stabilising feedback

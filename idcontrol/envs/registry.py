@@ -9,8 +9,14 @@ looks plants up by name:
 
 * :func:`idcontrol.make_env` and ``gymnasium.make(spec.gym_id)``;
 * ``identify("true", plant=name)`` and the oracle of every cost ratio;
-* the task presets, in ``ic.control.TASKS`` (one namespace for all plants);
-* the default task of the plant (:func:`default_task`), the CLI's ``list``.
+* the task presets, in ``ic.control.TASKS`` (one namespace for all plants), each with
+  its start (``Task.x0``) and its keywords checked (:func:`~idcontrol.task.task_preset`);
+* the default task of the plant (:func:`default_task`), the CLI's ``list``;
+* the experiment, the benchmark, the speed suite and the stress test, which read the
+  plant's facts from its spec and nowhere else: the scale of each state
+  (:meth:`PlantSpec.state_scale`), the default options of each excitation signal
+  (:meth:`PlantSpec.signal_defaults`) and whether data is recorded under a stabilising
+  feedback (``closed_loop_excitation``).
 
 >>> register_plant(PlantSpec("toy", ToyEnv, "mypkg/Toy-v0", "a toy plant",
 ...                          tasks={"toy": toy_task}))
@@ -30,11 +36,12 @@ from types import MappingProxyType
 from typing import Any
 
 import gymnasium as gym
+import numpy as np
 
 from ..errors import ConfigError, UnknownNameError, check_name
-from ..task import Task
+from ..task import Task, task_preset
 
-__all__ = ["PlantSpec", "register_plant", "unregister_plant", "plant_spec", "default_task", "PLANTS",
+__all__ = ["PlantSpec", "register_plant", "unregister_plant", "plant_spec", "default_task", "task_plant", "PLANTS",
            "PLANT_DESCRIPTIONS", "GYM_IDS", "TASKS", "PLANT_SPECS"]
 
 
@@ -57,21 +64,24 @@ class PlantSpec:
         One line for ``idcontrol list`` and the docs.
     tasks : mapping of str to callable
         Task presets: name -> function returning a :class:`~idcontrol.task.Task`
-        (keyword options allowed).  The names share one namespace across plants.
+        (keyword options allowed), with its start ``x0``.  The names share one namespace
+        across plants.  A function not marked with :func:`~idcontrol.task.task_preset`
+        is marked here, so an unknown keyword raises
+        :class:`~idcontrol.errors.OptionError`.
     default_task : str, optional
         The preset a benchmark or scenario uses for this plant unless told otherwise;
         default: the first of ``tasks``.
-    task_x0 : mapping of str to tuple of float
-        The closed-loop start of each preset (default: the origin).
     state_scales : tuple of float, optional
         One scale per state (the half-range a task allows): what one unit of relative
-        measurement noise means for this plant.  Default: ones.
+        measurement noise means for this plant (``Experiment.noise``,
+        ``Experiment.train_noise``).  Default: ones.
     signal_options : mapping of str to dict
         Default options of the excitation signals for this plant (signal name ->
-        options), e.g. ``{"prbs": {"amplitude": 10.0}}``.
+        options), e.g. ``{"prbs": {"amplitude": 10.0}}``; an experiment's own
+        ``signal_options`` are merged over them.
     closed_loop_excitation : bool
-        True for an open-loop unstable plant: data is collected under a stabilising
-        feedback with the signal as dither (``signals.closed_loop_excitation``).
+        True for an open-loop unstable plant: an experiment collects its data under a
+        stabilising feedback with the signal as dither (``signals.closed_loop_excitation``).
     """
 
     name: str
@@ -80,7 +90,6 @@ class PlantSpec:
     description: str
     tasks: Mapping[str, Callable[..., Task]] = field(default_factory=dict)
     default_task: str | None = None
-    task_x0: Mapping[str, tuple] = field(default_factory=dict)
     state_scales: tuple | None = None
     signal_options: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     closed_loop_excitation: bool = False
@@ -105,20 +114,18 @@ class PlantSpec:
             if not isinstance(task_name, str) or not callable(factory):
                 raise ConfigError(f"{where}({self.name!r}).tasks: expected name -> function returning a Task, "
                                   f"received {task_name!r} -> {factory!r}")
-        object.__setattr__(self, "tasks", MappingProxyType(dict(self.tasks)))
+        object.__setattr__(self, "tasks", MappingProxyType({k: task_preset(f) for k, f in self.tasks.items()}))
         if self.default_task is not None and self.default_task not in self.tasks:
             raise ConfigError(f"{where}({self.name!r}).default_task: expected one of {sorted(self.tasks)}, "
                               f"received {self.default_task!r}")
-        unknown = sorted(set(self.task_x0) - set(self.tasks))
-        if unknown:
-            raise ConfigError(f"{where}({self.name!r}).task_x0: expected keys among its tasks {sorted(self.tasks)}, "
-                              f"received {unknown}")
-        object.__setattr__(self, "task_x0", MappingProxyType({k: tuple(float(v) for v in x0)
-                                                              for k, x0 in self.task_x0.items()}))
         object.__setattr__(self, "signal_options", MappingProxyType({k: dict(v) for k, v
                                                                      in self.signal_options.items()}))
         if self.state_scales is not None:
-            object.__setattr__(self, "state_scales", tuple(float(s) for s in self.state_scales))
+            scales = np.asarray(self.state_scales, dtype=float)
+            if scales.ndim != 1 or not np.all(np.isfinite(scales) & (scales > 0)):
+                raise ConfigError(f"{where}({self.name!r}).state_scales: expected one finite scale > 0 per state, "
+                                  f"received {self.state_scales!r}")
+            object.__setattr__(self, "state_scales", tuple(float(s) for s in scales))
         if not isinstance(self.closed_loop_excitation, bool):
             raise ConfigError(f"{where}({self.name!r}).closed_loop_excitation: expected True or False, received "
                               f"{self.closed_loop_excitation!r}")
@@ -134,6 +141,23 @@ class PlantSpec:
         if self.default_task is not None:
             return self.default_task
         return next(iter(self.tasks), None)
+
+    def state_scale(self, n_x: int) -> np.ndarray:
+        """What one unit of relative noise is for each of the plant's ``n_x`` states, shape (n_x,).
+
+        ``state_scales``, or ones when the plant declares none.  Raises
+        :class:`~idcontrol.errors.ConfigError` when the declared scales are not ``n_x``.
+        """
+        if self.state_scales is None:
+            return np.ones(n_x)
+        if len(self.state_scales) != n_x:
+            raise ConfigError(f"PlantSpec({self.name!r}).state_scales: expected {n_x} scales (one per state of the "
+                              f"plant), received {len(self.state_scales)}")
+        return np.array(self.state_scales)
+
+    def signal_defaults(self, signal: str) -> dict[str, Any]:
+        """The plant's default options of excitation signal ``signal`` (empty when it declares none)."""
+        return dict(self.signal_options.get(signal, {}))
 
 
 # The registry's tables: mutated in place, so every module that imported one sees updates.
@@ -237,3 +261,12 @@ def default_task(plant: str) -> str:
         raise UnknownNameError(f"plant {plant!r} has no task presets; expected a plant with at least one of "
                                f"PlantSpec.tasks, received none")
     return name
+
+
+def task_plant(task: str) -> str:
+    """The name of the plant task preset ``task`` belongs to.
+
+    Raises :class:`~idcontrol.errors.UnknownNameError` for an unknown preset.
+    """
+    check_name("task", task, TASK_PLANTS)
+    return TASK_PLANTS[task]

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import DataError, as_array
-from ..task import Task
+from ..task import Task, task_preset
 from .pendulum import PendulumEnv, PendulumParams
 from .registry import PlantSpec
 
@@ -187,11 +187,12 @@ class RuledTask(Task):
 
 # --- task preset -----------------------------------------------------------------------------------
 
+@task_preset
 def swingup_task(*, x_limit: float = 3.0, margin: float = 0.8, max_force: float = 10.0, horizon: int = 120,
                  deadline: float = 5.0, angle_tol: float = 0.1, rate_tol: float = 0.5, Q=None, R=None) -> RuledTask:
     """Swing the pole up from hanging at rest and balance it upright with the cart at 0.
 
-    * Start (``PLANT.task_x0["pendulum_swingup"]``): hanging at rest, ``(0, 0, pi, 0)``.
+    * Start (``x0``): hanging at rest, ``(0, 0, pi, 0)``.
     * Reference: upright at rest at ``x = 0``.  The cost is on the continuous angle, so
       from pi either way round is equally far.
     * Bounds: ``|force| <= max_force`` (10 N); the cart within ``margin`` (80 %) of the
@@ -220,7 +221,7 @@ def swingup_task(*, x_limit: float = 3.0, margin: float = 0.8, max_force: float 
         R=np.array([[0.01]]) if R is None else R,
         u_min=[-max_force], u_max=[max_force],
         x_min=[-x_hi, -np.inf, -np.inf, -np.inf], x_max=[x_hi, np.inf, np.inf, np.inf],
-        horizon=horizon, name="pendulum_swingup",
+        horizon=horizon, name="pendulum_swingup", x0=[0.0, 0.0, math.pi, 0.0],
         success_rule=UprightRule(angle_tol=angle_tol, rate_tol=rate_tol, deadline=deadline),
     )
 
@@ -230,7 +231,6 @@ PLANT = PlantSpec(
     name="pendulum_swingup", env_class=SwingUpEnv, gym_id="idcontrol/CartPoleSwingUp-v0",
     description="cart-pole swing-up from hanging down, continuous angle, dt = 0.02 s",
     tasks={"pendulum_swingup": swingup_task}, default_task="pendulum_swingup",
-    task_x0={"pendulum_swingup": (0.0, 0.0, math.pi, 0.0)},
     # the half-range a task allows, per state (the angle covers the circle)
     state_scales=(2.4, 3.0, math.pi, 6.0),
     # stable about hanging, so excitation is applied in open loop; a PRBS only shakes the pole about

@@ -4,15 +4,18 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..experiment import TASK_X0
+from ..control import TASKS
 
 #: what one unit of measurement noise means on the pendulum: a scale per state (m, m/s, rad, rad/s)
 STATE_SCALES = (3.0, 2.0, 0.42, 2.0)
 
 
 def x0_of(cfg) -> tuple | None:
-    """The config's initial state, else its task preset's."""
-    return tuple(cfg.x0) if cfg.x0 is not None else TASK_X0.get(cfg.task)
+    """The config's initial state, else its task preset's start (``Task.x0``)."""
+    if cfg.x0 is not None:
+        return tuple(cfg.x0)
+    x0 = TASKS[cfg.task]().x0
+    return None if x0 is None else tuple(x0.tolist())
 
 
 def fmt_changes(changes: dict) -> str:

@@ -41,7 +41,7 @@ class Config:
     """Success rate (pole kept up) under measurement noise and plant parameter mismatch.
 
     A noise level is applied to the training data and in closed loop, as a fraction
-    of each state's scale (``experiment.STATE_SCALES``); a mismatch changes the
+    of each state's scale (the plant's ``PlantSpec.state_scales``); a mismatch changes the
     plant's parameters in closed loop only (the data is recorded on the nominal plant).
 
     Attributes

@@ -38,13 +38,11 @@ import numpy as np
 
 from ..closed_loop import run_closed_loop
 from ..control import TASKS, make_controller
-from ..data import collect
-from ..envs import make_env
-from ..errors import ConfigError, IdcontrolError, check_positive
-from ..experiment import STATE_SCALES, TASK_X0
+from ..envs import default_task, make_env, plant_spec, task_plant
+from ..errors import ConfigError, IdcontrolError, check_name, check_positive
+from ..experiment import Experiment, collect_training_data
 from ..models import LinearModel, identify
 from ..models.base import Model
-from ..signals import PRBS, closed_loop_excitation
 from .common import check_positive_ints, check_workers, cli_main, prepare_out, table, write_json
 
 NAME = "stress"
@@ -52,14 +50,17 @@ DESCRIPTION = "randomised closed-loop stress test: no NaN, no input outside its 
 
 
 class _BlowUpModel(Model):
-    """Wraps a model; its prediction is NaN wherever |x| leaves a box (a model that blows up)."""
+    """Wraps a model; its prediction is NaN wherever |x| leaves a box (a model that blows up).
+
+    ``box`` is one half-width per state (or one for all), in state units."""
 
     name = "blows_up"
 
-    def __init__(self, inner: Model, box: float):
+    def __init__(self, inner: Model, box):
         super().__init__(dt=inner.dt, n_x=inner.n_x, n_u=inner.n_u, state_names=inner.state_names,
                          input_names=inner.input_names)
-        self.inner, self.box = inner, box
+        self.inner = inner
+        self.box = np.broadcast_to(np.asarray(box, dtype=float), (inner.n_x,)).copy()
 
     def _predict(self, x, u):
         out = self.inner.predict(x, u)
@@ -68,7 +69,7 @@ class _BlowUpModel(Model):
 
     def _casadi_expr(self, x, u):
         import casadi as ca
-        nan_if_out = ca.if_else(ca.mmax(ca.fabs(x)) > self.box, np.nan, 0.0)
+        nan_if_out = ca.if_else(ca.mmax(ca.fabs(x) - ca.DM(self.box)) > 0, np.nan, 0.0)
         return self.inner.casadi_step()(x, u) + nan_if_out
 
 
@@ -83,17 +84,25 @@ class StressConfig:
     episode_steps : int
         Steps per episode.
     noise_levels : list of float
-        Measurement noise, fraction of each state's scale.
+        Measurement noise, fraction of each state's scale (``PlantSpec.state_scale``).
+    tasks : list of str
+        Task presets drawn from (``ic.control.TASKS``): an episode draws a plant among
+        theirs, then one of that plant's presets here.
     seed : int
     """
 
     total_steps: int = 10_000
     episode_steps: int = 100
     noise_levels: list[float] = field(default_factory=lambda: [0.0, 0.01, 0.05, 0.2])
+    tasks: list[str] = field(default_factory=lambda: ["cart", "pendulum", "pendulum_hard"])
     seed: int = 0
 
     def __post_init__(self):
         check_positive_ints(self, "total_steps", "episode_steps")
+        if not isinstance(self.tasks, list) or not self.tasks:
+            raise ConfigError(f"tasks: expected a non-empty list of task presets, received {self.tasks!r}")
+        for task in self.tasks:
+            check_name("task", task, TASKS)
         if not self.noise_levels:
             raise ConfigError("noise_levels: expected at least one level, received []")
         for level in self.noise_levels:
@@ -296,31 +305,53 @@ class StressResult:
 Result = StressResult
 
 
-def _model_pool(plant: str, rng) -> dict[str, Model]:
-    env = make_env(plant)
-    if plant == "cart":
-        data = [collect(env, PRBS(amplitude=10.0), n_steps=300, seed=int(rng.integers(1e6)))]
-    else:
-        data = [collect(env, closed_loop_excitation(env, dither=PRBS(amplitude=3.0, min_hold=3)), n_steps=400,
-                        seed=int(rng.integers(1e6))) for _ in range(2)]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        pool = {name: identify(name, data) for name in ("dmdc", "edmdc", "sindyc", "mlp")}
+def broken_models(plant: str) -> dict[str, Model]:
+    """The deliberately broken models of ``plant``, built on its true model.
+
+    ``blows_up`` predicts NaN once a state leaves half its scale (``PlantSpec.state_scale``:
+    inside what a task allows, outside most of the data); ``wrong_linear`` is the
+    linearisation at the origin made unstable, with the input's sign reversed.
+    """
     true = identify("true", plant=plant)
-    pool["true"] = true
-    pool["blows_up"] = _BlowUpModel(true, box=2.0 if plant == "pendulum" else 15.0)
     A, B = true.linearize(np.zeros(true.n_x), np.zeros(true.n_u))
     wrong = LinearModel(A + 0.05 * np.eye(true.n_x), -0.5 * B, dt=true.dt)  # unstable and wrong-signed input
     wrong.name = "wrong_linear"
-    pool["wrong_linear"] = wrong
+    return {"blows_up": _BlowUpModel(true, box=0.5 * plant_spec(plant).state_scale(true.n_x)),
+            "wrong_linear": wrong}
+
+
+def _model_pool(plant: str, rng) -> dict[str, Model]:
+    """The identified models (from 2 x 400 samples of the plant's own excitation), the true one, the broken ones."""
+    exp = Experiment(plant=plant, task=default_task(plant), n_train=800, n_episodes=2, seed=int(rng.integers(1e6)))
+    data = collect_training_data(exp)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        pool = {name: identify(name, data) for name in ("dmdc", "edmdc", "sindyc", "mlp")}
+    pool["true"] = identify("true", plant=plant)
+    pool.update(broken_models(plant))
     return pool
+
+
+def random_start(env, task, rng) -> np.ndarray:
+    """The task's start moved by up to 30 % of each state's scale (also outside the state bounds), drawn
+    from ``rng``; halved towards the task's start until the plant does not terminate there."""
+    plant = env.unwrapped
+    scales = plant_spec(plant.plant_name).state_scale(plant.n_x)
+    x0 = np.zeros(plant.n_x) if task.x0 is None else np.asarray(task.x0, dtype=float)
+    step = rng.uniform(-1, 1, plant.n_x) * 0.3 * scales
+    for _ in range(30):
+        if not plant.terminates(x0 + step):
+            break
+        step = 0.5 * step
+    return x0 + step
 
 
 def run_stress(config: StressConfig = StressConfig(), progress: bool = False) -> StressResult:
     """Run the stress test and return its counts (``progress``: a count line on stdout)."""
     rng = np.random.default_rng(config.seed)
-    pools = {p: _model_pool(p, rng) for p in ("cart", "pendulum")}
-    tasks = {"cart": ["cart"], "pendulum": ["pendulum", "pendulum_hard"]}
+    plants = list(dict.fromkeys(task_plant(t) for t in config.tasks))
+    tasks = {p: [t for t in config.tasks if task_plant(t) == p] for p in plants}
+    pools = {p: _model_pool(p, rng) for p in plants}
     counts = dict(steps=0, episodes=0, nan_actions=0, out_of_bounds_actions=0, fallback_steps=0, failed_solves=0,
                   terminated_episodes=0, nan_proposals=0, out_of_bounds_proposals=0, solver_exceptions=0,
                   build_errors=0, sound_bad_proposals=0, clipped_steps=0, replaced_actions=0)
@@ -329,7 +360,7 @@ def run_stress(config: StressConfig = StressConfig(), progress: bool = False) ->
     controllers_built: dict[tuple, object] = {}
     t0 = time.perf_counter()
     while counts["steps"] < config.total_steps:
-        plant = str(rng.choice(["cart", "pendulum"]))
+        plant = str(rng.choice(plants))
         model_name = str(rng.choice(sorted(pools[plant])))
         model = pools[plant][model_name]
         kinds = ["lqr", "mpc", "nmpc"] + (["koopman_mpc"] if hasattr(model, "lift") else [])
@@ -352,14 +383,11 @@ def run_stress(config: StressConfig = StressConfig(), progress: bool = False) ->
                 continue
             if ctrl is None:
                 continue
-            scales = np.asarray(STATE_SCALES[plant])
-            x0 = np.asarray(TASK_X0[task_name], dtype=float) + rng.uniform(-1, 1, len(scales)) * 0.3 * scales
-            if plant == "pendulum":
-                x0[2] = np.clip(x0[2], -0.4, 0.4)  # start inside the termination angle (0.419 rad)
-                x0[0] = np.clip(x0[0], -2.95, 2.95)
-            noise = float(rng.choice(config.noise_levels))
             n = min(config.episode_steps, config.total_steps - counts["steps"])
             env = make_env(plant, max_steps=max(n, 1))
+            x0 = random_start(env, task, rng)
+            scales = plant_spec(plant).state_scale(env.unwrapped.n_x)
+            noise = float(rng.choice(config.noise_levels))
             if key not in probes:
                 probes[key] = probe_controller(ctrl)
             probe = probes[key]

@@ -11,14 +11,8 @@ import numpy as np
 
 from ..closed_loop import run_closed_loop
 from ..control import make_controller
-from ..envs import make_env
-from ..experiment import STATE_SCALES, TASK_X0
+from ..envs import make_env, plant_spec, task_plant
 from .config import NEAR_BOUND, NEAR_TARGET, STATE_KINDS
-
-
-def plant_of(task_name: str) -> str:
-    """The plant a task preset runs on."""
-    return "cart" if task_name.startswith("cart") else "pendulum"
 
 
 def clock():
@@ -26,22 +20,18 @@ def clock():
     return time.perf_counter(), time.thread_time()
 
 
-def state_scales(plant: str, n_x: int) -> np.ndarray:
-    """What one unit of ``Experiment.noise`` is for each state of ``plant`` (1 where unknown)."""
-    return np.asarray(STATE_SCALES.get(plant, (1.0,) * n_x), dtype=float)
-
-
 def closed_loop_states(kind: str, model, task, task_name: str, n_states: int, seed: int, noise: float):
     """The states idcontrol's ``kind`` on the true model computed its inputs from, in order.
 
-    With ``noise`` > 0 these are the noisy measurements the controller saw (Gaussian,
-    ``noise`` times each state's scale, as ``Experiment.noise``), not the true states.
+    The run starts from the task's start (``task.x0``).  With ``noise`` > 0 these are the
+    noisy measurements the controller saw (Gaussian, ``noise`` times each state's scale, as
+    ``Experiment.noise``), not the true states.
     """
-    plant = plant_of(task_name)
+    plant = task_plant(task_name)
     env = make_env(plant)
     n_x = env.unwrapped.n_x
     res = run_closed_loop(env, make_controller(kind, model, task), task, n_steps=n_states, seed=seed,
-                          x0=TASK_X0.get(task_name), measurement_noise=noise * state_scales(plant, n_x))
+                          measurement_noise=noise * plant_spec(plant).state_scale(n_x))
     return np.array(res.y[:len(res.u)], dtype=float)
 
 
@@ -63,7 +53,7 @@ def state_kinds(X, plans_u, plans_x, task, plant: str) -> dict[str, np.ndarray]:
     """
     X = np.asarray(X, dtype=float)
     n = len(X)
-    scale = state_scales(plant, X.shape[1])
+    scale = plant_spec(plant).state_scale(X.shape[1])
     near = np.all(np.abs(X - task.x_ref) <= NEAR_TARGET * scale, axis=1)
     first = int(np.argmax(near)) if near.any() else n
     transient = np.arange(n) < first

@@ -16,11 +16,12 @@ import numpy as np
 
 from ..control import TASKS, controller_class, make_controller
 from ..control._osqp import osqp_settings
+from ..envs import default_task, task_plant
 from ..errors import IdcontrolError
 from ..experiment import Experiment, collect_training_data
 from ..models import identify
 from .config import STATE_KINDS, SpeedConfig
-from .passes import IdcontrolPeer, Peer, closed_loop_states, input_range, options_text, passes, plant_of, state_kinds
+from .passes import IdcontrolPeer, Peer, closed_loop_states, input_range, options_text, passes, state_kinds
 from .peers import (
     CondensedDAQP,
     DoMPC,
@@ -116,7 +117,7 @@ def linear_section(cfg: SpeedConfig, task_name: str, noise: float, log):
     Returns ``(timings, checks, peers, kinds, ratios, ratio records, notes)``.
     """
     task = TASKS[task_name]()
-    plant = plant_of(task_name)
+    plant = task_plant(task_name)
     model = identify("true", plant=plant)
     X = closed_loop_states("mpc", model, task, task_name, cfg.n_states, cfg.seed, noise)
     n = len(X)
@@ -208,7 +209,7 @@ def nmpc_section(cfg: SpeedConfig, task_name: str, noise: float, log):
     Returns ``(timings, checks, peers, kinds, ratios, ratio records, notes)``.
     """
     task = TASKS[task_name]()
-    plant = plant_of(task_name)
+    plant = task_plant(task_name)
     model = identify("true", plant=plant)
     X = closed_loop_states("nmpc", model, task, task_name, cfg.n_states, cfg.seed, noise)
     n = len(X)
@@ -278,7 +279,7 @@ def fit_section(cfg: SpeedConfig, log):
     """Fit time of each identification method on each plant and data size."""
     fits = []
     for plant in cfg.fit_plants:
-        task = "cart" if plant == "cart" else "pendulum"
+        task = default_task(plant)        # the data does not depend on the task
         data = {}
         for size in sorted(set(cfg.fit_sizes) | {min(100, min(cfg.fit_sizes))}):
             episodes = max(1, size // 500)
