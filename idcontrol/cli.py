@@ -2,8 +2,9 @@
 
 ``idcontrol list`` · ``idcontrol demo`` · ``idcontrol run SCENARIO [options]`` ·
 ``idcontrol benchmark [options]`` · ``idcontrol report RESULTS [--out DIR]`` ·
-``idcontrol speed [options]``.  Bad options or configs exit with status 2 and one
-line on stderr, never a traceback.
+``idcontrol speed [options]``.  ``--help`` after any of them (and after ``run`` alone)
+prints its usage and exits 0.  Bad options or configs exit with status 2 and one line
+on stderr, never a traceback.
 """
 
 from __future__ import annotations
@@ -41,26 +42,49 @@ def _list() -> int:
     return 0
 
 
-USAGE = """usage: idcontrol COMMAND [options]
+#: command -> (its arguments, what it does), in the order ``idcontrol --help`` lists them
+COMMANDS = {
+    "list": ("", "plants, signals, identifiers, controllers and scenarios"),
+    "demo": ("[--full] [options]", "a short cart run: DMDc + MPC against the oracle"),
+    "run": ("SCENARIO [options]", "run a scenario (idcontrol run SCENARIO --help)"),
+    "benchmark": ("[options]", "the closed-loop benchmark grid and its report"),
+    "report": ("RESULTS [--out D]", "the report of a benchmark's results"),
+    "speed": ("[options]", "controller speed against the peers"),
+}
 
-commands:
-  list                      plants, signals, identifiers, controllers and scenarios
-  demo                      a short cart run: DMDc + MPC against the oracle
-  run SCENARIO [options]    run a scenario (idcontrol run SCENARIO --help)
-  benchmark [options]       the closed-loop benchmark grid and its report
-  report RESULTS [--out D]  the report of a benchmark's results
-  speed [options]           controller speed against the peers
-"""
+USAGE = "usage: idcontrol COMMAND [options]\n\ncommands:\n" + "".join(
+    f"  {f'{name} {args}'.strip():<26}{desc}\n" for name, (args, desc) in COMMANDS.items()) + \
+    "\n`idcontrol COMMAND --help` describes a command's options.\n"
+
+HELP = ("-h", "--help")
+
+
+def _usage(command: str) -> str:
+    """The usage of the commands that have no option parser of their own: list, demo, run."""
+    args, desc = COMMANDS[command]
+    text = f"usage: idcontrol {command} {args}".rstrip() + f"\n\n{desc}\n"
+    if command == "demo":
+        text += ("\nThe cart scenario's smoke run (idcontrol run cart --smoke); --full runs it in full.  The other "
+                 "options are those of idcontrol run cart (idcontrol run cart --help).\n")
+    if command == "run":
+        width = max(len(k) for k in SCENARIOS)
+        text += "\nscenarios:\n" + "".join(f"  {k.ljust(width)}  {v[2]}\n" for k, v in SCENARIOS.items())
+    return text
 
 
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    if not argv or argv[0] in ("-h", "--help"):
+    if not argv or argv[0] in HELP:
         print(USAGE)
         return 0 if argv else 2
     cmd, rest = argv[0], argv[1:]
     try:
+        if cmd in ("list", "demo", "run") and rest[:1] and rest[0] in HELP:
+            print(_usage(cmd))
+            return 0
         if cmd == "list":
+            if rest:
+                raise IdcontrolError(f"list: expected no arguments, received {' '.join(rest)!r}")
             return _list()
         if cmd == "demo":
             return run_scenario("cart", ["--smoke", *rest] if "--full" not in rest
@@ -72,10 +96,12 @@ def main(argv=None) -> int:
         if cmd in ("benchmark", "report", "speed"):
             from . import commands  # lazily: see the note at the imports
             return getattr(commands, cmd)(rest)
-        raise IdcontrolError(f"unknown command {cmd!r}; expected one of: list, demo, run, benchmark, report, speed")
+        raise IdcontrolError(f"unknown command {cmd!r}; expected one of: {', '.join(COMMANDS)}")
     except IdcontrolError as exc:
         print(f"idcontrol: error: {exc}", file=sys.stderr)
         return 2
+    except SystemExit as exc:       # an option parser's --help (status 0)
+        return exc.code if isinstance(exc.code, int) else 0
     except KeyboardInterrupt:
         print("idcontrol: interrupted", file=sys.stderr)
         return 130

@@ -17,6 +17,8 @@ written against ``ValueError``/``TypeError`` keeps working:
 * :class:`ConfigError` (``ValueError``) -- a malformed scenario or benchmark config.
 * :class:`IncompatibleError` (``ValueError``) -- a combination that does not make
   sense (for example ``koopman_mpc`` on a SINDYc model).
+* :class:`ExecutorError` (``RuntimeError``) -- a benchmark's executor did not start
+  (Dask not installed, no scheduler at the address).
 """
 
 from __future__ import annotations
@@ -53,6 +55,10 @@ class ConfigError(IdcontrolError, ValueError):
 
 class IncompatibleError(IdcontrolError, ValueError):
     """Two valid choices that do not work together."""
+
+
+class ExecutorError(IdcontrolError, RuntimeError):
+    """The executor a benchmark runs its cells on did not start."""
 
 
 class ModelError(IdcontrolError, RuntimeError):

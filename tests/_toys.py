@@ -36,3 +36,12 @@ class ToyPD(Controller):
     def _solve(self, x):
         u = np.array([-self.options.kp * (x[0] - self.task.x_ref[0]) - self.options.kd * x[1]])
         return Plan(u=u[None, :], x=None, status="solved", success=True)
+
+
+def fit_toy_ridge(data, alpha: float = 0.0):
+    """x+ = A x + B u by ridge regression on all transitions; one option, in its signature."""
+    X, U, Y = data.x[:-1], data.u, data.x[1:]
+    Z = np.hstack([X, U])
+    theta = np.linalg.solve(Z.T @ Z + alpha * np.eye(Z.shape[1]), Z.T @ Y)
+    n_x = X.shape[1]
+    return LinearModel(theta[:n_x].T, theta[n_x:].T, dt=data.dt)

@@ -170,6 +170,56 @@ def test_bad_configurations_name_the_offending_key(changes, message):
         tiny(**changes)
 
 
+@pytest.mark.parametrize("changes, path, bad, valid", [
+    ({"controller_options": {"mpc": {"horizn": 3}}}, "controller_options.mpc", "horizn", "max_iter"),
+    ({"conditions": [{"name": "a"}, {"name": "b", "controller_options": {"lqr": {"offset_fre": True}}}]},
+     "conditions[1].controller_options.lqr", "offset_fre", "offset_free"),
+    ({"identifier_options": {"dmdc": {"svd_rnak": 2}}}, "identifier_options.dmdc", "svd_rnak", "svd_rank"),
+    ({"plant_options": {"cart": {"identifier_options": {"dmdc": {"methd": "tls"}}}}},
+     "plant_options.cart.identifier_options.dmdc", "methd", "method"),
+    ({"signal_options": {"prbs": {"amplitud": 3.0}}}, "signal_options.prbs", "amplitud", "amplitude"),
+    ({"conditions": [{"name": "a", "estimator": "kf", "estimator_options": {"disturbanc": "input"}}]},
+     "conditions[0].estimator_options", "disturbanc", "disturbance"),
+    ({"plant_options": {"cart": {"estimator": "kf", "n_steps": 60}},
+      "conditions": [{"name": "a", "estimator_options": {"R_w": 1.0}}]},
+     "conditions[0].estimator_options", "R_w", "R_v"),
+    ({"plant_options": {"cart": {"task_options": {"horizn": 3}}}}, "plant_options.cart.task_options", "horizn",
+     "horizon"),
+    ({"tasks": ["cart_tracking"], "conditions": [{"name": "a", "task_options": {"goal_position": 3.0}}]},
+     "conditions[0].task_options", "goal_position", "amplitude"),
+])
+def test_nested_options_are_checked_against_their_owner_before_any_cell(changes, path, bad, valid):
+    """A typo in an option table of a controller, identifier, signal, estimator or task preset is refused when the
+    grid is read or expanded, naming the key path, the bad option and the valid ones, in one line."""
+    with pytest.raises(ConfigError) as err:
+        expand_grid(tiny(**changes))
+    message = str(err.value)
+    assert message.startswith(f"BenchmarkConfig.{path}: ") and len(message.splitlines()) == 1
+    assert f"unknown option(s) '{bad}'" in message
+    assert valid in message.split("valid options: ")[1].split(", ")
+
+
+def test_a_bad_nested_option_value_is_refused_too():
+    with pytest.raises(ConfigError, match=r"controller_options\.mpc: make_controller\('mpc'\): qp_solver: "
+                                          r"expected one of \['auto', 'osqp', 'daqp'\], received 'qpoases'"):
+        tiny(controller_options={"mpc": {"qp_solver": "qpoases"}})
+    with pytest.raises(ConfigError, match=r"plant_options\.cart\.task_options: cart_task: goal_position"):
+        expand_grid(tiny(plant_options={"cart": {"task_options": {"goal_position": 40.0}}}))
+
+
+def test_a_typo_in_a_toml_grid_exits_non_zero_before_the_first_cell(tmp_path, capsys):
+    from idcontrol import cli
+    path = tmp_path / "grid.toml"
+    path.write_text('plants = ["cart"]\nidentifiers = ["dmdc"]\ncontrollers = ["mpc"]\nseeds = 1\n'
+                    'controller_options = { mpc = { horizn = 3 } }\n')
+    out = tmp_path / "out"
+    assert cli.main(["benchmark", "--config", str(path), "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err
+    assert "controller_options.mpc" in err and "'horizn'" in err and "valid options: " in err
+    assert not (out / RESULTS_FILE).exists()          # no cell ran
+
+
 def test_a_config_file_with_an_unknown_key_is_refused(tmp_path):
     path = tmp_path / "grid.toml"
     path.write_text('plants = ["cart"]\nsedes = 3\n')
@@ -281,12 +331,13 @@ def test_serial_run_records_every_cell_then_resumes_and_grows(tmp_path):
 
 
 def test_a_failing_cell_is_recorded_with_its_reason_and_the_rest_runs(tmp_path):
-    cfg = tiny(identifier_options={"dmdc": {"svd_rnak": 2}}, seeds=1)
+    # a valid option the data cannot satisfy (the cart's [x, u] has 3 dimensions): the fit fails in every cell
+    cfg = tiny(identifier_options={"dmdc": {"svd_rank": 5}}, seeds=1)
     run = run_benchmark(cfg, tmp_path, executor="serial", progress=False, report=False)
     rows = load_results(tmp_path)
     cells = [r for r in rows if r.role == "cell"]
     assert run.complete and cells and all(r.status == "failed" for r in cells)
-    assert all("svd_rnak" in r.error and r.cost is None and r.metrics is None for r in cells)
+    assert all("svd_rank" in r.error and r.cost is None and r.metrics is None for r in cells)
     assert all(r.status == "ok" for r in rows if r.role == "oracle")
     assert run.n_failed == len(cells)
     # a failure is a result: not computed again, unless asked for
@@ -387,6 +438,68 @@ def test_dask_local_cluster_gives_the_same_numbers(tmp_path):
         more = run_benchmark(grown, tmp_path / "dask", executor="dask", scheduler_address=cl.scheduler_address,
                              progress=False, report=False)
     assert more.complete and more.n_reused == len(a) and more.n_computed == len(expand_grid(grown)) - len(a)
+
+
+def _free_port() -> int:
+    import socket
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_dask_without_a_scheduler_is_one_line_exit_2_and_a_failed_run(tmp_path, capsys):
+    pytest.importorskip("distributed", reason='the "distributed" extra is not installed')
+    import dask
+
+    from idcontrol import cli
+    from idcontrol.benchmark.record import read_run
+    path = tmp_path / "grid.toml"
+    path.write_text(tiny(seeds=1).to_toml())
+    address = f"tcp://127.0.0.1:{_free_port()}"           # nothing listens there
+    with dask.config.set({"distributed.comm.timeouts.connect": "1s"}):
+        status = cli.main(["benchmark", "--config", str(path), "--out", str(tmp_path / "out"), "--executor", "dask",
+                           "--scheduler-address", address, "--no-progress"])
+    err = capsys.readouterr().err.strip()
+    assert status == 2 and len(err.splitlines()) == 1 and "Traceback" not in err
+    assert "executor 'dask' did not start" in err and address in err
+    record = read_run(tmp_path / "out")
+    assert record.status == "failed" and "executor 'dask' did not start" in record.reason and address in record.reason
+    assert record.finished is not None and not (tmp_path / "out" / RESULTS_FILE).exists()
+
+
+def test_an_executor_that_fails_to_start_or_a_run_that_breaks_is_recorded_as_failed(tmp_path, monkeypatch):
+    from idcontrol.benchmark import run as run_module
+    from idcontrol.benchmark.record import read_run
+    from idcontrol.errors import ExecutorError
+
+    def no_pool(executor, workers, scheduler_address):
+        raise RuntimeError("no workers today\nsecond line of the story")
+    monkeypatch.setattr(run_module, "make_executor", no_pool)
+    with pytest.raises(ExecutorError, match=r"executor 'serial' did not start: RuntimeError: no workers today "
+                                            r"\(recorded in .*run.json\)$"):
+        run_benchmark(tiny(seeds=1), tmp_path / "a", executor="serial", progress=False, report=False)
+    assert read_run(tmp_path / "a").status == "failed"
+    monkeypatch.undo()
+
+    def broken_store(self, row):
+        raise OSError("disk full")
+    monkeypatch.setattr(ResultStore, "append", broken_store)
+    with pytest.raises(OSError, match="disk full"):
+        run_benchmark(tiny(seeds=1), tmp_path / "b", executor="serial", progress=False, report=False)
+    record = read_run(tmp_path / "b")
+    assert (record.status, record.reason) == ("failed", "OSError: disk full")
+
+
+def test_the_run_schema_knows_its_statuses(tmp_path):
+    from idcontrol.benchmark.record import RUN_STATUSES, RunRecord
+    from idcontrol.results import to_json_value
+    from idcontrol.results.json_values import ResultsError
+    assert RUN_STATUSES == ("running", "complete", "incomplete", "failed")
+    doc = to_json_value(RunRecord(status="failed", reason="executor 'dask' did not start: OSError: ...").to_dict())
+    assert RunRecord.from_dict(doc).reason.startswith("executor 'dask'")
+    with pytest.raises(ResultsError, match=r"status: expected one of running, complete, incomplete, failed, "
+                                           r"received 'crashed'"):
+        RunRecord.from_dict({**doc, "status": "crashed"})
 
 
 def test_run_options_are_checked(tmp_path):

@@ -7,6 +7,7 @@ import pytest
 from idcontrol import cli
 from idcontrol.config import from_mapping, load_config
 from idcontrol.errors import ConfigError
+from idcontrol.scenarios import SCENARIOS
 
 
 @dataclass(frozen=True)
@@ -97,3 +98,24 @@ def test_run_returns_the_scenarios_exit_status(monkeypatch, tmp_path, capsys):
     assert "FAIL: NaN or out-of-bound inputs were applied" in capsys.readouterr().out
     assert cli.main(["run", "stress", "--workers", "2"]) == 2
     assert "unrecognized arguments: --workers" in capsys.readouterr().err
+
+
+def test_help_lists_every_command_and_each_command_has_its_own(capsys):
+    assert cli.main(["--help"]) == 0
+    top = capsys.readouterr().out
+    for command in cli.COMMANDS:
+        assert f"\n  {command}" in top
+        for flag in ("--help", "-h"):
+            assert cli.main([command, flag]) == 0, (command, flag)
+            captured = capsys.readouterr()
+            assert captured.out.startswith(f"usage: idcontrol {command}") and not captured.err, command
+    assert cli.main(["run", "--help"]) == 0
+    listed = capsys.readouterr().out
+    assert all(f"\n  {name} " in listed for name in SCENARIOS)
+
+
+@pytest.mark.parametrize("name", sorted(SCENARIOS))
+def test_every_scenario_answers_help(name, capsys):
+    assert cli.main(["run", name, "--help"]) == 0
+    captured = capsys.readouterr()
+    assert captured.out.startswith(f"usage: idcontrol run {name}") and "--smoke" in captured.out and not captured.err

@@ -422,6 +422,20 @@ def test_options_are_validated():
         make_estimator("mhe", model, x_min=[1.0, 0.0], x_max=[0.0, 0.0])
 
 
+@pytest.mark.parametrize("name, options", [("ekf", {"bogus_kw": 1}), ("mhe", {"horizon": 0}),
+                                           ("kf", {"steady_state": "yes"}), ("kf", {"disturbance": "state"})])
+def test_the_check_without_a_model_gives_make_estimators_message(name, options):
+    """check_estimator_options (what a benchmark grid is checked with before it runs) says what make_estimator says."""
+    from idcontrol.estimation import check_estimator_options
+    model = ic.LinearModel(np.eye(2), np.ones((2, 1)), dt=0.1)
+    with pytest.raises(OptionError) as by_make:
+        make_estimator(name, model, **options)
+    with pytest.raises(OptionError) as by_check:
+        check_estimator_options(name, options)
+    assert str(by_check.value) == str(by_make.value)
+    check_estimator_options(name, {"disturbance": "input"})
+
+
 def test_an_undetectable_disturbance_model_is_refused_and_a_detectable_one_accepted():
     # a double integrator: an output offset on the position cannot be told from the position itself
     A = np.array([[1.0, 0.1], [0.0, 1.0]])

@@ -81,3 +81,30 @@ def test_the_options_drive_the_fit():
     assert tls.method == "tls" and tls.info["method"] == "tls"
     with pytest.raises(DataError, match=r"noise_std: expected shape \(2,\), received shape \(3,\)"):
         ic.identify("dmdc", _TRAJ, method="tls", noise_std=[1.0, 1.0, 1.0])
+
+
+@pytest.mark.parametrize("name", sorted(ic.models.IDENTIFIERS))
+def test_the_check_without_data_is_the_one_identify_makes(name):
+    """check_identifier_options (what a benchmark grid is checked with before it runs) refuses an unknown option
+    with exactly identify's message, and takes what identify takes."""
+    from idcontrol.models import check_identifier_options
+    with pytest.raises(OptionError) as by_identify:
+        ic.identify(name, _TRAJ, svd_rnk=2)
+    with pytest.raises(OptionError) as by_check:
+        check_identifier_options(name, {"svd_rnk": 2})
+    assert str(by_check.value) == str(by_identify.value)
+    check_identifier_options(name, {"delays": 2})           # identify's own keywords are every method's
+
+
+def test_a_method_without_a_declared_check_is_checked_by_its_signature():
+    from idcontrol.models import IDENTIFIERS, check_identifier_options
+    IDENTIFIERS["toy_ridge"] = ("tests._toys", "fit_toy_ridge", "a test's toy with one option")
+    IDENTIFIERS["toy_lstsq"] = ("tests._toys", "fit_toy_lstsq", "a test's toy taking **options")
+    try:
+        check_identifier_options("toy_ridge", {"alpha": 0.1})
+        with pytest.raises(OptionError, match=r"identify\('toy_ridge'\) got unknown option\(s\) 'alpah'; valid "
+                                              r"options: alpha, delays, reconstruct"):
+            check_identifier_options("toy_ridge", {"alpah": 0.1})
+        check_identifier_options("toy_lstsq", {"anything": 1})    # **options: it checks them itself, when fitting
+    finally:
+        del IDENTIFIERS["toy_ridge"], IDENTIFIERS["toy_lstsq"]

@@ -151,3 +151,40 @@ def test_builtin_plants_declare_their_tasks_and_defaults():
     assert ic.control.Task is ic.Task
     from idcontrol.task import Task
     assert Task is ic.Task
+
+
+def test_a_benchmark_grid_on_the_toy_plant_runs_and_reports_with_the_facts_of_its_spec(tank, tmp_path, monkeypatch):
+    """A tiny grid on the tank through run_benchmark and the report: its signal options, its state scales (the
+    meaning of a noise level) and its task's start come from the tank's PlantSpec and task, nowhere else."""
+    from idcontrol import experiment
+    from idcontrol.benchmark import BenchmarkConfig, run_benchmark
+    from idcontrol.report import write_report
+
+    signals_made = []
+    make_signal = experiment.signals.make_signal
+
+    def recording(name, **options):
+        signals_made.append((name, options))
+        return make_signal(name, **options)
+    monkeypatch.setattr(experiment.signals, "make_signal", recording)
+    # DMDc by total least squares: pykoopman's DMDc regressor (method "lstsq") does not take a single state
+    cfg = BenchmarkConfig(name="tank grid", plants=("tank",), signals=("prbs",), identifiers=("dmdc",),
+                          identifier_options={"dmdc": {"method": "tls"}}, controllers=("mpc",), seeds=1,
+                          evaluate=False,
+                          conditions=({"name": "nominal"}, {"name": "noisy", "noise": 0.04}),
+                          plant_options={"tank": {"n_steps": 40, "n_train": 100}})
+    run = run_benchmark(cfg, tmp_path, executor="serial", progress=False, report=write_report)
+    assert run.complete and run.n_failed == 0
+    rows = {(r.role, r.condition): r for r in run.rows()}
+    assert {r.experiment.task for r in rows.values()} == {"tank_fill"}           # the spec's default task
+    assert signals_made and all(s == ("prbs", {"amplitude": 1.5}) for s in signals_made)
+    for key in (("cell", "nominal"), ("cell", "noisy")):
+        row = rows[key]
+        assert row.ok and row.cost_ratio is not None and 0.99 < row.cost_ratio < 1.2, (key, row.cost_ratio)
+        with np.load(tmp_path / row.trajectory) as arrays:
+            assert arrays["x"][0].tolist() == [0.5]                              # the task's start
+    noisy = dict(np.load(tmp_path / rows[("cell", "noisy")].trajectory))
+    seen = noisy["y"][:-1, 0] - noisy["x"][:-1, 0]       # what the controller saw minus the true level
+    assert 0.6 * 0.04 * 2.5 < np.std(seen) < 1.5 * 0.04 * 2.5                    # noise x the state's scale 2.5
+    report = (tmp_path / "report.md").read_text()
+    assert "tank" in report and "dmdc" in report

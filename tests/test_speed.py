@@ -141,17 +141,32 @@ def test_goals_are_measured_or_say_why_not(smoke):
         assert any("nmpc" in n and "fast variant is not timed" in n for n in doc["notes"])
 
 
-def test_grid_time_is_split_into_phases_that_add_up(smoke):
-    _, _, doc = smoke
+def test_grid_time_is_split_into_phases_from_stored_times_that_fit_the_measured_run(smoke):
+    """The phases are split from each cell's stored times; those are checked against clocks they are not made from:
+    a cell's wall time against its start and end stamps, the cells' spans against the run's wall time measured
+    around run_benchmark, a cell's fit and controller time against its own wall time."""
+    _, out, doc = smoke
+    from idcontrol.results import read_results
     from idcontrol.speed.grid import PHASES
     (grid,) = doc["grids"]
-    phases = doc["phases"]
-    assert [p["phase"] for p in phases] == list(PHASES)
-    assert all(_finite(p["seconds"]) and p["seconds"] >= 0 for p in phases)
-    total = sum(p["seconds"] for p in phases)
-    assert total == pytest.approx(grid["workers"] * grid["wall_s"], rel=0.05)
-    assert sum(p["share"] for p in phases) == pytest.approx(1.0)
-    assert {p["source"] for p in phases} == {"stored", "measured"}
+    phases = {p["phase"]: p for p in doc["phases"]}
+    assert list(phases) == list(PHASES) and {p["source"] for p in phases.values()} == {"stored", "measured"}
+    assert all(_finite(p["seconds"]) and p["seconds"] >= 0 for p in phases.values())
+    assert sum(p["share"] for p in phases.values()) == pytest.approx(1.0)
+    rows = list(read_results(out / f"benchmark-{grid['workers']}-workers" / "results.jsonl").values())
+    assert len(rows) == grid["n_cells"] == grid["n_computed"]
+    for r in rows:      # a stored wall time is the cell's own span, measured with another clock
+        assert r.wall_time == pytest.approx(r.finished - r.started, rel=0.02, abs=0.01), r.key
+    span = max(r.finished for r in rows) - min(r.started for r in rows)
+    assert span <= grid["wall_s"] and sum(r.wall_time for r in rows) <= grid["workers"] * grid["wall_s"]
+    for r in rows:      # the parts of a cell are inside it
+        controller = r.solve_time.mean * r.solve_time.n if r.solve_time is not None else 0.0
+        assert (r.fit_time or 0.0) + controller <= r.wall_time, r.key
+    # every stored second is in one phase of the cells, and the rest of the workers' time outside them
+    in_cells = sum(p["seconds"] for name, p in phases.items() if name != "outside the cells")
+    assert in_cells == pytest.approx(sum(r.wall_time for r in rows), rel=1e-6)
+    assert phases["outside the cells"]["seconds"] == pytest.approx(
+        grid["workers"] * grid["wall_s"] - sum(r.wall_time for r in rows), rel=1e-6)
 
 
 def test_a_fast_variant_is_timed_and_judged_when_the_controller_has_its_option(tmp_path):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -243,6 +244,14 @@ def test_every_controller_rejects_unknown_options(name):
     assert u.shape == (1,) and ctrl.last_info is ctrl.history[-1]
     with pytest.raises(OptionError, match=r"make_controller\('%s'\) got unknown option\(s\) 'horizonn'" % name):
         make_controller(name, model, task, horizonn=3)
+    # the check without a model (a benchmark grid's, before it runs): the same options, and make_controller's own
+    from idcontrol.control import check_controller_options, controller_class
+    with pytest.raises(OptionError) as by_check:
+        check_controller_options(name, {"horizonn": 3})
+    fields = [f.name for f in dataclasses.fields(controller_class(name).Options)]
+    assert str(by_check.value) == (f"make_controller('{name}') got unknown option(s) 'horizonn'; valid options: "
+                                   f"{', '.join(sorted(fields + ['offset_free']))}")
+    check_controller_options(name, {"offset_free": False})
 
 
 @pytest.mark.parametrize("name, options, fragment", [

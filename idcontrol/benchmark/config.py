@@ -10,12 +10,13 @@ from typing import Any
 
 import tomli_w
 
-from ..control import CONTROLLERS, TASKS
+from ..control import CONTROLLERS, TASKS, check_controller_options
 from ..envs import PLANTS
 from ..envs.registry import TASK_PLANTS
-from ..errors import ConfigError, check_name
-from ..models import IDENTIFIERS
-from ..signals import SIGNALS
+from ..errors import ConfigError, IdcontrolError, check_name
+from ..estimation import check_estimator_options
+from ..models import IDENTIFIERS, check_identifier_options
+from ..signals import SIGNALS, make_signal
 
 __all__ = ["BenchmarkConfig", "default_config"]
 
@@ -341,6 +342,27 @@ def _check_per_name(where, kind, value):
         _config_name(where, kind, name, valid)
         if not isinstance(opts, dict):
             raise ConfigError(f"{where}.{name}: expected a table of options, received {opts!r}")
+        check_named_options(f"{where}.{name}", kind, name, opts)
+
+
+#: kind -> check of the options of the one of that name, without running anything
+_OPTION_CHECKS = {
+    "signal": lambda name, options: make_signal(name, **options),
+    "identifier": check_identifier_options,
+    "controller": check_controller_options,
+    "estimator": check_estimator_options,
+    "task": lambda name, options: TASKS[name](**options),
+}
+
+
+def check_named_options(where: str, kind: str, name: str, options: dict) -> None:
+    """Check the options of the signal, identifier, controller, estimator or task preset ``name`` as their
+    owner does, before any cell runs: a bad one is a :class:`ConfigError` naming ``where`` (the key path in
+    the configuration), the bad option and the valid ones."""
+    try:
+        _OPTION_CHECKS[kind](name, options)
+    except (IdcontrolError, TypeError, ValueError) as exc:
+        raise ConfigError(f"{where}: {exc}") from None
 
 
 def default_config(smoke: bool = False) -> BenchmarkConfig:

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from ..envs import default_task
 from ..errors import ConfigError, IncompatibleError
 from ..experiment import Experiment, check_compatible, make_task
-from .config import PER_NAME_OPTIONS, BenchmarkConfig
+from .config import PER_NAME_OPTIONS, BenchmarkConfig, check_named_options
 
 __all__ = ["Cell", "Grid", "expand_grid"]
 
@@ -128,13 +128,16 @@ def expand_grid(config: BenchmarkConfig) -> Grid:
     cells: dict[str, Cell] = {}
     skipped: dict[tuple, dict] = {}
     n_excluded = 0
+    checked: set = set()
     for plant, plant_layer in _plant_layers(config):
-        for cond in config.conditions:
+        for i, cond in enumerate(config.conditions):
             cond_name = cond["name"]
             cond_layer = {k: v for k, v in cond.items() if k != "name"}
             for axis_values in axis_products:
                 axis_layer = dict(zip(axis_names, axis_values))
                 ov = _merge_overrides(global_opts, plant_layer, axis_layer, cond_layer)
+                _check_named_fields(ov, [(f"BenchmarkConfig.plant_options.{plant}", plant_layer),
+                                         (f"BenchmarkConfig.conditions[{i}]", cond_layer)], checked)
                 mm = ov.get("mismatch")
                 if isinstance(mm, dict) and mm and all(isinstance(v, dict) for v in mm.values()):
                     ov["mismatch"] = dict(mm.get(plant, {}))  # a mismatch given per plant
@@ -174,6 +177,25 @@ def expand_grid(config: BenchmarkConfig) -> Grid:
     checks = _horizon_checks(list(oracles.values()), config) if config.check_horizon else []
     return Grid(oracles=tuple(oracles.values()) + tuple(checks), cells=tuple(cells.values()),
                 skipped=tuple(skipped.values()), n_excluded=n_excluded)
+
+
+#: Experiment fields holding the options of the one named by another field
+_NAMED_FIELDS = (("task_options", "task", "task"), ("estimator_options", "estimator", "estimator"))
+
+
+def _check_named_fields(overrides: dict, layers: list, checked: set) -> None:
+    """The task preset's and the estimator's options of a cell, checked against the preset and the estimator the
+    cell runs (named in the same layer or another), the error naming the layer that set them."""
+    for key, kind, name_field in _NAMED_FIELDS:
+        options, name = overrides.get(key), overrides.get(name_field)
+        if not options or name is None:
+            continue       # none given, or options without an estimator: the Experiment refuses those itself
+        done = (key, name, repr(sorted(options.items())))
+        if done in checked:
+            continue
+        where = next(path for path, layer in reversed(layers) if key in layer)
+        check_named_options(f"{where}.{key}", kind, name, options)
+        checked.add(done)
 
 
 def _plant_layers(config: BenchmarkConfig):

@@ -38,8 +38,8 @@ from ..results.json_values import (
 )
 from .grid import Cell
 
-__all__ = ["RunRecord", "GridEntry", "GridSummary", "SkippedCombination", "GRID_SETTINGS", "read_run", "load_results",
-           "RUN_FILE"]
+__all__ = ["RunRecord", "GridEntry", "GridSummary", "SkippedCombination", "GRID_SETTINGS", "RUN_STATUSES", "read_run",
+           "load_results", "RUN_FILE"]
 
 #: the file of a run's record inside a benchmark's output directory, beside ``results.jsonl``
 RUN_FILE = "run.json"
@@ -74,6 +74,10 @@ class SkippedCombination:
     controller: str
     reason: str
 
+
+#: what ``RunRecord.status`` may be: under way; every cell stored; stopped before (resumable); stopped by an error
+#: that is not a cell's (the executor did not start, ...), with ``RunRecord.reason``
+RUN_STATUSES = ("running", "complete", "incomplete", "failed")
 
 #: the grid settings a report lists beyond the axes, in this order
 GRID_SETTINGS = ("plant_options", "signal_options", "identifier_options", "controller_options", "n_train",
@@ -144,7 +148,11 @@ class RunRecord:
 
     Attributes
     ----------
-    status : {"running", "complete", "incomplete"}
+    status : {"running", "complete", "incomplete", "failed"}
+        :data:`RUN_STATUSES`: "failed" when the run stopped on an error that is not a
+        cell's (a cell's error is stored in its row), such as an executor that did not start.
+    reason : str or None
+        Why a "failed" (or interrupted, "incomplete") run stopped, in one line.
     started, finished : float or None
         Unix times.
     wall_time : float or None
@@ -175,6 +183,7 @@ class RunRecord:
     """
 
     status: str = "running"
+    reason: str | None = None
     started: float | None = None
     finished: float | None = None
     wall_time: float | None = None
@@ -218,6 +227,8 @@ class RunRecord:
             else:
                 kwargs[name] = read_value(value, hints[name], where, name)
         record = cls(**kwargs)
+        if record.status not in RUN_STATUSES:
+            raise schema_error(where, "status", f"one of {', '.join(RUN_STATUSES)}", record.status)
         record.grid  # noqa: B018 - checks the configuration's axes now, naming the file, not when first used
         return record
 

@@ -3,7 +3,9 @@
 Oracles start first; a cell starts when its oracle is stored.  Cells are scheduled
 longest first, a few more in flight than there are workers; a worker that dies is
 replaced and the cells it held are tried again (at most ``_MAX_CRASHES`` times).
-``run.json`` records the grid, the command, the library versions and the machine.
+``run.json`` records the grid, the command, the library versions and the machine, and how
+the run ended (:data:`~idcontrol.benchmark.record.RUN_STATUSES`): an executor that does not
+start is one line (:class:`~idcontrol.errors.ExecutorError`) and a "failed" run with the reason.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ConfigError, OptionError, check_name
+from ..errors import ConfigError, ExecutorError, OptionError, check_name
 from ..provenance import current_provenance, library_versions, machine_info
 from ..results import RESULTS_FILE, CellResult, StaleResultsError, to_json_value
 from ..storage import atomic_write_text
@@ -149,6 +151,9 @@ def run_benchmark(config: BenchmarkConfig | None, out, workers: int = 2, executo
     ------
     StaleResultsError
         With ``stale="refuse"``, when the store holds rows of this grid from other code.
+    ExecutorError
+        The executor did not start (Dask not installed, no scheduler at
+        ``scheduler_address``, ...); ``run.json`` then says ``"failed"`` with the reason.
     """
     t_start = time.perf_counter()
     if config is None:
@@ -203,7 +208,13 @@ def run_benchmark(config: BenchmarkConfig | None, out, workers: int = 2, executo
     bar = Progress(total, progress)
     n_computed = 0
     stop = False
-    pool = make_executor(executor, workers, scheduler_address) if total else None
+    try:
+        pool = make_executor(executor, workers, scheduler_address) if total else None
+    except Exception as exc:  # noqa: BLE001 - any start-up failure: one line, and the run recorded as failed
+        reason = f"executor {executor!r} did not start: {_one_line(exc)}"
+        _write_record(out, dataclasses.replace(record, status="failed", reason=reason, finished=time.time(),
+                                               wall_time=time.perf_counter() - t_start))
+        raise ExecutorError(f"run_benchmark: {reason} (recorded in {out / RUN_FILE})") from None
     running: dict[Any, Cell] = {}
     crashes: dict[str, int] = {}
     # a few cells in flight beyond the workers: the workers never wait for the main process, the
@@ -244,10 +255,15 @@ def run_benchmark(config: BenchmarkConfig | None, out, workers: int = 2, executo
                     stop = True
             if stop:
                 ready.clear()
-    except BaseException:
+    except BaseException as exc:
         if pool is not None:
             pool.close(cancel=True)
         bar.close()
+        # interrupted, the run resumes; any other error stops it
+        status, reason = ("incomplete", "interrupted") if isinstance(exc, KeyboardInterrupt) else \
+            ("failed", _one_line(exc))
+        _write_record(out, dataclasses.replace(record, status=status, reason=reason, finished=time.time(),
+                                               wall_time=time.perf_counter() - t_start))
         raise
     if pool is not None:
         pool.close()
@@ -264,6 +280,12 @@ def run_benchmark(config: BenchmarkConfig | None, out, workers: int = 2, executo
     return BenchmarkRun(out=out, results=out / RESULTS_FILE, run_file=out / RUN_FILE, report=paths,
                         n_cells=len(grid), n_computed=n_computed, n_reused=n_reused, n_failed=n_failed,
                         n_skipped=len(grid.skipped), wall_time=wall, complete=complete)
+
+
+def _one_line(exc: BaseException) -> str:
+    """``"Type: first line of the message"``."""
+    text = str(exc).strip().splitlines()
+    return f"{type(exc).__name__}: {text[0]}" if text else type(exc).__name__
 
 
 #: what run_benchmark may do with rows from other code (its ``stale`` option)

@@ -25,7 +25,7 @@ import numpy as np
 from ..envs.cart import cart_task
 from ..envs.pendulum import pendulum_hard_task, pendulum_task
 from ..envs.registry import TASKS
-from ..errors import IncompatibleError, check_bool
+from ..errors import IncompatibleError, check_bool, check_options
 from ..models.base import LinearModel
 from ..models.interop import as_lifted, as_model
 from ..reference import Reference
@@ -97,6 +97,30 @@ def make_controller(name: str, model, task: Task, *, offset_free: bool = False, 
     return ctrl
 
 
+def check_controller_options(name: str, options) -> None:
+    """Check the keyword options ``make_controller(name, model, task, **options)`` would get, without a model.
+
+    Their names (the fields of the controller's ``Options`` and ``offset_free``) and
+    their values (the ``Options`` validated as the controller validates them).
+
+    Raises
+    ------
+    UnknownNameError
+        ``name`` is not a controller.
+    OptionError
+        An option the controller does not take; the message names it and the valid ones.
+    """
+    cls = controller_class(name)
+    where = f"make_controller({name!r})"
+    check_options(where, options, [f.name for f in dataclasses.fields(cls.Options)] + ["offset_free"])
+    if "offset_free" in options:
+        check_bool(where, "offset_free", options["offset_free"])
+    opts = cls.Options(**{k: v for k, v in options.items() if k != "offset_free"})
+    if hasattr(opts, "_validate"):
+        opts._validate(where)
+
+
 __all__ = ["Task", "Reference", "cart_task", "pendulum_task", "pendulum_hard_task", "TASKS", "make_controller",
+           "check_controller_options",
            "CONTROLLERS", "Controller",
            "StepInfo", "ControllerWarning", "RiccatiWarning", "controller_class"]

@@ -17,6 +17,9 @@ loaded only when an estimator of that kind is made.
 
 from __future__ import annotations
 
+import dataclasses
+
+from ..errors import check_options
 from ..registry import registered
 from .base import DISTURBANCES, EstimateInfo, Estimator, EstimatorOptions, EstimatorWarning
 from .covariance import check_covariance, covariances_from_data
@@ -59,5 +62,25 @@ def make_estimator(name: str, model, **options) -> Estimator:
     return estimator_class(name)(model, **options)
 
 
-__all__ = ["make_estimator", "ESTIMATORS", "estimator_class", "Estimator", "EstimatorOptions", "EstimateInfo",
-           "EstimatorWarning", "DISTURBANCES", "check_covariance", "covariances_from_data"]
+def check_estimator_options(name: str, options) -> None:
+    """Check the keyword options ``make_estimator(name, model, **options)`` would get, without a model.
+
+    Their names (the fields of the estimator's ``Options``) and their values (validated
+    as the estimator validates them).
+
+    Raises
+    ------
+    UnknownNameError
+        ``name`` is not an estimator.
+    OptionError
+        An option the estimator does not take; the message names it and the valid ones.
+    """
+    cls = estimator_class(name)
+    where = f"make_estimator({name!r})"
+    check_options(where, options, [f.name for f in dataclasses.fields(cls.Options)])
+    cls.Options(**options)._validate(where)
+
+
+__all__ = ["make_estimator", "check_estimator_options", "ESTIMATORS", "estimator_class", "Estimator",
+           "EstimatorOptions", "EstimateInfo", "EstimatorWarning", "DISTURBANCES", "check_covariance",
+           "covariances_from_data"]

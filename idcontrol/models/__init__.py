@@ -9,6 +9,11 @@ method is used, so ``import idcontrol`` never pays for pysindy or torch.
 
 from __future__ import annotations
 
+import inspect
+from collections.abc import Mapping
+from typing import Any
+
+from ..errors import check_options
 from ..registry import registered
 from .base import LiftedLinearModel, LinearModel, Model
 from .interop import CasadiModel, as_model, to_statespace
@@ -60,5 +65,36 @@ def identify(name: str, data=None, *, delays: int | None = None, reconstruct=Fal
     return fit(data, **options)
 
 
-__all__ = ["identify", "IDENTIFIERS", "Model", "LinearModel", "LiftedLinearModel", "as_model", "to_statespace",
-           "CasadiModel"]
+#: keywords of identify() itself, taken by every method
+_IDENTIFY_KEYWORDS = ("delays", "reconstruct")
+
+
+def check_identifier_options(name: str, options: Mapping[str, Any]) -> None:
+    """Check the keyword options ``identify(name, data, **options)`` would get, without data.
+
+    A method whose ``fit_<name>`` has a ``check_options(options)`` attribute (every
+    built-in one) has the names and values of its options checked by it; another one,
+    the names against its signature (nothing, when it takes ``**options``).  ``delays``
+    and ``reconstruct`` are :func:`identify`'s own.
+
+    Raises
+    ------
+    UnknownNameError
+        ``name`` is not an identifier.
+    OptionError
+        An option the method does not take; the message names it and the valid ones.
+    """
+    fit = registered("identifier", name, IDENTIFIERS, __name__)
+    own = {k: v for k, v in options.items() if k not in _IDENTIFY_KEYWORDS}
+    check = getattr(fit, "check_options", None)
+    if check is not None:
+        check(own)
+        return
+    params = list(inspect.signature(fit).parameters.values())[1:]          # after the data
+    if not any(p.kind is p.VAR_KEYWORD for p in params):
+        check_options(f"identify({name!r})", own, [*(p.name for p in params if p.kind in (
+            p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)), *_IDENTIFY_KEYWORDS])
+
+
+__all__ = ["identify", "check_identifier_options", "IDENTIFIERS", "Model", "LinearModel", "LiftedLinearModel",
+           "as_model", "to_statespace", "CasadiModel"]

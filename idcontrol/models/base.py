@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import abc
 import dataclasses
+import functools
 from typing import Any
 
 import numpy as np
@@ -403,6 +404,16 @@ def training_snapshots(where: str, data, keep_clipped: bool):
     require_informative(trajs, where)
     X, U, Y = stack_transitions(trajs, keep_clipped=bool(keep_clipped))
     return trajs, X, U, Y
+
+
+def options_check(cls: type):
+    """What a ``fit_<name>.check_options`` is for an identifier whose options are the dataclass ``cls``.
+
+    ``fit.check_options(options)`` checks the keyword options of ``identify(name)`` --
+    their names and values -- without data, so a configuration is checked before anything
+    runs (:func:`idcontrol.models.check_identifier_options`).
+    """
+    return functools.partial(options_from, cls)
 
 
 def options_from(cls: type, options: dict[str, Any]):

@@ -25,7 +25,7 @@ import numpy as np
 import scipy.linalg
 
 from ..errors import DataError, IncompatibleError, ModelError, ShapeError, as_array, check_bool, check_int, check_name
-from .base import LiftedLinearModel, check_data_for_model, options_from, training_snapshots
+from .base import LiftedLinearModel, check_data_for_model, options_check, options_from, training_snapshots
 
 __all__ = ["DMDcModel", "DMDcOptions", "fit_dmdc"]
 
@@ -203,6 +203,9 @@ def fit_dmdc(data, **options) -> DMDcModel:
                 spectral_radius=float(np.max(np.abs(np.linalg.eigvals(A)))))
     return DMDcModel(A, B, dt=trajs[0].dt, method=method, koopman=koopman, state_names=trajs[0].state_names,
                      input_names=trajs[0].input_names, fit_time=fit_time, info=info)
+
+
+fit_dmdc.check_options = options_check(DMDcOptions)   # its options checked without data
 
 
 # --- regressions ----------------------------------------------------------------------

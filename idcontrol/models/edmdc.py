@@ -44,7 +44,7 @@ from ..errors import (
     check_name,
     check_positive,
 )
-from .base import LiftedLinearModel, check_data_for_model, options_from, training_snapshots
+from .base import LiftedLinearModel, check_data_for_model, options_check, options_from, training_snapshots
 from .dmdc import _dmdc_fb, _dmdc_tls, check_noise_std
 from .observables import Lifting, build_lifting
 from .smoothing import noise_covariances, rts_smooth, savgol_smooth, second_difference_noise_std
@@ -316,6 +316,9 @@ def fit_edmdc(data, **options) -> EDMDcModel:
             info["rbf"] = g.info
     return EDMDcModel(A, B, lifting, dt=trajs[0].dt, state_names=trajs[0].state_names,
                       input_names=trajs[0].input_names, fit_time=fit_time, info=info)
+
+
+fit_edmdc.check_options = options_check(EDMDcOptions)   # its options checked without data
 
 
 def _fit_lifted(trajs, X, U, Y, opts):

@@ -37,7 +37,7 @@ import scipy.linalg
 
 from ..data import as_trajectories, require_informative
 from ..errors import DataError, ModelError, check_bool, check_int
-from .base import LinearModel, options_from
+from .base import LinearModel, options_check, options_from
 
 __all__ = ["N4SIDModel", "N4SIDOptions", "fit_n4sid"]
 
@@ -249,6 +249,9 @@ def fit_n4sid(data, **options) -> N4SIDModel:
     return N4SIDModel(A, B, C, D, K, dt=first.dt, noise={"Q": Q, "R": R, "S": S}, output_names=first.output_names,
                       state_names=tuple(f"s{j}" for j in range(n)), input_names=first.input_names,
                       fit_time=fit_time, info=info)
+
+
+fit_n4sid.check_options = options_check(N4SIDOptions)   # its options checked without data
 
 
 fit_n4sid.reads_outputs = True       # identify() gives it output-only data as it is

@@ -21,7 +21,7 @@ import numpy as np
 
 from ..data import as_trajectories, require_informative, stack_transitions
 from ..errors import DataError, check_bool, check_name
-from .base import Model, options_from
+from .base import Model, options_check, options_from
 
 ACTIVATIONS = ("tanh", "relu", "logistic", "identity")
 #: MLPRegressor parameters accepted as options (``seed`` is its ``random_state``).
@@ -268,6 +268,9 @@ def fit_mlp(data, **options) -> MLPModel:
                      info={**info, "n_transitions": int(X.shape[0]), "options": opts})
     model.fit_time = time.perf_counter() - t0
     return model
+
+
+fit_mlp.check_options = options_check(MLPOptions)   # its options checked without data
 
 
 __all__ = ["fit_mlp", "MLPModel", "MLPOptions", "StandardizedMLP", "fit_standardized_mlp", "validate_mlp_options",

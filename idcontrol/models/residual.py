@@ -200,6 +200,20 @@ def _nominal_model(trajs, nominal, nominal_params) -> tuple[Model, str]:
     return lin, f"{plant} physics{overrides} linearised at the origin"
 
 
+def residual_options(options: dict) -> tuple[ResidualOptions, dict, SparseResidualOptions | None]:
+    """The keyword options of ``identify("residual")`` checked (names, and values where they are the sparse kind's).
+
+    Returns the shared options, the residual kind's own options and, for ``residual="sparse"``,
+    those as :class:`SparseResidualOptions` (None for ``"mlp"``).
+    """
+    shared = {f.name for f in dataclasses.fields(ResidualOptions)}
+    common = ResidualOptions(**{k: v for k, v in options.items() if k in shared})
+    own = {k: v for k, v in options.items() if k not in shared}
+    valid = _SPARSE_OPTIONS if common.residual == "sparse" else MLP_OPTIONS
+    check_options(f"identify('residual', residual={common.residual!r})", own, valid)
+    return common, own, SparseResidualOptions(**own) if common.residual == "sparse" else None
+
+
 def fit_residual(data, **options) -> ResidualModel:
     """Identify a residual model (``identify("residual", data, **options)``).
 
@@ -231,13 +245,8 @@ def fit_residual(data, **options) -> ResidualModel:
         ``info`` has the nominal model's description and the one-step RMS error of the
         nominal and of the corrected model on the training transitions.
     """
-    shared = {f.name for f in dataclasses.fields(ResidualOptions)}
-    common = ResidualOptions(**{k: v for k, v in options.items() if k in shared})
-    options = {k: v for k, v in options.items() if k not in shared}
+    common, options, sparse = residual_options(options)
     residual, nominal, nominal_params = common.residual, common.nominal, common.nominal_params
-    valid = _SPARSE_OPTIONS if residual == "sparse" else MLP_OPTIONS
-    check_options(f"identify('residual', residual={residual!r})", options, valid)
-    sparse = SparseResidualOptions(**options) if residual == "sparse" else None
     t0 = time.perf_counter()
     trajs = as_trajectories(data)
     require_informative(trajs, "identify('residual')")
@@ -291,4 +300,8 @@ def fit_residual(data, **options) -> ResidualModel:
     return model
 
 
-__all__ = ["fit_residual", "ResidualModel", "ResidualOptions", "SparseResidualOptions", "RESIDUALS"]
+fit_residual.check_options = residual_options   # its options checked without data
+
+
+__all__ = ["fit_residual", "ResidualModel", "ResidualOptions", "SparseResidualOptions", "RESIDUALS",
+           "residual_options"]

@@ -322,6 +322,23 @@ def _is_default(value, default) -> bool:
     return bool(value == default)
 
 
+def sindyc_options(options: dict) -> SINDyCOptions:
+    """The keyword options of ``identify("sindyc")`` checked (names and values) as :class:`SINDyCOptions`.
+
+    The keys that are not its own fields must be other parameters of ``pysindy.STLSQ``
+    (they become ``stlsq_options``); any other key raises :class:`~idcontrol.errors.OptionError`.
+    """
+    own = _own_fields()
+    stlsq_params: set[str] = set()
+    if set(options) - set(own):
+        import pysindy as ps  # heavy: only for an option that is not SINDYc's own
+
+        stlsq_params = set(inspect.signature(ps.STLSQ.__init__).parameters) - _STLSQ_OWNED
+    check_options(SINDyCOptions.where, options, set(own) | stlsq_params)
+    passthrough = {k: v for k, v in options.items() if k in stlsq_params}
+    return SINDyCOptions(**{k: v for k, v in options.items() if k in own}, stlsq_options=passthrough)
+
+
 def fit_sindyc(data, **options) -> SINDyCModel:
     """Identify a SINDYc model (``identify("sindyc", data, **options)``).
 
@@ -404,13 +421,10 @@ def fit_sindyc(data, **options) -> SINDyCModel:
     """
     import pysindy as ps  # noqa: F401 -- heavy import, kept out of the timed fit
 
-    stlsq_params = set(inspect.signature(ps.STLSQ.__init__).parameters) - _STLSQ_OWNED
-    own = _own_fields()
-    check_options(SINDyCOptions.where, options, set(own) | stlsq_params)
+    options_ = sindyc_options(options)
     t0 = time.perf_counter()
-    passthrough = {k: v for k, v in options.items() if k in stlsq_params}
-    options_ = SINDyCOptions(**{k: v for k, v in options.items() if k in own}, stlsq_options=passthrough)
-    opts = {k: getattr(options_, k) for k in own}
+    opts = {k: getattr(options_, k) for k in _own_fields()}
+    passthrough = options_.stlsq_options
 
     trajs = as_trajectories(data)
     require_informative(trajs, SINDyCOptions.where)
@@ -717,4 +731,7 @@ def _validate(opts, given, passthrough):
         opts["threshold"] = float("nan")  # the optimizer brings its own; no threshold search
 
 
-__all__ = ["fit_sindyc", "SINDyCModel", "SINDyCOptions"]
+fit_sindyc.check_options = sindyc_options   # its options checked without data
+
+
+__all__ = ["fit_sindyc", "SINDyCModel", "SINDyCOptions", "sindyc_options"]

@@ -22,7 +22,7 @@ from ..data import as_trajectories
 from ..envs.observe import output_names_of
 from ..envs.registry import PLANTS, spec_of_params
 from ..errors import DataError, IncompatibleError, check_bool
-from .base import Model, options_from
+from .base import Model, options_check, options_from
 
 
 class TrueModel(Model):
@@ -206,6 +206,9 @@ def fit_true(data=None, **options) -> TrueModel:
         model.set_output_map(np.eye(model.n_x)[[model.state_names.index(n) for n in outputs]], outputs)
     model.fit_time = time.perf_counter() - t0
     return model
+
+
+fit_true.check_options = options_check(TrueOptions)   # its options checked without data
 
 
 # the oracle reads only the data's metadata, so output-only data is as good as any
