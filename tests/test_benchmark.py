@@ -140,7 +140,7 @@ def test_smoke_config_is_a_fixpoint_and_to_toml_round_trips(tmp_path):
     assert big.smoke().seed_list == (0, 1) and big.smoke().n_train == (50, 100)
     path = tmp_path / "c.toml"
     cfg = tiny(exclude=[{"controller": "lqr", "condition": ["low-data"]}], mismatch=[{}, {"mass": 1.2}],
-               controller_options={"mpc": {"horizon": 20}}, noise=[0.0, 0.01], seeds=[3, 5])
+               controller_options={"mpc": {"max_iter": 2000}}, noise=[0.0, 0.01], seeds=[3, 5])
     path.write_text(cfg.to_toml())
     assert load_config(path, BenchmarkConfig) == cfg
 
@@ -265,12 +265,12 @@ def test_conditions_axes_and_exclusions():
 
 
 def test_per_name_options_reach_the_experiments():
-    cfg = tiny(controller_options={"mpc": {"horizon": 20}},
-               conditions=[{"name": "nominal"}, {"name": "short", "controller_options": {"mpc": {"horizon": 10}}}])
+    cfg = tiny(controller_options={"mpc": {"max_iter": 2000}},
+               conditions=[{"name": "nominal"}, {"name": "short", "controller_options": {"mpc": {"max_iter": 500}}}])
     grid = expand_grid(cfg)
     got = {(c.condition, c.experiment.controller): c.experiment.controller_options for c in grid.cells}
-    assert got[("nominal", "mpc")] == {"horizon": 20}
-    assert got[("short", "mpc")] == {"horizon": 10}
+    assert got[("nominal", "mpc")] == {"max_iter": 2000}
+    assert got[("short", "mpc")] == {"max_iter": 500}
     assert got[("nominal", "lqr")] == {}
 
 
@@ -461,9 +461,9 @@ def test_dask_without_a_scheduler_is_one_line_exit_2_and_a_failed_run(tmp_path, 
                            "--scheduler-address", address, "--no-progress"])
     err = capsys.readouterr().err.strip()
     assert status == 2 and len(err.splitlines()) == 1 and "Traceback" not in err
-    assert "executor 'dask' did not start" in err and address in err
+    assert f"executor 'dask' (scheduler {address}) did not start" in err
     record = read_run(tmp_path / "out")
-    assert record.status == "failed" and "executor 'dask' did not start" in record.reason and address in record.reason
+    assert record.status == "failed" and f"executor 'dask' (scheduler {address}) did not start" in record.reason
     assert record.finished is not None and not (tmp_path / "out" / RESULTS_FILE).exists()
 
 

@@ -145,7 +145,55 @@ BAD_INPUTS = [
      lambda: ic.run_closed_loop(_ENV, ic.make_controller("lqr", _model(), _TASK), _TASK, n_steps=3,
                                 estimator=ic.make_estimator("kf", ic.LinearModel(np.eye(2), np.ones((2, 1)), dt=0.5))),
      errors.IncompatibleError, "steps dt=0.5 s but the plant 'cart' is sampled every"),
+    ("an unknown keyword of a task preset", "ic.control.TASKS", lambda: ic.control.TASKS["cart_tracking"](horizn=3),
+     errors.OptionError, "cart_tracking_task() got unknown option(s) 'horizn'; valid options: Q, R, amplitude"),
+    ("a task start of the wrong shape", "Task", lambda: _TASK.with_(x0=[0.0, 0.0, 0.0]),
+     errors.ShapeError, "Task.x0: expected shape (2), received shape (3,)"),
+    ("state scales that are not positive", "PlantSpec",
+     lambda: ic.envs.PlantSpec("cart", type(_ENV), "idcontrol/Cart-v0", "", state_scales=(30.0, 0.0)),
+     errors.ConfigError, "state_scales: expected one finite scale > 0 per state, received (30.0, 0.0)"),
+    ("a typo in a benchmark grid's nested options", "BenchmarkConfig",
+     lambda: _grid(controller_options={"mpc": {"horizn": 3}}),
+     errors.ConfigError, "BenchmarkConfig.controller_options.mpc: make_controller('mpc') got unknown option(s) "
+                         "'horizn'; valid options: adaptive_rho_interval"),
+    ("a typo in a benchmark grid's task options", "expand_grid",
+     lambda: _expand(_grid(plant_options={"cart": {"task_options": {"horizn": 3}}})),
+     errors.ConfigError, "BenchmarkConfig.plant_options.cart.task_options: cart_task() got unknown option(s) "
+                         "'horizn'"),
+    ("a benchmark executor that does not start", "run_benchmark", lambda: _no_scheduler(),
+     errors.ExecutorError, "run_benchmark: executor 'dask' (scheduler tcp://127.0.0.1:"),
 ]
+
+
+def _grid(**options):
+    from idcontrol.benchmark import BenchmarkConfig
+    return BenchmarkConfig(plants=("cart",), identifiers=("dmdc",), controllers=("mpc",), seeds=1, **options)
+
+
+def _expand(cfg):
+    from idcontrol.benchmark import expand_grid
+    return expand_grid(cfg)
+
+
+def _no_scheduler():
+    """``run_benchmark`` on Dask with nothing listening at the scheduler's address (a 1 s connect timeout)."""
+    import socket
+    import tempfile
+
+    from idcontrol.benchmark import run_benchmark
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    cfg = _grid(conditions=({"name": "nominal", "n_steps": 5, "n_train": 40},), evaluate=False)
+    try:
+        import dask
+        import distributed  # noqa: F401 -- its config defaults loaded before the config is set, and kept after
+        timeout = dask.config.set({"distributed.comm.timeouts.connect": "1s"})
+    except ImportError:                           # without Dask the executor does not start either
+        import contextlib
+        timeout = contextlib.nullcontext()
+    with timeout, tempfile.TemporaryDirectory() as out:
+        run_benchmark(cfg, out, executor="dask", scheduler_address=f"tcp://127.0.0.1:{port}", progress=False)
 
 
 @pytest.mark.parametrize("what, where, call, exc, fragment", BAD_INPUTS, ids=[b[0] for b in BAD_INPUTS])
@@ -189,6 +237,7 @@ def _kwargs_entry_points():
         ("cart_task", lambda: ic.control.cart_task(bogus_kw=1)),
         ("pendulum_task", lambda: ic.control.pendulum_task(bogus_kw=1)),
         ("pendulum_hard_task", lambda: ic.control.pendulum_hard_task(bogus_kw=1)),
+        *[(f"TASKS[{t!r}]", lambda t=t: ic.control.TASKS[t](bogus_kw=1)) for t in ic.control.TASKS],
         ("LinearEnv", lambda: ic.envs.LinearEnv(np.eye(2), np.ones((2, 1)), dt=0.1, bogus_kw=1)),
         ("PlantSpec", lambda: ic.envs.PlantSpec("cart", type(_ENV), "idcontrol/Cart-v0", "", bogus_kw=1)),
     ]

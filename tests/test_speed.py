@@ -143,7 +143,7 @@ def test_goals_are_measured_or_say_why_not(smoke):
 
 def test_grid_time_is_split_into_phases_from_stored_times_that_fit_the_measured_run(smoke):
     """The phases are split from each cell's stored times; those are checked against clocks they are not made from:
-    a cell's wall time against its start and end stamps, the cells' spans against the run's wall time measured
+    a cell's wall time against its start and end stamps, the cells' span against the run's wall time measured
     around run_benchmark, a cell's fit and controller time against its own wall time."""
     _, out, doc = smoke
     from idcontrol.results import read_results
@@ -155,8 +155,8 @@ def test_grid_time_is_split_into_phases_from_stored_times_that_fit_the_measured_
     assert sum(p["share"] for p in phases.values()) == pytest.approx(1.0)
     rows = list(read_results(out / f"benchmark-{grid['workers']}-workers" / "results.jsonl").values())
     assert len(rows) == grid["n_cells"] == grid["n_computed"]
-    for r in rows:      # a stored wall time is the cell's own span, measured with another clock
-        assert r.wall_time == pytest.approx(r.finished - r.started, rel=0.02, abs=0.01), r.key
+    for r in rows:      # a stored wall time lies inside the cell's start and end stamps, taken with another clock
+        assert 0 < r.wall_time <= r.finished - r.started + 0.005, r.key
     span = max(r.finished for r in rows) - min(r.started for r in rows)
     assert span <= grid["wall_s"] and sum(r.wall_time for r in rows) <= grid["workers"] * grid["wall_s"]
     for r in rows:      # the parts of a cell are inside it

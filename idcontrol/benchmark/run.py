@@ -211,7 +211,8 @@ def run_benchmark(config: BenchmarkConfig | None, out, workers: int = 2, executo
     try:
         pool = make_executor(executor, workers, scheduler_address) if total else None
     except Exception as exc:  # noqa: BLE001 - any start-up failure: one line, and the run recorded as failed
-        reason = f"executor {executor!r} did not start: {_one_line(exc)}"
+        at = f" (scheduler {scheduler_address})" if scheduler_address else ""
+        reason = f"executor {executor!r}{at} did not start: {_one_line(exc)}"
         _write_record(out, dataclasses.replace(record, status="failed", reason=reason, finished=time.time(),
                                                wall_time=time.perf_counter() - t_start))
         raise ExecutorError(f"run_benchmark: {reason} (recorded in {out / RUN_FILE})") from None
