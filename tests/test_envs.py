@@ -88,6 +88,15 @@ def test_pendulum_terminates_and_truncates():
     assert trunc and not term
 
 
+def test_terminates_says_where_the_plant_ends_an_episode():
+    pend = ic.make_env("pendulum").unwrapped
+    assert not pend.terminates([0.0, 0.0, 0.41, 0.0]) and pend.terminates([0.0, 0.0, 0.42, 0.0])
+    assert pend.terminates([3.01, 0.0, 0.0, 0.0]) and not pend.terminates([-2.99, 5.0, 0.0, 5.0])
+    assert not ic.make_env("cart").unwrapped.terminates([30.0, 10.0])           # the cart's walls only clip
+    with pytest.raises(ic.errors.ShapeError, match=r"terminates: x: expected shape \(4\)"):
+        pend.terminates([0.0, 0.0])
+
+
 def test_pendulum_reset_is_small_and_seeded():
     env = ic.make_env("pendulum")
     a, _ = env.reset(seed=1)

@@ -4,6 +4,7 @@ import dataclasses
 import warnings
 
 import numpy as np
+import pytest
 
 import idcontrol as ic
 from idcontrol.control.base import Plan
@@ -112,3 +113,18 @@ def test_a_reduced_stress_run_counts_sound_and_broken_models_apart(monkeypatch):
     assert total_bad >= sum(v["proposed_bad"] for v in broken.values())
     assert total_bad - res.sound_bad_proposals == sum(v["proposed_bad"] for v in broken.values())
     assert "bad proposals" in res.summary()
+
+
+def test_the_draw_takes_its_plants_from_the_configured_tasks_and_starts_where_the_plant_runs():
+    from idcontrol.errors import ConfigError, UnknownNameError
+    with pytest.raises(UnknownNameError, match="unknown task 'cartt'"):
+        StressConfig(tasks=["cartt"])
+    with pytest.raises(ConfigError, match="tasks: expected a non-empty list"):
+        StressConfig(tasks=[])
+    env = ic.make_env("pendulum")
+    task = ic.control.TASKS["pendulum_hard"]()              # 0.3 rad: a 30 % move of 0.42 rad may pass 0.419
+    rng = np.random.default_rng(0)
+    starts = np.array([stress.random_start(env, task, rng) for _ in range(200)])
+    assert not any(env.unwrapped.terminates(x) for x in starts)
+    assert np.all(np.abs(starts - task.x0) <= 0.3 * ic.envs.plant_spec("pendulum").state_scale(4) + 1e-12)
+    assert np.ptp(starts[:, 2]) > 0.1                          # it still moves the start about
