@@ -25,7 +25,7 @@ import warnings
 import numpy as np
 
 import idcontrol as ic
-from idcontrol.experiment import Experiment, collect_training_data, task_x0
+from idcontrol.experiment import Experiment, collect_training_data
 
 
 class _CPU:
@@ -51,7 +51,7 @@ class _CPU:
 
 def run(seeds, horizons, n_steps, controllers, options=None):
     true = ic.identify("true", plant=ic.make_env("pendulum"))
-    x0 = task_x0("pendulum_tracking")
+    x0 = ic.control.TASKS["pendulum_tracking"]().x0
     rows = []
     for horizon in horizons:
         task = ic.control.TASKS["pendulum_tracking"](horizon=horizon)

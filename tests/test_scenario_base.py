@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from idcontrol.benchmark.executors import map_jobs
+from idcontrol.control import TASKS
 from idcontrol.envs import PLANT_SPECS
 from idcontrol.scenarios import SCENARIOS, scenario_module
 from idcontrol.scenarios._sweep import Summary
@@ -77,8 +78,9 @@ def test_a_result_writes_its_rows_and_findings_and_prints_its_table(tmp_path):
 
 def test_the_plant_facts_of_a_scenario_are_its_plants_spec():
     for name, spec in PLANT_SPECS.items():
-        for task, x0 in spec.task_x0.items():
-            assert plant_of(task) == name and task_start(task) == tuple(x0)
+        for task in spec.tasks:
+            x0 = TASKS[task]().x0
+            assert plant_of(task) == name and task_start(task) == (None if x0 is None else tuple(x0))
         if spec.state_scales is not None:
             np.testing.assert_array_equal(state_scales(name), spec.state_scales)
     assert task_start("pendulum", [0.0, 0.0, 0.2, 0.0]) == (0.0, 0.0, 0.2, 0.0)    # the config's own start wins

@@ -19,7 +19,7 @@ from idcontrol import cli
 from idcontrol.control import TASKS, make_controller
 from idcontrol.speed import SAME_ANSWER_TOL, SECTIONS, SpeedConfig
 from idcontrol.speed.config import STATE_KINDS
-from idcontrol.speed.passes import Peer, PeerStep, closed_loop_states, passes, state_kinds, state_scales
+from idcontrol.speed.passes import Peer, PeerStep, closed_loop_states, passes, state_kinds
 from idcontrol.speed.sections import NMPC_FAST_CANDIDATES, supports
 
 LINEAR_TASK, NMPC_TASK = "cart", "pendulum_hard"
@@ -158,17 +158,32 @@ def test_deepc_section_runs_deepctools_on_the_same_problem(smoke):
     assert len(goals) == 3 and all(g["met"] is not None for g in goals)
 
 
-def test_grid_time_is_split_into_phases_that_add_up(smoke):
-    _, _, doc = smoke
+def test_grid_time_is_split_into_phases_from_stored_times_that_fit_the_measured_run(smoke):
+    """The phases are split from each cell's stored times; those are checked against clocks they are not made from:
+    a cell's wall time against its start and end stamps, the cells' span against the run's wall time measured
+    around run_benchmark, a cell's fit and controller time against its own wall time."""
+    _, out, doc = smoke
+    from idcontrol.results import read_results
     from idcontrol.speed.grid import PHASES
     (grid,) = doc["grids"]
-    phases = doc["phases"]
-    assert [p["phase"] for p in phases] == list(PHASES)
-    assert all(_finite(p["seconds"]) and p["seconds"] >= 0 for p in phases)
-    total = sum(p["seconds"] for p in phases)
-    assert total == pytest.approx(grid["workers"] * grid["wall_s"], rel=0.05)
-    assert sum(p["share"] for p in phases) == pytest.approx(1.0)
-    assert {p["source"] for p in phases} == {"stored", "measured"}
+    phases = {p["phase"]: p for p in doc["phases"]}
+    assert list(phases) == list(PHASES) and {p["source"] for p in phases.values()} == {"stored", "measured"}
+    assert all(_finite(p["seconds"]) and p["seconds"] >= 0 for p in phases.values())
+    assert sum(p["share"] for p in phases.values()) == pytest.approx(1.0)
+    rows = list(read_results(out / f"benchmark-{grid['workers']}-workers" / "results.jsonl").values())
+    assert len(rows) == grid["n_cells"] == grid["n_computed"]
+    for r in rows:      # a stored wall time lies inside the cell's start and end stamps, taken with another clock
+        assert 0 < r.wall_time <= r.finished - r.started + 0.005, r.key
+    span = max(r.finished for r in rows) - min(r.started for r in rows)
+    assert span <= grid["wall_s"] and sum(r.wall_time for r in rows) <= grid["workers"] * grid["wall_s"]
+    for r in rows:      # the parts of a cell are inside it
+        controller = r.solve_time.mean * r.solve_time.n if r.solve_time is not None else 0.0
+        assert (r.fit_time or 0.0) + controller <= r.wall_time, r.key
+    # every stored second is in one phase of the cells, and the rest of the workers' time outside them
+    in_cells = sum(p["seconds"] for name, p in phases.items() if name != "outside the cells")
+    assert in_cells == pytest.approx(sum(r.wall_time for r in rows), rel=1e-6)
+    assert phases["outside the cells"]["seconds"] == pytest.approx(
+        grid["workers"] * grid["wall_s"] - sum(r.wall_time for r in rows), rel=1e-6)
 
 
 def test_a_fast_variant_is_timed_and_judged_when_the_controller_has_its_option(tmp_path):
@@ -294,7 +309,7 @@ def test_noisy_states_are_the_noisy_measurements():
     model, task = ic.identify("true", plant="pendulum"), TASKS["pendulum"]()
     clean = closed_loop_states("mpc", model, task, "pendulum", 20, 0, 0.0)
     noisy = closed_loop_states("mpc", model, task, "pendulum", 20, 0, 0.01)
-    d0 = np.abs(noisy[0] - clean[0]) / state_scales("pendulum", 4)      # the same start, measured with noise
+    d0 = np.abs(noisy[0] - clean[0]) / ic.envs.plant_spec("pendulum").state_scale(4)  # the same start, with noise
     assert 0 < d0.max() < 0.05
     assert not np.allclose(noisy, clean)
 

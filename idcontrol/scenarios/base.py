@@ -25,7 +25,7 @@ from typing import Any, Callable, ClassVar, Mapping, Sequence
 import numpy as np
 
 from ..envs import PLANT_SPECS
-from ..envs.registry import TASK_PLANTS
+from ..envs.registry import TASK_PLANTS, TASKS
 from .common import prepare_out, save_figure, table, write_json
 
 __all__ = ["Row", "Result", "task_start", "state_scales", "plant_of", "to_plain"]
@@ -180,21 +180,18 @@ def plant_of(task: str) -> str:
 
 
 def task_start(task: str, x0: Sequence[float] | None = None) -> tuple | None:
-    """``x0`` if given, else the task preset's closed-loop start (its plant's ``PlantSpec.task_x0``; None: the
-    plant's own reset)."""
+    """``x0`` if given, else the task preset's closed-loop start (``Task.x0``; None: the plant's own reset)."""
     if x0 is not None:
         return tuple(float(v) for v in x0)
-    start = PLANT_SPECS[plant_of(task)].task_x0.get(task)
-    return None if start is None else tuple(start)
+    start = TASKS[task]().x0
+    return None if start is None else tuple(float(v) for v in start)
 
 
 def state_scales(plant: str) -> np.ndarray:
-    """What one unit of relative noise means per state of ``plant`` (its ``PlantSpec.state_scales``; ones when
-    it states none)."""
+    """What one unit of relative noise means per state of ``plant`` (``PlantSpec.state_scale``: ones when it
+    states none)."""
     spec = PLANT_SPECS[plant]
-    if spec.state_scales is not None:
-        return np.asarray(spec.state_scales, dtype=float)
-    return np.ones(int(np.prod(spec.env_class().observation_space.shape)))
+    return spec.state_scale(int(np.prod(spec.env_class().observation_space.shape)))
 
 
 def finite_or_none(value: float | None) -> float | None:

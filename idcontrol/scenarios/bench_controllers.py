@@ -1,6 +1,6 @@
 """Scenario ``bench_controllers``: per-step solve times of every controller on both plants.
 
-For each plant (cart, pendulum), model and controller it builds the controller once
+For each plant (by default the cart and the pendulum), model and controller it builds the controller once
 (the build time is reported apart), runs it in closed loop on the true plant with
 :func:`idcontrol.run_closed_loop` and reports the wall time of ``act`` per step
 (median, 95th percentile, max, in ms), the solver's own iteration count, the
@@ -25,11 +25,10 @@ from .. import plotting
 from ..closed_loop import run_closed_loop
 from ..control import CONTROLLERS, TASKS, make_controller
 from ..control.lifted import is_lifted
-from ..data import collect
-from ..envs import make_env
+from ..envs import PLANTS, default_task, make_env, task_plant
 from ..errors import ConfigError, check_bool, check_name
-from ..models import identify
-from ..signals import PRBS, ClosedLoopExcitation, stabilizing_gain
+from ..experiment import Experiment, collect_training_data
+from ..models import IDENTIFIERS, identify
 from .base import Result, Row, task_start
 from .common import Flag, check_positive_ints, cli_main, prepare_out
 
@@ -54,7 +53,16 @@ class Config:
     Attributes
     ----------
     plants : list of str
-        Plants benchmarked ("cart", "pendulum").
+        Plants benchmarked (registered plants, ``idcontrol list``).
+    tasks : dict
+        Plant -> the task preset its controllers run (default: the plant's default task).
+    identifiers : dict
+        Plant -> the identification methods whose models run beside the true one (default: DMDc and
+        EDMDc; ``quick`` keeps the first).  The data is the benchmark's for the plant (its
+        :class:`~idcontrol.envs.PlantSpec`'s signal defaults and excitation), ``n_train`` samples in two
+        episodes.
+    n_train : int
+        Training samples.
     controllers : list of str
         Controller kinds (registry names) whose variants run; ``--controller`` picks one.
     n_steps : int
@@ -68,6 +76,9 @@ class Config:
     """
 
     plants: list[str] = field(default_factory=lambda: ["cart", "pendulum"])
+    tasks: dict = field(default_factory=lambda: {"cart": "cart", "pendulum": "pendulum"})
+    identifiers: dict = field(default_factory=lambda: {"cart": ["dmdc", "edmdc"], "pendulum": ["sindyc", "edmdc"]})
+    n_train: int = 1000
     controllers: list[str] = field(default_factory=lambda: ["lqr", "mpc", "nmpc", "koopman_mpc"])
     n_steps: int = 250
     repeat: int = 1
@@ -79,10 +90,18 @@ class Config:
             raise ConfigError(f"plants, controllers: expected at least one each, received {self.plants!r}, "
                               f"{self.controllers!r}")
         for p in self.plants:
-            check_name("plant", p, ("cart", "pendulum"))  # the two plants it has models for
+            check_name("plant", p, PLANTS)
+        for plant, task in self.tasks.items():
+            check_name("task", task, TASKS)
+            if task_plant(task) != plant:
+                raise ConfigError(f"tasks.{plant}: expected a task preset of plant {plant!r}, received {task!r} "
+                                  f"(a task of {task_plant(task)!r})")
+        for plant, names in self.identifiers.items():
+            for name in names:
+                check_name("identifier", name, IDENTIFIERS)
         for c in self.controllers:
             check_name("controller", c, CONTROLLERS)
-        check_positive_ints(self, "n_steps", "repeat")
+        check_positive_ints(self, "n_steps", "repeat", "n_train")
         check_bool("Config", "quick", self.quick, error=ConfigError)
 
 
@@ -117,22 +136,18 @@ class BenchRow(Row):
     osqp_setups_in_loop: int
 
 
-def _models(plant: str, quick: bool, seed: int):
-    env = make_env(plant)
-    if plant == "cart":
-        traj = collect(env, PRBS(amplitude=10.0), n_steps=500, seed=seed)
-        models = {"true": identify("true", traj), "dmdc": identify("dmdc", traj)}
-        if not quick:
-            models["edmdc(poly)"] = identify("edmdc", traj, observables="polynomial")
-        return env, models, TASKS["cart"](), task_start("cart")
-    true = identify("true", plant="pendulum")
-    A, B = true.linearize(np.zeros(4), np.zeros(1))
-    exc = ClosedLoopExcitation(gain=stabilizing_gain(A, B), dither=PRBS(amplitude=3.0, min_hold=3))
-    data = [collect(env, exc, n_steps=500, seed=seed + s) for s in (0, 1)]
-    models = {"true": true, "sindyc": identify("sindyc", data)}
-    if not quick:
-        models["edmdc"] = identify("edmdc", data)
-    return env, models, TASKS["pendulum"](), task_start("pendulum")
+def _models(cfg: Config, plant: str):
+    """The plant, its models (the true one and the configured identifiers' on the benchmark's data for the plant),
+    the task and its start."""
+    task_name = cfg.tasks.get(plant, default_task(plant))
+    exp = Experiment(plant=plant, task=task_name, n_train=cfg.n_train, n_episodes=2, seed=cfg.seed)
+    data = collect_training_data(exp)
+    names = list(cfg.identifiers.get(plant, ["dmdc", "edmdc"]))
+    models = {"true": identify("true", plant=plant)}
+    for name in names[:1] if cfg.quick else names:
+        models[name] = identify(name, data)
+    task = TASKS[task_name]()
+    return make_env(plant), models, task, task_start(task_name)
 
 
 class _SetupCounter:
@@ -172,7 +187,7 @@ def run(config: Config = Config(), *, out=None, workers: int = 1) -> Result:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")   # fallback/Riccati warnings are counted in the table instead
         for plant in cfg.plants:
-            env, models, task, x0 = _models(plant, cfg.quick, cfg.seed)
+            env, models, task, x0 = _models(cfg, plant)
             runs[plant] = {}
             for mname, model in models.items():
                 for label, name, opts in VARIANTS:

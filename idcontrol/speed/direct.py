@@ -32,7 +32,7 @@ from ..control import TASKS, controller_class, make_controller
 from ..data import collect
 from ..envs import make_env
 from ..envs.linear import LinearEnv
-from ..experiment import Experiment, collect_training_data, task_x0
+from ..experiment import Experiment, collect_training_data
 from ..signals import PRBS
 from ..task import Task
 from .config import DIRECT_CASES
@@ -132,7 +132,7 @@ def direct_case(name: str, seed: int = 0) -> Case:
         task = TASKS["pendulum_tracking"](horizon=30)
         exp = Experiment(plant="pendulum", task="pendulum_tracking", n_train=1000, train_noise=0.01, seed=seed)
         return Case(name, lambda: make_env("pendulum", max_steps=1000), task, collect_training_data(exp)[0],
-                    tuple(task_x0("pendulum_tracking")), {}, False)
+                    tuple(task.x0.tolist()), {}, False)
     raise ValueError(f"unknown DeePC case {name!r}; expected one of {DIRECT_CASES}")
 
 
