@@ -403,6 +403,8 @@ def plot_percent_grid(row_labels, column_labels, values, *, label: str, title: s
     if title:
         ax.set_title(title)
     fig.tight_layout()
+    return fig
+
 
 def plot_calibration(calibrations, *, ax=None, title: str | None = None, styles: Mapping | None = None,
                      goal: float | None = 0.9):
