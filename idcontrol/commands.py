@@ -25,9 +25,10 @@ def benchmark(argv) -> int:
     p.add_argument("--out", type=Path, default=None, help="results folder (default out/benchmark[-smoke])")
     p.add_argument("--no-progress", action="store_true", help="no progress line on stderr")
     p.add_argument("--reuse-stale", dest="stale", action="store_const", const="reuse", default="refuse",
-                   help="reuse stored rows that other code computed (default: refuse to run)")
+                   help="reuse stored rows that other code, or another numerical stack (library versions, BLAS "
+                        "kernel), computed (default: refuse to run)")
     p.add_argument("--recompute-stale", dest="stale", action="store_const", const="recompute",
-                   help="compute stored rows that other code computed again")
+                   help="compute stored rows that other code or another numerical stack computed again")
     args = p.parse_args(argv)
     from . import benchmark as bm
     cfg = load_config(args.config, bm.BenchmarkConfig) if args.config else bm.default_config(smoke=args.smoke)

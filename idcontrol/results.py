@@ -149,6 +149,8 @@ def _as_hint(value, hint, where: str, path: str):
         if not isinstance(value, dict):
             raise _bad(where, path, "a table", value)
         return dict(value)
+    if dataclasses.is_dataclass(hint):
+        return _read_dataclass(hint, value, where, path)
     raise ResultsError(f"{where}: {path}: the schema has a field of type {hint!r} that cannot be read")
 
 

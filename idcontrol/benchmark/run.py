@@ -145,10 +145,16 @@ def run_benchmark(config: BenchmarkConfig | None, out, workers: int = 2, executo
     stale : {"refuse", "recompute", "reuse"}
         What to do with stored rows of this grid that other code produced (another
         idcontrol version or other package sources, :class:`~idcontrol.provenance.Provenance`;
-        rows written before provenance was recorded count as other code): refuse to run
-        (default, :class:`~idcontrol.results.StaleResultsError` naming the options),
-        compute them again (the new row replaces the old), or reuse them as they are
-        (``idcontrol benchmark --recompute-stale`` / ``--reuse-stale``).
+        rows written before provenance was recorded count as other code), or that this
+        code computed on another numerical stack (other versions of the numerical
+        libraries, another BLAS kernel: :meth:`~idcontrol.provenance.Provenance.stack_differences`):
+        refuse to run (default, :class:`~idcontrol.results.StaleResultsError` naming what
+        differs and the options), compute them again (the new row replaces the old), or
+        reuse them as they are (``idcontrol benchmark --recompute-stale`` / ``--reuse-stale``).
+        Rows from another stack are refused like rows from other code because they can
+        differ beyond rounding: a warm-started solver's iteration count or a fallback step
+        depends on the last bits, so a store mixing two stacks holds numbers that neither
+        machine reproduces.
 
     Returns
     -------
@@ -157,7 +163,8 @@ def run_benchmark(config: BenchmarkConfig | None, out, workers: int = 2, executo
     Raises
     ------
     StaleResultsError
-        With ``stale="refuse"``, when the store holds rows of this grid from other code.
+        With ``stale="refuse"``, when the store holds rows of this grid from other code or
+        from another numerical stack.
     """
     t_start = time.perf_counter()
     if config is None:
@@ -186,9 +193,11 @@ def run_benchmark(config: BenchmarkConfig | None, out, workers: int = 2, executo
     stored = store.load()
     here = current_provenance()
     old = [c.key for c in grid.all if c.key in stored and not here.same_code(stored[c.key].provenance)]
-    if old and stale == "refuse":
-        raise StaleResultsError(_stale_message(old, stored, here, out))
-    recompute = set(old) if stale == "recompute" else set()
+    other_stack = {c.key: diff for c in grid.all if c.key in stored and c.key not in old
+                   for diff in [here.stack_differences(stored[c.key].provenance)] if diff}
+    if (old or other_stack) and stale == "refuse":
+        raise StaleResultsError(_stale_message(old, other_stack, stored, here, out))
+    recompute = set(old) | set(other_stack) if stale == "recompute" else set()
 
     def finished(key):
         row = stored.get(key)
@@ -279,17 +288,29 @@ def run_benchmark(config: BenchmarkConfig | None, out, workers: int = 2, executo
 STALE_CHOICES = ("refuse", "recompute", "reuse")
 
 
-def _stale_message(keys, stored, here, out) -> str:
-    versions: dict[str, int] = {}
-    for k in keys:
-        p = stored[k].provenance
-        label = p.label if p is not None else "unrecorded (written before rows carried their code version)"
-        versions[label] = versions.get(label, 0) + 1
-    listed = "; ".join(f"{n} row(s) from {v}" for v, n in sorted(versions.items(), key=lambda kv: -kv[1]))
-    return (f"run_benchmark: {len(keys)} stored row(s) of this grid in {str(out)!r} were computed by other code "
-            f"({listed}); this is {here.label}. Expected rows from this code: pass --recompute-stale "
-            f"(stale='recompute') to compute them again, --reuse-stale (stale='reuse') to keep them as they are, "
-            f"or choose a fresh --out")
+def _stale_message(keys, other_stack, stored, here, out) -> str:
+    """What is stale and why: rows of other code, then rows of this code on another numerical stack."""
+    parts = []
+    if keys:
+        versions: dict[str, int] = {}
+        for k in keys:
+            p = stored[k].provenance
+            label = p.label if p is not None else "unrecorded (written before rows carried their code version)"
+            versions[label] = versions.get(label, 0) + 1
+        listed = "; ".join(f"{n} row(s) from {v}" for v, n in sorted(versions.items(), key=lambda kv: -kv[1]))
+        parts.append(f"{len(keys)} stored row(s) of this grid in {str(out)!r} were computed by other code "
+                     f"({listed}); this is {here.label}")
+    if other_stack:
+        stacks: dict[str, int] = {}
+        for diff in other_stack.values():
+            label = ", ".join(diff)
+            stacks[label] = stacks.get(label, 0) + 1
+        listed = "; ".join(f"{n} row(s) with {v}" for v, n in sorted(stacks.items(), key=lambda kv: -kv[1]))
+        parts.append(f"{len(other_stack)} stored row(s) of this grid in {str(out)!r} were computed by this code on "
+                     f"another numerical stack ({listed}), where a solver's iterations or a fallback step can differ")
+    return (f"run_benchmark: {'; and '.join(parts)}. Expected rows from this code on this stack: pass "
+            f"--recompute-stale (stale='recompute') to compute them again, --reuse-stale (stale='reuse') to keep "
+            f"them as they are, or choose a fresh --out")
 
 
 #: a cell in flight during this many worker crashes is recorded as failed (and not tried again)
