@@ -17,6 +17,8 @@ written against ``ValueError``/``TypeError`` keeps working:
 * :class:`ConfigError` (``ValueError``) -- a malformed scenario or benchmark config.
 * :class:`IncompatibleError` (``ValueError``) -- a combination that does not make
   sense (for example ``koopman_mpc`` on a SINDYc model).
+* :class:`SolverError` (``ValueError``) -- a numerical solver refused a problem when it
+  was set up (the solver's own status in the message and in ``status``).
 """
 
 from __future__ import annotations
@@ -53,6 +55,18 @@ class ConfigError(IdcontrolError, ValueError):
 
 class IncompatibleError(IdcontrolError, ValueError):
     """Two valid choices that do not work together."""
+
+
+class SolverError(IdcontrolError, ValueError):
+    """A numerical solver refused a problem when it was set up or its matrices were replaced.
+
+    The message names the solver's own status first (``"daqp: infeasible (-1)"``), then
+    what idcontrol's own checks of the problem found; :attr:`status` holds the first.
+    """
+
+    def __init__(self, message: str, status: str = ""):
+        super().__init__(message)
+        self.status = status
 
 
 class ModelError(IdcontrolError, RuntimeError):

@@ -232,7 +232,7 @@ def test_osqp_failure_is_recorded_and_the_fallbacks_used(cart):
     with pytest.warns(ic.control.ControllerWarning, match="fallback 'lqr'"):
         u = ctrl.act(x)
     info = ctrl.last_info
-    assert not info.success and info.fallback == "lqr" and "maximum iterations" in info.status
+    assert not info.success and info.fallback == "lqr" and info.status == "osqp: maximum iterations reached"
     np.testing.assert_allclose(u, np.clip(ctrl.u_s - ctrl._backup.K @ (x - ctrl.x_s), -10, 10))
     # with a previous plan: its next input, while it lasts
     ctrl = make_controller("mpc", model, task, qp_solver="osqp")
@@ -258,7 +258,7 @@ def test_daqp_failure_is_recorded_and_the_fallbacks_used(cart):
     ctrl = make_controller("mpc", model, task, qp_solver="daqp", daqp_settings={"iter_limit": 1})
     with pytest.warns(ic.control.ControllerWarning, match="fallback 'lqr'"):
         u = ctrl.act(x)          # cold: the saturated bounds of this state take tens of iterations
-    assert not ctrl.last_info.success and ctrl.last_info.status == "iteration limit"
+    assert not ctrl.last_info.success and ctrl.last_info.status == "daqp: iteration limit reached (-4)"
     np.testing.assert_allclose(u, np.clip(ctrl.u_s - ctrl._backup.K @ (x - ctrl.x_s), -10, 10))
     ok = make_controller("mpc", model, task, qp_solver="daqp")
     ok.act(x)
@@ -361,14 +361,39 @@ def test_same_run_gives_the_same_iterations_and_inputs(cart):
 
 
 def test_auto_falls_back_to_sparse_osqp_when_the_condensed_hessian_is_numerically_indefinite():
+    """DAQP's own verdict (its exit flag, by its name) comes first, then what idcontrol's Cholesky finds."""
     # an unstable model over a long horizon: the condensed Hessian's entries grow like A^N
     model = ic.LinearModel([[1.6, 0.1], [0.0, 1.3]], [[0.0], [1.0]], dt=0.1)
     task = ic.Task(x_ref=[0.0, 0.0], Q=[1.0, 1.0], R=[[1e-6]], u_min=[-1.0], u_max=[1.0], x_min=[-5.0, -5.0],
                    x_max=[5.0, 5.0], horizon=150)
-    with pytest.warns(ControllerWarning, match="DAQP setup failed.*OSQP instead"):
+    said = r"DAQP setup failed: daqp: nonconvex problem \(-5\) \(idcontrol's check of the QP: the Hessian is not " \
+           r"numerically positive definite"
+    with pytest.warns(ControllerWarning, match=said + ".*OSQP instead"):
         ctrl = ic.make_controller("mpc", model, task)
     assert ctrl.qp_solver == "osqp" and not ctrl.condensed
-    u = ctrl.act(np.array([0.5, 0.0]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ControllerWarning)
+        u = ctrl.act(np.array([0.5, 0.0]))
     assert np.all(np.isfinite(u)) and abs(u[0]) <= 1.0
-    with pytest.raises(ValueError, match="DAQP setup failed"):
+    assert ctrl.last_info.status.startswith("osqp: ")     # OSQP's own status, named as OSQP names it
+    with pytest.raises(ic.errors.SolverError, match=said) as err:
         ic.make_controller("mpc", model, task, qp_solver="daqp")
+    assert err.value.status == "daqp: nonconvex problem (-5)"
+
+
+def test_daqp_statuses_are_daqps_own_names_and_flags():
+    """A QP that DAQP finds infeasible when it solves, and one whose bounds cross at setup: the step's
+    status and the error name DAQP's verdict as DAQP's documentation does, with its exit flag."""
+    from idcontrol.control.daqp_qp import DAQP_EXITFLAGS, DAQPLoop, daqp_settings, daqp_status
+    H, A = np.eye(2), np.array([[1.0, 1.0]])      # rows: simple bounds on v_1, v_2, then v_1 + v_2
+    loop = DAQPLoop(H, A, np.zeros(2), np.array([-1.0, -1.0, -2.0]), np.array([1.0, 1.0, 2.0]), daqp_settings({}, "t"))
+    v, _, ok, status, _, _ = loop.solve(np.array([1.0, -1.0]), np.array([-1.0, -1.0, -2.0]), np.array([1.0, 1.0, 2.0]))
+    assert ok and status == "daqp: optimal (1)"
+    np.testing.assert_allclose(v, [-1.0, 1.0], atol=1e-9)
+    # v_1 + v_2 >= 5 with both in [-1, 1]: no point satisfies it
+    _, _, ok, status, _, _ = loop.solve(np.zeros(2), np.array([-1.0, -1.0, 5.0]), np.array([1.0, 1.0, 6.0]))
+    assert not ok and status == "daqp: infeasible (-1)"
+    with pytest.raises(ic.errors.SolverError, match=r"^DAQP setup failed: daqp: infeasible \(-1\) \(idcontrol's "
+                                                    r"check of the QP: 1 lower bound\(s\) above their upper bound\)$"):
+        DAQPLoop(H, A, np.zeros(2), np.array([-1.0, 2.0, -2.0]), np.array([1.0, 1.0, 2.0]), daqp_settings({}, "t"))
+    assert DAQP_EXITFLAGS[-6] == "initial working set overdetermined" and daqp_status(-9) == "daqp: exit flag -9"

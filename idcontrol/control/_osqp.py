@@ -25,8 +25,8 @@ from ..errors import OptionError, check_bool, check_int, check_positive
 from .base import shift_blocks as shift_blocks  # re-exported: the shift helpers lived here before base.py
 from .base import shift_index as shift_index
 
-__all__ = ["OSQPOptions", "PatternedMatrix", "FixedPattern", "shift_blocks", "shift_index", "osqp_settings", "run_osqp",
-           "OSQPLoop"]
+__all__ = ["OSQPOptions", "PatternedMatrix", "FixedPattern", "shift_blocks", "shift_index", "osqp_settings",
+           "osqp_status", "run_osqp", "OSQPLoop"]
 
 
 @dataclass(frozen=True)
@@ -247,8 +247,9 @@ class OSQPLoop:
     def solve(self):
         """Solve; returns ``(x, y, success, status, iterations, solver_time)``.
 
-        As :func:`run_osqp`: ``success`` is strict (only ``"solved"``) and
-        ``solver_time`` is OSQP's own update + solve + polish time of this step, s.
+        As :func:`run_osqp`: ``success`` is strict (only OSQP's ``"solved"``), ``status``
+        is OSQP's status named as OSQP names it (:func:`osqp_status`: ``"osqp: solved"``)
+        and ``solver_time`` is OSQP's own update + solve + polish time of this step, s.
         ``x`` and ``y`` are new arrays (the solver's own buffers are not exposed).
         With ``refine`` set (see :meth:`set_refine`), a solve whose polishing failed is
         continued from its own iterate at the tighter tolerances, and polished again.
@@ -293,19 +294,25 @@ class OSQPLoop:
         sol = ext.solution
         t = float(info.update_time + info.solve_time + info.polish_time)
         return (np.asarray(sol.x, dtype=float), np.asarray(sol.y, dtype=float), info.status_val == self._solved,
-                str(info.status), int(info.iter), t)
+                osqp_status(info.status), int(info.iter), t)
+
+
+def osqp_status(status) -> str:
+    """The status a step records for OSQP's status string: ``"osqp: primal infeasible"``."""
+    return f"osqp: {status}"
 
 
 def run_osqp(solver):
     """Solve and return ``(result, success, status, iterations, solver_time)``.
 
     ``success`` is strict: ``"solved inaccurate"`` and ``"maximum iterations reached"``
-    are failures.  ``solver_time`` is OSQP's own time for this step: the data update
-    (a refactorisation when matrix values changed), the solve and the polish.
+    are failures.  ``status`` is OSQP's own (:func:`osqp_status`).  ``solver_time`` is
+    OSQP's own time for this step: the data update (a refactorisation when matrix values
+    changed), the solve and the polish.
     """
     import osqp
     res = solver.solve(raise_error=False)
     info = res.info
     success = info.status_val == osqp.SolverStatus.OSQP_SOLVED
     t = float(info.update_time + info.solve_time + info.polish_time)
-    return res, bool(success), str(info.status), int(info.iter), t
+    return res, bool(success), osqp_status(info.status), int(info.iter), t

@@ -34,16 +34,56 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import OptionError
+from ..errors import OptionError, SolverError
 
-__all__ = ["DAQPLoop", "daqp_settings", "active_set", "DAQP_EXITFLAGS", "DAQP_WARM_STARTS"]
+__all__ = ["DAQPLoop", "daqp_settings", "daqp_status", "active_set", "DAQP_EXITFLAGS",
+           "DAQP_WARM_STARTS"]
 
 #: values of the option ``daqp_warm_start``
 DAQP_WARM_STARTS = ("previous", "shifted")
 
-#: DAQP exit flags (daqp's documentation) -> status strings
-DAQP_EXITFLAGS = {1: "solved", 2: "soft_optimal", -1: "infeasible", -2: "cycling", -3: "unbounded",
-                  -4: "iteration limit", -5: "nonconvex", -6: "overdetermined initial active set"}
+#: DAQP's exit flags and their names, as DAQP's documentation lists them ("Exit flags" on its
+#: parameters page), in lower case
+DAQP_EXITFLAGS = {2: "soft optimal", 1: "optimal", -1: "infeasible", -2: "cycling detected",
+                  -3: "unbounded problem", -4: "iteration limit reached", -5: "nonconvex problem",
+                  -6: "initial working set overdetermined", -7: "time limit reached", -8: "unsupported problem"}
+
+
+def daqp_status(flag: int) -> str:
+    """The status a step records for DAQP's exit flag: ``"daqp: infeasible (-1)"``.
+
+    The name is DAQP's own (:data:`DAQP_EXITFLAGS`); a flag DAQP's documentation does not
+    list is recorded by its number (``"daqp: exit flag -9"``).
+    """
+    flag = int(flag)
+    name = DAQP_EXITFLAGS.get(flag)
+    return f"daqp: {name} ({flag})" if name is not None else f"daqp: exit flag {flag}"
+
+
+def _own_diagnosis(H, bl, bu) -> str:
+    """What idcontrol finds wrong with the QP itself (beside DAQP's flag); empty when nothing.
+
+    A Cholesky factorisation of the symmetric part of ``H`` (numpy's LAPACK) tells whether
+    the Hessian is numerically positive definite; the bounds are checked for NaN and for a
+    lower bound above its upper bound.
+    """
+    H = np.asarray(H, dtype=float)
+    found = []
+    if not np.all(np.isfinite(H)):
+        found.append("the Hessian has non-finite entries")
+    else:
+        try:
+            np.linalg.cholesky(0.5 * (H + H.T))
+        except np.linalg.LinAlgError:
+            found.append(f"the Hessian is not numerically positive definite (Cholesky fails; largest entry "
+                         f"{np.max(np.abs(H)):.3g})")
+    bl, bu = np.asarray(bl, dtype=float), np.asarray(bu, dtype=float)
+    if np.isnan(bl).any() or np.isnan(bu).any():
+        found.append("a bound is NaN")
+    crossed = int(np.sum(bl > bu))
+    if crossed:
+        found.append(f"{crossed} lower bound(s) above their upper bound")
+    return "; ".join(found)
 
 # sense flags of DAQP: ACTIVE = 1, LOWER = 2, SOFT = 8
 _ACTIVE_UPPER, _ACTIVE_LOWER, SOFT = 1, 3, 8
@@ -78,6 +118,14 @@ class DAQPLoop:
         ``w = l1`` is the exact penalty ``l1 s + l2 s^2`` of the NMPC's slacks, without
         slack variables).
 
+    Raises
+    ------
+    SolverError
+        When DAQP's setup returns a negative exit flag; the message names it as DAQP does
+        (``"DAQP setup failed: daqp: infeasible (-1)"``), followed by what idcontrol's own
+        check of the QP finds (a Hessian that is not numerically positive definite, crossed
+        bounds), if anything.  :meth:`set_matrices` raises the same on a failed update.
+
     Notes
     -----
     The arrays passed to :meth:`solve` are read by DAQP as they are; the caller owns them.
@@ -102,8 +150,7 @@ class DAQPLoop:
             rho_all[rows], w_all[rows] = rho, w
             self.model.soft_weights(rho_l=rho_all, rho_u=rho_all, w_l=w_all, w_u=w_all)
         if flag < 0:
-            raise ValueError(f"DAQP setup failed (exit flag {flag}: {DAQP_EXITFLAGS.get(flag, 'unknown')}); "
-                             "expected a positive definite condensed Hessian")
+            raise SolverError(self._failure("setup", flag, H, bl, bu), status=daqp_status(flag))
 
     def set_matrices(self, H, A) -> None:
         """New Hessian and general rows (a new model), same shapes."""
@@ -113,8 +160,14 @@ class DAQPLoop:
         else:
             flag = self.model.update(H=H, A=np.ascontiguousarray(A, dtype=float))
         if flag is not None and flag < 0:
-            raise ValueError(f"DAQP update failed (exit flag {flag}): the new condensed Hessian is not positive "
-                             f"definite")
+            raise SolverError(self._failure("update", flag, H), status=daqp_status(flag))
+
+    @staticmethod
+    def _failure(stage: str, flag: int, H, bl=None, bu=None) -> str:
+        """``"DAQP setup failed: daqp: infeasible (-1)"``, then what idcontrol's own checks find."""
+        text = f"DAQP {stage} failed: {daqp_status(flag)}"
+        own = _own_diagnosis(H, np.zeros(0) if bl is None else bl, np.zeros(0) if bu is None else bu)
+        return f"{text} (idcontrol's check of the QP: {own})" if own else text
 
     def solve(self, f, bl, bu, sense=None):
         """Solve with linear term ``f`` and bounds ``bl``, ``bu``.
@@ -125,7 +178,8 @@ class DAQPLoop:
 
         Returns ``(v, lam, success, status, iterations, solver_time)``: the solution, its
         multipliers (positive where an upper bound is active, negative at a lower one),
-        strict success (exit flag 1), DAQP's status, iterations and its own solve time, s.
+        success (exit flag 1, or 2 where soft rows are relaxed), DAQP's status
+        (:func:`daqp_status`: ``"daqp: optimal (1)"``), iterations and its own solve time, s.
         """
         if sense is None:
             self.model.update(f=f, bupper=bu, blower=bl)
@@ -133,8 +187,7 @@ class DAQPLoop:
             self.model.update(f=f, bupper=bu, blower=bl, sense=sense | self._base)
         v, _, flag, info = self.model.solve()
         # 2: optimal with soft constraints relaxed (the exact penalty at work), a solution too
-        return (v, info["lam"], flag == 1 or flag == 2, DAQP_EXITFLAGS.get(flag, f"exit flag {flag}"),
-                info["iterations"], info["solve_time"])
+        return v, info["lam"], flag == 1 or flag == 2, daqp_status(flag), info["iterations"], info["solve_time"]
 
 
 def active_set(lam: np.ndarray) -> np.ndarray:
