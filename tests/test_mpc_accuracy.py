@@ -5,10 +5,13 @@ with its model replaced in the loop), with either QP solver (``qp_solver="osqp"`
 its own formulation, ``"daqp"`` on the condensed one), exposes the QP it solved at its
 last step (``qp_data()``).  Along closed loops on the true plant of the ``cart``, ``pendulum`` and
 ``pendulum_hard`` tasks the very same QP is solved exactly by DAQP (an active-set
-method, bundled with CasADi as a ``conic`` plugin), and the controller's first input
-must be within 1 % of the input range of the exact one at every step.  The loops start
-where the benchmark starts them and run through the phases where the bounds are active
-(the cart's braking point; the hard pendulum's tilted start).
+method, bundled with CasADi as a ``conic`` plugin), and the input the controller applied
+must be within 1 % of the input range of the exact one at every step, whether it came
+from the solver or from a fallback.  The loops start where the benchmark starts them and
+run through the phases where the bounds are active (the cart's braking point; the hard
+pendulum's tilted start): ``tests/_osqp_loops.py``, which also holds every OSQP loop of the
+tests, whose worst step must stay below half of OSQP's ``max_iter`` over 5 data seeds.
+``tests/test_blas_kernels.py`` runs this file again under other OpenBLAS kernels.
 """
 
 from __future__ import annotations
@@ -17,19 +20,16 @@ import warnings
 
 import numpy as np
 import pytest
+from _osqp_loops import DATA_SEEDS, LOOPS, OSQP_LOOPS, blas_kernel, closed_loop, run_case, training_data
 
 import idcontrol as ic
 from idcontrol.control import Task, make_controller
+from idcontrol.control.linear_mpc import MPCOptions
 from idcontrol.learning import AdaptiveMPC
 from idcontrol.models import LiftedLinearModel
 
 #: the contract: |u - u_exact| <= TOL * (u_max - u_min) at every step
 TOL = 0.01
-
-#: task preset -> (plant, start, closed-loop steps)
-LOOPS = {"cart": ("cart", [0.0, 0.0], 140),
-         "pendulum": ("pendulum", [0.0, 0.0, 0.1, 0.0], 60),
-         "pendulum_hard": ("pendulum", [0.0, 0.0, 0.3, 0.0], 60)}
 
 
 def _dm(M):
@@ -72,32 +72,23 @@ class ExactQP:
 
 @pytest.fixture(scope="module")
 def data():
-    """Training data per plant (the cart: PRBS; the pendulum: LQR plus dither)."""
-    out = {}
-    env = ic.make_env("cart")
-    out["cart"] = ic.collect(env, ic.signals.PRBS(amplitude=10.0), n_steps=400, seed=0)
-    env = ic.make_env("pendulum")
-    exc = ic.signals.closed_loop_excitation(env, dither=ic.signals.PRBS(amplitude=3.0, min_hold=3))
-    out["pendulum"] = ic.collect(env, exc, n_steps=400, seed=0)
-    return out
+    """Training data per plant (the cart: PRBS; the pendulum: LQR plus dither), data seed 0."""
+    return {plant: training_data(plant, 0) for plant in ("cart", "pendulum")}
 
 
 def _closed_loop_errors(ctrl, task: Task, plant: str, x0, n_steps: int, on_step=None) -> np.ndarray:
-    """Run ``ctrl`` on the true plant; per step, |u - u_exact| / (u_max - u_min) (max over inputs)."""
-    env = ic.make_env(plant)
-    obs, _ = env.reset(options={"state": np.asarray(x0, dtype=float)})
+    """Run ``ctrl`` on the true plant; per step, |u - u_exact| / (u_max - u_min) (max over inputs).
+
+    ``u`` is the input applied, also at a step where the solver failed and a fallback gave it:
+    the contract is about what reaches the plant.
+    """
     exact, errors = ExactQP(), []
     span = task.u_max - task.u_min
-    for k in range(n_steps):
-        if on_step is not None:
-            on_step(k, ctrl)
-        u = ctrl.act(obs)
-        info = ctrl.last_info
-        assert info.success and info.fallback is None, (k, info.status)
-        u_exact = np.clip(exact.first_input(ctrl.qp_data()), task.u_min, task.u_max)
-        errors.append(float(np.max(np.abs(u - u_exact) / span)))
-        obs, _, terminated, truncated, _ = env.step(u)
-        assert not terminated, f"the plant terminated at step {k}"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ic.control.ControllerWarning)    # a fallback is judged by its input
+        for _, u in closed_loop(ctrl, plant, x0, n_steps, on_step):
+            u_exact = np.clip(exact.first_input(ctrl.qp_data()), task.u_min, task.u_max)
+            errors.append(float(np.max(np.abs(u - u_exact) / span)))
     return np.array(errors)
 
 
@@ -175,16 +166,16 @@ def test_qp_data_is_the_qp_of_the_current_model(data):
         np.testing.assert_allclose(ExactQP().first_input(q1), ExactQP().first_input(q2), atol=1e-7)
 
 
-@pytest.mark.parametrize("qp_solver, tol", [("osqp", 1e-4), ("daqp", 1e-9)])
+@pytest.mark.parametrize("qp_solver, tol", [("osqp", 1e-3), ("daqp", 1e-9)])
 @pytest.mark.parametrize("seed", range(4))
 def test_unconstrained_mpc_equals_dlqr_at_the_default_settings(seed, qp_solver, tol):
     """Without active bounds the Riccati terminal cost makes the first input dlqr's.
 
     At the default settings OSQP skips polishing when it finds no active bound, so the
-    answer is then only as exact as eps = 1e-4 makes it.  Measured as |u - u_lqr| /
-    max(1, |u_lqr|) over 12 seeds of these systems: sparse 2e-14, condensed 4e-5; over
-    the systems of test_lqr_mpc.py, sparse 9e-6 (there, at eps 1e-10, 2e-11).  DAQP
-    (the default for these sizes) solves the unconstrained QP by one factorisation."""
+    answer is then only as exact as its tolerances (eps_abs 1e-4, eps_rel 3e-4) make it.
+    Measured as |u - u_lqr| / max(1, |u_lqr|) over 12 seeds of these systems, under the
+    OpenBLAS kernels SkylakeX, Haswell and SandyBridge: sparse 2e-14, condensed 1.2e-4.
+    DAQP (the default for these sizes) solves the unconstrained QP by one factorisation."""
     import control
     rng = np.random.default_rng(seed)
     n_x = 3
@@ -206,12 +197,32 @@ def test_unconstrained_mpc_equals_dlqr_at_the_default_settings(seed, qp_solver, 
 
 def test_refinement_is_what_meets_the_contract_on_the_hard_pendulum():
     """Without the refinement of solves whose polishing failed, the tilted start of pendulum_hard
-    leaves the first input percents of the range off (measured 1.8 %); with it, within 1e-6."""
+    leaves the first input more than 1 % of the range off (measured 1.9 %); with it, within 1e-6
+    (measured 1e-10; both under the OpenBLAS kernels SkylakeX, Haswell, SandyBridge and Prescott)."""
     plant, x0, _ = LOOPS["pendulum_hard"]
     task = ic.control.pendulum_hard_task()
     model = ic.identify("true", plant=plant)
     plain = _closed_loop_errors(make_controller("mpc", model, task, refine=0.0, qp_solver="osqp"), task, plant, x0, 8)
     refined = _closed_loop_errors(make_controller("mpc", model, task, qp_solver="osqp"), task, plant, x0, 8)
-    assert plain.max() > TOL and refined.max() < 1e-4
+    print(f"\npendulum_hard, first 8 steps [{blas_kernel()}]: largest error {plain.max():.2g} of the input range "
+          f"without the refinement, {refined.max():.2g} with it")
+    assert plain.max() > TOL and refined.max() <= 1e-6
     with pytest.raises(ic.errors.OptionError, match="refine"):
         make_controller("mpc", model, task, refine=2.0)
+
+
+@pytest.mark.parametrize("case", OSQP_LOOPS, ids=lambda c: c.name)
+def test_every_osqp_loop_stays_below_half_of_max_iter(case):
+    """The step that takes most iterations, over 5 data seeds, takes at most half of ``max_iter``:
+    a loop that ran near the cap fell back to its backup under another BLAS kernel.  The counts
+    depend on the kernel, not on the machine's load; ``python -m pytest -q -s
+    tests/test_mpc_accuracy.py -k half_of_max_iter`` prints them with the kernel in use, and
+    ``python examples/osqp_iterations.py`` prints them for several kernels and OSQP settings."""
+    cap = MPCOptions().max_iter
+    seeds = DATA_SEEDS if case.uses_data else DATA_SEEDS[:1]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ic.control.ControllerWarning)
+        worst = {seed: run_case(case, seed) for seed in seeds}
+    print(f"\n{case.name} [{blas_kernel()}]: worst step per data seed (iterations@step) "
+          + ", ".join(f"{i}@{k}" for i, k in worst.values()) + f"; max_iter {cap}")
+    assert max(i for i, _ in worst.values()) <= cap // 2, worst

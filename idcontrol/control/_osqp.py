@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import OptionError, check_bool, check_int, check_positive
+from ..errors import OptionError, check_bool, check_fraction, check_int, check_positive
 from .base import shift_blocks as shift_blocks  # re-exported: the shift helpers lived here before base.py
 from .base import shift_index as shift_index
 
@@ -32,6 +32,22 @@ __all__ = ["OSQPOptions", "PatternedMatrix", "FixedPattern", "shift_blocks", "sh
 @dataclass(frozen=True)
 class OSQPOptions:
     """OSQP settings of the linear MPC controllers.
+
+    Three defaults differ from OSQP 1.x's own, each for the iterations of a warm-started
+    solve in closed loop: with them no step of the tests' OSQP loops takes more than half of
+    ``max_iter`` over 5 data seeds (``tests/test_mpc_accuracy.py``; ``python
+    examples/osqp_iterations.py`` prints each loop's worst step under several OpenBLAS kernels,
+    and with ``--option`` under OSQP's own choices, for comparison):
+
+    * ``check_dualgap=False``: OSQP 1.x also waits for the duality gap to fall below the
+      tolerances.  The soft bounds' exact penalty puts 1e3 in the linear cost, so the
+      objective is a large number, and solves whose residuals had met the tolerances ran on
+      for thousands of iterations with no better answer.
+    * ``adaptive_rho_interval=50``, ``adaptive_rho_tolerance=1``: the step size is
+      re-estimated every 50 iterations and the estimate is used whatever it is.  A warm start
+      carries the step size adapted in an earlier phase of the manoeuvre; with OSQP's
+      tolerance of 5 an estimate 2 to 4 times larger was ignored while the primal residual
+      stalled just above its tolerance.
 
     Attributes
     ----------
@@ -44,6 +60,11 @@ class OSQPOptions:
     adaptive_rho_interval : int
         Iterations between step-size updates.  Fixed (not OSQP's time-based 0) so that
         iteration counts, and so the closed loop, are repeatable run to run.
+    adaptive_rho_tolerance : float
+        The step-size estimate is used when it differs from the step size in use by more
+        than this factor (>= 1; OSQP's default 5).
+    check_dualgap : bool
+        Also require the duality gap below the tolerances to stop (OSQP 1.x's default True).
     polishing : bool
         Polish the solution (an extra linear solve on the active set; off for speed).
     warm_start : bool
@@ -60,7 +81,9 @@ class OSQPOptions:
     eps_abs: float = 1e-3
     eps_rel: float = 1e-3
     max_iter: int = 4000
-    adaptive_rho_interval: int = 25
+    adaptive_rho_interval: int = 50
+    adaptive_rho_tolerance: float = 1.0
+    check_dualgap: bool = False
     polishing: bool = False
     warm_start: bool = True
     slack_l1: float = 1e4
@@ -72,6 +95,8 @@ class OSQPOptions:
         check_positive(where, "eps_rel", self.eps_rel, allow_zero=True)
         check_int(where, "max_iter", self.max_iter, 1)
         check_int(where, "adaptive_rho_interval", self.adaptive_rho_interval, 0)
+        check_fraction(where, "adaptive_rho_tolerance", self.adaptive_rho_tolerance, 1.0, np.inf, low_open=False)
+        check_bool(where, "check_dualgap", self.check_dualgap)
         check_bool(where, "polishing", self.polishing)
         check_bool(where, "warm_start", self.warm_start)
         check_positive(where, "slack_l1", self.slack_l1, allow_zero=True)
@@ -82,7 +107,8 @@ class OSQPOptions:
             osqp_settings(self, where)
 
 
-_OWN = {"verbose", "eps_abs", "eps_rel", "max_iter", "adaptive_rho_interval", "polishing", "warm_starting"}
+_OWN = {"verbose", "eps_abs", "eps_rel", "max_iter", "adaptive_rho_interval", "adaptive_rho_tolerance", "check_dualgap",
+        "polishing", "warm_starting"}
 
 
 def osqp_settings(opts: OSQPOptions, where: str) -> dict[str, Any]:
@@ -97,8 +123,9 @@ def osqp_settings(opts: OSQPOptions, where: str) -> dict[str, Any]:
     if clash:
         raise OptionError(f"{where}: osqp_settings: {clash} are controller options; pass them directly")
     settings = dict(verbose=False, eps_abs=opts.eps_abs, eps_rel=opts.eps_rel, max_iter=opts.max_iter,
-                    adaptive_rho_interval=opts.adaptive_rho_interval, polishing=opts.polishing,
-                    warm_starting=opts.warm_start,
+                    adaptive_rho_interval=opts.adaptive_rho_interval,
+                    adaptive_rho_tolerance=opts.adaptive_rho_tolerance, check_dualgap=opts.check_dualgap,
+                    polishing=opts.polishing, warm_starting=opts.warm_start,
                     # residuals every 10 iterations (default 25): small QPs often converge in < 25
                     check_termination=10)
     settings.update(opts.osqp_settings)
@@ -252,21 +279,24 @@ class OSQPLoop:
         and ``solver_time`` is OSQP's own update + solve + polish time of this step, s.
         ``x`` and ``y`` are new arrays (the solver's own buffers are not exposed).
         With ``refine`` set (see :meth:`set_refine`), a solve whose polishing failed is
-        continued from its own iterate at the tighter tolerances, and polished again.
+        continued from its own iterate at the tighter tolerances, within its iteration
+        budget, and polished again; ``iterations`` counts both.
         """
         out = self._solve_once()
         if self._refine is not None and out[2] and self._polish_failed():
-            self.solver.update_settings(eps_abs=self._refine[0], eps_rel=self._refine[1])
+            cap = int(self.solver.settings.max_iter)
+            self.solver.update_settings(eps_abs=self._refine[0], eps_rel=self._refine[1],
+                                        max_iter=cap if self._refine_iter is None else self._refine_iter)
             try:
                 fine = self._solve_once()
             finally:
-                self.solver.update_settings(eps_abs=self._eps[0], eps_rel=self._eps[1])
-            # a refinement that does not converge leaves the first (solved) answer standing
+                self.solver.update_settings(eps_abs=self._eps[0], eps_rel=self._eps[1], max_iter=cap)
+            # a refinement that does not converge within its budget leaves the first (solved) answer standing
             best = fine if fine[2] else out
             out = best[:4] + (out[4] + fine[4], out[5] + fine[5])
         return out
 
-    def set_refine(self, eps, refine_eps) -> None:
+    def set_refine(self, eps, refine_eps, max_iter: int | None = None) -> None:
         """Refine a solve whose polishing failed: tolerances ``eps = (abs, rel)`` become ``refine_eps``.
 
         Polishing guesses the active set from the ADMM iterate; when the guess is
@@ -274,8 +304,18 @@ class OSQPLoop:
         tolerances, which near an active state bound left the first input percents of
         the input range off.  The tighter solve starts from the iterate already found
         (warm start), so it costs only where polishing failed.
+
+        Parameters
+        ----------
+        eps, refine_eps : (float, float)
+            The solver's ``(eps_abs, eps_rel)`` and those of the refinement.
+        max_iter : int, optional
+            Iterations the refinement may take (default: the solver's ``max_iter``).  ADMM
+            converges slowly to tight tolerances; a refinement that runs out leaves the
+            first answer standing, so the budget bounds what a step can cost.
         """
         self._eps, self._refine = tuple(eps), tuple(refine_eps)
+        self._refine_iter = None if max_iter is None else int(max_iter)
 
     _refine = None
 

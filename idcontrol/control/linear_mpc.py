@@ -61,7 +61,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from ..errors import ControllerWarning, ModelError, OptionError, check_bool, check_choice, check_fraction
+from ..errors import ControllerWarning, ModelError, OptionError, check_bool, check_choice, check_fraction, check_int
 from ._osqp import FixedPattern, OSQPLoop, OSQPOptions, PatternedMatrix, osqp_settings
 from .base import Controller, Plan, Shift, soft_bounded, terminal_weight
 from .daqp_qp import DAQP_WARM_STARTS, DAQPLoop, active_set, daqp_settings
@@ -97,18 +97,20 @@ _SLACK_SCALE = 1e-1
 class LinearMPCOptions(OSQPOptions):
     """The accuracy settings every linear MPC shares (``"mpc"``, ``"koopman_mpc"``, AdaptiveMPC).
 
-    The defaults differ from OSQP's where the answer needs it: ``eps_abs = eps_rel =
-    1e-4``, ``polishing = True`` and a refinement where polishing fails.  With them the
-    first input is within 1 % of the input range of the exact QP solution (active-set
-    DAQP) at every step of closed loops on the ``cart``, ``pendulum`` and
-    ``pendulum_hard`` tasks, for the sparse and the condensed formulation
-    (``tests/test_mpc_accuracy.py`` checks it).  With OSQP's 1e-3 and no polishing
-    the sparse MPC was up to 35 % of the range off on the cart (near the braking
-    point, where the optimal input swings from +10 to -10 N within three steps) and
-    the condensed one 22 %; with polishing but no refinement, 2 % (sparse) and 4 %
-    (condensed) on ``pendulum_hard`` at the steps where polishing failed.  A
-    uniformly tighter ``eps`` (1e-5) is no cure: at rest on the cart the sparse QP
-    then reaches ``max_iter`` (fallbacks).
+    The defaults differ from OSQP's where the answer needs it: ``eps_abs = 1e-4``,
+    ``eps_rel = 3e-4``, ``polishing = True`` and a refinement where polishing fails.  With
+    them the applied input is within 1 % of the input range of the exact QP solution
+    (active-set DAQP) at every step of closed loops on the ``cart``, ``pendulum`` and
+    ``pendulum_hard`` tasks, for the sparse and the condensed formulation, and no step
+    of the tests' OSQP loops takes more than half of ``max_iter``
+    (``tests/test_mpc_accuracy.py`` checks both).  Polishing is what makes the answer
+    exact: the slack penalty puts 1e3 in the linear cost, so OSQP's relative dual
+    tolerance is ``1e3 * eps_rel`` even when no state bound is active, and with the
+    cart's small input weight an unpolished answer is tens of percents of the input range
+    off near the braking point (the test of the refinement checks that it misses the
+    contract without it).  A tighter ``eps_rel`` buys little accuracy and costs
+    iterations: at 1e-4 the worst step of the cart loops takes about 45 % of
+    ``max_iter`` (``python examples/osqp_iterations.py --option eps_rel=1e-4``).
 
     Attributes
     ----------
@@ -116,6 +118,11 @@ class LinearMPCOptions(OSQPOptions):
         When polishing fails (OSQP's guess of the active set was wrong), solve on from
         the iterate with the tolerances ``eps * refine`` and polish again; 0 turns it
         off.  Costs iterations only at those steps.
+    refine_max_iter : int
+        Iterations the refinement may take; when it does not converge within them the
+        first answer stands.  ADMM converges slowly to tight tolerances, and a refinement
+        allowed ``max_iter`` iterations was what took steps past ``max_iter``; with the
+        budget a step whose polishing failed takes at most ``max_iter + refine_max_iter``.
     qp_solver : {"auto", "osqp", "daqp"}
         ``"daqp"``: the condensed QP (inputs and slacks only) solved by DAQP, a dual
         active-set method, set up once and warm-started from the previous plan's active
@@ -139,9 +146,10 @@ class LinearMPCOptions(OSQPOptions):
     """
 
     eps_abs: float = 1e-4
-    eps_rel: float = 1e-4
+    eps_rel: float = 3e-4
     polishing: bool = True
     refine: float = 1e-2
+    refine_max_iter: int = 500
     qp_solver: str = "auto"
     daqp_settings: dict = field(default_factory=dict)
     daqp_warm_start: str = "previous"
@@ -149,6 +157,7 @@ class LinearMPCOptions(OSQPOptions):
     def _validate(self, where: str) -> None:
         super()._validate(where)
         check_fraction(where, "refine", self.refine, 0.0, 1.0, low_open=False)
+        check_int(where, "refine_max_iter", self.refine_max_iter, 1)
         check_choice(where, "qp_solver", self.qp_solver, QP_SOLVERS)
         check_choice(where, "daqp_warm_start", self.daqp_warm_start, DAQP_WARM_STARTS)
         if not isinstance(self.daqp_settings, dict):
@@ -362,7 +371,7 @@ class LinearMPC(Controller):
         self._loop = OSQPLoop(self.solver)
         if opts.polishing and opts.refine > 0:
             tight = (opts.eps_abs * opts.refine, opts.eps_rel * opts.refine)
-            self._loop.set_refine((opts.eps_abs, opts.eps_rel), tight)
+            self._loop.set_refine((opts.eps_abs, opts.eps_rel), tight, opts.refine_max_iter)
 
     # --- DAQP on the condensed QP ------------------------------------------------------------
     def _setup_daqp(self) -> None:
