@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import platform
 import shutil
 import subprocess
 from pathlib import Path
@@ -176,8 +177,8 @@ def test_another_blas_kernel_is_named_as_a_difference_of_the_stack():
     """A process started with another OPENBLAS_CORETYPE records another kernel, and the comparison says so."""
     here = current_provenance()
     mine = {b.architecture for b in here.blas if b.api == "openblas"}
-    if len(mine) != 1 or "sse3" not in Path("/proc/cpuinfo").read_text():
-        pytest.skip("needs OpenBLAS on an x86-64 CPU")
+    if len(mine) != 1 or platform.machine() not in ("x86_64", "AMD64"):
+        pytest.skip("needs OpenBLAS on an x86-64 CPU (OPENBLAS_CORETYPE picks among its kernels)")
     (kernel,) = mine
     other = "Prescott" if kernel != "Katmai" else "SandyBridge"
     there = _stack_of_subprocess({"OPENBLAS_CORETYPE": other})
