@@ -19,6 +19,8 @@ written against ``ValueError``/``TypeError`` keeps working:
   sense (for example ``koopman_mpc`` on a SINDYc model).
 * :class:`ExecutorError` (``RuntimeError``) -- a benchmark's executor did not start
   (Dask not installed, no scheduler at the address).
+* :class:`SolverError` (``ValueError``) -- a numerical solver refused a problem when it
+  was set up (the solver's own status in the message and in ``status``).
 """
 
 from __future__ import annotations
@@ -59,6 +61,18 @@ class IncompatibleError(IdcontrolError, ValueError):
 
 class ExecutorError(IdcontrolError, RuntimeError):
     """The executor a benchmark runs its cells on did not start."""
+
+
+class SolverError(IdcontrolError, ValueError):
+    """A numerical solver refused a problem when it was set up or its matrices were replaced.
+
+    The message names the solver's own status first (``"daqp: infeasible (-1)"``), then
+    what idcontrol's own checks of the problem found; :attr:`status` holds the first.
+    """
+
+    def __init__(self, message: str, status: str = ""):
+        super().__init__(message)
+        self.status = status
 
 
 class ModelError(IdcontrolError, RuntimeError):

@@ -16,7 +16,7 @@ The rules
   of the controller that failed).
 * **Why not** (:func:`reasons`, :func:`why_not`, :func:`main_reason`): each failed rule
   is a :data:`REASONS` kind, told with the run's own counts ("ran on its fallback in 154
-  of 200 steps (OSQP: primal infeasible x154)": the statuses as the solver gave them).
+  of 200 steps (osqp: primal infeasible x154)": the statuses as the solver gave them).
 * **Cost ratio** (:func:`cost_ratio`): the run's cost over its oracle's (the same
   controller kind on the true model), ``inf`` when only the run terminated.
 * **Ranking** (:func:`ranking_ratio`, :func:`ranked`, :func:`sort_key`): a failed run
@@ -250,12 +250,16 @@ def _first_part(error: str | None) -> str:
 
 
 def format_statuses(solver: str, statuses: dict[str, int]) -> str:
-    """``"OSQP: primal infeasible x154, maximum iterations reached x2"``; "" without statuses."""
+    """``"osqp: primal infeasible x154, osqp: maximum iterations reached x2"``; "" without statuses.
+
+    The statuses are written as the solver gave them (the QP solvers' statuses carry the solver's name,
+    ``"daqp: infeasible (-1)"``); one that does not is prefixed with ``solver``."""
     if not statuses:
         return ""
     ordered = sorted(statuses.items(), key=lambda kv: (-kv[1], kv[0]))
-    text = ", ".join(f"{status} x{n}" for status, n in ordered)
-    return f"{solver.upper()}: {text}" if solver else text
+    prefix = f"{solver}: " if solver else ""
+    return ", ".join(f"{'' if not prefix or status.startswith(prefix) else prefix}{status} x{n}"
+                     for status, n in ordered)
 
 
 def reasons(verdict: Verdict) -> list[str]:

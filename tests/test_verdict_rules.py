@@ -49,7 +49,7 @@ def test_a_run_on_its_fallback_for_more_than_5_percent_of_its_steps_is_not_a_suc
     assert not over.success and over.reasons == ("fallback",)
     heavy = verdict.judge(_metrics(n_steps=200, n_fallbacks=154, solver="osqp",
                                    failed_statuses={"primal infeasible": 154}))
-    assert verdict.why_not(heavy) == "ran on its fallback in 154 of 200 steps (OSQP: primal infeasible x154)"
+    assert verdict.why_not(heavy) == "ran on its fallback in 154 of 200 steps (osqp: primal infeasible x154)"
 
 
 @pytest.mark.parametrize("changes, kinds", [
@@ -82,7 +82,7 @@ def test_the_closed_loop_metrics_carry_the_solver_and_its_statuses_and_their_suc
     assert m.solver == "osqp" and m.n_fallbacks == 40 == m.n_solver_failures
     # the statuses are OSQP's own words, one per failed step
     statuses = [i.status for i in starved.step_info if not i.success]
-    assert m.failed_statuses == {"maximum iterations reached": 40} and len(statuses) == 40
+    assert m.failed_statuses == {"osqp: maximum iterations reached": 40} and len(statuses) == 40
     assert not m.success and m.success == verdict.judge(m).success
     assert not m.terminated and m.max_violation <= verdict.VIOLATION_TOL     # the backup LQR did the work
     assert nominal.metrics.success and nominal.metrics.failed_statuses == {} and nominal.metrics.n_fallbacks == 0
@@ -184,7 +184,7 @@ def test_a_fallback_heavy_cell_is_stored_as_no_success_with_the_solvers_status(s
     row = stored[starved.key]
     assert row.verdict is not None and row.verdict == starved.verdict       # stored at compute time, read back
     assert not row.success and row.judged.reasons == ("fallback",)
-    assert row.judged.fallback_share == 1.0 and row.judged.failed_statuses == {"maximum iterations reached": 60}
+    assert row.judged.fallback_share == 1.0 and row.judged.failed_statuses == {"osqp: maximum iterations reached": 60}
     assert np.isfinite(row.cost_ratio)                 # it keeps its ratio: the backup LQR carried it
     assert stored[good.key].success and stored[good.key].judged.n_fallbacks == 0
 
@@ -199,11 +199,11 @@ def test_the_report_shows_the_fallback_share_and_the_solvers_status(starved_stor
     assert nominal["fallback steps"] == "0 %" and nominal["rank"] == "1"
     assert heavy["fallback steps"] == "100 % / 100 %" and heavy["rank"] == "not ranked" and heavy["success"] == "0 %"
     assert heavy["why not"] == ("ran on its fallback in more than 5 % of its steps "
-                                "(1/1; OSQP: maximum iterations reached x60)")
+                                "(1/1; osqp: maximum iterations reached x60)")
     headline = next(ln for ln in md.splitlines() if ln.startswith("- **cart, starved**"))
     assert "not ranked" in headline and "dmdc + mpc: ran on its fallback" in headline
     fallback_table = next(t for t in md_tables(md) if "fallback steps by seed" in t[0])
     assert len(fallback_table) == 2 and fallback_table[1][:4] == ["cart", "starved", "dmdc", "mpc"]
-    assert fallback_table[1][4:] == ["0: 60/60", "1 of 1", "OSQP: maximum iterations reached x60"]
-    assert "OSQP: maximum iterations reached x60" in html and "fallback steps" in html
+    assert fallback_table[1][4:] == ["0: 60/60", "1 of 1", "osqp: maximum iterations reached x60"]
+    assert "osqp: maximum iterations reached x60" in html and "fallback steps" in html
     assert "judged from their stored metrics" not in md       # every row carries its verdict

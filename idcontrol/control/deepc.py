@@ -104,7 +104,10 @@ class DirectOptions(LinearMPCOptions):
     the polished answer was up to 5 % of the input range off; at ``1e-6`` with 3
     refinement steps up to 1.3 % under some BLAS kernels; with 10, within 1e-4 under
     Haswell, SandyBridge and Prescott.  DAQP, the default up to ``DAQP_MAX_VARIABLES``
-    variables, has no tolerances to set.
+    variables, has no tolerances to set.  OSQP's own duality-gap check and step-size tolerance
+    stay on (``check_dualgap=True``, ``adaptive_rho_tolerance=5``; the linear MPC turns them off
+    for speed): the l1 problem in ``g`` needs them for its objective to 1e-6
+    (``tests/test_deepc.py``).
 
     Attributes
     ----------
@@ -121,6 +124,8 @@ class DirectOptions(LinearMPCOptions):
 
     eps_abs: float = 1e-6
     eps_rel: float = 1e-6
+    check_dualgap: bool = True
+    adaptive_rho_tolerance: float = 5.0
     osqp_settings: dict = field(default_factory=lambda: {"polish_refine_iter": 10})
     T_ini: int = 3
     horizon: int | None = None
@@ -385,7 +390,7 @@ class DeePC(Controller):
         self._loop = OSQPLoop(self.solver)
         if opts.polishing and opts.refine > 0:
             tight = (opts.eps_abs * opts.refine, opts.eps_rel * opts.refine)
-            self._loop.set_refine((opts.eps_abs, opts.eps_rel), tight)
+            self._loop.set_refine((opts.eps_abs, opts.eps_rel), tight, opts.refine_max_iter)
 
     def _setup_osqp_reduced(self) -> None:
         """The reduced QP for OSQP: variables ``(v, s / SLACK_SCALE)``, the soft rows with explicit slacks.

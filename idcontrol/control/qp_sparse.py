@@ -56,7 +56,7 @@ def osqp_problem(P, q, A, l, u, opts, where: str):
     loop = OSQPLoop(solver)
     if opts.polishing and opts.refine > 0:
         tight = (opts.eps_abs * opts.refine, opts.eps_rel * opts.refine)
-        loop.set_refine((opts.eps_abs, opts.eps_rel), tight)
+        loop.set_refine((opts.eps_abs, opts.eps_rel), tight, opts.refine_max_iter)
     return solver, loop
 
 

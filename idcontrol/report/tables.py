@@ -150,7 +150,7 @@ def why_not(row: CellResult) -> str | None:
     error, a terminated plant ("cart left the track" on a task with an upright rule),
     the task's own rule ("never held upright", "upright too late"), replaced inputs, a
     broken state bound, a non-finite cost, and "ran on its fallback in 154 of 200 steps
-    (OSQP: primal infeasible x154)".
+    (osqp: primal infeasible x154)".
     """
     return verdict.why_not(row.judged)
 

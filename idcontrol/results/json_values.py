@@ -124,6 +124,8 @@ def read_value(value, hint, where: str, path: str):
         if not args:
             return dict(value)
         return {read_str(k, where, path): read_value(v, args[1], where, f"{path}.{k}") for k, v in value.items()}
+    if dataclasses.is_dataclass(hint):
+        return read_dataclass(hint, value, where, path)
     raise ResultsError(f"{where}: {path}: the schema has a field of type {hint!r} that cannot be read")
 
 
