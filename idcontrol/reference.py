@@ -10,7 +10,8 @@ horizon (preview), the closed-loop cost is taken about ``x_ref(t_k)`` at each st
 (5, 2)
 
 Constructors: :meth:`Reference.sines`, :meth:`Reference.steps`, :meth:`Reference.square`,
-:meth:`Reference.sampled`, :meth:`Reference.constant`.  The velocity that goes with a
+:meth:`Reference.sampled`, :meth:`Reference.constant`; :meth:`Reference.affine` maps one
+(``M r(t) + offset``: the outputs a task tracks, their states in a model, a shift).  The velocity that goes with a
 sinusoidal position (its time derivative) is filled in by :meth:`sines` when asked
 (``rates={0: 1}``: state 1 is the derivative of state 0), so that a tracked velocity is
 consistent with the tracked position.
@@ -45,7 +46,7 @@ class Reference:
     Attributes
     ----------
     kind : str
-        ``"sines"``, ``"steps"``, ``"square"``, ``"sampled"`` or ``"constant"``.
+        ``"sines"``, ``"steps"``, ``"square"``, ``"sampled"``, ``"constant"`` or ``"affine"``.
     n_x : int
         Length of the reference state.
     params : dict
@@ -74,7 +75,8 @@ class Reference:
             return NotImplemented
         if (self.kind, self.n_x, set(self.params)) != (other.kind, other.n_x, set(other.params)):
             return False
-        return all(np.array_equal(np.asarray(self.params[k]), np.asarray(other.params[k])) for k in self.params)
+        return all(self.params[k] == other.params[k] if isinstance(self.params[k], Reference)
+                   else np.array_equal(np.asarray(self.params[k]), np.asarray(other.params[k])) for k in self.params)
 
     __hash__ = None
 
@@ -89,6 +91,8 @@ class Reference:
             return f"steps(at {np.round(p['times'], 4).tolist()} s)"
         if self.kind == "sampled":
             return f"sampled({len(p['t'])} points over {p['t'][-1] - p['t'][0]:g} s)"
+        if self.kind == "affine":
+            return f"affine({p['base'].describe()})"
         return f"constant({np.round(p['x_ref'], 4).tolist()})"
 
     # --- constructors -------------------------------------------------------------------------
@@ -169,6 +173,35 @@ class Reference:
                             f"t[0] = {t[0]}{' and a non-increasing step' if np.any(np.diff(t) <= 0) else ''}")
         return cls("sampled", x.shape[1], {"t": _frozen(t), "x": _frozen(x), "interpolate": bool(interpolate)})
 
+    @classmethod
+    def affine(cls, base: "Reference", M=None, offset=None) -> "Reference":
+        """``M base(t) + offset``: another reference mapped (and shifted).
+
+        Parameters
+        ----------
+        base : Reference
+        M : array-like, shape (n, base.n_x), optional
+            Default the identity (then ``n = base.n_x``).
+        offset : array-like, shape (n,), optional
+            Default zeros.
+        """
+        if not isinstance(base, Reference):
+            raise DataError(f"Reference.affine: base: expected a Reference, received {type(base).__name__}")
+        M = np.eye(base.n_x) if M is None else as_array("Reference.affine: M", M, ndim=2)
+        if M.shape[1] != base.n_x:
+            raise ShapeError(f"Reference.affine: M: expected shape (n, {base.n_x}) (the base has {base.n_x} "
+                             f"components), received shape {M.shape}")
+        n = M.shape[0]
+        offset = np.zeros(n) if offset is None else as_array("Reference.affine: offset", offset, shape=(n,))
+        return cls("affine", n, {"base": base, "M": _frozen(M), "offset": _frozen(offset)})
+
+    def select(self, indices) -> "Reference":
+        """The components ``indices`` of this reference (a reference of ``len(indices)`` components)."""
+        idx = [int(i) for i in np.atleast_1d(indices)]
+        if not idx or any(not 0 <= i < self.n_x for i in idx):
+            raise DataError(f"Reference.select: expected indices in [0, {self.n_x}), received {idx}")
+        return Reference.affine(self, np.eye(self.n_x)[idx])
+
     # --- evaluators ---------------------------------------------------------------------------
     def _eval_constant(self, t):
         return np.tile(self.params["x_ref"], (t.shape[0], 1))
@@ -192,6 +225,10 @@ class Reference:
         p = self.params
         i = np.searchsorted(p["times"], t + 1e-9, side="right") - 1
         return p["values"][np.clip(i, 0, None)]
+
+    def _eval_affine(self, t):
+        p = self.params
+        return p["base"].at(t) @ p["M"].T + p["offset"][None, :]
 
     def _eval_sampled(self, t):
         p = self.params

@@ -4,7 +4,13 @@ A run has three parts, each a method of the private ``_ClosedLoop``: the setup (
 argument checked, the plant built with its parameters, reset with the run's seed), one
 step (measure, estimate, act, apply the input and the disturbances to the plant, feed the
 learner) and the result (the records scored into a
-:class:`~idcontrol.closed_loop.ClosedLoopResult`).
+:class:`~idcontrol.closed_loop.ClosedLoopResult`).  What the controller acts on -- the
+measurement, an estimate, the window of a delay model -- is chosen by
+:func:`~idcontrol.closed_loop.feedback.choose_feedback`.
+
+A task on outputs (``task.y_ref``) is scored on the true plant's outputs: the components
+of the true state named by ``task.output_names`` (else the plant's own output map applied
+to it), noise-free, with ``Q_y`` about ``y_ref`` (or its reference).
 """
 
 from __future__ import annotations
@@ -19,9 +25,19 @@ from ..control.offset_free import is_offset_free, set_disturbance
 from ..control.tracking import SteadyStates
 from ..data import _check_box_env, _env_dt
 from ..envs import make_env
+from ..envs.observe import measures_state
 from ..envs.registry import PLANTS
-from ..errors import DataError, IncompatibleError, ShapeError, as_array, check_int, check_options
+from ..errors import (
+    DataError,
+    IncompatibleError,
+    ShapeError,
+    UnknownNameError,
+    as_array,
+    check_int,
+    check_options,
+)
 from ..models.true import TrueModel
+from .feedback import EstimatedState, choose_feedback
 from .metrics import compute_metrics, estimation_metrics
 from .perturbations import Disturbance
 from .result import ClosedLoopResult
@@ -42,7 +58,11 @@ def run_closed_loop(env, controller, task, n_steps: int = 300, seed: int | None 
     scored.  With a ``model_update``, the transition ``(y_k, u_k, y_{k+1})`` then goes
     to the learner and, when its model changed, the new model to the controller.
     With an ``estimator``, the controller acts on the estimate
-    ``x_hat_k = estimator.update(C y_k, u_{k-1})`` instead of ``y_k``.
+    ``x_hat_k = estimator.update(C y_k, u_{k-1})`` instead of ``y_k`` (``y_k`` itself on a
+    plant that measures outputs).  A model on delay coordinates acts on the window of
+    the recent outputs and inputs, a latent-state model with its own noise model (N4SID)
+    on a Kalman filter the loop makes; see :mod:`idcontrol.closed_loop.feedback` (the
+    warm-up of a delay model is there).
 
     Parameters
     ----------
@@ -52,7 +72,9 @@ def run_closed_loop(env, controller, task, n_steps: int = 300, seed: int | None 
         the env gives it: the true state, also of a plant that measures outputs.
     controller : object with ``reset()`` and ``act(x) -> u``
     task : Task
-        Reference, weights and bounds the run is scored with.
+        Reference, weights and bounds the run is scored with: on the plant's state, or
+        on its outputs (``task.y_ref``: scored on the true plant's outputs named by
+        ``task.output_names``, see the module docstring).
     n_steps : int
         Inputs to apply; fewer if the plant terminates.
     seed : int or None
@@ -78,11 +100,13 @@ def run_closed_loop(env, controller, task, n_steps: int = 300, seed: int | None 
         and after each step (model update included) with the number of steps done,
         for per-step records such as the controller's current model; not timed.
     estimator : Estimator, optional
-        A state estimator (:func:`idcontrol.make_estimator`) for a model of the plant's
-        sizes and sampling period.  It is reset at the first measurement (prior mean
-        ``C^+ C y_0``, its default prior covariance), is given ``C y_k`` (its
-        measurement matrix applied to the noisy measurement) and the input applied
-        since the last step, and the controller acts on its estimate.  The result
+        A state estimator (:func:`idcontrol.make_estimator`) on the controller's model,
+        at the plant's sampling period.  It is reset at the first measurement (prior
+        mean ``C^+ C y_0``, or ``C^+ y_0`` on a plant that measures outputs; its default
+        prior covariance), is given ``C y_k`` (its measurement matrix applied to the
+        noisy measurement of the whole state), or the measured outputs ``y_k`` as they
+        are, and the input applied since the last step, and the controller acts on its
+        estimate.  The result
         holds the estimates (``x_hat``) and their wall times (``estimate_times``,
         apart from ``solve_times``); the metrics, the estimation error
         (``estimation_rmse``, with ``measurement_rmse`` for comparison).
@@ -94,8 +118,8 @@ def run_closed_loop(env, controller, task, n_steps: int = 300, seed: int | None 
     reset_options : dict
         Passed to ``env.reset(options=...)`` (other Gymnasium envs).
     measurement_noise : float or array-like
-        Standard deviation of Gaussian noise on what the controller sees (true
-        states are scored).
+        Standard deviation of Gaussian noise on what the controller sees, one per
+        observed signal (true states are scored).
     disturbance : Disturbance or list of Disturbance
     plant_params : dict
         Run on a copy of the idcontrol plant with these parameters changed (model
@@ -135,23 +159,29 @@ class _ClosedLoop:
         _check_box_env(env)
         env = _with_params(env, options.get("plant_params"))
         dt = _env_dt(env, None)
+        self.unwrapped = unwrapped = getattr(env, "unwrapped", env)
+        self.n_obs = n_obs = int(np.prod(env.observation_space.shape))
+        self.n_x = n_x = _state_size(env)
+        self.n_u = n_u = int(np.prod(env.action_space.shape))
         if estimator is not None:
             _check_estimator(estimator, controller, env, dt)
         self.offset_free = is_offset_free(controller)
-        if self.offset_free and (estimator is None or getattr(estimator, "disturbance_model", None) != "input"):
+        if self.offset_free and (estimator is None or getattr(estimator, "disturbance_model", None) is None
+                                 or getattr(estimator, "disturbance_model", None) == "output"):
             got = "no estimator" if estimator is None else \
                 f"an estimator with disturbance={getattr(estimator, 'disturbance_model', None)!r}"
             raise IncompatibleError("run_closed_loop: an offset-free controller needs an estimator of its input "
-                                    "disturbance; expected estimator=ic.make_estimator(..., disturbance='input'), "
-                                    f"received {got}")
-        self.unwrapped = unwrapped = getattr(env, "unwrapped", env)
-        self.n_x = n_x = int(np.prod(env.observation_space.shape))
-        self.n_u = n_u = int(np.prod(env.action_space.shape))
-        if (task.n_x, task.n_u) != (n_x, n_u):
+                                    "disturbance; expected estimator=ic.make_estimator(..., disturbance='input') "
+                                    f"(or disturbance='input_output'), received {got}")
+        if task.n_u != n_u:
+            raise DataError(f"run_closed_loop: task has n_u={task.n_u}; the plant has n_u={n_u}")
+        if not task.is_output_task and task.n_x != n_x:
             raise DataError(f"run_closed_loop: task has n_x={task.n_x}, n_u={task.n_u}; the plant has n_x={n_x}, "
                             f"n_u={n_u}")
+        #: the task's outputs of the true state (None for a task on the state)
+        self.C_task = _task_outputs(env, task, n_x) if task.is_output_task else None
         self.rng = np.random.default_rng([0 if seed is None else seed, 7])
-        self.noise = np.broadcast_to(as_array("measurement_noise", options.get("measurement_noise", 0.0)), (n_x,))
+        self.noise = np.broadcast_to(as_array("measurement_noise", options.get("measurement_noise", 0.0)), (n_obs,))
         self.noisy = bool(np.any(self.noise > 0))
         dists = options.get("disturbance") or []
         self.dists = [dists] if isinstance(dists, Disturbance) else list(dists)
@@ -161,6 +191,9 @@ class _ClosedLoop:
         self.reset_opts = dict(options.get("reset_options") or {})
         if x0 is not None:
             self.reset_opts["state"] = as_array("x0", x0, shape=(n_x,))
+        u_low, u_high = env.action_space.low.astype(float), env.action_space.high.astype(float)
+        self.feed = choose_feedback(controller, env, estimator, u_low, u_high)
+        estimator = self.feed.estimator
         self.env, self.controller, self.task, self.seed, self.dt = env, controller, task, seed, dt
         self.model_update, self.reference, self.on_step, self.estimator = model_update, reference, on_step, estimator
         self.options = options
@@ -184,9 +217,7 @@ class _ClosedLoop:
         if self.on_step is not None:
             self.on_step(0, controller)
         self.y = self._measure(obs)
-        if estimator is not None:
-            self.C_est = np.asarray(estimator.C, dtype=float)
-            estimator.reset(np.linalg.pinv(self.C_est) @ (self.C_est @ self.y))
+        self.feed.reset(self.y)
 
     def _true_state(self, obs, info) -> np.ndarray:
         if isinstance(info, dict) and "state" in info:
@@ -195,7 +226,7 @@ class _ClosedLoop:
 
     def _measure(self, obs) -> np.ndarray:
         y = np.asarray(obs, dtype=float).ravel()
-        return y + self.noise * self.rng.standard_normal(self.n_x) if self.noisy else y
+        return y + self.noise * self.rng.standard_normal(self.n_obs) if self.noisy else y
 
     # --- one step --------------------------------------------------------------------------------------
     def step(self, k: int, last: bool) -> bool:
@@ -232,11 +263,12 @@ class _ClosedLoop:
         self.refs.append(r)
 
     def _estimate(self, y: np.ndarray) -> np.ndarray:
-        """What the controller acts on: the measurement, or the estimator's estimate from it."""
-        if self.estimator is None:
-            return y
+        """What the controller acts on: the measurement, the estimator's estimate from it, or a delay window."""
+        u_prev = self.us[-1] if self.us else None
+        if not isinstance(self.feed, EstimatedState):
+            return self.feed.state(y, u_prev)
         t0 = time.perf_counter()
-        x_hat = np.asarray(self.estimator.update(self.C_est @ y, self.us[-1] if self.us else None), dtype=float)
+        x_hat = self.feed.state(y, u_prev)
         self.estimate_times.append(time.perf_counter() - t0)
         self.x_hats.append(x_hat)
         return x_hat
@@ -246,7 +278,7 @@ class _ClosedLoop:
         controller = self.controller
         t0 = time.perf_counter()
         if self.offset_free:        # the target calculation for the estimated disturbance is the controller's work
-            set_disturbance(controller, self.estimator.disturbance)
+            set_disturbance(controller, self.estimator)
         u = controller.act(x_seen)
         self.times.append(time.perf_counter() - t0)
         u = np.asarray(u, dtype=float).reshape(-1)
@@ -268,7 +300,7 @@ class _ClosedLoop:
         state_d = [d.value(k, dt, self.n_x, self.rng) for d in self.dists if d.target == "state"]
         if state_d:
             unwrapped.state = unwrapped.state + np.sum(state_d, axis=0)
-            obs = unwrapped._observe()
+            obs = _observation(env)
             info = {**info, "state": unwrapped.state.copy()}
         return obs, terminated, truncated, info
 
@@ -279,28 +311,35 @@ class _ClosedLoop:
         model_update, controller, n_x, n_u = self.model_update, self.controller, self.n_x, self.n_u
         self.ys.append(self.y)
         X, Y, U = np.array(self.xs), np.array(self.ys), np.array(self.us)
+        # what the task weighs: the true states, or the true outputs of a task on outputs
+        Z = X if self.C_task is None else X @ self.C_task.T
+        scored = task.as_state_task()
         R = None if self.reference is None else np.array(self.refs + self.refs[-1:])
         U_ref = None
         if self.reference is None and task.reference is not None:
             R = np.asarray(task.reference.at(dt * np.arange(X.shape[0])), dtype=float)
-            U_ref = _plant_steady_inputs(unwrapped, task, R[:U.shape[0]])
+            if task.input_reference != "fixed":
+                U_ref = _plant_steady_inputs(unwrapped, task, R[:U.shape[0]], self.C_task)
         labels = {"controller": getattr(controller, "name", type(controller).__name__),
                   "model": getattr(getattr(controller, "model", None), "name", "?"),
                   "plant": getattr(unwrapped, "plant_name", getattr(getattr(self.env, "spec", None), "id", "?")),
                   "seed": self.seed, **({} if estimator is None else {"estimator": getattr(estimator, "name", "?")}),
+                  **({"feedback": self.feed.kind} if self.feed.kind != "measured" else {}),
                   **dict(options.get("labels") or {})}
         times = np.array(self.times)
-        metrics = compute_metrics(X, U, dt, task, times, self.infos, self.terminated, self.invalid,
-                                  settle_band=float(options.get("settle_band", 0.02)), x_ref=R, u_ref=U_ref)
+        metrics = compute_metrics(Z, U, dt, scored, times, self.infos, self.terminated, self.invalid,
+                                  settle_band=float(options.get("settle_band", 0.02)), x_ref=R, u_ref=U_ref,
+                                  states=X)
         X_hat = None
         if estimator is not None:
-            X_hat = np.array(self.x_hats).reshape(len(self.x_hats), n_x)
-            metrics = dataclasses.replace(metrics, **estimation_metrics(X, Y, X_hat, np.array(self.estimate_times),
-                                                                        estimator.history))
+            X_hat = np.array(self.x_hats).reshape(len(self.x_hats), estimator.n_x)
+            metrics = dataclasses.replace(metrics, **estimation_metrics(
+                X, Y, X_hat, np.array(self.estimate_times), estimator.history, C=_plant_output_map(self.env, n_x),
+                comparable=_same_state(estimator.model, self.env, n_x)))
         result = ClosedLoopResult(
-            x=X, y=Y, u=U, dt=dt, x_ref=task.x_ref, u_ref=task.u_ref, cost=metrics.cost,
+            x=X, y=Y, u=U, dt=dt, x_ref=scored.x_ref, u_ref=task.u_ref, cost=metrics.cost,
             terminated=bool(self.terminated), constraint_violations=metrics.n_violations, solve_times=times,
-            metrics=metrics, step_info=tuple(self.infos), x_min=task.x_min, x_max=task.x_max, u_min=task.u_min,
+            metrics=metrics, step_info=tuple(self.infos), x_min=scored.x_min, x_max=scored.x_max, u_min=task.u_min,
             u_max=task.u_max,
             state_names=tuple(getattr(unwrapped, "state_names", ())) or tuple(f"x{i}" for i in range(n_x)),
             input_names=tuple(getattr(unwrapped, "input_names", ())) or tuple(f"u{i}" for i in range(n_u)),
@@ -308,7 +347,8 @@ class _ClosedLoop:
             update_times=None if model_update is None else np.array(self.update_times),
             updated=None if model_update is None else np.array(self.updated, dtype=bool),
             x_hat=X_hat, estimate_times=None if estimator is None else np.array(self.estimate_times),
-            u_references=U_ref)
+            u_references=U_ref, outputs=None if self.C_task is None else Z,
+            output_names=() if self.C_task is None else _task_output_names(task, self.C_task, unwrapped))
         if options.get("oracle") is not None:
             result = result.with_oracle(options["oracle"])
         return result
@@ -333,8 +373,9 @@ def _check_hooks(controller, task, model_update, reference, on_step):
             raise DataError(f"run_closed_loop: reference: expected a ReferenceSchedule (an object with "
                             f"at(t) -> x_ref), received {type(reference).__name__}")
         shape = np.shape(reference.at(0.0))
-        if shape != (task.n_x,):
-            raise ShapeError(f"run_closed_loop: reference: expected references of shape ({task.n_x},), "
+        n = task.n_y if task.is_output_task else task.n_x
+        if shape != (n,):
+            raise ShapeError(f"run_closed_loop: reference: expected references of shape ({n},), "
                              f"received {shape}")
         if not callable(getattr(controller, "set_reference", None)):
             raise DataError(f"run_closed_loop: a reference schedule needs a controller with set_reference(x_ref), "
@@ -345,7 +386,7 @@ def _check_hooks(controller, task, model_update, reference, on_step):
 
 
 def _check_estimator(estimator, controller, env, dt):
-    """What :func:`run_closed_loop` needs of an ``estimator``: the plant's sizes, its signals and its dt."""
+    """What :func:`run_closed_loop` needs of an ``estimator``: the plant's signals, the controller's state, its dt."""
     if not (callable(getattr(estimator, "update", None)) and callable(getattr(estimator, "reset", None))
             and hasattr(estimator, "C")):
         raise DataError(f"run_closed_loop: estimator: expected an idcontrol estimator (make_estimator) with "
@@ -355,11 +396,13 @@ def _check_estimator(estimator, controller, env, dt):
     n_obs = int(np.prod(env.observation_space.shape))
     n_u = int(np.prod(env.action_space.shape))
     est = f"the estimator's model {getattr(estimator.model, 'name', '?')!r}"
-    if estimator.n_x != n_obs:
+    full = measures_state(env)
+    if not ((full and estimator.n_x == n_obs) or estimator.n_y == n_obs):
+        what = f"{n_obs} measured signals (its state)" if full else f"{n_obs} measured outputs"
         raise IncompatibleError(
-            f"run_closed_loop: estimator: the plant {plant!r} gives {n_obs} measured signals (its observation) but "
-            f"{est} has n_x={estimator.n_x}; expected an estimator on a model of the plant's observation (an "
-            f"estimator measures y = C x of its model's state, so the plant must give that state)")
+            f"run_closed_loop: estimator: the plant {plant!r} gives {what} but {est} has n_x={estimator.n_x} and "
+            f"measures n_y={estimator.n_y}; expected an estimator that measures the plant's outputs (n_y={n_obs}), "
+            f"or one on a model of the plant's whole state")
     if estimator.n_u != n_u:
         raise IncompatibleError(f"run_closed_loop: estimator: the plant {plant!r} has n_u={n_u} inputs but {est} "
                                 f"has n_u={estimator.n_u}")
@@ -372,12 +415,98 @@ def _check_estimator(estimator, controller, env, dt):
                                 f"{plant!r} is sampled every {dt:g} s; expected the same sampling period")
 
 
-def _plant_steady_inputs(plant, task, refs: np.ndarray) -> np.ndarray:
+# --- the plant's state and outputs ------------------------------------------------------------------------
+
+def _wrapper_attr(env, name, default=None):
+    try:
+        return env.get_wrapper_attr(name)
+    except AttributeError:
+        return getattr(getattr(env, "unwrapped", env), name, default)
+
+
+def _state_size(env) -> int:
+    """The size of the true state the run records (``info["state"]``): the observation's for a plant that
+    measures its state, else the plant's (an idcontrol plant's ``n_x``, a wrapped env's own observation)."""
+    if measures_state(env):
+        return int(np.prod(env.observation_space.shape))
+    unwrapped = getattr(env, "unwrapped", env)
+    if hasattr(unwrapped, "state_names"):
+        return len(unwrapped.state_names)
+    return int(np.prod(unwrapped.observation_space.shape))
+
+
+def _plant_output_map(env, n_x: int) -> np.ndarray:
+    """The plant's measurement map ``y = C x`` of its true state (the identity when it measures its state)."""
+    if measures_state(env):
+        return np.eye(n_x)
+    return np.asarray(_wrapper_attr(env, "output_matrix"), dtype=float)
+
+
+def _same_state(model, env, n_x: int) -> bool:
+    """True when ``model``'s state is the plant's (an estimate of it can be compared with the true state)."""
+    if getattr(model, "n_x", None) != n_x:
+        return False
+    names = getattr(getattr(env, "unwrapped", env), "state_names", None)
+    return measures_state(env) or names is None or tuple(getattr(model, "state_names", ())) == tuple(names)
+
+
+def _task_outputs(env, task, n_x: int) -> np.ndarray:
+    """``C`` (n_y, n_x): the outputs of the true state a task on outputs is scored on."""
+    unwrapped = getattr(env, "unwrapped", env)
+    names = getattr(unwrapped, "state_names", None)
+    if task.output_names is not None and names is not None:
+        missing = [n for n in task.output_names if n not in names]
+        if missing:
+            raise UnknownNameError(f"run_closed_loop: the task is on the output(s) {list(task.output_names)}; the "
+                                   f"plant has no state {missing[0]!r}; expected names among: {', '.join(names)}")
+        return np.eye(n_x)[[list(names).index(n) for n in task.output_names]]
+    if not measures_state(env):
+        C = _plant_output_map(env, n_x)
+        if C.shape[0] == task.n_y:
+            return C
+    raise ShapeError(f"run_closed_loop: the task is on {task.n_y} output(s); expected output_names naming states of "
+                     f"the plant (Task.on_outputs), or a plant that measures {task.n_y} output(s), received a plant "
+                     f"that {'measures its state' if measures_state(env) else 'measures other outputs'}")
+
+
+def _task_output_names(task, C: np.ndarray, plant) -> tuple:
+    if task.output_names is not None:
+        return tuple(task.output_names)
+    names = getattr(plant, "state_names", None)
+    if names is not None and np.all(np.sum(C != 0, axis=1) == 1):
+        return tuple(names[int(i)] for i in np.argmax(C != 0, axis=1))
+    return tuple(f"y{i}" for i in range(C.shape[0]))
+
+
+def _observation(env) -> np.ndarray:
+    """The observation of an idcontrol plant's current state through its wrappers (after a state disturbance)."""
+    import gymnasium as gym
+    chain, e = [], env
+    while isinstance(e, gym.Wrapper):
+        chain.append(e)
+        e = e.env
+    obs = e._observe()
+    for w in reversed(chain):
+        if isinstance(w, gym.ObservationWrapper):
+            obs = w.observation(obs)
+        elif callable(getattr(w, "_measure", None)):
+            obs = w._measure(obs)
+    return obs
+
+
+def _plant_steady_inputs(plant, task, refs: np.ndarray, C_task: np.ndarray | None = None) -> np.ndarray:
     """The true plant's steady-state input at each reference point (n, n_u); ``task.u_ref`` repeated
-    for an env that is not an idcontrol plant."""
+    for an env that is not an idcontrol plant.  For a task on outputs, ``refs`` are of its outputs,
+    ``C_task`` their map from the true state."""
     name = getattr(plant, "plant_name", None)
     if name not in PLANTS or not hasattr(plant, "params"):
         return np.tile(task.u_ref, (refs.shape[0], 1))
+    if C_task is not None:
+        try:
+            task = task.for_output_map(C_task)
+        except IncompatibleError:
+            return np.tile(task.u_ref, (refs.shape[0], 1))
+        refs = refs @ C_task
     return SteadyStates(TrueModel(name, plant.params), task, where="run_closed_loop: the plant")(refs)[1]
 
 

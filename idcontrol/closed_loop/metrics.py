@@ -32,7 +32,8 @@ class ClosedLoopMetrics:
     Attributes
     ----------
     cost : float
-        Sum over applied steps of the task's stage cost on true states and applied inputs.
+        Sum over applied steps of the task's stage cost on true states and applied inputs
+        (on the true outputs, for a task on outputs).
     cost_ratio : float or None
         ``cost / oracle.cost`` when an oracle run was given; ``inf`` when this run
         terminated early and the oracle's did not (a fallen pole is not cheap).
@@ -67,9 +68,10 @@ class ClosedLoopMetrics:
         Steps run.
     estimation_rmse : tuple of float or None
         With an estimator: root-mean-square error of the estimate ``x_hat_k - x_k`` per
-        state over the steps an input was applied; None without one.
+        state over the steps an input was applied; None without one, or when the
+        estimator's state is not the plant's (a latent state).
     measurement_rmse : tuple of float or None
-        With an estimator: the same of the raw measurement ``y_k - x_k`` (what the
+        With an estimator: the same of the raw measurement ``y_k - C x_k`` (what the
         controller would have seen without the estimator), for comparison.
     estimate_time_median, estimate_time_max : float
         Wall time of ``estimator.update`` per step, s (0 without an estimator), apart
@@ -140,8 +142,12 @@ def stage_costs(task, x, u, x_ref=None, u_ref=None) -> np.ndarray:
 
 
 def compute_metrics(X, U, dt, task, solve_times, infos=(), terminated=False, invalid=0,
-                    settle_band: float = 0.02, x_ref=None, u_ref=None) -> ClosedLoopMetrics:
+                    settle_band: float = 0.02, x_ref=None, u_ref=None, states=None) -> ClosedLoopMetrics:
     """Metrics of a run from true states ``X`` (n+1, n_x) and applied inputs ``U`` (n, n_u).
+
+    For a task on outputs ``X`` holds the true outputs and ``task`` is
+    :meth:`~idcontrol.task.Task.as_state_task`; ``states`` (n+1, n_x) are then the true
+    states a task's ``success_rule`` judges (default ``X``).
 
     ``x_ref`` (n+1, n_x) is the reference in force at each step (a reference schedule,
     a tracking task); None: the task's ``x_ref`` throughout.  ``u_ref`` (n, n_u) is the
@@ -183,7 +189,8 @@ def compute_metrics(X, U, dt, task, solve_times, infos=(), terminated=False, inv
     st = np.asarray(solve_times, dtype=float)
     # A task may state its own success rule (the swing-up's UprightRule): it judges the true states.
     rule = getattr(task, "success_rule", None)
-    rule_passed = True if rule is None else bool(rule.passed(X, dt))
+    judged = X if states is None else np.asarray(states, dtype=float)
+    rule_passed = True if rule is None else bool(rule.passed(judged, dt))
     return ClosedLoopMetrics(
         cost=cost, cost_ratio=None, rmse=rmse, settling_time=settling, overshoot=overshoot,
         n_violations=int(np.sum(viol > tol)), max_violation=float(viol.max(initial=0.0)),
@@ -196,18 +203,25 @@ def compute_metrics(X, U, dt, task, solve_times, infos=(), terminated=False, inv
         n_fallbacks=int(fallbacks), n_solver_failures=int(failures), n_invalid_actions=int(invalid),
         success=bool(not terminated and np.isfinite(cost) and invalid == 0 and viol.max(initial=0.0) <= VIOLATION_TOL
                      and rule_passed),
-        n_steps=int(n), time_to_upright=None if rule is None else rule.time_to_upright(X, dt))
+        n_steps=int(n), time_to_upright=None if rule is None else rule.time_to_upright(judged, dt))
 
 
-def estimation_metrics(X, Y, X_hat, estimate_times, history=()) -> dict:
+def estimation_metrics(X, Y, X_hat, estimate_times, history=(), *, C=None, comparable: bool = True) -> dict:
     """The estimation fields of :class:`ClosedLoopMetrics` from true states ``X`` (n+1, n_x),
-    measurements ``Y`` (n+1, n_x) and estimates ``X_hat`` (n, n_x)."""
+    measurements ``Y`` (n+1, n_y) and estimates ``X_hat`` (n, n_x).
+
+    ``C`` (n_y, n_x) is the plant's measurement map (default the identity: the plant measures
+    its state); the measurement error is ``Y - X C'``.  ``comparable`` False (the estimator's
+    model has a state of its own, such as N4SID's latent one): no estimation error.
+    """
     n = X_hat.shape[0]
-    err = X_hat - X[:n]
-    meas = Y[:n] - X[:n]
+    X = np.asarray(X, dtype=float)
+    Y_true = X if C is None else X @ np.asarray(C, dtype=float).T
+    meas = Y[:n] - Y_true[:n]
     st = np.asarray(estimate_times, dtype=float)
     rms = (lambda e: tuple(float(v) for v in np.sqrt(np.mean(e**2, axis=0)))) if n else (lambda e: ())
-    return {"estimation_rmse": rms(err), "measurement_rmse": rms(meas),
+    est = rms(X_hat - X[:n]) if comparable and X_hat.shape[1:] == X.shape[1:] else None
+    return {"estimation_rmse": est, "measurement_rmse": rms(meas),
             "estimate_time_median": float(np.median(st)) if st.size else 0.0,
             "estimate_time_max": float(st.max(initial=0.0)),
             "n_estimator_fallbacks": int(sum(1 for i in history if getattr(i, "fallback", None)))}

@@ -16,7 +16,7 @@ __all__ = ["ClosedLoopResult"]
 
 #: arrays of a ClosedLoopResult that may be None (not written then; None when read back from a file without them)
 _OPTIONAL_ARRAYS = ("x_min", "x_max", "u_min", "u_max", "references", "update_times", "updated", "x_hat",
-                    "estimate_times", "u_references")
+                    "estimate_times", "u_references", "outputs")
 
 
 @dataclass(frozen=True, eq=False)
@@ -27,12 +27,15 @@ class ClosedLoopResult:
     ----------
     x : ndarray, shape (n + 1, n_x)
         True states (row 0 initial).
-    y : ndarray, shape (n + 1, n_x)
-        What the controller saw (measurement noise added).
+    y : ndarray, shape (n + 1, n_obs)
+        What the plant measured, measurement noise added (the state, or the outputs of a
+        plant that measures outputs).
     u : ndarray, shape (n, n_u)
         Inputs applied (after the controller's own saturation).
     dt : float
     x_ref, u_ref : ndarray
+        The task's references; for a task on outputs ``x_ref`` is its ``y_ref`` (and
+        ``x_min``, ``x_max``, ``references`` are of the outputs too, the signals scored).
     cost : float
         See :class:`ClosedLoopMetrics`.
     terminated : bool
@@ -69,6 +72,10 @@ class ClosedLoopResult:
     estimate_times : ndarray, shape (n,), or None
         With an ``estimator``: wall time of each ``estimator.update``, s, apart from
         ``solve_times``.  None without one.
+    outputs : ndarray, shape (n + 1, n_y), or None
+        For a task on outputs: the true plant's outputs the run is scored on (noise-free),
+        named ``output_names``.  None for a task on the state.
+    output_names : tuple of str
     """
 
     x: np.ndarray
@@ -96,6 +103,8 @@ class ClosedLoopResult:
     x_hat: np.ndarray | None = None
     estimate_times: np.ndarray | None = None
     u_references: np.ndarray | None = None
+    outputs: np.ndarray | None = None
+    output_names: tuple = ()
 
     @property
     def t(self) -> np.ndarray:
@@ -134,7 +143,7 @@ class ClosedLoopResult:
         doc = {"dt": self.dt, "cost": self.cost, "terminated": self.terminated,
                "constraint_violations": self.constraint_violations, "metrics": self.metrics.to_dict(),
                "state_names": list(self.state_names), "input_names": list(self.input_names),
-               "labels": self.labels}
+               "output_names": list(self.output_names), "labels": self.labels}
         js = stem.with_suffix(".json")
         atomic_write_text(js, json.dumps(doc, indent=2, default=json_default))
         return js, npz
@@ -154,5 +163,5 @@ class ClosedLoopResult:
         return cls(dt=doc["dt"], cost=doc["cost"], terminated=doc["terminated"],
                    constraint_violations=doc["constraint_violations"], metrics=ClosedLoopMetrics(**m),
                    state_names=tuple(doc["state_names"]), input_names=tuple(doc["input_names"]),
-                   labels=doc["labels"], **{k: arrays.get(k) for k in
+                   output_names=tuple(doc.get("output_names", ())), labels=doc["labels"], **{k: arrays.get(k) for k in
                                             ("x", "y", "u", "x_ref", "u_ref", "solve_times", *_OPTIONAL_ARRAYS)})

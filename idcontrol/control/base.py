@@ -162,7 +162,8 @@ class Controller(abc.ABC):
     model : Model
         The (identified) model the controller is designed on.
     task : Task
-        Reference, weights, bounds, horizon.
+        Reference, weights, bounds, horizon: on the model's state, or on its outputs
+        (``y_ref``; taken to the state through the model's output map).
     **options
         The fields of the subclass's ``Options`` dataclass; an unknown one raises
         :class:`~idcontrol.errors.OptionError`.
@@ -212,6 +213,11 @@ class Controller(abc.ABC):
             if not hasattr(model, attr):
                 raise IncompatibleError(f"{self._where}: model: expected an idcontrol Model (with {attr}), "
                                         f"received {type(model).__name__}")
+        #: the task on outputs as given (None for a task on the state); ``task`` is then its form in the
+        #: model's state (:meth:`Task.for_output_map <idcontrol.task.Task.for_output_map>`)
+        self.output_task = task if task.is_output_task else None
+        if self.output_task is not None:
+            task = self._in_model_state(task, model)
         if (model.n_x, model.n_u) != (task.n_x, task.n_u):
             raise IncompatibleError(f"{self._where}: the task is for n_x={task.n_x}, n_u={task.n_u} but the model "
                                     f"{getattr(model, 'name', type(model).__name__)!r} has n_x={model.n_x}, "
@@ -357,11 +363,24 @@ class Controller(abc.ABC):
     def set_reference(self, x_ref, u_ref=None) -> bool:
         """Track ``x_ref`` (and ``u_ref``) from the next ``act`` on; the solver stays.
 
-        Returns False (and keeps the previous reference) when the model has no usable
-        steady state for it.
+        For a task on outputs ``x_ref`` is the new ``y_ref`` (n_y,).  Returns False (and
+        keeps the previous reference) when the model has no usable steady state for it.
         """
-        changes = {"x_ref": x_ref} if u_ref is None else {"x_ref": x_ref, "u_ref": u_ref}
-        return self._retarget(self.model, self.task.with_(**changes))
+        key = "x_ref" if self.output_task is None else "y_ref"
+        changes = {key: x_ref} if u_ref is None else {key: x_ref, "u_ref": u_ref}
+        if self.output_task is None:
+            return self._retarget(self.model, self.task.with_(**changes))
+        output_task = self.output_task.with_(**changes)
+        ok = self._retarget(self.model, self._in_model_state(output_task, self.model))
+        if ok:
+            self.output_task = output_task
+        return ok
+
+    def _in_model_state(self, task: Task, model) -> Task:
+        """A task on outputs in ``model``'s state, through its output map (raises when it does not fit)."""
+        C = getattr(model, "output_matrix", None)
+        C = np.eye(model.n_x) if C is None else np.asarray(C, dtype=float)
+        return task.for_output_map(C, getattr(model, "output_names", None), where=self._where)
 
     def _accept_model(self, model):
         """``model`` in the form the controller uses, or None when it cannot take it."""

@@ -292,8 +292,12 @@ class LinearMPC(Controller):
         """Constant ``c`` of the dynamics rows: the target's own residual ``f(x_s, u_s) - x_s``.
 
         Zero in the lifted space: ``z_s = lift(x_s)`` is regulated with the lifted recursion
-        as it is (see :meth:`Target.compute <idcontrol.control.target.Target.compute>`)."""
+        as it is (see :meth:`Target.compute <idcontrol.control.target.Target.compute>`); with a
+        fixed input reference (``task.input_reference == "fixed"``, a target that need not be
+        a steady state) the lifted recursion's own ``A z_s + B u_s - z_s``."""
         if self.lifted:
+            if self.task.input_reference == "fixed":
+                return self.A_s @ self.z_s + self.B_s @ self.u_s - self.z_s
             return np.zeros(self.A_s.shape[0])
         return self.target.prediction() - self.x_s
 

@@ -113,11 +113,14 @@ def is_offset_free(controller) -> bool:
 def set_disturbance(controller, d) -> bool:
     """Give an offset-free controller a new disturbance estimate ``d`` (n_u,); recomputes its target.
 
-    Returns what ``controller.update_model`` returns (False: the model with this ``d`` has no
-    usable steady state, and the controller keeps its previous target).  Does nothing and
+    ``d`` may also be the estimator itself (its input disturbance is taken).  Returns what
+    ``controller.update_model`` returns (False: the model with this ``d`` has no usable
+    steady state, and the controller keeps its previous target).  Does nothing and
     returns True when ``d`` equals the current one.
     """
     family = controller.model.family
+    if hasattr(d, "disturbance") and hasattr(d, "disturbance_model"):
+        d = d.disturbance
     d = as_array("set_disturbance: d", d).reshape(-1)
     if d.shape != (family.n_u,):
         raise ShapeError(f"set_disturbance: d: expected shape ({family.n_u},) (one per input), received {d.shape}")

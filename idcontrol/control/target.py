@@ -15,6 +15,10 @@ controllers build on it:
   :class:`~idcontrol.control.tracking.SteadyStates` of the model, or of the affine
   model a linear MPC's QP predicts with (``tracking="linearisation"``), and the
   :meth:`Target.preview` over a horizon;
+* with ``task.input_reference == "fixed"`` no steady-state input target: ``u_s`` is the
+  task's ``u_ref`` and ``x_s`` the steady state with its tracked components on the
+  reference, an equilibrium or not (the dynamics in deviations from it carry the drift
+  ``f(x_s, u_s) - x_s``);
 * the **shift for an input disturbance** (:meth:`Target.input_shifted`): an
   offset-free controller's new disturbance estimate moves the target by its
   derivative with respect to ``u_ref`` and keeps the linearisation, the Riccati
@@ -139,17 +143,24 @@ class Target:
             raise ModelError(f"{where}: the model's steady state at x_ref = {task.x_ref.tolist()} could "
                              f"not be computed ({type(exc).__name__}: {exc})") from exc
         x_s, u_s = np.asarray(x_s, dtype=float), np.asarray(u_s, dtype=float)
+        fixed = task.input_reference == "fixed"
+        if fixed and np.all(np.isfinite(x_s)):
+            # no steady-state input target: the cost is about the task's own u_ref, and about the
+            # reference itself on the tracked states (the point need not be an equilibrium)
+            x_s, u_s = _on_reference(x_s, task), task.u_ref.copy()
+            with np.errstate(all="ignore"):
+                res = float(np.linalg.norm(x_s - np.asarray(model.predict(x_s, u_s), dtype=float)))
         if not (np.all(np.isfinite(x_s)) and np.all(np.isfinite(u_s)) and np.isfinite(res)):
             raise ModelError(f"{where}: the model has no finite steady state near x_ref = "
                              f"{task.x_ref.tolist()} (its prediction is not finite there)")
         scale = 1.0 + float(np.linalg.norm(x_s))
         # stacklevel: compute <- Controller._set_target <- Controller.__init__ <- make_controller <- the caller
-        if warn and res > STEADY_TOL * scale:
+        if warn and not fixed and res > STEADY_TOL * scale:
             warnings.warn(f"{where}: the model has no exact equilibrium realising x_ref = {task.x_ref.tolist()} "
                           f"(residual ||x_s - f(x_s, u_s)|| = {res:.3g}); regulating to the closest point "
                           f"x_s = {np.round(x_s, 6).tolist()}, u_s = {np.round(u_s, 6).tolist()}",
                           ControllerWarning, stacklevel=5)
-        if warn and (np.any(u_s < task.u_min - 1e-9) or np.any(u_s > task.u_max + 1e-9)):
+        if warn and not fixed and (np.any(u_s < task.u_min - 1e-9) or np.any(u_s > task.u_max + 1e-9)):
             warnings.warn(f"{where}: the model needs u_s = {u_s.tolist()} to hold the reference, outside the "
                           f"input bounds [{task.u_min.tolist()}, {task.u_max.tolist()}]; the reference is not "
                           f"reachable for this model", ControllerWarning, stacklevel=5)
@@ -215,7 +226,7 @@ class Target:
         None (compute the target anew) for any other model, in the lifted space, for a
         nonlinear model whose linearisation point moved further, or a non-finite result.
         """
-        if self.lifted or not same_base_model(model, self.model):
+        if self.lifted or not same_base_model(model, self.model) or self.task.input_reference == "fixed":
             return None
         d_old, d = np.asarray(self.model.theta, dtype=float), np.asarray(model.theta, dtype=float)
         Kx, Ku, x_l, v_l = self._input_sensitivity()
@@ -275,6 +286,13 @@ class Target:
         return (f"<Target x_s={np.round(self.x_s, 6).tolist()} u_s={np.round(self.u_s, 6).tolist()} "
                 f"residual={self.residual:.3g}{' lifted' if self.lifted else ''}"
                 f"{' tracking' if self.along is not None else ''}>")
+
+
+def _on_reference(x_s: np.ndarray, task: Task) -> np.ndarray:
+    """``x_s`` with its tracked components on ``task.x_ref``."""
+    x = np.array(x_s, dtype=float)
+    x[task.tracked] = task.x_ref[task.tracked]
+    return x
 
 
 def _along(model, task: Task, x_s, u_s, A_s, B_s, *, lifted: bool, tracking: str, where: str) -> SteadyStates:

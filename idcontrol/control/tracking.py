@@ -7,7 +7,8 @@ preview point ``r_k = x_ref(t_k)`` the controllers aim at the *target*
   with the tracked components set to ``r_k`` itself, so that the stage cost is taken about
   the reference (a moving reference is not an equilibrium: the cart's velocity reference
   of a sinusoidal position is not zero, the steady state's is);
-* ``u_t(r_k)``: the model's steady-state input there (the feed-forward).
+* ``u_t(r_k)``: the model's steady-state input there (the feed-forward), or the task's
+  fixed ``u_ref`` when ``task.input_reference == "fixed"``.
 
 :class:`SteadyStates` computes them for a whole preview window at once:
 
@@ -220,7 +221,16 @@ class SteadyStates:
         return [x, u, d, Kx, Ku, x.copy(), u + d]
 
     def __call__(self, refs) -> tuple[np.ndarray, np.ndarray]:
-        """``(X_t (n, n_x), U_t (n, n_u))`` for reference points ``refs`` (n, n_x)."""
+        """``(X_t (n, n_x), U_t (n, n_u))`` for reference points ``refs`` (n, n_x).
+
+        With ``task.input_reference == "fixed"`` every ``U_t`` is the task's ``u_ref``.
+        """
+        X, U = self._targets(refs)
+        if self.task.input_reference == "fixed":
+            U[:] = self.task.u_ref
+        return X, U
+
+    def _targets(self, refs) -> tuple[np.ndarray, np.ndarray]:
         refs = np.atleast_2d(np.asarray(refs, dtype=float))
         if self.linear:
             r0, x0, u0, Mx, Mu = self._affine

@@ -77,11 +77,12 @@ class EstimatorOptions:
     ----------
     Q_w : array-like or None
         Process noise covariance of the model state ``z`` (``(n_z, n_z)``; a scalar or
-        a vector is a diagonal).  None: from ``data``, else the scale-based default
-        (:mod:`idcontrol.estimation.covariance`).
+        a vector is a diagonal).  None: from ``data``, else from the model's own noise
+        model (``model.noise["Q"]``, as an N4SID model carries), else the scale-based
+        default (:mod:`idcontrol.estimation.covariance`).
     R_v : array-like or None
         Measurement noise covariance of ``y`` (``(n_y, n_y)``), positive definite.
-        None: from ``data``, else the default.
+        None: from ``data``, else ``model.noise["R"]``, else the default.
     Q_d : array-like or None
         Random-walk covariance of the disturbance state (``(n_d, n_d)``).  None: from
         ``data``, else the default.
@@ -199,7 +200,7 @@ class Estimator(abc.ABC):
         measurement noise covariance, as used.
     disturbance_model : {"input", "output", None}
         The ``disturbance`` option (the estimate itself is :attr:`disturbance`).
-    covariance_source : {"given", "data", "default"}
+    covariance_source : {"given", "data", "model", "default"}
         Where the covariances that were not given came from ("given" when all were).
     history : list of EstimateInfo
         One record per ``update`` since the last :meth:`reset`.
@@ -292,17 +293,26 @@ class Estimator(abc.ABC):
     def _set_covariances(self) -> None:
         o, where = self.options, self._where
         given = {"Q_w": o.Q_w is not None, "R_v": o.R_v is not None, "Q_d": o.Q_d is not None or self.n_d == 0}
+        own = self._model_noise()
         if all(given.values()):
             defaults, source = None, "given"
         elif o.data is not None:
             defaults = covariances_from_data(where, self.model, o.data, lifted=self.lifted,
                                              disturbance=o.disturbance, C=self.C)
             source = "data"
+        elif own is not None:
+            defaults, source = default_covariances(self.n_z, self.n_x, self.n_d), "model"
         else:
             defaults, source = default_covariances(self.n_z, self.n_x, self.n_d), "default"
-        Q_w = check_covariance(where, "Q_w", o.Q_w, self.n_z) if given["Q_w"] else defaults.Q_w
+        if own is not None and o.data is None:
+            # the model's own noise model (an N4SID model's residual covariances) takes the defaults' place
+            Q_w = check_covariance(where, "Q_w", o.Q_w, self.n_z) if given["Q_w"] else own[0]
+        else:
+            Q_w = check_covariance(where, "Q_w", o.Q_w, self.n_z) if given["Q_w"] else defaults.Q_w
         if given["R_v"]:
             R = check_covariance(where, "R_v", o.R_v, self.n_y, definite=True)
+        elif own is not None and o.data is None:
+            R = own[1] + np.diag(np.maximum(1e-12, 1e-9 * np.diag(own[1])))
         else:
             R = self.C @ defaults.R_x @ self.C.T
             # a noise-free data set gives R = 0; keep the filter well posed with a floor
@@ -315,6 +325,19 @@ class Estimator(abc.ABC):
         self.Q = np.block([[Q_w, np.zeros((self.n_z, self.n_d))], [np.zeros((self.n_d, self.n_z)), Q_d]])
         self.covariance_source = source
         self._R_inv = np.linalg.inv(R)
+
+    def _model_noise(self):
+        """``(Q, R)`` of a model that carries its own noise model for this estimator's measurement (an
+        N4SID model's ``noise``, measured through its own output map), else None."""
+        noise = getattr(self.model, "noise", None)
+        if self.lifted or not isinstance(noise, dict) or "Q" not in noise or "R" not in noise:
+            return None
+        Q, R = np.asarray(noise["Q"], dtype=float), np.asarray(noise["R"], dtype=float)
+        C_model = np.asarray(getattr(self.model, "output_matrix", np.eye(self.n_x)), dtype=float)
+        if Q.shape != (self.n_z, self.n_z) or R.shape != (self.n_y, self.n_y) or C_model.shape != self.C.shape \
+                or not np.allclose(C_model, self.C):
+            return None
+        return 0.5 * (Q + Q.T), 0.5 * (R + R.T)
 
     def _linearised(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(F, G)``: Jacobians of the augmented one-step map in ``s`` and ``u`` at ``(x, u)``, ``d = 0``."""

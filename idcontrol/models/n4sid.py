@@ -96,6 +96,15 @@ class N4SIDOptions:
     keep_clipped : bool
         Keep the windows that span a transition where the plant reported an active
         limit (default: leave them out).
+    basis : {"outputs", "projection"}
+        The coordinates of the latent state (any invertible change of them is the same
+        model).  ``"outputs"`` (default): the first ``n_y`` states are the model's
+        noise-free outputs, ``C = [I 0]``, the others orthogonal to them in the
+        projection's coordinates -- so a task on outputs, their bounds and their
+        references are those of states (:meth:`Task.for_output_map
+        <idcontrol.task.Task.for_output_map>`); kept in the projection's basis when the
+        order is below ``n_y`` or ``C`` has not full row rank.  ``"projection"``: the
+        basis of the dominant singular vectors, ``C`` dense.
     """
 
     where: ClassVar[str] = "identify('n4sid')"
@@ -105,6 +114,7 @@ class N4SIDOptions:
     max_order: int | None = None
     feedthrough: bool = False
     keep_clipped: bool = False
+    basis: str = "outputs"
 
     def __post_init__(self):
         where = self.where
@@ -115,6 +125,8 @@ class N4SIDOptions:
                 set_(name, check_int(where, name, getattr(self, name), 1, error=DataError))
         check_bool(where, "feedthrough", self.feedthrough, error=DataError)
         check_bool(where, "keep_clipped", self.keep_clipped, error=DataError)
+        if self.basis not in ("outputs", "projection"):
+            raise DataError(f"{where}: basis: expected 'outputs' or 'projection', received {self.basis!r}")
 
 
 def _windows(tr, i, keep_clipped):
@@ -242,9 +254,13 @@ def fit_n4sid(data, **options) -> N4SIDModel:
     K = K / y_scale
     R = y_scale[:, None] * R * y_scale
     S = S * y_scale
+    basis = "projection"
+    if opts.basis == "outputs" and n >= n_y and np.linalg.matrix_rank(C) == n_y:
+        A, B, C, K, Q, S = _output_basis(A, B, C, K, Q, S)
+        basis = "outputs"
     first = trajs[0]
     info = {"order": int(n), "order_from": how, "singular_values": sv_all.tolist(), "block_rows": i,
-            "n_windows": int(n_cols), "kalman": kalman,
+            "n_windows": int(n_cols), "kalman": kalman, "basis": basis,
             "spectral_radius": float(np.max(np.abs(np.linalg.eigvals(A))))}
     return N4SIDModel(A, B, C, D, K, dt=first.dt, noise={"Q": Q, "R": R, "S": S}, output_names=first.output_names,
                       state_names=tuple(f"s{j}" for j in range(n)), input_names=first.input_names,
@@ -252,6 +268,17 @@ def fit_n4sid(data, **options) -> N4SIDModel:
 
 
 fit_n4sid.reads_outputs = True       # identify() gives it output-only data as it is
+
+
+def _output_basis(A, B, C, K, Q, S):
+    """The model in the coordinates ``s' = T s``, ``T = [C; N']`` (``N`` an orthonormal basis of the null
+    space of ``C``): the first ``n_y`` states are the outputs, ``C' = [I 0]``."""
+    T = np.vstack([C, scipy.linalg.null_space(C).T])
+    T_inv = np.linalg.inv(T)
+    n_y = C.shape[0]
+    C_new = np.zeros_like(C)
+    C_new[:, :n_y] = np.eye(n_y)
+    return T @ A @ T_inv, T @ B, C_new, T @ K, T @ Q @ T.T, T @ S
 
 
 def _scale(a):

@@ -276,6 +276,10 @@ class ParametricModel(Model):
         if isinstance(family, LinearFamily):
             self.A, self.B = family.split(self.theta)
             self.c = np.zeros(family.n_x)
+        # a family around one model measures what that model measures (its output map, shared read-only)
+        base = getattr(family, "base", None)
+        if base is not None and base.__dict__.get("_output_matrix") is not None and base.n_x == self.n_x:
+            self._output_matrix, self._output_names = base._output_matrix, base._output_names
 
     def with_theta(self, theta, **kwargs) -> "ParametricModel":
         return ParametricModel(self.family, theta, **kwargs)
