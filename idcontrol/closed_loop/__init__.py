@@ -21,6 +21,8 @@ charged about its own, wrong, feed-forward).
 :func:`idcontrol.learning.run_online` is this loop with those hooks.
 
 The package holds one concept per module: :mod:`.loop` (:func:`run_closed_loop`),
+:mod:`.feedback` (what the controller acts on: the measurement, an estimate, a delay
+window), :mod:`.oracle` (:func:`same_measurement_oracle`),
 :mod:`.perturbations` (:class:`Disturbance`, :class:`ParameterChange`,
 :class:`ReferenceSchedule`), :mod:`.metrics` (:class:`ClosedLoopMetrics` and how a run is
 scored) and :mod:`.result` (:class:`ClosedLoopResult` and its files).
@@ -31,9 +33,10 @@ from __future__ import annotations
 from ..errors import IdcontrolError
 from .loop import run_closed_loop
 from .metrics import VIOLATION_TOL, ClosedLoopMetrics, compute_metrics, cost_ratio, estimation_metrics, stage_costs
+from .oracle import same_measurement_oracle
 from .perturbations import Disturbance, ParameterChange, ReferenceSchedule
 from .result import ClosedLoopResult
 
-__all__ = ["run_closed_loop", "ClosedLoopResult", "ClosedLoopMetrics", "Disturbance", "ParameterChange",
-           "ReferenceSchedule", "cost_ratio", "compute_metrics", "estimation_metrics", "stage_costs", "IdcontrolError",
-           "VIOLATION_TOL"]
+__all__ = ["run_closed_loop", "same_measurement_oracle", "ClosedLoopResult", "ClosedLoopMetrics", "Disturbance",
+           "ParameterChange", "ReferenceSchedule", "cost_ratio", "compute_metrics", "estimation_metrics", "stage_costs",
+           "IdcontrolError", "VIOLATION_TOL"]

@@ -10,7 +10,10 @@ chosen by :func:`choose_feedback` from the model and the plant:
 * :class:`EstimatedState` -- a state estimator (an ``estimator=`` given to the loop; or,
   for a model that carries the noise covariances of its own latent state, such as an
   N4SID model's ``noise``, a Kalman filter on it made by the loop): the controller acts on
-  the estimate;
+  the estimate.  Its prior at the first measurement is the measured state on a plant that
+  measures its state; on a plant that measures outputs, the model at rest there: its
+  steady state whose outputs are the first measurement (the unmeasured rates at rest, a
+  latent state or a delay state consistent with it);
 * :class:`DelayState` -- for a model on delay coordinates
   (:mod:`idcontrol.models.delays`), the recent outputs and inputs, kept step by step:
   ``z_k = [y_k ... y_{k-d}, u_{k-1} ... u_{k-d}]``.  **Warm-up**: before ``d`` inputs have
@@ -28,7 +31,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..envs.observe import measures_state
-from ..errors import IncompatibleError
+from ..errors import NUMERICAL_ERRORS, IncompatibleError
 from ..estimation import make_estimator
 
 __all__ = ["MeasuredState", "EstimatedState", "DelayState", "choose_feedback", "delay_coordinates_of"]
@@ -71,9 +74,26 @@ class EstimatedState:
         return y if self.measure is None else self.measure @ y
 
     def reset(self, y: np.ndarray) -> None:
-        """The prior at the first measurement: the least-norm state with the measured outputs."""
+        """The prior at the first measurement (module docstring)."""
         C = np.asarray(self.estimator.C, dtype=float)
-        self.estimator.reset(np.linalg.pinv(C) @ self._measured(y))
+        y = self._measured(y)
+        est = self.estimator
+        if self.measure is not None:
+            est.reset(np.linalg.pinv(C) @ y)
+            return
+        x0 = _at_rest(est.model, C, y)
+        est.reset(x0)
+        if est.options.P0 is not None:
+            return
+        # a prior taken from one noisy measurement is as uncertain as that measurement: the default
+        # prior covariance plus the measurement noise carried into the state at rest (J = d x0 / d y)
+        eps = 1e-6 * (1.0 + np.abs(y))
+        J = np.column_stack([(_at_rest(est.model, C, y + e) - x0) / h for e, h in zip(np.diag(eps), eps)])
+        if est.lifted:
+            J = np.linalg.pinv(np.asarray(est.model.C, dtype=float)) @ J
+        P0 = est.P
+        P0[:est.n_z, :est.n_z] += J @ est.R @ J.T
+        est.reset(x0, P0)
 
     def state(self, y: np.ndarray, u_prev: np.ndarray | None) -> np.ndarray:
         return np.asarray(self.estimator.update(self._measured(y), u_prev), dtype=float)
@@ -112,6 +132,26 @@ class DelayState:
                 self._u = (self._u + [np.asarray(u_prev, dtype=float)])[-d:]
         u = np.array(self._u) if d else np.zeros((0, self.coords.n_u))
         return self.coords.state(np.array(self._y), u)
+
+
+def _at_rest(model, C: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """The model's steady state whose outputs ``C x`` are ``y``; the least-norm state with them when ``C``
+    does not select states or there is no finite steady state."""
+    x0 = np.linalg.pinv(C) @ y
+    nonzero = C != 0
+    if not (np.all(nonzero.sum(axis=1) == 1) and np.all(C[nonzero] == 1.0)):
+        return x0
+    selector = nonzero.any(axis=0)
+    try:
+        with np.errstate(all="ignore"):
+            x_s, _, res = model.steady_state(x0, selector=selector)
+    except NUMERICAL_ERRORS:
+        return x0
+    x_s = np.asarray(x_s, dtype=float)
+    if not (np.all(np.isfinite(x_s)) and np.isfinite(res)):
+        return x0
+    x_s[selector] = x0[selector]
+    return x_s
 
 
 def delay_coordinates_of(model):

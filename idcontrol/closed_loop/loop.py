@@ -208,7 +208,7 @@ class _ClosedLoop:
     # --- the start -------------------------------------------------------------------------------------
     def start(self) -> None:
         """Reset the plant, the controller and the estimator; take the first measurement."""
-        env, controller, estimator = self.env, self.controller, self.estimator
+        env, controller = self.env, self.controller
         obs, info = env.reset(seed=self.seed, options=self.reset_opts or None)
         u_low, u_high = env.action_space.low.astype(float), env.action_space.high.astype(float)
         self.u_ref_safe = np.clip(self.task.u_ref, u_low, u_high)

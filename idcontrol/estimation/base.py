@@ -294,6 +294,8 @@ class Estimator(abc.ABC):
         o, where = self.options, self._where
         given = {"Q_w": o.Q_w is not None, "R_v": o.R_v is not None, "Q_d": o.Q_d is not None or self.n_d == 0}
         own = self._model_noise()
+        if own is not None and o.data is not None and not _has_states(o.data):
+            o = dataclasses.replace(o, data=None)     # a latent state: its own noise model, not the outputs'
         if all(given.values()):
             defaults, source = None, "given"
         elif o.data is not None:
@@ -538,6 +540,11 @@ class Estimator(abc.ABC):
     def __repr__(self) -> str:
         return (f"<{type(self).__name__} {self.name!r} model={getattr(self.model, 'name', '?')!r} "
                 f"disturbance={self.disturbance_model!r}>")
+
+
+def _has_states(data) -> bool:
+    first = data[0] if isinstance(data, (list, tuple)) and data else data
+    return bool(getattr(first, "has_state", True))
 
 
 def _undetectable(F: np.ndarray, H: np.ndarray) -> list[complex]:

@@ -48,6 +48,8 @@ import numpy as np
 
 from ..data import as_trajectories, stack_transitions
 from ..errors import DataError, ShapeError, as_array
+from ..models.delays import delay_trajectory
+from ..models.reconstruct import ReconstructOptions, reconstruct_states
 from ..models.smoothing import second_difference_noise_std
 
 __all__ = ["check_covariance", "NoiseCovariances", "covariances_from_data", "default_covariances",
@@ -154,7 +156,9 @@ def covariances_from_data(where: str, model, data, *, lifted: bool, disturbance:
         The caller, for error messages.
     model : Model
     data : Trajectory or list of Trajectory
-        Measured like the plant will be (its states are measurements).
+        Measured like the plant will be (its states are measurements); for a model on
+        delay coordinates or on reconstructed states, its outputs (turned into the delay
+        states, or rebuilt as the model was fitted).
     lifted : bool
         Estimate ``Q_w`` in the lifted state of a ``LiftedLinearModel``.
     disturbance : {"input", "output", None}
@@ -166,6 +170,18 @@ def covariances_from_data(where: str, model, data, *, lifted: bool, disturbance:
     except DataError as exc:
         raise DataError(f"{where}: data: {exc}") from None
     first = trajs[0]
+    coords = getattr(model, "delays", None)
+    rebuilt = getattr(model, "info", {}).get("reconstructed")
+    if not first.has_state and coords is not None and hasattr(coords, "window"):
+        # a model on delay coordinates: its state is made of the measured outputs and the inputs
+        trajs = [delay_trajectory(tr, coords.delays) for tr in trajs]
+        first = trajs[0]
+    elif not first.has_state and isinstance(rebuilt, dict):
+        # a model on reconstructed states: the states rebuilt from the outputs as it was fitted on them
+        opts = ReconstructOptions(window=rebuilt["window"], polyorder=rebuilt["polyorder"], rates=rebuilt["rates"],
+                                  velocities=dict(rebuilt["names"]) or None)
+        trajs = reconstruct_states(trajs, opts)
+        first = trajs[0]
     if not first.has_state:
         raise DataError(f"{where}: data: expected trajectories of the model's state (n_x={model.n_x}) to estimate "
                         f"the noise covariances from, received outputs only ({', '.join(first.output_names)}); "

@@ -44,7 +44,15 @@ from typing import Any
 from ..errors import check_name, check_options
 from .base import NeedsStateError, OpenLoopSignal, Signal
 from .binary import MLS, PRBS
-from .feedback import ClosedLoopExcitation, EnergyPumping, closed_loop_excitation, stabilizing_gain
+from .feedback import (
+    ClosedLoopExcitation,
+    DifferenceObserver,
+    EnergyPumping,
+    LinearObserver,
+    OutputFeedback,
+    closed_loop_excitation,
+    stabilizing_gain,
+)
 from .metrics import peak_factor, signal_power
 from .multisine import SchroederNotes, SchroederSweep, SumOfSines
 from .noise import ARMA, UniformRandom
@@ -64,6 +72,9 @@ __all__ = [
     "Chirp",
     "UniformRandom",
     "ClosedLoopExcitation",
+    "OutputFeedback",
+    "LinearObserver",
+    "DifferenceObserver",
     "EnergyPumping",
     "NeedsStateError",
     "SIGNALS",

@@ -8,6 +8,15 @@ the pole's energy toward random levels.  The input of both depends on the state,
 are policies only (``policy(n_steps, dt, rng)(x, k)``, as :func:`idcontrol.collect` uses
 them); asked for an open-loop :meth:`~idcontrol.signals.Signal.sample` they raise
 :class:`~idcontrol.signals.NeedsStateError`.
+
+On a plant that measures outputs only (``make_env(plant, observe=...)``) such a policy
+sees the outputs, not the state: :class:`OutputFeedback` puts an observer in between,
+which rebuilds the state from the measured outputs and the inputs applied -- a
+:class:`LinearObserver` (a stationary Kalman filter on a linear model, such as the plant's
+nominal linearisation) or a :class:`DifferenceObserver` (the rates of measured positions
+as backward differences, for motion over the whole circle).  :func:`closed_loop_excitation`
+on an observed idcontrol plant returns the LQR excitation behind a Kalman filter on the
+plant's nominal linearisation.
 """
 
 from __future__ import annotations
@@ -23,9 +32,8 @@ from ..errors import DataError, IncompatibleError, ShapeError, as_array, check_p
 from .base import NeedsStateError, OpenLoopSignal, Signal, _as_rng, _check_bounds, _check_record, _SequencePolicy
 from .binary import PRBS
 
-__all__ = ["ClosedLoopExcitation", "EnergyPumping", "stabilizing_gain", "closed_loop_excitation"]
-
-
+__all__ = ["ClosedLoopExcitation", "EnergyPumping", "stabilizing_gain", "closed_loop_excitation", "OutputFeedback",
+           "LinearObserver", "DifferenceObserver"]
 
 
 # --------------------------------------------------------------------------------------
@@ -180,7 +188,7 @@ def stabilizing_gain(A: Any, B: Any, Q: Any = None, R: Any = None) -> np.ndarray
 
 
 def closed_loop_excitation(env: Any, dither: Any = None, *, x_eq: Any = None, u_eq: Any = None,
-                           Q: Any = None, R: Any = None, eps: float = 1e-6) -> "ClosedLoopExcitation":
+                           Q: Any = None, R: Any = None, eps: float = 1e-6) -> "ClosedLoopExcitation | OutputFeedback":
     """Closed-loop excitation for an idcontrol plant: LQR on its nominal physics plus a dither.
 
     The stabilising gain comes from a finite-difference linearisation of the plant's
@@ -188,6 +196,11 @@ def closed_loop_excitation(env: Any, dither: Any = None, *, x_eq: Any = None, u_
     rough first-principles model plays on a real rig.  It only has to keep the plant
     near the operating point while the dither excites it; the identified model does
     not inherit it.
+
+    On a plant that measures outputs (``make_env(plant, observe=...)``) the feedback acts
+    on the estimate of a stationary Kalman filter (:class:`LinearObserver`) on the same
+    linearisation, measuring the plant's outputs (process noise ``1e-4 I``, measurement
+    noise the plant's, at least 1e-3): an :class:`OutputFeedback` is returned.
 
     Parameters
     ----------
@@ -211,7 +224,14 @@ def closed_loop_excitation(env: Any, dither: Any = None, *, x_eq: Any = None, u_
     B = np.column_stack([(plant.dynamics(x0, u0 + eps * e) - f0) / eps for e in np.eye(n_u)])
     if dither is None:
         dither = PRBS(amplitude=float(0.3 * np.max(plant.u_max)), min_hold=3)
-    return ClosedLoopExcitation(gain=stabilizing_gain(A, B, Q, R), dither=dither, x_eq=x0, u_eq=u0)
+    excitation = ClosedLoopExcitation(gain=stabilizing_gain(A, B, Q, R), dither=dither, x_eq=x0, u_eq=u0)
+    if getattr(plant, "measures_state", True):
+        return excitation
+    # the plant measures outputs: the feedback acts on a Kalman filter's estimate on the same linearisation
+    C = np.asarray(plant.output_matrix, dtype=float)
+    noise = np.maximum(np.asarray(plant.measurement_noise, dtype=float), 1e-3)
+    observer = LinearObserver.kalman(A, B, C, Q=1e-4 * np.eye(n_x), R=np.diag(noise**2), x_eq=x0, u_eq=u0)
+    return OutputFeedback(excitation, observer)
 
 
 # --------------------------------------------------------------------------------------
@@ -367,3 +387,238 @@ class EnergyPumping(Signal):
         levels = np.repeat(generator.uniform(self.level_min, self.level_max, size=n_seg), hold)[:n_steps]
         dither = self.dither.sample(n_steps, dt, generator)
         return _EnergyPolicy(self, dither, levels)
+
+
+# --------------------------------------------------------------------------------------
+# output feedback: a state-feedback excitation behind an observer
+# --------------------------------------------------------------------------------------
+
+class _LinearFilter:
+    """One episode of a :class:`LinearObserver`."""
+
+    def __init__(self, obs: "LinearObserver"):
+        self.obs = obs
+        self.x_hat = None
+
+    def update(self, y: np.ndarray, u_prev: np.ndarray | None) -> np.ndarray:
+        o = self.obs
+        if self.x_hat is None:      # the first measurement: the least-norm state with these outputs
+            x_pred = o.x_eq + np.linalg.pinv(o.C) @ (y - o.C @ o.x_eq)
+        else:
+            x_pred = o.x_eq + o.A @ (self.x_hat - o.x_eq) + o.B @ (u_prev - o.u_eq)
+        self.x_hat = x_pred + o.gain @ (y - o.C @ x_pred)
+        return self.x_hat
+
+
+@dataclass(frozen=True, eq=False)
+class LinearObserver:
+    """A stationary Kalman filter on a linear model about ``(x_eq, u_eq)``, for an excitation's feedback.
+
+    ``x_pred = x_eq + A (x_hat - x_eq) + B (u - u_eq)``, ``x_hat = x_pred + gain (y - C x_pred)``;
+    the first estimate of an episode is the least-norm state with the first outputs.
+
+    Attributes
+    ----------
+    A, B, C : ndarray, shapes (n_x, n_x), (n_x, n_u), (n_y, n_x)
+    gain : ndarray, shape (n_x, n_y)
+        The filter gain (:meth:`kalman` computes the stationary one).
+    x_eq, u_eq : ndarray, shapes (n_x,), (n_u,)
+    """
+
+    A: Any
+    B: Any
+    C: Any
+    gain: Any
+    x_eq: Any = None
+    u_eq: Any = None
+
+    def __post_init__(self) -> None:
+        A = as_array("LinearObserver: A", self.A, ndim=2)
+        n_x = A.shape[0]
+        A = as_array("LinearObserver: A", A, shape=(n_x, n_x))
+        B = as_array("LinearObserver: B", self.B, ndim=2)
+        B = as_array("LinearObserver: B", B, shape=(n_x, None))
+        C = as_array("LinearObserver: C", self.C, ndim=2)
+        C = as_array("LinearObserver: C", C, shape=(None, n_x))
+        L = as_array("LinearObserver: gain", self.gain, shape=(n_x, C.shape[0]))
+        x_eq = np.zeros(n_x) if self.x_eq is None else as_array("LinearObserver: x_eq", self.x_eq, shape=(n_x,))
+        u_eq = np.zeros(B.shape[1]) if self.u_eq is None else as_array("LinearObserver: u_eq", self.u_eq,
+                                                                         shape=(B.shape[1],))
+        for k, v in (("A", A), ("B", B), ("C", C), ("gain", L), ("x_eq", x_eq), ("u_eq", u_eq)):
+            object.__setattr__(self, k, v)
+
+    @property
+    def n_x(self) -> int:
+        return self.A.shape[0]
+
+    @property
+    def n_y(self) -> int:
+        return self.C.shape[0]
+
+    @classmethod
+    def kalman(cls, A, B, C, *, Q=None, R=None, x_eq=None, u_eq=None) -> "LinearObserver":
+        """The stationary Kalman filter gain ``P C' (C P C' + R)^-1`` (``P`` the prior covariance, from the
+        filter's Riccati equation, ``scipy.linalg.solve_discrete_are``) with process noise ``Q`` (default
+        ``1e-4 I``) and measurement noise ``R`` (default ``1e-6 I``)."""
+        import scipy.linalg
+        A = as_array("LinearObserver.kalman: A", A, ndim=2)
+        C = as_array("LinearObserver.kalman: C", C, ndim=2)
+        n_x, n_y = A.shape[0], C.shape[0]
+        Q = 1e-4 * np.eye(n_x) if Q is None else as_array("LinearObserver.kalman: Q", Q, shape=(n_x, n_x))
+        R = 1e-6 * np.eye(n_y) if R is None else as_array("LinearObserver.kalman: R", R, shape=(n_y, n_y))
+        P = scipy.linalg.solve_discrete_are(A.T, C.T, Q, R)
+        gain = np.linalg.solve(C @ P @ C.T + R, C @ P).T
+        return cls(A=A, B=B, C=C, gain=gain, x_eq=x_eq, u_eq=u_eq)
+
+    def filter(self) -> _LinearFilter:
+        """A new episode: ``filter().update(y_k, u_{k-1}) -> x_hat_k`` (``u`` None at the first sample)."""
+        return _LinearFilter(self)
+
+
+class _DifferenceFilter:
+    """One episode of a :class:`DifferenceObserver`."""
+
+    def __init__(self, obs: "DifferenceObserver"):
+        self.obs, self.y_prev = obs, None
+
+    def update(self, y: np.ndarray, u_prev: np.ndarray | None) -> np.ndarray:
+        o = self.obs
+        x = np.zeros(o.n_x)
+        x[list(o.positions)] = y
+        if self.y_prev is not None:
+            x[list(o.rates)] = (y - self.y_prev) / o.dt
+        self.y_prev = np.array(y, dtype=float)
+        return x
+
+
+@dataclass(frozen=True)
+class DifferenceObserver:
+    """The state of a mechanical plant from its measured positions: each rate the backward difference.
+
+    ``x[positions[i]] = y_k[i]`` and ``x[rates[i]] = (y_k[i] - y_{k-1}[i]) / dt`` (0 at the
+    first sample): no model, valid over any range of motion (the swing-up's whole circle),
+    one step late on the rates.
+
+    Attributes
+    ----------
+    n_x : int
+        States of the plant.
+    positions, rates : tuple of int
+        For each measured output, the index of its state and of its rate's state.
+    dt : float
+        Sampling period, s.
+    """
+
+    n_x: int
+    positions: tuple
+    rates: tuple
+    dt: float
+
+    def __post_init__(self) -> None:
+        where = "DifferenceObserver"
+        pos, rates = tuple(int(i) for i in self.positions), tuple(int(i) for i in self.rates)
+        if len(pos) != len(rates) or not pos or any(not 0 <= i < self.n_x for i in pos + rates) \
+                or len(set(pos + rates)) != 2 * len(pos):
+            raise DataError(f"{where}: positions, rates: expected as many distinct state indices in [0, {self.n_x}) "
+                            f"each, received positions={self.positions!r}, rates={self.rates!r}")
+        object.__setattr__(self, "positions", pos)
+        object.__setattr__(self, "rates", rates)
+        object.__setattr__(self, "dt", check_positive(where, "dt", self.dt, error=DataError))
+
+    @property
+    def n_y(self) -> int:
+        return len(self.positions)
+
+    @classmethod
+    def for_plant(cls, env: Any) -> "DifferenceObserver":
+        """The observer of an idcontrol plant that measures positions (``make_env(plant, observe=...)``): the
+        rate of each measured position is the state the plant declares for it (``PlantEnv.velocities``)."""
+        plant = getattr(env, "unwrapped", env)
+        names = getattr(plant, "state_names", None)
+        try:
+            outputs = env.get_wrapper_attr("output_names")
+        except AttributeError:
+            outputs = getattr(plant, "output_names", None)
+        velocities = getattr(plant, "velocities", {}) or {}
+        if names is None or outputs is None or any(o not in velocities for o in outputs):
+            raise DataError(f"DifferenceObserver.for_plant: expected an idcontrol plant that measures positions "
+                            f"with declared rates (PlantEnv.velocities: {dict(velocities)}), received outputs "
+                            f"{None if outputs is None else tuple(outputs)}")
+        names = list(names)
+        return cls(n_x=len(names), positions=tuple(names.index(o) for o in outputs),
+                   rates=tuple(names.index(velocities[o]) for o in outputs), dt=float(plant.dt))
+
+    def filter(self) -> _DifferenceFilter:
+        """A new episode: ``filter().update(y_k, u_{k-1}) -> x_hat_k``."""
+        return _DifferenceFilter(self)
+
+
+class _ObservedPolicy:
+    """A state policy fed with an observer's estimate of the state from the outputs."""
+
+    def __init__(self, inner, filt):
+        self.inner, self.filt = inner, filt
+        self.u_prev = None
+        self.u = getattr(inner, "u", None)
+        self.x_hats: list[np.ndarray] = []
+
+    def __call__(self, y: Any, k: int) -> np.ndarray:
+        x_hat = self.filt.update(np.asarray(y, dtype=float).reshape(-1), self.u_prev)
+        self.x_hats.append(x_hat)
+        u = np.asarray(self.inner(x_hat, k), dtype=float)
+        self.u_prev = u
+        return u
+
+
+@dataclass(frozen=True)
+class OutputFeedback(Signal):
+    """A state-feedback excitation run on the estimate of an observer: for a plant that measures outputs.
+
+    ``policy(n_steps, dt, rng)(y, k)`` updates the observer with the measured outputs
+    ``y_k`` and the input it applied last, and gives the estimate to ``signal``'s own
+    policy.  The inputs are the signal's (its bounds, its dither).
+
+    Parameters
+    ----------
+    signal : Signal
+        A state-feedback excitation (:class:`ClosedLoopExcitation`, :class:`EnergyPumping`).
+    observer : LinearObserver or DifferenceObserver
+        Anything with ``filter()`` returning an object with ``update(y, u_prev) -> x_hat``.
+    """
+
+    name: ClassVar[str] = "output_feedback"
+    signal: Signal
+    observer: Any
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.signal, Signal):
+            raise DataError(f"OutputFeedback: signal: expected an idcontrol Signal (ClosedLoopExcitation, "
+                            f"EnergyPumping), received {type(self.signal).__name__}")
+        if not callable(getattr(self.observer, "filter", None)):
+            raise DataError(f"OutputFeedback: observer: expected a LinearObserver or DifferenceObserver (with "
+                            f"filter()), received {type(self.observer).__name__}")
+
+    @property
+    def n_u(self) -> int:
+        return self.signal.n_u
+
+    @property
+    def u_min(self):
+        return getattr(self.signal, "u_min", None)
+
+    @property
+    def u_max(self):
+        return getattr(self.signal, "u_max", None)
+
+    def with_bounds(self, u_min: Any = None, u_max: Any = None) -> "OutputFeedback":
+        return OutputFeedback(self.signal.with_bounds(u_min, u_max), self.observer)
+
+    def sample(self, n_steps: int, dt: float, rng: Any = None) -> np.ndarray:
+        """Not available: the input depends on the measured outputs.  Raises :class:`NeedsStateError`."""
+        raise NeedsStateError("OutputFeedback.sample(): the input depends on the measured outputs; use "
+                              "policy(n_steps, dt, rng)(y, k), or pass the excitation to idcontrol.collect")
+
+    def policy(self, n_steps: int, dt: float, rng: Any = None) -> Callable[[Any, int], np.ndarray]:
+        """The signal's policy behind a new episode of the observer: ``policy(y, k) -> u``; the estimates are
+        the attribute ``policy.x_hats``."""
+        return _ObservedPolicy(self.signal.policy(n_steps, dt, rng), self.observer.filter())
