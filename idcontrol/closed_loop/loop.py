@@ -166,13 +166,13 @@ class _ClosedLoop:
         if estimator is not None:
             _check_estimator(estimator, controller, env, dt)
         self.offset_free = is_offset_free(controller)
-        if self.offset_free and (estimator is None or getattr(estimator, "disturbance_model", None) is None
-                                 or getattr(estimator, "disturbance_model", None) == "output"):
+        if self.offset_free and (estimator is None or getattr(estimator, "disturbance_model", None) is None):
             got = "no estimator" if estimator is None else \
                 f"an estimator with disturbance={getattr(estimator, 'disturbance_model', None)!r}"
             raise IncompatibleError("run_closed_loop: an offset-free controller needs an estimator of its input "
                                     "disturbance; expected estimator=ic.make_estimator(..., disturbance='input') "
-                                    f"(or disturbance='input_output'), received {got}")
+                                    f"(or 'input_output' when it measures more outputs than it has inputs), "
+                                    f"received {got}")
         if task.n_u != n_u:
             raise DataError(f"run_closed_loop: task has n_u={task.n_u}; the plant has n_u={n_u}")
         if not task.is_output_task and task.n_x != n_x:

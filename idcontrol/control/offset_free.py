@@ -17,6 +17,16 @@ disturbance estimated, the tracked states reach the reference with zero steady-s
 error under a constant push or a parameter mismatch that a constant input offset can
 explain at the target.
 
+With as many measured outputs as inputs, one input disturbance per input is enough.  With
+more outputs (a cart-pole that measures its four states) one input disturbance cannot
+reconcile them all with a model that is wrong: the estimate of the state is biased, and
+the position settles off the reference.  An estimator with
+``disturbance="input_output"`` carries as many disturbances as outputs (input ones where
+they are detectable, output ones on the rest, :mod:`idcontrol.estimation.base`), and the
+output disturbances ``d_y`` move the target as well: the model's state reference, bounds
+and reference by ``-C^+ d_y``, so that the *measured* outputs reach the reference
+(:func:`set_disturbance`; Pannocchia and Rawlings 2003).
+
 Why an input disturbance: on the cart and the pendulum the position is an integrator,
 so an output disturbance on it cannot be told apart from a shifted position (the
 estimator refuses it as undetectable), while an input disturbance can; and the input
@@ -43,6 +53,7 @@ import numpy as np
 
 from ..errors import IncompatibleError, ShapeError, as_array
 from ..models.parametric import ModelFamily, ParametricModel
+from ..reference import Reference
 
 __all__ = ["InputDisturbanceFamily", "offset_free_model", "set_disturbance", "is_offset_free", "same_base_model",
            "input_disturbance"]
@@ -110,20 +121,72 @@ def is_offset_free(controller) -> bool:
     return bool(getattr(controller, "offset_free", False))
 
 
-def set_disturbance(controller, d) -> bool:
-    """Give an offset-free controller a new disturbance estimate ``d`` (n_u,); recomputes its target.
+def set_disturbance(controller, d, *, output=None, C=None) -> bool:
+    """Give an offset-free controller new disturbance estimates; recomputes its target.
 
-    ``d`` may also be the estimator itself (its input disturbance is taken).  Returns what
-    ``controller.update_model`` returns (False: the model with this ``d`` has no usable
-    steady state, and the controller keeps its previous target).  Does nothing and
-    returns True when ``d`` equals the current one.
+    Parameters
+    ----------
+    controller : Controller
+        Built with ``offset_free=True``.
+    d : array-like, shape (n_u,), or Estimator
+        The input disturbance; or an estimator, whose ``input_disturbance``,
+        ``output_disturbance`` and ``C`` are taken.
+    output : array-like, shape (n_y,), optional
+        The output disturbance ``d_y`` of the measurement ``y = C x + d_y``: the target is
+        the model's steady state with ``C x_s = r - d_y`` on the tracked outputs (its state
+        reference, bounds and reference shifted by ``-C^+ d_y``), so that the measured
+        outputs, not the model's, reach the reference.
+    C : array-like, shape (n_y, n_x), optional
+        The measurement map of ``output`` (default the model's output map).
+
+    Returns
+    -------
+    bool
+        What the retargeting returns (False: the model with these disturbances has no
+        usable steady state, and the controller keeps its previous target).  True, doing
+        nothing, when the estimates are the current ones.
     """
+    if hasattr(d, "input_disturbance") and hasattr(d, "disturbance_model"):
+        est = d
+        d, C = est.input_disturbance, est.C
+        output = est.output_disturbance if len(getattr(est, "disturbance_outputs", ())) else None
     family = controller.model.family
-    if hasattr(d, "disturbance") and hasattr(d, "disturbance_model"):
-        d = d.disturbance
     d = as_array("set_disturbance: d", d).reshape(-1)
     if d.shape != (family.n_u,):
         raise ShapeError(f"set_disturbance: d: expected shape ({family.n_u},) (one per input), received {d.shape}")
-    if np.array_equal(d, controller.model.theta):
+    model = controller.model if np.array_equal(d, controller.model.theta) else controller.model.with_theta(d)
+    task = controller.task if output is None else _offset_task(controller, output, C)
+    if model is controller.model and task is controller.task:
         return True
-    return bool(controller.update_model(controller.model.with_theta(d)))
+    if task is controller.task:
+        return bool(controller.update_model(model))
+    ok = bool(controller._retarget(model, task))
+    controller.n_model_updates += ok
+    controller.n_refused_updates += not ok
+    return ok
+
+
+def _offset_task(controller, output, C):
+    """The controller's task with its state reference, bounds and reference moved by ``-C^+ d_y``
+    (the same task object while ``d_y`` does not change)."""
+    cache = controller.__dict__.get("_output_offset")
+    if cache is None or controller.task is not cache[2]:
+        base = controller.task          # no offset yet, or the task changed (a new reference): shift from it
+    else:
+        base = cache[0]
+    C = np.asarray(controller.model.output_matrix if C is None else C, dtype=float)
+    output = as_array("set_disturbance: output", output).reshape(-1)
+    if C.shape != (output.size, base.n_x):
+        raise ShapeError(f"set_disturbance: output: expected an output disturbance of shape ({C.shape[0]},) and a "
+                         f"map C of shape (n_y, {base.n_x}), received shapes {output.shape} and {C.shape}")
+    shift = -np.linalg.pinv(C) @ output
+    if cache is not None and controller.task is cache[2] and np.array_equal(shift, cache[1]):
+        return controller.task
+    if not np.any(shift):
+        task = base
+    else:
+        reference = None if base.reference is None else Reference.affine(base.reference, offset=shift)
+        task = base.with_(x_ref=base.x_ref + shift, x_min=base.x_min + shift, x_max=base.x_max + shift,
+                          reference=reference)
+    controller._output_offset = (base, shift, task)
+    return task

@@ -17,6 +17,14 @@ lifted state ``lift(x)`` for a Kalman filter on a DMDc/EDMDc model, else ``x``) 
 
 * ``"input"``: ``x_{k+1} = f(x_k, u_k + d_k)``, ``d_{k+1} = d_k``, ``d`` in input units;
 * ``"output"``: ``y_k = C x_k + d_k``, ``d`` in output units;
+* ``"input_output"``: as many disturbances as measured outputs (Pannocchia and Rawlings
+  2003; Maeder, Borrelli and Morari 2009): an input disturbance on every input where it is
+  detectable, an output disturbance on each of the other outputs, chosen (or given by
+  ``output_disturbances``) so that ``rank [[A - I, B_d], [C, C_d]] = n_x + n_d`` at the
+  linearisation point (checked; an undetectable choice is refused, naming the rank
+  condition).  With as many disturbances as outputs, the estimator at rest has zero
+  innovation, so an offset-free controller holds the measured outputs on the reference
+  whatever constant model error the disturbances stand for;
 * ``None``: no disturbance state.
 
 The measurement is ``y = C x + v`` with ``C`` the ``C`` option (default the model's
@@ -51,6 +59,7 @@ from ..errors import (
     NUMERICAL_ERRORS,
     DataError,
     IncompatibleError,
+    OptionError,
     ShapeError,
     as_array,
     check_choice,
@@ -62,7 +71,7 @@ from .covariance import check_covariance, covariances_from_data, default_covaria
 __all__ = ["Estimator", "EstimatorOptions", "EstimateInfo", "Estimate", "EstimatorWarning", "DISTURBANCES"]
 
 #: the disturbance models an estimator can carry
-DISTURBANCES = ("input", "output", None)
+DISTURBANCES = ("input", "output", "input_output", None)
 
 
 class EstimatorWarning(UserWarning):
@@ -95,8 +104,12 @@ class EstimatorOptions:
         Measurement matrix ``(n_y, n_x)``: ``y = C x + v``.  None: the model's output
         map (``model.output_matrix``: the identity for a full-state model, the position
         selector of a model on reconstructed states, N4SID's ``C``).
-    disturbance : {"input", "output", None}
+    disturbance : {"input", "output", "input_output", None}
         The constant disturbance estimated with the state (module docstring).
+    output_disturbances : sequence of int or str, or None
+        With ``disturbance="input_output"``: the outputs (indices, or names among the
+        model's ``output_names``) that carry an output disturbance; default: chosen so
+        that the rank condition holds.
     data : Trajectory or list of Trajectory or None
         Measured data (typically the model's training data) the default covariances
         are estimated from.
@@ -111,12 +124,16 @@ class EstimatorOptions:
     P0: Any = None
     C: Any = None
     disturbance: str | None = None
+    output_disturbances: Any = None
     data: Any = None
     x_eq: Any = None
     u_eq: Any = None
 
     def _validate(self, where: str) -> None:
         check_choice(where, "disturbance", self.disturbance, DISTURBANCES)
+        if self.output_disturbances is not None and self.disturbance != "input_output":
+            raise OptionError(f"{where}: output_disturbances: expected it only with disturbance='input_output', "
+                              f"received it with disturbance={self.disturbance!r}")
 
 
 @dataclass(frozen=True)
@@ -198,8 +215,11 @@ class Estimator(abc.ABC):
     Q, R : ndarray
         Process noise covariance of the whole state (``Q_w`` and ``Q_d`` blocks) and
         measurement noise covariance, as used.
-    disturbance_model : {"input", "output", None}
+    disturbance_model : {"input", "output", "input_output", None}
         The ``disturbance`` option (the estimate itself is :attr:`disturbance`).
+    disturbance_inputs, disturbance_outputs : tuple of int
+        The inputs that carry an input disturbance and the outputs that carry an output
+        disturbance: ``d = [d_in; d_out]`` in that order.
     covariance_source : {"given", "data", "model", "default"}
         Where the covariances that were not given came from ("given" when all were).
     history : list of EstimateInfo
@@ -233,15 +253,21 @@ class Estimator(abc.ABC):
         self.C = C
         self.n_y = C.shape[0]
         self.disturbance_model = o.disturbance
-        self.n_d = {"input": self.n_u, "output": self.n_y, None: 0}[o.disturbance]
-        self.n_s = self.n_z + self.n_d
-        H_z = C @ np.asarray(model.C, dtype=float) if self.lifted else C
-        H_d = np.eye(self.n_y) if o.disturbance == "output" else np.zeros((self.n_y, self.n_d))
-        self.H = np.hstack([H_z, H_d])
         self.x_eq = np.zeros(self.n_x) if o.x_eq is None else as_array(f"{self._where}: x_eq", o.x_eq,
                                                                          shape=(self.n_x,))
         self.u_eq = np.zeros(self.n_u) if o.u_eq is None else as_array(f"{self._where}: u_eq", o.u_eq,
                                                                          shape=(self.n_u,))
+        H_z = C @ np.asarray(model.C, dtype=float) if self.lifted else C
+        self.disturbance_inputs, self.disturbance_outputs = self._disturbance_layout(H_z)
+        n_di = len(self.disturbance_inputs)
+        self.n_d = n_di + len(self.disturbance_outputs)
+        self.n_s = self.n_z + self.n_d
+        #: E_in (n_u, n_d) and E_out (n_y, n_d): the input and the output each disturbance acts on
+        self.E_in = np.zeros((self.n_u, self.n_d))
+        self.E_in[list(self.disturbance_inputs), np.arange(n_di)] = 1.0
+        self.E_out = np.zeros((self.n_y, self.n_d))
+        self.E_out[list(self.disturbance_outputs), n_di + np.arange(len(self.disturbance_outputs))] = 1.0
+        self.H = np.hstack([H_z, self.E_out])
         self._set_covariances()
         self._check_detectable()
         self._setup()
@@ -300,7 +326,8 @@ class Estimator(abc.ABC):
             defaults, source = None, "given"
         elif o.data is not None:
             defaults = covariances_from_data(where, self.model, o.data, lifted=self.lifted,
-                                             disturbance=o.disturbance, C=self.C)
+                                             disturbance=o.disturbance, C=self.C, inputs=self.disturbance_inputs,
+                                             outputs=self.disturbance_outputs)
             source = "data"
         elif own is not None:
             defaults, source = default_covariances(self.n_z, self.n_x, self.n_d), "model"
@@ -350,10 +377,82 @@ class Estimator(abc.ABC):
         F = np.zeros((self.n_s, self.n_s))
         F[:self.n_z, :self.n_z] = A
         F[self.n_z:, self.n_z:] = np.eye(self.n_d)
-        if self.disturbance_model == "input":
-            F[:self.n_z, self.n_z:] = B
+        F[:self.n_z, self.n_z:] = B @ self.E_in
         G = np.vstack([B, np.zeros((self.n_d, self.n_u))])
         return F, G
+
+    # --- the disturbance model ------------------------------------------------------------------
+    def _disturbance_layout(self, H_z: np.ndarray) -> tuple[tuple[int, ...], tuple[int, ...]]:
+        """``(inputs, outputs)`` that carry a disturbance (module docstring)."""
+        kind, n_u, n_y = self.disturbance_model, self.n_u, self.n_y
+        if kind is None:
+            return (), ()
+        if kind == "input":
+            return tuple(range(n_u)), ()
+        if kind == "output":
+            return (), tuple(range(n_y))
+        A, B = self._linearised_model()
+        M0 = np.vstack([A - np.eye(A.shape[0]), H_z])
+        base = _rank(M0)
+        given = self.options.output_disturbances
+        inputs = [j for j in range(n_u) if _rank(np.hstack([M0, _columns(B, H_z, [j], [])])) > base]
+        inputs = inputs[:n_y]
+        if given is not None:
+            outputs = list(self._output_indices(given))
+            inputs = inputs[:n_y - len(outputs)]
+            M = np.hstack([M0, _columns(B, H_z, inputs, outputs)])
+            if _rank(M) < base + len(inputs) + len(outputs):
+                raise IncompatibleError(self._rank_message(inputs, outputs, _rank(M) - base))
+            return tuple(inputs), tuple(outputs)
+        outputs: list[int] = []
+        while len(inputs) + len(outputs) < n_y:
+            best, best_sv = None, 0.0
+            for j in range(n_y):
+                if j in outputs:
+                    continue
+                M = np.hstack([M0, _columns(B, H_z, inputs, outputs + [j])])
+                if _rank(M) == base + len(inputs) + len(outputs) + 1:
+                    sv = np.linalg.svd(M, compute_uv=False)[base + len(inputs) + len(outputs)]
+                    if sv > best_sv:
+                        best, best_sv = j, sv
+            if best is None:
+                raise IncompatibleError(self._rank_message(inputs, outputs, len(inputs) + len(outputs)))
+            outputs.append(best)
+        return tuple(inputs), tuple(sorted(outputs))
+
+    def _linearised_model(self) -> tuple[np.ndarray, np.ndarray]:
+        if self.lifted:
+            return np.asarray(self.model.A, dtype=float), np.asarray(self.model.B, dtype=float)
+        A, B = self.model.linearize(self.x_eq, self.u_eq)
+        return np.asarray(A, dtype=float), np.asarray(B, dtype=float)
+
+    def _output_indices(self, given) -> list[int]:
+        names = tuple(getattr(self.model, "output_names", ())) if self.options.C is None else ()
+        items = (given,) if isinstance(given, (str, int, np.integer)) else tuple(given)
+        out = []
+        for item in items:
+            if isinstance(item, str) and item in names:
+                out.append(names.index(item))
+            elif isinstance(item, (int, np.integer)) and not isinstance(item, bool) and 0 <= int(item) < self.n_y:
+                out.append(int(item))
+            else:
+                raise DataError(f"{self._where}: output_disturbances: expected indices in [0, {self.n_y}) or names "
+                                f"among {names}, received {item!r}")
+        if len(set(out)) != len(out) or len(out) > self.n_y:
+            raise DataError(f"{self._where}: output_disturbances: expected distinct outputs, at most {self.n_y}, "
+                            f"received {items}")
+        return out
+
+    def _rank_message(self, inputs, outputs, got: int) -> str:
+        names = tuple(getattr(self.model, "output_names", ())) or tuple(f"y{i}" for i in range(self.n_y))
+        shown = [names[j] if j < len(names) else str(j) for j in outputs]
+        return (f"{self._where}: disturbance='input_output': the disturbance model is not detectable: expected "
+                f"rank [[A - I, B_d], [C, C_d]] = n_x + n_d (n_d = {self.n_y}, as many disturbances as measured "
+                f"outputs) at the linearisation point, received a rank n_d short of it by "
+                f"{len(inputs) + len(outputs) - got if got < len(inputs) + len(outputs) else self.n_y - got} "
+                f"with input disturbances on inputs {list(inputs)} and output disturbances on {shown}. An output "
+                f"disturbance on an output the model integrates (a position) cannot be told from a shifted state: "
+                f"leave it out of output_disturbances (or measure fewer outputs)")
 
     def _check_detectable(self) -> None:
         """The measurements must see every mode of the disturbance model that does not decay.
@@ -367,6 +466,8 @@ class Estimator(abc.ABC):
         F, _ = self._linearised(self.x_eq, self.u_eq)
         base_bad = _undetectable(F[:self.n_z, :self.n_z], self.H[:, :self.n_z])
         bad = _undetectable(F, self.H)
+        if self.n_d and len(bad) > len(base_bad) and self.disturbance_model == "input_output":
+            raise IncompatibleError(self._rank_message(self.disturbance_inputs, self.disturbance_outputs, 0))
         if self.n_d and len(bad) > len(base_bad):
             raise IncompatibleError(
                 f"{self._where}: disturbance={self.disturbance_model!r}: the disturbance is not detectable from the "
@@ -518,6 +619,18 @@ class Estimator(abc.ABC):
         return self._s[self.n_z:].copy() if self.n_d else None
 
     @property
+    def input_disturbance(self) -> np.ndarray:
+        """The estimated disturbance on each input, ``E_in d``, shape (n_u,) (zeros where there is none)."""
+        self._require_reset()
+        return self.E_in @ self._s[self.n_z:]
+
+    @property
+    def output_disturbance(self) -> np.ndarray:
+        """The estimated disturbance on each output, ``E_out d``, shape (n_y,) (zeros where there is none)."""
+        self._require_reset()
+        return self.E_out @ self._s[self.n_z:]
+
+    @property
     def P(self) -> np.ndarray:
         """Covariance of the estimator state ``s``, shape (n_z + n_d, n_z + n_d)."""
         self._require_reset()
@@ -540,6 +653,19 @@ class Estimator(abc.ABC):
     def __repr__(self) -> str:
         return (f"<{type(self).__name__} {self.name!r} model={getattr(self.model, 'name', '?')!r} "
                 f"disturbance={self.disturbance_model!r}>")
+
+
+def _rank(M: np.ndarray) -> int:
+    sv = np.linalg.svd(M, compute_uv=False)
+    return int(np.sum(sv > 1e-9 * max(1.0, sv[0]))) if sv.size else 0
+
+
+def _columns(B: np.ndarray, H_z: np.ndarray, inputs, outputs) -> np.ndarray:
+    """The disturbance columns ``[B_d; C_d]`` of ``rank [[A - I, B_d], [C, C_d]]`` for these disturbances."""
+    n_z, n_y = B.shape[0], H_z.shape[0]
+    cols = [np.concatenate([B[:, j], np.zeros(n_y)]) for j in inputs]
+    cols += [np.concatenate([np.zeros(n_z), np.eye(n_y)[j]]) for j in outputs]
+    return np.column_stack(cols) if cols else np.zeros((n_z + n_y, 0))
 
 
 def _has_states(data) -> bool:

@@ -147,7 +147,7 @@ def measurement_noise_std(data) -> np.ndarray:
 
 
 def covariances_from_data(where: str, model, data, *, lifted: bool, disturbance: str | None,
-                          C: np.ndarray) -> NoiseCovariances:
+                          C: np.ndarray, inputs=None, outputs=None) -> NoiseCovariances:
     """Noise covariances estimated from the data the model was identified on (module docstring).
 
     Parameters
@@ -161,9 +161,11 @@ def covariances_from_data(where: str, model, data, *, lifted: bool, disturbance:
         states, or rebuilt as the model was fitted).
     lifted : bool
         Estimate ``Q_w`` in the lifted state of a ``LiftedLinearModel``.
-    disturbance : {"input", "output", None}
+    disturbance : {"input", "output", "input_output", None}
     C : ndarray, shape (n_y, n_x)
         Measurement matrix (for the output-disturbance scale).
+    inputs, outputs : sequence of int, optional
+        With ``"input_output"``: the inputs and the outputs that carry a disturbance.
     """
     try:
         trajs = as_trajectories(data)
@@ -211,13 +213,16 @@ def covariances_from_data(where: str, model, data, *, lifted: bool, disturbance:
     M = resid.T @ resid / len(resid)
     w, V = np.linalg.eigh(0.5 * ((M - noise) + (M - noise).T))
     Q_w = (V * np.maximum(w, 0.0)) @ V.T + np.diag(_Q_FLOOR * np.diag(M))
-    n_d = 0 if disturbance is None else (model.n_u if disturbance == "input" else C.shape[0])
     if disturbance == "input":
-        scale = np.std(np.concatenate([tr.u for tr in trajs]), axis=0)
+        inputs, outputs = range(model.n_u), ()
     elif disturbance == "output":
-        scale = np.std(np.concatenate([tr.x for tr in trajs]) @ C.T, axis=0)
-    else:
-        scale = np.zeros(0)
+        inputs, outputs = (), range(C.shape[0])
+    elif disturbance is None:
+        inputs, outputs = (), ()
+    u_std = np.std(np.concatenate([tr.u for tr in trajs]), axis=0)
+    y_std = np.std(np.concatenate([tr.x for tr in trajs]) @ C.T, axis=0)
+    scale = np.concatenate([u_std[list(inputs)], y_std[list(outputs)]])
+    n_d = scale.size
     scale = np.where(scale > 0, scale, 1.0)
     Q_d = np.diag((_D_SCALE * scale) ** 2).reshape(n_d, n_d)
     return NoiseCovariances(Q_w=0.5 * (Q_w + Q_w.T), R_x=R_x, Q_d=Q_d, source="data")

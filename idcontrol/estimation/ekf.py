@@ -1,7 +1,7 @@
 """The extended Kalman filter on any model's one-step map (``make_estimator("ekf", ...)``).
 
-The prediction is the model's own one-step map ``x_{k+1} = f(x_k, u_k)`` (with an
-input disturbance, ``f(x_k, u_k + d_k)``), and the covariance is propagated with its
+The prediction is the model's own one-step map ``x_{k+1} = f(x_k, u_k)`` (with input
+disturbances, ``f(x_k, u_k + E_in d_k)``), and the covariance is propagated with its
 Jacobian, exact from CasADi (``model.casadi_step()``: every idcontrol model has one,
 the lifted DMDc/EDMDc models as ``C (A lift(x) + B u)`` on the physical state).  The
 measurement ``y = C x (+ d)`` is linear, so the correction is the Kalman one.  On a
@@ -34,7 +34,8 @@ class ExtendedKalmanFilter(Estimator):
                                     f"expected an idcontrol model") from None
         s, u = ca.SX.sym("s", self.n_s), ca.SX.sym("u", self.n_u)
         x, d = s[:self.n_x], s[self.n_x:]
-        x_next = f(x, u + d) if self.disturbance_model == "input" else f(x, u)
+        E_in = ca.DM(self.E_in)
+        x_next = f(x, u + ca.mtimes(E_in, d)) if len(self.disturbance_inputs) else f(x, u)
         s_next = ca.vertcat(x_next, d)
         #: the augmented one-step map and its Jacobian, (s, u) -> (s_next, F)
         self.step_function = ca.Function(f"{self.name}_step", [s, u], [s_next, ca.jacobian(s_next, s)],
