@@ -33,6 +33,8 @@
 # 4. LQR, linear MPC and nonlinear MPC on every model, on the true pendulum; a table
 #    of closed-loop cost ratios.
 # 5. Which model is good enough for control, and why.
+# 6. The same from position sensors only: tasks on outputs, output feedback and the
+#    same-measurement oracle.
 #
 # Only the public API of `idcontrol` is used.
 
@@ -488,6 +490,87 @@ display(Markdown(ratio_table(results_far, models)))
 #   0.1 in NRMSE means 0.2 % or a fallen pole. Only the closed loop can — which is
 #   what the notes say matters: a model is good enough when the controller built on
 #   it performs like the one built on the truth.
+
+# %% [markdown]
+# ## 7. From position sensors only
+#
+# A real cart-pole has encoders for the cart position and the pole angle, not for the
+# velocities. Everything above can be done from those two sensors alone; the true state is
+# then read only to score the run.
+#
+# **Data.** The closed-loop excitation needs the state it feeds back. On a plant that
+# measures outputs, `closed_loop_excitation` puts a Kalman filter on the plant's nominal
+# linearisation between the encoders and the LQR (an `OutputFeedback`); the dither is the
+# same ±3 N PRBS, the encoders have the rig's noise (3 mm, 0.1°).
+
+# %%
+POSITIONS = ("x", "theta")
+ENCODER_NOISE = SENSOR_NOISE[[0, 2]]
+encoders = ic.make_env("pendulum", observe=POSITIONS, measurement_noise=ENCODER_NOISE, noise_seed=3,
+                       max_steps=N_EPISODE)
+excitation_y = ic.signals.closed_loop_excitation(encoders, dither=ic.signals.PRBS(amplitude=3.0, min_hold=3))
+position_data = [ic.collect(encoders, excitation_y, n_steps=N_EPISODE, seed=s) for s in range(N_EPISODES)]
+print(type(excitation_y).__name__, "->", [f"{tr.n_steps} samples of {tr.output_names}, x is {tr.x}"
+                                          for tr in position_data])
+
+# %% [markdown]
+# **Models.** Three ways to a state from $(u, y)$: DMDc on delay coordinates
+# $z_k = [y_k, y_{k-1}, u_{k-1}]$ (an ARX model), SINDYc on states rebuilt from the
+# positions (the rates as forward differences), and N4SID, whose state is latent. The
+# cart-pole has order 4; N4SID's order from the singular-value gap is not reliable on noisy
+# data, so it is given.
+#
+# **Task.** The task on the outputs: `pendulum_task().on_outputs(encoders)` weighs and bounds
+# the cart position and the pole angle, the cost is on the true plant's $x$ and $	heta$.
+# Each model's controller (MPC) acts through a Kalman filter (EKF for SINDYc) with the
+# encoders' noise. It is judged against the **same-measurement oracle** (MPC on the true
+# model behind an EKF on the same encoders) and against the full-state oracle (MPC on the
+# true model fed the true state).
+
+# %%
+task_y = ic.control.pendulum_task(horizon=HORIZON).on_outputs(encoders)
+rig = ic.make_env("pendulum", observe=POSITIONS, measurement_noise=ENCODER_NOISE, noise_seed=5,
+                  max_steps=N_CLOSED_LOOP)
+models_y = {
+    "DMDc (delays=1)": (ic.identify("dmdc", position_data, delays=1), "kf"),
+    "SINDYc (reconstructed)": (ic.identify("sindyc", position_data, reconstruct=True), "ekf"),
+    "N4SID (order 4)": (ic.identify("n4sid", position_data, order=4, block_rows=10 if SMOKE else 20), "kf"),
+}
+same_measurement = ic.closed_loop.same_measurement_oracle(rig, task_y, "mpc", n_steps=N_CLOSED_LOOP, seed=0, x0=X0)
+full_state = ic.run_closed_loop(plant, ic.make_controller("mpc", true_model, task_y), task_y, n_steps=N_CLOSED_LOOP,
+                                seed=0, x0=X0)
+results_y = {}
+for name, (model, kind) in models_y.items():
+    try:
+        est = ic.make_estimator(kind, model, R_v=ENCODER_NOISE**2, data=position_data)
+        results_y[name] = ic.run_closed_loop(rig, ic.make_controller("mpc", model, task_y), task_y,
+                                             n_steps=N_CLOSED_LOOP, seed=0, x0=X0, estimator=est)
+    except ic.errors.IdcontrolError as exc:    # a model too wrong to build a controller on
+        results_y[name] = exc
+
+
+def fmt_y(res, oracle):
+    if isinstance(res, Exception):
+        return f"no controller ({type(res).__name__})"
+    return "inf (fell)" if res.terminated else f"{res.cost / oracle.cost:.3f}"
+
+
+rows = [{"model": name, "vs same-measurement oracle": fmt_y(res, same_measurement),
+         "vs full-state oracle": fmt_y(res, full_state)} for name, res in results_y.items()]
+rows.append({"model": "true (same-measurement oracle)", "vs same-measurement oracle": "1.000",
+             "vs full-state oracle": fmt_y(same_measurement, full_state)})
+display(Markdown(table(rows)))
+
+# %% [markdown]
+# From the encoders alone, N4SID with the cart-pole's order is within a few per cent of the
+# same-measurement oracle: its oblique projection is not biased by noise on the outputs, and
+# its state, whatever its basis, is all a Kalman filter needs. The two models of an
+# explicit state drop the pole: both regress on noisy samples (the past outputs in the delay
+# vector, the rebuilt rates, where a 3 mm error in one sample is a 15 cm/s error in the rate),
+# and least squares with noisy regressors is biased, as it was for the full state in section 3,
+# but here the bias lands in the unstable pole. On noise-free encoders all three are within
+# 1 % of the oracle (`python examples/outputs_goals.py --goal pendulum`). What not measuring
+# the velocities costs is the oracle's last column: the filter on the exact model loses little.
 
 # %%
 print(f"notebook run time: {time.perf_counter() - t_start:.1f} s (smoke mode: {SMOKE})")

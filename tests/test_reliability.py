@@ -18,6 +18,8 @@ _X = np.zeros((11, 2))
 _U = np.zeros((10, 1))
 _OUT = ic.collect(ic.make_env("cart", observe=("position",)), ic.signals.PRBS(amplitude=2.0), n_steps=100, seed=0)
 _LOG = _OUT.to_dataframe()
+_PEND4 = ic.collect(ic.make_env("pendulum"), ic.signals.closed_loop_excitation(ic.make_env("pendulum")), n_steps=200,
+                    seed=0)
 
 
 def _model():
@@ -141,6 +143,18 @@ BAD_INPUTS = [
      errors.DataError, "missing ['theta']"),
     ("an observe= name the plant does not have", "make_env", lambda: ic.make_env("pendulum", observe=("x", "phi")),
      errors.UnknownNameError, "observe: unknown name 'phi'; expected one of: x, x_dot, theta, theta_dot"),
+    ("a task on outputs of the wrong size for the model's outputs", "make_controller",
+     lambda: ic.make_controller("mpc", ic.identify("dmdc", _OUT, delays=1),
+                                ic.Task(y_ref=[1.0, 0.0], Q_y=[1.0, 1.0], R=[[1.0]])),
+     errors.ShapeError, "the task is on 2 output(s) (y_ref of shape (2,)) but the model has 1"),
+    ("an output disturbance the measurements cannot tell from the state", "make_estimator",
+     lambda: ic.make_estimator("kf", ic.identify("dmdc", _PEND4), disturbance="input_output",
+                               output_disturbances=("x", "x_dot", "theta")),
+     errors.IncompatibleError, "not detectable: expected rank [[A - I, B_d], [C, C_d]] = n_x + n_d"),
+    ("a model whose state the plant does not measure, without an estimator", "run_closed_loop",
+     lambda: ic.run_closed_loop(ic.make_env("cart", observe=("position",)),
+                                ic.make_controller("mpc", _model(), _TASK), _TASK, n_steps=3),
+     errors.IncompatibleError, "but the plant measures 1 signal(s) (outputs); expected estimator="),
     ("an estimator with another sampling period than the plant", "run_closed_loop",
      lambda: ic.run_closed_loop(_ENV, ic.make_controller("lqr", _model(), _TASK), _TASK, n_steps=3,
                                 estimator=ic.make_estimator("kf", ic.LinearModel(np.eye(2), np.ones((2, 1)), dt=0.5))),

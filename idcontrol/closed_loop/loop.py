@@ -398,7 +398,7 @@ def _check_estimator(estimator, controller, env, dt):
     est = f"the estimator's model {getattr(estimator.model, 'name', '?')!r}"
     full = measures_state(env)
     if not ((full and estimator.n_x == n_obs) or estimator.n_y == n_obs):
-        what = f"{n_obs} measured signals (its state)" if full else f"{n_obs} measured outputs"
+        what = f"{n_obs} measured signals (its observation)" if full else f"{n_obs} measured outputs"
         raise IncompatibleError(
             f"run_closed_loop: estimator: the plant {plant!r} gives {what} but {est} has n_x={estimator.n_x} and "
             f"measures n_y={estimator.n_y}; expected an estimator that measures the plant's outputs (n_y={n_obs}), "

@@ -377,10 +377,17 @@ class Controller(abc.ABC):
         return ok
 
     def _in_model_state(self, task: Task, model) -> Task:
-        """A task on outputs in ``model``'s state, through its output map (raises when it does not fit)."""
+        """A task on outputs in ``model``'s state, through its output map (raises when it does not fit).
+
+        A task on named outputs that the model measures among others (a full-state model,
+        whose outputs are its states) takes the rows of the model's output map of those names.
+        """
         C = getattr(model, "output_matrix", None)
         C = np.eye(model.n_x) if C is None else np.asarray(C, dtype=float)
-        return task.for_output_map(C, getattr(model, "output_names", None), where=self._where)
+        names = tuple(getattr(model, "output_names", ()) or ())
+        if task.output_names is not None and names != task.output_names and set(task.output_names) <= set(names):
+            C, names = C[[names.index(n) for n in task.output_names]], task.output_names
+        return task.for_output_map(C, names or None, where=self._where)
 
     def _accept_model(self, model):
         """``model`` in the form the controller uses, or None when it cannot take it."""
