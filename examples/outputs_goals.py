@@ -32,7 +32,7 @@ goals (``--goal``):
     A cart-pole that is not an idcontrol plant (``tests/_toys.py``: Gymnasium's equations
     with friction, a slope and a pole that balances 0.01 rad off its sensor's zero), DMDc
     from 278 random-input samples, MPC to a 0.5 m cart target, the four states measured,
-    1200 steps: the final position error without offset-free control, with one input
+    3000 steps (60 s): the final position error without offset-free control, with one input
     disturbance (``disturbance="input"``) and with as many disturbances as outputs
     (``disturbance="input_output"``).  Goal: below 1 cm.
 
@@ -135,7 +135,7 @@ def offset_free_seed(seed: int, train_noise: float = 0.0) -> dict:
     for label, disturbance in (("plain", None), ("input", "input"), ("input_output", "input_output")):
         ctrl = ic.make_controller("mpc", model, task, offset_free=disturbance is not None)
         est = None if disturbance is None else ic.make_estimator("kf", model, disturbance=disturbance, data=data)
-        res = ic.run_closed_loop(ForeignCartPole(max_steps=2000), ctrl, task, n_steps=1200, seed=seed, estimator=est,
+        res = ic.run_closed_loop(ForeignCartPole(max_steps=4000), ctrl, task, n_steps=3000, seed=seed, estimator=est,
                                  reset_options={"state": [0.0, 0.0, 0.0, 0.0]})
         out[label] = np.inf if res.terminated else abs(res.x[-1, 0] - 0.5)
     return out

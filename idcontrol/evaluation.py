@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from .data import Trajectory, as_trajectories, stack_transitions
-from .errors import DataError, IncompatibleError, ShapeError, check_options
+from .errors import DataError, IncompatibleError, ShapeError, as_array, check_options
 from .signals import SIGNALS, OpenLoopSignal
 
 # --------------------------------------------------------------------------------------
@@ -523,4 +523,82 @@ def plot_simulation(models, traj, ax=None):
     return axes
 
 
-__all__ = ["ModelScores", "evaluate_model", "plot_simulation", "recorded_in_closed_loop", "state_unit"]
+def prediction_error_percent(model, env, *, x_low, x_high, n_trials: int = 50, horizon: float = 1.0,
+                             seed: int | None = 0, lifted: bool = True, u_low=None, u_high=None) -> float:
+    """The prediction metric of the Koopman literature: ``100 ||y_hat - y|| / ||y||`` over ``horizon`` s.
+
+    From ``n_trials`` random starts (uniform in ``[x_low, x_high]``, the true plant's state)
+    under random inputs (uniform in ``[u_low, u_high]``, default the plant's input bounds, a
+    new value every step),
+    the true plant is run for ``d + n`` steps (``n = horizon / dt``, ``d`` the model's delays,
+    0 for a model of the state); the model starts from what it would have then -- the delay
+    window of the first ``d + 1`` outputs and ``d`` inputs, or the true state measured through
+    its output map's inverse for a model of the plant's state -- and is simulated over the
+    next ``n`` inputs: with ``lifted`` (default) a model linear in a lifted space runs its
+    linear recursion from ``lift(z0)`` (``simulate_lifted``: what a Koopman MPC predicts,
+    the metric of Korda and Mezic 2018), otherwise its re-lifted one-step map.  ``y`` stacks the true outputs and ``y_hat`` the model's over all
+    trials and steps (the norms are Frobenius norms of the stacks).
+
+    Parameters
+    ----------
+    model : Model
+        A model of the plant's outputs: on delay coordinates (``model.delays``) or on the
+        plant's state.
+    env : gymnasium.Env
+        An idcontrol plant (reset to a given state); if it measures outputs, those are ``y``.
+    x_low, x_high : array-like, shape (n_x,)
+        The box of the random starts, the plant's state units.
+    n_trials : int
+    horizon : float
+        Prediction length, s.
+    seed : int or None
+        Seeds the starts and the inputs.
+    lifted : bool
+        Predict with the lifted linear recursion where the model has one.
+    u_low, u_high : array-like, shape (n_u,), optional
+        The range of the random inputs.
+
+    Returns
+    -------
+    float
+        In percent.
+    """
+    where = "prediction_error_percent"
+    plant = getattr(env, "unwrapped", env)
+    if not hasattr(plant, "dynamics") or not hasattr(plant, "state_names"):
+        raise DataError(f"{where}: env: expected an idcontrol plant (make_env), received {type(plant).__name__}")
+    n_x = len(plant.state_names)
+    lo, hi = as_array(f"{where}: x_low", x_low, shape=(n_x,)), as_array(f"{where}: x_high", x_high, shape=(n_x,))
+    C_plant = np.asarray(getattr(plant, "output_matrix", np.eye(n_x)), dtype=float)
+    coords = getattr(model, "delays", None)
+    coords = coords if coords is not None and hasattr(coords, "window") else None
+    d = 0 if coords is None else coords.delays
+    n = max(1, int(round(horizon / plant.dt)))
+    rng = np.random.default_rng(seed)
+    u_lo = env.action_space.low.astype(float) if u_low is None else as_array(f"{where}: u_low", u_low).reshape(-1)
+    u_hi = env.action_space.high.astype(float) if u_high is None else as_array(f"{where}: u_high", u_high).reshape(-1)
+    errors, truths = [], []
+    for _ in range(int(n_trials)):
+        x = rng.uniform(lo, hi)
+        u = rng.uniform(u_lo, u_hi, size=(d + n, u_lo.size))
+        xs = [x]
+        for k in range(d + n):
+            xs.append(np.asarray(plant.dynamics(xs[-1], u[k]), dtype=float))
+        y = np.array(xs) @ C_plant.T
+        if coords is not None:
+            z0 = coords.state(y[:d + 1], u[:d])
+        elif model.n_x == n_x:
+            z0 = xs[0]
+        else:
+            raise IncompatibleError(f"{where}: model: expected a model on delay coordinates of the plant's outputs or "
+                                    f"on its state (n_x={n_x}), received one with n_x={model.n_x}")
+        run = getattr(model, "simulate_lifted", None) if lifted else None
+        z = model.simulate(z0, u[d:]) if run is None else run(z0, u[d:])
+        errors.append(model.output(z)[1:] - y[d + 1:])
+        truths.append(y[d + 1:])
+    e, t = np.concatenate(errors), np.concatenate(truths)
+    return float(100.0 * np.linalg.norm(e) / max(np.linalg.norm(t), 1e-300))
+
+
+__all__ = ["ModelScores", "evaluate_model", "plot_simulation", "recorded_in_closed_loop", "state_unit",
+           "prediction_error_percent"]

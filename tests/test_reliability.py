@@ -59,7 +59,7 @@ BAD_INPUTS = [
      lambda: ic.collect(__import__("gymnasium").make("CartPole-v1"), ic.signals.PRBS(), n_steps=5),
      errors.DataError, "expected Box observation and action spaces"),
     ("unknown plant", "make_env", lambda: ic.make_env("cartpole"),
-     errors.UnknownNameError, "unknown plant 'cartpole'; expected one of: cart, pendulum"),
+     errors.UnknownNameError, "unknown plant 'cartpole'; expected one of: arm, cart, pendulum"),
     ("unknown signal", "make_signal", lambda: ic.signals.make_signal("prbss"),
      errors.UnknownNameError, "unknown signal 'prbss'; expected one of:"),
     ("unknown identifier", "identify", lambda: ic.identify("sindy", _GOOD),

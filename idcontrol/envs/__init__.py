@@ -10,7 +10,7 @@ from __future__ import annotations
 import gymnasium as gym
 
 from ..errors import check_name
-from . import cart, pendulum, swingup
+from . import arm, cart, pendulum, swingup
 from .base import PlantEnv
 from .cart import CartEnv, CartParams, cart_dynamics, cart_dynamics_casadi
 from .linear import LinearEnv, LinearParams
@@ -33,6 +33,7 @@ from .swingup import RuledTask, SwingUpEnv, SwingUpParams, UprightRule
 register_plant(cart.PLANT)
 register_plant(pendulum.PLANT)
 register_plant(swingup.PLANT)
+register_plant(arm.PLANT)
 
 
 def make_env(name: str, **options) -> gym.Env:
@@ -41,7 +42,7 @@ def make_env(name: str, **options) -> gym.Env:
     Parameters
     ----------
     name : str
-        A registered plant: ``"cart"``, ``"pendulum"``, ``"pendulum_swingup"`` or one
+        A registered plant: ``"cart"``, ``"pendulum"``, ``"pendulum_swingup"``, ``"arm"`` or one
         added with :func:`register_plant`.
     **options
         The plant's parameters (see :class:`CartParams`, :class:`PendulumParams`,
