@@ -354,8 +354,10 @@ class Task:
         state_names : sequence of str, optional
             The names of the task's states, to read ``outputs`` by name.
 
-        >>> task = ic.control.TASKS["pendulum_tracking"]().on_outputs(("x", "theta"), ("x", "x_dot", "theta",
-        ...                                                            "theta_dot"))
+        Examples
+        --------
+        >>> env = ic.make_env("pendulum", observe=("x", "theta"))
+        >>> task = ic.control.TASKS["pendulum_tracking"]().on_outputs(env)
         """
         where = "Task.on_outputs"
         if self.is_output_task:
