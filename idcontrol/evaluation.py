@@ -529,15 +529,15 @@ def prediction_error_percent(model, env, *, x_low, x_high, n_trials: int = 50, h
 
     From ``n_trials`` random starts (uniform in ``[x_low, x_high]``, the true plant's state)
     under random inputs (uniform in ``[u_low, u_high]``, default the plant's input bounds, a
-    new value every step),
-    the true plant is run for ``d + n`` steps (``n = horizon / dt``, ``d`` the model's delays,
-    0 for a model of the state); the model starts from what it would have then -- the delay
-    window of the first ``d + 1`` outputs and ``d`` inputs, or the true state measured through
-    its output map's inverse for a model of the plant's state -- and is simulated over the
+    new value every step), the true plant is run for ``d + n`` steps (``n = horizon / dt``,
+    ``d`` the model's delays, 0 for a model of the plant's state).  The model starts from
+    what it would have then -- the delay window of the first ``d + 1`` outputs and ``d``
+    inputs, or the true state for a model of the plant's state -- and is simulated over the
     next ``n`` inputs: with ``lifted`` (default) a model linear in a lifted space runs its
-    linear recursion from ``lift(z0)`` (``simulate_lifted``: what a Koopman MPC predicts,
-    the metric of Korda and Mezic 2018), otherwise its re-lifted one-step map.  ``y`` stacks the true outputs and ``y_hat`` the model's over all
-    trials and steps (the norms are Frobenius norms of the stacks).
+    linear recursion from ``lift(z0)`` (``simulate_lifted``: what a Koopman MPC predicts, the
+    metric of Korda and Mezic 2018), otherwise its re-lifted one-step map.  ``y`` stacks the
+    true outputs and ``y_hat`` the model's over all trials and steps (the norms are Frobenius
+    norms of the stacks).
 
     Parameters
     ----------

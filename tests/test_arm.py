@@ -73,3 +73,17 @@ def test_nmpc_on_edmdc_of_the_angle_is_the_oracle_and_keeps_the_bound(angle_data
           f"{dmdc.cost / oracle.cost:.4f} of the oracle")
     assert res.cost / oracle.cost < 1.01 and res.metrics.max_violation < 1e-3
     assert dmdc.cost / oracle.cost > 1.2
+
+
+def test_the_arm_presets_nmpc_oracle_is_near_optimal():
+    """NMPC on the true model, 200 steps, at the preset's horizon and twice it: the cost changes by < 1 %."""
+    true = ic.identify("true", plant="arm")
+    x0 = ic.envs.registry.plant_spec("arm").task_x0["arm_tracking"]
+    costs = []
+    for horizon in (30, 60):
+        task = ic.control.TASKS["arm_tracking"](horizon=horizon)
+        res = ic.run_closed_loop(ic.make_env("arm", max_steps=300), ic.make_controller("nmpc", true, task), task,
+                                 n_steps=200, x0=x0)
+        assert not res.terminated and res.metrics.max_violation < 1e-3
+        costs.append(res.cost)
+    assert abs(costs[1] - costs[0]) / costs[0] < 0.01          # measured 3e-5

@@ -148,7 +148,8 @@ def test_pendulum_preset_is_inside_the_termination_thresholds():
 
 
 def test_tasks_registry():
-    assert set(TASKS) == {"cart", "cart_tracking", "pendulum", "pendulum_hard", "pendulum_swingup", "pendulum_tracking"}
+    assert set(TASKS) == {"cart", "cart_tracking", "pendulum", "pendulum_hard", "pendulum_swingup", "pendulum_tracking",
+                          "arm_tracking"}
     for name, fn in TASKS.items():
         assert fn().name == name
     assert ic.Task is Task

@@ -89,8 +89,9 @@ def test_on_the_tracking_presets_a_30_percent_mass_error_costs_5_percent_and_goo
 # --- a near-optimal oracle -----------------------------------------------------------------------------
 
 # The swing-up is left out: a linear MPC cannot swing the pole up (its NMPC oracle's horizon check is the
-# benchmark's, in scenarios/benchmark_swingup.toml; docs/swingup.md).
-@pytest.mark.parametrize("task", sorted(set(ic.control.TASKS) - {"pendulum_swingup"}))
+# benchmark's, in scenarios/benchmark_swingup.toml; docs/swingup.md).  So is the arm: a linear MPC on its true
+# model is linearised at one angle of a strongly nonlinear range; its oracle is NMPC (tests/test_arm.py).
+@pytest.mark.parametrize("task", sorted(set(ic.control.TASKS) - {"pendulum_swingup", "arm_tracking"}))
 def test_doubling_each_presets_horizon_changes_the_oracles_cost_by_less_than_1_percent(task):
     """MPC on the true model (the cheapest controller with a horizon), 200 steps, at N and 2N."""
     from idcontrol.envs.registry import TASK_PLANTS
