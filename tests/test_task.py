@@ -152,7 +152,8 @@ def test_pendulum_preset_is_inside_the_termination_thresholds():
 
 
 def test_tasks_registry():
-    assert set(TASKS) == {"cart", "cart_tracking", "pendulum", "pendulum_hard", "pendulum_swingup", "pendulum_tracking"}
+    assert set(TASKS) == {"cart", "cart_tracking", "pendulum", "pendulum_hard", "pendulum_swingup", "pendulum_tracking",
+                          "arm_tracking"}
     for name, fn in TASKS.items():
         assert fn().name == name
     assert ic.Task is Task
@@ -169,7 +170,7 @@ def test_a_task_carries_its_start_validated_and_read_only():
 def test_every_preset_starts_where_its_docstring_says_inside_the_plant():
     starts = {"cart": [0.0, 0.0], "cart_tracking": [2.5, 0.0], "pendulum": [0.0, 0.0, 0.1, 0.0],
               "pendulum_hard": [0.0, 0.0, 0.3, 0.0], "pendulum_tracking": [0.5, 0.0, 0.0, 0.0],
-              "pendulum_swingup": [0.0, 0.0, math.pi, 0.0]}
+              "pendulum_swingup": [0.0, 0.0, math.pi, 0.0], "arm_tracking": [math.radians(30.0), 0.0]}
     assert set(starts) == set(TASKS)
     for name, fn in TASKS.items():
         task = fn()
@@ -178,7 +179,7 @@ def test_every_preset_starts_where_its_docstring_says_inside_the_plant():
         assert not plant.terminates(task.x0), name
         if task.reference is not None:      # a tracking task starts on its reference, also when it is moved
             np.testing.assert_allclose(task.x0, task.reference.at(0.0), atol=1e-12)
-            moved = fn(amplitude=1.0)
+            moved = fn(**({"low_deg": 45.0} if name == "arm_tracking" else {"amplitude": 1.0}))
             np.testing.assert_allclose(moved.x0, moved.reference.at(0.0), atol=1e-12)
 
 
@@ -199,7 +200,7 @@ def test_every_preset_rejects_an_unknown_keyword_naming_the_valid_ones(name):
 _A_VALID_VALUE = {"Q": None, "R": None, "horizon": 7, "max_force": 9.0, "max_position": 30.0, "max_speed": None,
                   "wall_margin": 0.25, "goal_position": 1.0, "amplitude": 0.4, "period": 3.0, "margin": 0.9,
                   "theta_limit_deg": 24.0, "x_limit": 3.0, "x_target": 0.5, "angle_tol": 0.1, "deadline": 5.0,
-                  "rate_tol": 0.5}
+                  "rate_tol": 0.5, "low_deg": 40.0, "high_deg": 130.0, "bound_deg": 135.0, "max_torque": 7.0}
 
 
 def test_a_preset_that_forwards_its_options_takes_its_bases_but_those_it_sets_itself():

@@ -251,7 +251,7 @@ class DeePC(Controller):
         hankel = hankel_data(data, opts.T_ini, N, order=opts.order, where=self._where)
         check_task_outputs(hankel, task, self._where)
         self.regularisation = self._regularisation(data, task, hankel)
-        return hankel
+        return hankel, task
 
     def _regularisation(self, data, task, hankel) -> dict:
         o = self.options
