@@ -1,9 +1,14 @@
 """The report of a benchmark as one document: its sections, put together by :func:`write_report`.
 
-The sections, in order: the overview, the headlines (the best identified model per task
-and condition), per task a leaderboard with its oracles and horizon checks, a heat map,
-the leaderboards per condition and, for a task with an upright rule, a filmstrip; the
-figures; the failures and skipped combinations; and how to reproduce the run.  Each
+The sections, in order: the title and one short paragraph; the headline table (the best
+identified model per task and condition, :func:`~idcontrol.report.tables.headline_table`),
+with the same in words folded below it; how to read the report (the run, the
+definitions; folded); the figure of controllers built directly from data against
+identified models (when the grid has such controllers) and the data-efficiency figure;
+per task a leaderboard with its oracles and horizon checks, a heat map, the leaderboards
+per condition and, for a task with an upright rule, a filmstrip; the other figures; the
+failures and skipped combinations; and how to reproduce the run.  The first screen of
+the HTML page holds the title, the paragraph and the headline table.  Each
 section reads the rows and the run's record through one context (the axes in display
 order) and writes into a :class:`~idcontrol.report.html.Doc`; the tables and numbers come
 from :mod:`idcontrol.report.tables`, the figures from :mod:`idcontrol.report.figures`.
@@ -24,7 +29,7 @@ from ..errors import DataError
 from ..provenance import library_versions, machine_info
 from ..results import RESULTS_FILE, CellResult
 from ..storage import atomic_write_text
-from ..verdict import FALLBACK_SHARE, JUDGED_FROM_METRICS, format_statuses, horizon_error, horizon_errors, told_apart
+from ..verdict import FALLBACK_SHARE, JUDGED_FROM_METRICS, format_statuses, horizon_error, horizon_errors
 from . import figures as fig
 from .html import Doc, to_html, to_markdown
 from .tables import (
@@ -34,6 +39,9 @@ from .tables import (
     fmt,
     fmt_ratio,
     fmt_share,
+    headline,
+    headline_table,
+    is_direct,
     leaderboard,
     leaderboard_table,
     ratio,
@@ -190,14 +198,27 @@ def _context(results_path, fig_dir: Path) -> _Context:
 
 # --- sections ----------------------------------------------------------------------------------------
 
-def _overview(doc: Doc, c: _Context) -> None:
+def _title(doc: Doc, c: _Context) -> None:
+    """The title and one short paragraph: what was run, and what the table below it holds."""
     doc.h(1, c.grid.name or "idcontrol benchmark")
     n_fail = sum(1 for r in c.rows if not r.ok)
+    seeds = len({r.seed for r in c.cells})
+    run = c.run
+    status = f"; run {run.status}" + (f", {run.wall_time:.0f} s" if run.wall_time else "") if run.status else ""
+    doc.p(f"{len(c.cells)} cells and {len(c.oracles)} oracle runs ({n_fail} failed): {len(c.tasks)} tasks, "
+          f"{len(c.conditions)} conditions, {seeds} seeds{status}. Per task and condition, the best identified "
+          f"model whose every seed succeeded, by its **cost ratio**: its closed-loop cost over that of the same "
+          f"controller on the true model (1 is as good as knowing the plant).")
+
+
+def _reading_guide(doc: Doc, c: _Context) -> None:
+    """The run in full and the definitions the tables use, folded: a reader who knows them skips them."""
     run = c.run
     when = time.strftime("%Y-%m-%d %H:%M", time.localtime(run.started)) if run.started else "?"
     wall = run.wall_time
-    doc.p(f"{len(c.cells)} cells and {len(c.oracles)} oracle runs ({n_fail} failed) on {', '.join(c.plants)}; "
-          f"identification methods {', '.join(c.identifiers)}; controllers {', '.join(c.controllers)}; conditions "
+    doc.fold("How to read this report: the run, the cost ratio, success, fallbacks", open=False)
+    doc.p(f"Plants {', '.join(c.plants)}; tasks {', '.join(c.tasks)}; identification methods "
+          f"{', '.join(c.identifiers)}; controllers {', '.join(c.controllers)}; conditions "
           f"{', '.join(c.conditions)}; signals {', '.join(c.signals)}. Started {when}"
           + (f", {wall:.0f} s wall time on {run.workers} {run.executor} worker(s)" if wall else "")
           + (f"; run status: **{run.status}**" if run.status else "") + ".")
@@ -212,11 +233,17 @@ def _overview(doc: Doc, c: _Context) -> None:
           f"backup gave the input) in at most {100 * FALLBACK_SHARE:g} % of its steps; each cell's verdict is "
           "stored with its row when it is computed. **Fallback steps** are the share of a cell's steps on a "
           "fallback, median / max over seeds.")
+    doc.p("Ranked: identifier + controller pairs whose every seed succeeded; best: the lowest median cost ratio "
+          "among them that is not below 1 (a ratio below 1 beat its oracle: the oracle is not optimal there, luck "
+          "is not skill). The best two are told apart only when the gap between their medians exceeds both their "
+          "spread over seeds and the oracle's horizon error (the cost change at twice the horizon, in the oracle "
+          "tables). Rulers are the true model with deliberately wrong parameters: what a known error costs.")
     old = [r for r in c.rows + c.checks if r.judged.judged == JUDGED_FROM_METRICS]
     if old:
         doc.p(f"{len(old)} of {len(c.rows) + len(c.checks)} rows were written before rows stored their verdict: "
               f"they are judged from their stored metrics (their success as stored, the fallback share from their "
               f"counts; the solvers' statuses were not recorded), listed under Failures.")
+    doc.end_fold()
 
 
 def _describe_row(b: LeaderboardRow) -> str:
@@ -233,27 +260,21 @@ def _headline(task: str, cond: str, board: list[LeaderboardRow], sig_note: str, 
     task's oracle (:func:`idcontrol.verdict.told_apart` asks the gap to the second to exceed it too).
     """
     text = f"**{task}, {cond}**{sig_note}: "
+    h = headline(task, cond, board, horizon)
     best = best_rows(board)
-    if best:
-        text += f"best {_describe_row(best[0])}"
-        if upright and not math.isnan(best[0].time_to_upright):
-            text += f", upright after {fmt(best[0].time_to_upright)} s (median)"
-        if best[0].fallback_max > 0:
-            text += f", fallback steps {fmt_share(best[0].fallback_median, best[0].fallback_max)} (median / max)"
-        # the second-best identified *model*: another identifier, with the same controller kind if there is one
-        others = [b for b in best[1:] if b.identifier != best[0].identifier]
-        others = [b for b in others if b.controller == best[0].controller] or others
-        if others:
-            second = others[0]
-            horizon = horizon or {}
-            errors = [horizon.get(b.controller) for b in (best[0], second)]
-            sep = told_apart(best[0], second, None if None in errors else max(errors))
+    if h.best is not None:
+        text += f"best {_describe_row(h.best)}"
+        if upright and not math.isnan(h.best.time_to_upright):
+            text += f", upright after {fmt(h.best.time_to_upright)} s (median)"
+        if h.best.fallback_max > 0:
+            text += f", fallback steps {fmt_share(h.best.fallback_median, h.best.fallback_max)} (median / max)"
+        if h.second is not None:
+            second, sep = h.second, h.separation
             if sep.apart:
-                text += (f"; it differs from the second, {second.identifier} + {second.controller} "
-                         f"({fmt_ratio(second.median_ratio)}), {sep.why()}")
+                text += (f"; it differs from the second, {second.pair} ({fmt_ratio(second.median_ratio)}), "
+                         f"{sep.why()}")
             else:
-                text += (f"; the second, {second.identifier} + {second.controller} ({fmt_ratio(second.median_ratio)}),"
-                         f" {sep.why()}")
+                text += f"; the second, {second.pair} ({fmt_ratio(second.median_ratio)}), {sep.why()}"
     elif upright:
         text += "no identified model swung the pole up and held it upright in every seed"
     else:
@@ -268,6 +289,11 @@ def _headline(task: str, cond: str, board: list[LeaderboardRow], sig_note: str, 
         text += "; not ranked (some seed did not succeed) — " + "; ".join(
             f"{b.identifier} + {b.controller}: {b.why_not}" for b in unranked[:4]) + (
             f" and {len(unranked) - 4} more pair(s)" if len(unranked) > 4 else "")
+    direct = [b for b in board if b.direct]
+    if direct:
+        text += "; built directly from the data: " + ", ".join(
+            f"{b.pair} {fmt_ratio(b.median_ratio)}" + ("" if b.ranked else f" (not ranked: {b.why_not})")
+            for b in direct)
     rulers = [b for b in board if b.ruler]
     if rulers:
         text += "; rulers: " + ", ".join(f"{b.identifier} + {b.controller} {fmt_ratio(b.median_ratio)}"
@@ -282,23 +308,31 @@ def _headline(task: str, cond: str, board: list[LeaderboardRow], sig_note: str, 
 
 
 def _headlines(doc: Doc, c: _Context) -> None:
-    """The best identified model per task and condition, on the main signal."""
-    doc.h(2, "Headlines")
-    doc.p("Ranked: identifier + controller pairs whose every seed succeeded (ran, did not terminate, kept every "
-          "state bound, passed the task's rule, ran on a fallback in at most 5 % of its steps); best: the lowest "
-          "median cost ratio among them that is not below 1 (a ratio below 1 beat its oracle: the oracle is not "
-          "optimal there, luck is not skill). The best two are told apart only when the gap between "
-          "their medians exceeds both their spread over seeds and the oracle's horizon error (the cost change at "
-          "twice the horizon, in the oracle tables). Rulers are the true model with deliberately wrong "
-          "parameters: what a known error costs.")
-    items = []
+    """The headline table (the best identified model per task and condition, on each task's main signal), then
+    the same in words, folded."""
+    items, rows = [], []
     for task in c.tasks:
         for cond in c.conditions:
             board = [b for b in leaderboard(c.on_main, None, cond, task=task) if not math.isnan(b.median_ratio)]
             if board:
+                rows.append(headline(task, cond, board, c.horizon(task)))
                 items.append(_headline(task, cond, board, c.sig_note_of(task), upright=c.rule(task) is not None,
                                        horizon=c.horizon(task)))
+    if not rows:
+        doc.p("No task and condition has a cell with a cost ratio: nothing to rank (see Failures).")
+        return
+    head, body = headline_table(rows)
+    signals = f" Each task is trained on its main signal{c.sig_note}." if c.sig_note else ""
+    doc.table(head, body, name="headlines",
+              note="Best identified: the lowest median cost ratio among the models whose every seed succeeded (not "
+                   "below 1); when none did, the columns describe the model with the most seeds that succeeded. "
+                   "Told apart: the gap to the second exceeds their spread over seeds and the oracle's horizon "
+                   "error. Bounds kept: the share of seeds that kept every state bound. Fallback steps: the share "
+                   "of steps on a fallback, median / max over seeds. Rulers: the true model with a wrong "
+                   "parameter, with the same controller." + signals)
+    doc.fold("The headlines in words", open=False)
     doc.bullets(items)
+    doc.end_fold()
 
 
 def _by_condition_table(doc: Doc, c: _Context, plant: str) -> None:
@@ -344,11 +378,14 @@ def _leaderboards(doc: Doc, c: _Context, figures: dict[str, Path]) -> None:
             _by_condition_table(doc, c, task)
         name = f"heatmap_{c.panel(task)}"
         identifiers = [i for i in c.identifiers if any(r.identifier_label == i for r in c.cells if r.task == task)]
-        figures[name] = fig.heatmap(c.on_main, task, c.task_conditions(task), identifiers, c.controllers,
+        controllers = [k for k in c.controllers if any(r.controller == k for r in c.cells if r.task == task)]
+        figures[name] = fig.heatmap(c.on_main, task, c.task_conditions(task), identifiers, controllers,
                                     c.skipped_by_task, c.fig_dir / f"{name}.png")
         doc.figure(f"heat map {task}", figures[name],
                    f"{task}: median cost ratio per identification method and controller, one panel per condition"
-                   f"{c.sig_note_of(task)} (grey n/a: combination not applicable or not in the grid).")
+                   f"{c.sig_note_of(task)}. The colour is logarithmic in the excess cost |cost ratio − 1|, from "
+                   f"0.01 % (dark blue) through 5 % (pale yellow) to 1000 % (dark red); black: terminated early "
+                   f"(∞), grey: failed, hatched: not in the grid.")
         for cond in c.conditions:
             in_cond = [r for r in c.cells if r.task == task and r.condition == cond]
             split = len({r.signal for r in in_cond}) > 1
@@ -479,18 +516,42 @@ def _horizon_figure(c: _Context, task: str, kind: str) -> str:
     return "; ".join(figures) or "–"
 
 
-def _figures(doc: Doc, c: _Context, figures: dict[str, Path]) -> None:
-    doc.h(2, "Figures")
-    # a ruler has no training data: it has no place on the data or signal axes
-    trained = [i for i in c.identifiers if not i.startswith("true (")]
+def _trained(c: _Context) -> list[str]:
+    """The identifiers trained on data: a ruler has none, and no place on the data or signal axes."""
+    return [i for i in c.identifiers if not i.startswith("true (")]
+
+
+def _key_figures(doc: Doc, c: _Context, figures: dict[str, Path]) -> None:
+    """The figures a reader looks at first: direct against identified (when the grid has controllers built
+    directly from data), then data efficiency."""
+    direct = sorted({r.controller for r in c.cells if is_direct(r.controller)}, key=c.controllers.index)
+    if direct:
+        path = fig.direct_vs_identified([r for r in c.on_main if not r.is_ruler], c.tasks, direct,
+                                        c.fig_dir / "direct_vs_identified.png")
+        if path is not None:
+            figures["direct_vs_identified"] = path
+            doc.h(2, "Direct against identified")
+            doc.figure("direct against identified", path,
+                       f"Excess cost over the oracle, 100 (cost ratio − 1) %, against the number of training "
+                       f"samples: the controllers built directly from the data ({', '.join(direct)}; thick lines) "
+                       f"against each identified model + controller (thin), one panel per task and training-data "
+                       f"noise level; median over seeds with the interquartile range (bars and band); nominal "
+                       f"plant, noise-free closed loop without an estimator{c.sig_note}.")
+    doc.h(2, "Data efficiency")
     figures["data_efficiency"] = fig.data_efficiency([r for r in c.on_main if not r.is_ruler], c.tasks,
-                                                     c.controllers, trained,
+                                                     c.controllers, _trained(c),
                                                      c.fig_dir / "data_efficiency.png")
     doc.figure("data efficiency", figures["data_efficiency"],
                f"Excess cost over the oracle, 100 (cost ratio − 1) %, against the number of training samples, per "
                f"controller: median over seeds with the interquartile range (bars and band), noise-free data"
                f"{c.sig_note} only; the methods are drawn side by side around each length. The axis is linear "
                f"within ±0.1 % and logarithmic beyond; dashed: the oracle.")
+
+
+def _figures(doc: Doc, c: _Context, figures: dict[str, Path]) -> None:
+    """The other figures: open-loop fit and excitation signal against cost, solve times, best and worst cells."""
+    doc.h(2, "More figures")
+    trained = _trained(c)
     path, rhos = fig.fit_vs_cost(c.cells, c.tasks, c.identifiers, c.controllers, c.fig_dir / "fit_vs_cost.png")
     figures["fit_vs_cost"] = path
     rho_text = "; ".join(f"{p}: ρ = {fmt(v)}" for p, v in rhos.items())
@@ -695,8 +756,10 @@ def write_report(results_path, out_dir=None) -> ReportPaths:
     out.mkdir(parents=True, exist_ok=True)
     doc = Doc()
     figures: dict[str, Path] = {}
-    _overview(doc, c)
+    _title(doc, c)
     _headlines(doc, c)
+    _reading_guide(doc, c)
+    _key_figures(doc, c, figures)
     _leaderboards(doc, c, figures)
     _figures(doc, c, figures)
     _failures(doc, c)

@@ -32,8 +32,9 @@ class Doc:
     def p(self, text: str):
         self.blocks.append(("p", text))
 
-    def table(self, head, body, note: str | None = None):
-        self.blocks.append(("table", head, body, note))
+    def table(self, head, body, note: str | None = None, name: str | None = None):
+        """A table; ``name`` is its HTML ``id`` (one table per name) for the page's style."""
+        self.blocks.append(("table", head, body, note, name))
 
     def figure(self, name: str, path: Path, caption: str):
         self.blocks.append(("figure", name, path, caption))
@@ -44,9 +45,9 @@ class Doc:
     def bullets(self, items):
         self.blocks.append(("ul", list(items)))
 
-    def fold(self, summary: str):
-        """Start a foldable section (shown unfolded), ended by :meth:`end_fold`."""
-        self.blocks.append(("fold", summary))
+    def fold(self, summary: str, open: bool = True):
+        """Start a foldable section (``<details>``; unfolded when ``open``), ended by :meth:`end_fold`."""
+        self.blocks.append(("fold", summary, open))
 
     def end_fold(self):
         self.blocks.append(("end_fold",))
@@ -54,7 +55,8 @@ class Doc:
 
 #: table columns that hold text (left-aligned); the others hold numbers (right-aligned)
 _TEXT_COLUMNS = {"identifier", "controller", "signal", "plant", "condition", "seeds", "reason", "skipped: why",
-                 "library", "version", "machine", "", "setting", "value", "where", "task", "why not"}
+                 "library", "version", "machine", "", "setting", "value", "where", "task", "why not",
+                 "best identified", "second", "told apart", "rulers", "best direct"}
 
 
 def _md_escape(text: str) -> str:
@@ -85,16 +87,17 @@ def to_markdown(doc: Doc, out_dir: Path) -> str:
         elif kind == "ul":
             lines += [f"- {item}" for item in b[1]] + [""]
         elif kind == "fold":
-            lines += [f"<details open><summary>{html.escape(b[1])}</summary>", ""]
+            lines += [f"<details{' open' if b[2] else ''}><summary>{html.escape(b[1])}</summary>", ""]
         elif kind == "end_fold":
             lines += ["</details>", ""]
     return "\n".join(lines)
 
 
 _CSS = """
-body { font-family: -apple-system, 'Segoe UI', Helvetica, Arial, sans-serif; max-width: 1180px; margin: 2em auto;
+body { font-family: -apple-system, 'Segoe UI', Helvetica, Arial, sans-serif; max-width: 1320px; margin: 1em auto;
        padding: 0 1em; color: #1d1d1f; line-height: 1.45; }
-h1 { border-bottom: 2px solid #ddd; padding-bottom: .3em; }
+p, ul, figcaption { max-width: 80em; }
+h1 { border-bottom: 2px solid #ddd; padding-bottom: .2em; margin: .3em 0 .4em; font-size: 1.8em; }
 h2 { border-bottom: 1px solid #eee; padding-bottom: .2em; margin-top: 2em; }
 table { border-collapse: collapse; margin: .6em 0 1.2em; font-size: 13px; }
 th, td { border: 1px solid #d0d7de; padding: 3px 8px; }
@@ -107,6 +110,9 @@ figcaption { font-size: 13px; color: #555; margin-top: .3em; }
 pre { background: #f6f8fa; padding: .7em; overflow-x: auto; font-size: 13px; }
 p.note { font-size: 13px; color: #555; margin-top: -.6em; }
 details { margin: .4em 0 1em; }
+#headlines { font-size: 12.5px; }
+#headlines th, #headlines td { padding: 2px 6px; white-space: nowrap; }
+#headlines td:nth-child(3), #headlines td:last-child { white-space: normal; }
 summary { cursor: pointer; font-weight: 600; font-size: 15px; margin: .6em 0; }
 """
 
@@ -124,8 +130,9 @@ def to_html(doc: Doc, title: str) -> str:
         elif kind == "p":
             parts.append(f"<p>{_inline_html(b[1])}</p>")
         elif kind == "table":
-            head, body, note = b[1], b[2], b[3]
-            parts.append("<table><thead><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in head)
+            head, body, note, name = b[1], b[2], b[3], b[4]
+            ident = f' id="{html.escape(name)}"' if name else ""
+            parts.append(f"<table{ident}><thead><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in head)
                          + "</tr></thead><tbody>")
             for row in body:
                 cells = "".join(("<td>" if h in _TEXT_COLUMNS else _TD_NUM) + html.escape(str(c)) + "</td>"
@@ -143,7 +150,7 @@ def to_html(doc: Doc, title: str) -> str:
         elif kind == "ul":
             parts.append("<ul>" + "".join(f"<li>{_inline_html(i)}</li>" for i in b[1]) + "</ul>")
         elif kind == "fold":
-            parts.append(f"<details open><summary>{html.escape(b[1])}</summary>")
+            parts.append(f"<details{' open' if b[2] else ''}><summary>{html.escape(b[1])}</summary>")
         elif kind == "end_fold":
             parts.append("</details>")
     parts.append("</body></html>")

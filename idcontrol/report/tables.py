@@ -20,16 +20,20 @@ from __future__ import annotations
 
 import math
 from collections import defaultdict
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from .. import verdict
+from ..control import CONTROLLERS, controller_class
 from ..results import CellResult
-from ..verdict import BELOW_ONE
+from ..verdict import BELOW_ONE, Separation
 
 __all__ = ["LeaderboardRow", "leaderboard", "leaderboard_table", "row_stats", "fit_score", "ratio", "fmt",
-           "fmt_ratio", "fmt_share", "MPC_KINDS", "BELOW_ONE", "best_rows", "why_not", "main_reason"]
+           "fmt_ratio", "fmt_share", "fmt_percent", "MPC_KINDS", "BELOW_ONE", "best_rows", "second_best", "why_not",
+           "main_reason", "is_direct", "Headline", "headline", "HeadlineColumn", "HEADLINE_COLUMNS", "headline_table",
+           "ruler_name"]
 
 #: controllers that plan over a horizon (for the "MPC within 2 % of the oracle" headline)
 MPC_KINDS = ("mpc", "nmpc", "koopman_mpc")
@@ -77,6 +81,13 @@ class LeaderboardRow:
         over the cells that ran (NaN if none ran).
     successes : tuple of bool
         The cells' verdicts (:attr:`ranked` asks :func:`idcontrol.verdict.ranked`).
+    bounds_kept : float
+        Share of the cells that ran to the end within every state bound of the task (no
+        error, no termination, no bound broken beyond
+        :data:`~idcontrol.verdict.VIOLATION_TOL`); NaN without cells.
+    direct : bool
+        The controller is built from data, not from a model (:func:`is_direct`: DeePC,
+        SPC); such a row is not an identified model.
     """
 
     identifier: str
@@ -100,6 +111,8 @@ class LeaderboardRow:
     fallback_median: float = math.nan
     fallback_max: float = math.nan
     successes: tuple = ()
+    bounds_kept: float = math.nan
+    direct: bool = False
 
     @property
     def ranked(self) -> bool:
@@ -113,8 +126,22 @@ class LeaderboardRow:
 
     @property
     def identified(self) -> bool:
-        """An identified model (not the oracle, not a ruler)."""
-        return not (self.ruler or self.oracle)
+        """An identified model (not the oracle, not a ruler, not a controller built directly from data)."""
+        return not (self.ruler or self.oracle or self.direct)
+
+    @property
+    def pair(self) -> str:
+        """``"dmdc + mpc"``: the row's identification method and controller."""
+        return f"{self.identifier} + {self.controller}"
+
+
+def is_direct(controller: str) -> bool:
+    """A controller kind registered (:data:`idcontrol.control.CONTROLLERS`) as built from recorded data
+    instead of a model: its class sets ``direct = True`` (DeePC, SPC).  False for a name not registered here
+    (a store may hold rows of a controller registered elsewhere)."""
+    if controller not in CONTROLLERS:
+        return False
+    return bool(getattr(controller_class(controller), "direct", False))
 
 
 def ratio(row: CellResult) -> float:
@@ -174,6 +201,8 @@ def row_stats(identifier: str, controller: str, rows: list[CellResult], signal: 
     ran = [r for r in rows if r.ok]
     success = [r.success for r in rows]
     shares = [r.judged.fallback_share for r in ran]
+    outside = {"error", "terminated", "left_track", "bound"}
+    kept = [not outside.intersection(r.judged.reasons) for r in rows]
     return LeaderboardRow(
         identifier=identifier, controller=controller, n=len(rows), median_ratio=med, ratio_p25=p25, ratio_p75=p75,
         success_rate=float(np.mean(success)) if rows else math.nan,
@@ -186,7 +215,8 @@ def row_stats(identifier: str, controller: str, rows: list[CellResult], signal: 
         ruler=any(r.is_ruler for r in rows), oracle=oracle,
         time_to_upright=_median([r.metrics.time_to_upright for r in ran if r.success]),
         why_not=main_reason(rows), fallback_median=_median(shares),
-        fallback_max=float(max(shares)) if shares else math.nan, successes=tuple(success))
+        fallback_max=float(max(shares)) if shares else math.nan, successes=tuple(success),
+        bounds_kept=float(np.mean(kept)) if rows else math.nan, direct=is_direct(controller))
 
 
 def _absolute(row: CellResult) -> float:
@@ -249,6 +279,13 @@ def best_rows(board: list[LeaderboardRow]) -> list[LeaderboardRow]:
                    and not math.isnan(b.median_ratio)], key=verdict.sort_key)
 
 
+def second_best(best: list[LeaderboardRow]) -> LeaderboardRow | None:
+    """The row the best is told apart from: the best row of another identification method (another *model*),
+    with the same controller kind if there is one; None without one.  ``best`` is :func:`best_rows`."""
+    others = [b for b in best[1:] if b.identifier != best[0].identifier] if best else []
+    return next((b for b in others if b.controller == best[0].controller), others[0] if others else None)
+
+
 def fmt_ratio(v: float) -> str:
     """A cost ratio in a table: 4 decimals below 10, ∞, – when unknown."""
     if v is None or (isinstance(v, float) and math.isnan(v)):
@@ -265,6 +302,11 @@ def fmt_share(median: float, top: float) -> str:
     if top == 0:
         return "0 %"
     return f"{fmt(100 * median)} % / {fmt(100 * top)} %"
+
+
+def fmt_percent(share: float) -> str:
+    """A share in a table: ``"80 %"``, – when unknown."""
+    return "–" if math.isnan(share) else f"{100 * share:.0f} %"
 
 
 def fmt(v: float) -> str:
@@ -315,3 +357,170 @@ def leaderboard_table(board: list[LeaderboardRow], with_signal: bool = False,
             fmt(r.solve_p95_ms), fmt(r.fit_ms)]
             + ([r.why_not or "–"] if with_why else []))
     return head, body
+
+
+# --- the headline table -----------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Headline:
+    """One task x condition of the headline table: the best identified model and what it is measured against.
+
+    Attributes
+    ----------
+    task, condition : str
+    board : tuple of LeaderboardRow
+        The leaderboard of the task and condition (:func:`leaderboard`).
+    best : LeaderboardRow or None
+        The best identified row (:func:`best_rows`: ranked, not below 1); None when no
+        identified row is ranked.
+    second : LeaderboardRow or None
+        The row the best is told apart from (:func:`second_best`).
+    separation : Separation or None
+        Whether best and second are told apart (:func:`idcontrol.verdict.told_apart`,
+        with the oracle's horizon error where the grid checked it).
+    closest : LeaderboardRow or None
+        Without a best: the identified row with the most seeds that succeeded (then
+        the leaderboard's order), so that the table still says how near a model came.
+    best_direct : LeaderboardRow or None
+        The best ranked row of a controller built directly from data (:func:`is_direct`).
+    """
+
+    task: str
+    condition: str
+    board: tuple[LeaderboardRow, ...]
+    best: LeaderboardRow | None
+    second: LeaderboardRow | None
+    separation: Separation | None
+    closest: LeaderboardRow | None
+    best_direct: LeaderboardRow | None
+
+    @property
+    def shown(self) -> LeaderboardRow | None:
+        """The row the table's numbers describe: the best, else the closest."""
+        return self.best if self.best is not None else self.closest
+
+    @property
+    def rulers(self) -> list[LeaderboardRow]:
+        """The rulers of the task and condition, by name."""
+        return sorted((b for b in self.board if b.ruler), key=lambda b: (b.identifier, b.controller))
+
+
+def headline(task: str, condition: str, board: list[LeaderboardRow],
+             horizon: dict[str, float | None] | None = None) -> Headline:
+    """The :class:`Headline` of one task x condition from its leaderboard.
+
+    ``horizon``: controller kind -> the horizon error of the task's oracle (None: its check
+    has no figure; a kind without a check is missing).  Two rows of different kinds are
+    told apart beyond the larger of their errors; without a figure for either, the spread
+    alone decides.
+    """
+    best = best_rows(board)
+    top = best[0] if best else None
+    second = second_best(best)
+    separation = None
+    if second is not None:
+        errors = [(horizon or {}).get(b.controller) for b in (top, second)]
+        separation = verdict.told_apart(top, second, None if None in errors else max(errors))
+    identified = [b for b in board if b.identified]
+    closest = None if top is not None else min(identified, key=lambda b: (-b.success_rate, verdict.sort_key(b)),
+                                               default=None)
+    direct = sorted([b for b in board if b.direct and b.ranked and not b.below_one
+                     and not math.isnan(b.median_ratio)], key=verdict.sort_key)
+    return Headline(task=task, condition=condition, board=tuple(board), best=top, second=second,
+                    separation=separation, closest=closest, best_direct=direct[0] if direct else None)
+
+
+def ruler_name(row: LeaderboardRow) -> str:
+    """``"mass ×1.3"`` for the ruler ``true (mass ×1.3)``: the parameters it gets wrong."""
+    name = row.identifier
+    return name[len("true ("):-1] if name.startswith("true (") and name.endswith(")") else name
+
+
+def _ok(row: LeaderboardRow) -> str:
+    return f"{round(row.success_rate * row.n)}/{row.n} ok"
+
+
+def _unbroken(text: str) -> str:
+    """``text`` with no-break spaces: a page that wraps a cell wraps it elsewhere."""
+    return text.replace(" ", "\u00a0")
+
+
+def _best_text(h: Headline) -> str:
+    if h.best is not None:
+        return h.best.pair
+    if h.closest is not None:
+        return f"none ranked; closest: {_unbroken(h.closest.pair)}, {_ok(h.closest)}"
+    return "none"
+
+
+def _shown(text: Callable[[LeaderboardRow], str]) -> Callable[[Headline], str]:
+    return lambda h: "–" if h.shown is None else text(h.shown)
+
+
+def _spread(row: LeaderboardRow) -> str:
+    return "–" if math.isnan(row.ratio_p25) else f"{fmt_ratio(row.ratio_p25)} – {fmt_ratio(row.ratio_p75)}"
+
+
+def _second_text(h: Headline) -> str:
+    return "–" if h.second is None else f"{h.second.pair} {fmt_ratio(h.second.median_ratio)}"
+
+
+def _told_apart_text(h: Headline) -> str:
+    sep = h.separation
+    if sep is None:
+        return "–"
+    if sep.apart:
+        return "yes" if sep.horizon_error is not None else "yes (no horizon check)"
+    if not sep.beyond_spread:
+        return "no: within spread"
+    return f"no: within horizon error ({100 * sep.horizon_error:.2g} %)"
+
+
+def _rulers_text(h: Headline) -> str:
+    """The rulers with the controller of the row shown (all rulers, each with its controller, without one).
+
+    Within a ruler the spaces do not break (a page may wrap the list between rulers, never inside one)."""
+    rulers = h.rulers
+    same = [b for b in rulers if h.shown is not None and b.controller == h.shown.controller]
+    return ", ".join(_unbroken(f"{ruler_name(b)}{'' if same else ' + ' + b.controller} {fmt_ratio(b.median_ratio)}"
+                               + ("" if b.ranked else f" ({_ok(b)})")) for b in (same or rulers)) or "–"
+
+
+def _direct_text(h: Headline) -> str:
+    b = h.best_direct
+    if b is not None:
+        return f"{b.controller} {fmt_ratio(b.median_ratio)}"
+    return "none ranked" if any(r.direct for r in h.board) else "–"
+
+
+@dataclass(frozen=True)
+class HeadlineColumn:
+    """A column of the headline table: its header, its text for one :class:`Headline`, and whether a table
+    of these headlines shows it (None: always)."""
+
+    head: str
+    text: Callable[[Headline], str]
+    shown: Callable[[list[Headline]], bool] | None = None
+
+
+#: the columns of the headline table, in order: a new column is one line here
+HEADLINE_COLUMNS: tuple[HeadlineColumn, ...] = (
+    HeadlineColumn("task", lambda h: h.task),
+    HeadlineColumn("condition", lambda h: h.condition),
+    HeadlineColumn("best identified", _best_text),
+    HeadlineColumn("cost ratio", _shown(lambda b: fmt_ratio(b.median_ratio))),
+    HeadlineColumn("IQR over seeds", _shown(_spread)),
+    HeadlineColumn("second", _second_text),
+    HeadlineColumn("told apart", _told_apart_text),
+    HeadlineColumn("bounds kept", _shown(lambda b: fmt_percent(b.bounds_kept))),
+    HeadlineColumn("fallback steps", _shown(lambda b: fmt_share(b.fallback_median, b.fallback_max))),
+    HeadlineColumn("rulers", _rulers_text),
+    HeadlineColumn("best direct", _direct_text, shown=lambda hs: any(b.direct for h in hs for b in h.board)),
+)
+
+
+def headline_table(headlines: list[Headline], columns=HEADLINE_COLUMNS) -> tuple[list[str], list[list[str]]]:
+    """The headline table: one row per :class:`Headline` (task x condition), one column per
+    :class:`HeadlineColumn` that these headlines show.  Returns the header and the rows of text."""
+    cols = [c for c in columns if c.shown is None or c.shown(headlines)]
+    return [c.head for c in cols], [[c.text(h) for c in cols] for h in headlines]
