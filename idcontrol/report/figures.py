@@ -25,11 +25,8 @@ from ..plotting import _bounds, _plt, label, plot_filmstrip
 from ..results import CellResult
 from .tables import fit_score, fmt, fmt_ratio, ratio, row_stats
 
-__all__ = ["heatmap", "data_efficiency", "fit_vs_cost", "signal_vs_cost", "solve_times", "best_worst", "describe",
-           "filmstrip", "RATIO_CAP"]
-
-#: the largest ratio the figures draw; an infinite or larger ratio is drawn at this value (marked)
-RATIO_CAP = 100.0
+__all__ = ["heatmap", "data_efficiency", "direct_vs_identified", "fit_vs_cost", "signal_vs_cost", "solve_times",
+           "best_worst", "describe", "filmstrip", "excess_position", "EXCESS_SCALE", "EXCESS_CMAP", "CELL_COLORS"]
 
 
 def _save(fig, path: Path) -> Path:
@@ -49,10 +46,6 @@ def _suptitle(fig, text: str, fontsize: float = 10) -> None:
     fig.suptitle("\n".join(textwrap.fill(line, width) for line in text.split("\n")), fontsize=fontsize)
 
 
-def _capped(v: float) -> float:
-    return RATIO_CAP if (math.isinf(v) or v > RATIO_CAP) else v
-
-
 def _identifier_colors(identifiers):
     plt = _plt()
     cmap = plt.get_cmap("tab10")
@@ -62,75 +55,128 @@ def _identifier_colors(identifiers):
 _MARKERS = {"lqr": "o", "mpc": "s", "nmpc": "D", "koopman_mpc": "^"}
 
 
-def _ratio_ticks(vmin: float, vmax: float) -> list[float]:
-    ticks = [0.9, 0.95, 0.98, 1.0, 1.01, 1.02, 1.05, 1.1, 1.2, 1.5, 2, 3, 5, 10, 20, 50, 100]
-    span = math.log(vmax / vmin)
-    kept: list[float] = []
-    for t in (t for t in ticks if vmin <= t <= vmax):
-        # keep ticks at least 9 % of the (log) bar apart so their labels do not collide
-        if not kept or math.log(t / kept[-1]) >= 0.09 * span:
-            kept.append(t)
-    return kept
+#: the excess costs ``|cost ratio - 1|`` the heat maps' colour scale spans, logarithmically (0.01 % to 1000 %);
+#: an excess outside is drawn in the colour of the nearer end, so 1.0000 and 1.05 lie half the scale apart
+EXCESS_SCALE = (1e-4, 10.0)
+
+#: the heat maps' colours of the cells that have no finite ratio, each with its words in the legend
+CELL_COLORS = {
+    "∞": ("#111111", "∞: terminated early (fell or left the track)"),
+    "failed": ("#8a8a8a", "failed: every seed raised an error"),
+    "no ratio": ("#d4d4d4", "no ratio: the oracle fell or failed"),
+    "n/a": ("#ffffff", "n/a: not in the grid or not applicable"),
+}
+
+#: the heat maps' colour map: dark blue at the oracle's cost, pale yellow near +5 %, dark red at +1000 % and beyond
+EXCESS_CMAP = "RdYlBu_r"
+
+
+def excess_position(ratio: float) -> float:
+    """Where a cost ratio lies on the heat maps' colour scale, from 0 to 1.
+
+    Logarithmic in the excess cost ``|ratio - 1|``: 0 at ``EXCESS_SCALE[0]`` (1e-4) and
+    below, 1 at ``EXCESS_SCALE[1]`` (10) and above, a decade every 0.2.  A ratio below 1
+    (a cell that beat its oracle) lies where its distance from 1 puts it.  NaN for a
+    ratio that is not finite (its cell has a colour of its own, :data:`CELL_COLORS`).
+    """
+    if ratio is None or not math.isfinite(ratio):
+        return math.nan
+    lo, hi = EXCESS_SCALE
+    excess = min(max(abs(float(ratio) - 1.0), lo), hi)
+    return (math.log10(excess) - math.log10(lo)) / (math.log10(hi) - math.log10(lo))
+
+
+def _luminance(rgba) -> float:
+    return 0.299 * rgba[0] + 0.587 * rgba[1] + 0.114 * rgba[2]
+
+
+def _heat_cell(rows: list[CellResult], ident: str, ctrl: str) -> tuple[str, float]:
+    """The text of one heat-map cell and its ratio (NaN: a cell of :data:`CELL_COLORS`, named by its text)."""
+    if all(not r.ok for r in rows):
+        return "failed", math.nan
+    st = row_stats(ident, ctrl, rows)
+    med = st.median_ratio
+    if math.isnan(med):
+        return "no ratio", math.nan
+    text = fmt_ratio(med)
+    if st.success_rate < 1:  # a finite ratio of a run that did not do the task (e.g. never upright)
+        text += f"\n{round(st.success_rate * st.n)}/{st.n} ok"
+    return text, med
 
 
 def heatmap(cells: list[CellResult], plant: str, conditions: list[str], identifiers, controllers,
-                 skipped: set, path: Path) -> Path:
-    from matplotlib.colors import LogNorm
-    from matplotlib.ticker import FixedLocator, NullLocator
+            skipped: set, path: Path) -> Path:
+    """The median cost ratio per identification method (rows) and controller (columns), a panel per condition.
+
+    The colour is :func:`excess_position` of the median on :data:`EXCESS_CMAP`; cells
+    without a finite median have the colours of :data:`CELL_COLORS`; each cell prints its
+    median (and ``k/n ok`` when not every seed succeeded).
+    """
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize, to_rgba
+    from matplotlib.patches import Patch, Rectangle
     plt = _plt()
     n = len(conditions)
     # at most two panels side by side, so that the numbers stay legible on a page
     ncols = min(n, 2)
     nrows = math.ceil(n / ncols)
-    fig, axes = plt.subplots(nrows, ncols, figsize=(max(6.4, 1.8 + (0.95 * len(controllers) + 0.6) * ncols),
-                                                    (0.5 * len(identifiers) + 1.6) * nrows + 0.6),
+    # each panel wide enough for its numbers and for the longest condition's name above it
+    panel = max(2.5, 1.0 * len(controllers) + 0.5, 0.08 * len(f"condition: {max(conditions, key=len)}"))
+    fig, axes = plt.subplots(nrows, ncols, figsize=(2.6 + panel * ncols, (0.5 * len(identifiers) + 1.6) * nrows + 1.4),
                              squeeze=False, sharey=True, layout="constrained")
     for ax in axes.ravel()[n:]:
         ax.set_visible(False)
-    finite = [v for r in cells if r.task == plant for v in [ratio(r)] if np.isfinite(v) and v > 0]
-    vmin = min([1.0] + finite)
-    vmax = max(1.05, min(RATIO_CAP, max(finite, default=1.05)))
-    norm = LogNorm(vmin=vmin * 0.999, vmax=vmax)
-    cmap = plt.get_cmap("RdYlGn_r").with_extremes(bad="#e0e0e0")
-    im = None
+    cmap = plt.get_cmap(EXCESS_CMAP)
+    used = set()
     for ax, cond in zip(axes.ravel(), conditions):
-        M = np.full((len(identifiers), len(controllers)), np.nan)
-        text = [["" for _ in controllers] for _ in identifiers]
+        image = np.zeros((len(identifiers), len(controllers), 4))
         for i, ident in enumerate(identifiers):
             for j, ctrl in enumerate(controllers):
                 g = [r for r in cells if r.task == plant and r.condition == cond and r.identifier_label == ident
                      and r.controller == ctrl]
                 if (plant, ident, ctrl) in skipped or not g:
-                    text[i][j] = "n/a"
-                    continue
-                st = row_stats(ident, ctrl, g)
-                med = st.median_ratio
-                text[i][j] = fmt_ratio(med) if not math.isnan(med) else "no ratio"
-                if st.success_rate < 1:  # a finite ratio of a run that did not do the task (e.g. never upright)
-                    text[i][j] += f"\n{round(st.success_rate * st.n)}/{st.n} ok"
-                if not math.isnan(med):
-                    M[i, j] = min(_capped(med), vmax)
-        im = ax.imshow(np.ma.masked_invalid(M), cmap=cmap, norm=norm, aspect="auto")
-        for i in range(len(identifiers)):
-            for j in range(len(controllers)):
-                v = M[i, j]
-                dark = np.isfinite(v) and (norm(v) > 0.8 or norm(v) < 0.15)
-                ax.text(j, i, text[i][j], ha="center", va="center", fontsize=8.5,
-                        color="white" if dark else "black")
+                    text, med = "n/a", math.nan
+                else:
+                    text, med = _heat_cell(g, ident, ctrl)
+                kind = "∞" if math.isinf(med) else text if math.isnan(med) else None
+                color = cmap(excess_position(med)) if kind is None else to_rgba(CELL_COLORS[kind][0])
+                if kind is not None:
+                    used.add(kind)
+                image[i, j] = color
+                if kind == "n/a":
+                    ax.add_patch(Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, hatch="///", edgecolor="#c8c8c8",
+                                           lw=0))
+                ax.text(j, i, text, ha="center", va="center", fontsize=8.5,
+                        color="#777777" if kind == "n/a" else "white" if _luminance(color) < 0.5 else "black")
+        ax.imshow(image, aspect="auto", interpolation="nearest")
         ax.set_xticks(range(len(controllers)), controllers, rotation=30, ha="right")
         ax.set_yticks(range(len(identifiers)), identifiers)
+        # thin white lines between the cells, so that equal neighbours still read as cells
+        ax.set_xticks(np.arange(len(controllers) + 1) - 0.5, minor=True)
+        ax.set_yticks(np.arange(len(identifiers) + 1) - 0.5, minor=True)
+        ax.grid(which="minor", color="white", lw=1.5)
+        ax.tick_params(which="minor", length=0)
         ax.set_title(f"condition: {cond}", fontsize=10)
         ax.set_xlabel("controller")
     for row in axes:
         row[0].set_ylabel("identification method")
-    cb = fig.colorbar(im, ax=axes.ravel().tolist(), shrink=0.9, pad=0.02)
-    ticks = _ratio_ticks(vmin * 0.999, vmax)
-    cb.ax.yaxis.set_major_locator(FixedLocator(ticks))
-    cb.ax.yaxis.set_minor_locator(NullLocator())
-    cb.ax.set_yticklabels([f"{t:g}" for t in ticks])
-    cb.set_label("median cost ratio to oracle")
-    _suptitle(fig, f"{plant}: median cost ratio over seeds\n(1 = as good as the true model; ∞ = fell or failed; "
-                     f"k/n ok: seeds that succeeded, when not all; colours saturate at {vmax:.3g})", fontsize=10)
+    cb = fig.colorbar(ScalarMappable(norm=Normalize(0.0, 1.0), cmap=cmap), ax=axes.ravel().tolist(), shrink=0.9,
+                      pad=0.02)
+    lo, hi = (math.log10(v) for v in EXCESS_SCALE)
+    # the decades, and 5 %: where a ruler of a few per cent lies
+    marks = sorted([10.0 ** k for k in range(round(lo), round(hi) + 1)] + [0.05])
+    cb.set_ticks([excess_position(1.0 + e) for e in marks],
+                 labels=[("≤ " if e == marks[0] else "≥ " if e == marks[-1] else "") + f"{100 * e:g} %"
+                         for e in marks])
+    cb.ax.minorticks_off()
+    cb.set_label("excess cost over the oracle, |cost ratio − 1| (log scale)")
+    legend = [Patch(facecolor=CELL_COLORS[k][0], edgecolor="#999999", hatch="///" if k == "n/a" else None,
+                    label=CELL_COLORS[k][1]) for k in CELL_COLORS if k in used]
+    if legend:
+        fig.legend(handles=legend, loc="outside lower center", ncol=min(2, len(legend)), fontsize=8.5,
+                   frameon=False)
+    _suptitle(fig, f"{plant}: median cost ratio over seeds\n(1 = as good as the true model; k/n ok: seeds that "
+                     f"succeeded, when not all)", fontsize=10)
     return _save(fig, path)
 
 
@@ -185,6 +231,52 @@ def _excess_axis(ax, values) -> None:
 _EXCESS_LABEL = "excess cost over oracle\n100 (cost ratio − 1) [%]"
 
 
+def _curve(ax, rows: list[CellResult], offset: float, color, label: str, **style) -> list[float]:
+    """The median excess cost of ``rows`` against their training length, with the interquartile range as bars
+    and a band; ``offset`` shifts the curve by that many 5 % steps along the (log) length axis, so that curves
+    that are equal stay visible side by side.  Returns the values drawn (for the axis' limits)."""
+    by_n: dict[int, list[float]] = defaultdict(list)
+    for r in rows:
+        v = ratio(r)
+        if not math.isnan(v):
+            by_n[int(r.n_train)].append(_excess(v))
+    if not by_n:
+        return []
+    ns = sorted(by_n)
+    xs = [n * 1.05 ** offset for n in ns]
+    med = [float(np.median(by_n[n])) for n in ns]
+    lo = [float(np.percentile(by_n[n], 25)) for n in ns]
+    hi = [float(np.percentile(by_n[n], 75)) for n in ns]
+    style = {"lw": 1.4, "marker": "o", "ms": 4} | style
+    ax.plot(xs, med, color=color, label=label, **style)
+    ax.fill_between(xs, lo, hi, color=color, alpha=0.15, lw=0)
+    ax.vlines(xs, lo, hi, color=color, lw=1.0, alpha=0.7)
+    return lo + hi + med
+
+
+def _efficiency_panel(ax, shown: list[float], ns, title: str) -> None:
+    """The axes of one panel of excess cost against training length."""
+    _n_axis(ax, ns)
+    _excess_axis(ax, shown)
+    ax.grid(alpha=0.3)
+    ax.set_title(title, fontsize=10)
+    if not shown:
+        ax.text(0.5, 0.5, "no cost ratio\n(no noise-free cells, or the oracle fell)", transform=ax.transAxes,
+                ha="center", va="center", color="grey")
+
+
+def _shared_legend(fig, axes, ncol: int | None = None, fontsize: float = 9) -> None:
+    """One legend below the panels with every label drawn, each once."""
+    handles, labels = [], []
+    for ax in axes.ravel():
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            if lab not in labels:
+                handles.append(h)
+                labels.append(lab)
+    if handles:
+        fig.legend(handles, labels, loc="outside lower center", ncol=ncol or len(labels), fontsize=fontsize)
+
+
 def data_efficiency(cells: list[CellResult], plants, controllers, identifiers, path: Path) -> Path:
     plt = _plt()
     colors = _identifier_colors(identifiers)
@@ -195,49 +287,71 @@ def data_efficiency(cells: list[CellResult], plants, controllers, identifiers, p
     for pi, plant in enumerate(plants):
         for ci, ctrl in enumerate(ctrls):
             ax = axes[pi][ci]
+            if not any(r.task == plant and r.controller == ctrl for r in cells):
+                ax.set_visible(False)       # not in the grid (the cart has no NMPC): no panel to read
+                continue
             shown = []
             for ii, ident in enumerate(identifiers):
-                by_n: dict[int, list[float]] = defaultdict(list)
-                for r in cells:
-                    if (r.task == plant and r.controller == ctrl and r.identifier_label == ident and _clean(r)
-                            and float(r.experiment.train_noise) == 0.0):
-                        v = ratio(r)
-                        if not math.isnan(v):
-                            by_n[int(r.n_train)].append(_excess(v))
-                if not by_n:
-                    continue
-                ns = sorted(by_n)
-                # methods side by side around each length, so that equal curves stay visible
-                xs = [n * 1.05 ** (ii - (len(identifiers) - 1) / 2) for n in ns]
-                med = [float(np.median(by_n[n])) for n in ns]
-                lo = [float(np.percentile(by_n[n], 25)) for n in ns]
-                hi = [float(np.percentile(by_n[n], 75)) for n in ns]
-                ax.plot(xs, med, "-o", color=colors[ident], label=ident, lw=1.4, ms=4)
-                ax.fill_between(xs, lo, hi, color=colors[ident], alpha=0.15, lw=0)
-                ax.vlines(xs, lo, hi, color=colors[ident], lw=1.0, alpha=0.7)
-                shown += lo + hi + med
-            _n_axis(ax, all_ns)
-            _excess_axis(ax, shown)
-            ax.grid(alpha=0.3)
-            ax.set_title(f"{plant} · {ctrl}", fontsize=10)
-            if not shown:
-                ax.text(0.5, 0.5, "no cost ratio\n(no cells, or the oracle fell)", transform=ax.transAxes,
-                        ha="center", va="center", color="grey")
-            if pi == len(plants) - 1:
-                ax.set_xlabel("training samples n_train")
-            if ci == 0:
-                ax.set_ylabel(_EXCESS_LABEL)
-    handles, labels = [], []
-    for ax in axes.ravel():
-        for h, lab in zip(*ax.get_legend_handles_labels()):
-            if lab not in labels:
-                handles.append(h)
-                labels.append(lab)
+                rows = [r for r in cells if r.task == plant and r.controller == ctrl and r.identifier_label == ident
+                        and _clean(r) and float(r.experiment.train_noise) == 0.0]
+                shown += _curve(ax, rows, ii - (len(identifiers) - 1) / 2, colors[ident], ident)
+            _efficiency_panel(ax, shown, all_ns, f"{plant} · {ctrl}")
+    fig.supxlabel("training samples n_train", fontsize=10)
+    fig.supylabel(_EXCESS_LABEL, fontsize=10)
     note = "" if len(all_ns) > 1 else " — this grid has a single training length"
     _suptitle(fig, f"data efficiency: median and interquartile range over seeds (noise-free data; ∞: fell or failed)"
                      f"{note}", fontsize=10)
-    if handles:
-        fig.legend(handles, labels, loc="outside lower center", ncol=len(labels), fontsize=9)
+    _shared_legend(fig, axes)
+    return _save(fig, path)
+
+
+#: colours of the controllers built directly from data in :func:`direct_vs_identified`
+_DIRECT_COLORS = ("black", "#b2182b", "#5e3c99", "#1b7837")
+_CONTROLLER_LINES = {"mpc": "-", "nmpc": "--", "lqr": ":", "koopman_mpc": "-."}
+
+
+def direct_vs_identified(cells: list[CellResult], plants, direct, path: Path) -> Path | None:
+    """Controllers built directly from data against identified models: excess cost against training length.
+
+    One panel per task (rows) and training-data noise level (columns) at which a
+    controller of ``direct`` (kinds built from data, :func:`~idcontrol.report.tables.is_direct`)
+    ran; in each, a thick curve per direct kind and a thin one per identified model +
+    controller, median over seeds with the interquartile range.  The cells compared run
+    on the nominal plant in a noise-free closed loop without an estimator, so that the
+    data is all that differs.  None (nothing drawn) when no cell is of a direct kind.
+    """
+    rows = [r for r in cells if _clean(r) and r.experiment.estimator is None]
+    mine = [r for r in rows if r.controller in direct]
+    if not mine:
+        return None
+    plt = _plt()
+    plants = [p for p in plants if any(r.task == p for r in mine)]
+    levels = sorted({float(r.experiment.train_noise) for r in mine})
+    pairs = list(dict.fromkeys((r.identifier_label, r.controller) for r in rows if r.controller not in direct))
+    colors = _identifier_colors(list(dict.fromkeys(i for i, _ in pairs)))
+    fig, axes = plt.subplots(len(plants), len(levels), figsize=(4.2 * len(levels) + 0.8, 3.2 * len(plants) + 1.2),
+                             squeeze=False, layout="constrained")
+    all_ns = sorted({int(r.n_train) for r in rows})
+    n_curves = len(direct) + len(pairs)
+    for pi, plant in enumerate(plants):
+        for li, level in enumerate(levels):
+            ax = axes[pi][li]
+            here = [r for r in rows if r.task == plant and float(r.experiment.train_noise) == level]
+            shown = []
+            for k, kind in enumerate(direct):
+                shown += _curve(ax, [r for r in here if r.controller == kind], k - (n_curves - 1) / 2,
+                                _DIRECT_COLORS[k % len(_DIRECT_COLORS)], f"{kind} (direct)", lw=2.6, marker="s",
+                                ms=5, zorder=3)
+            for k, (ident, ctrl) in enumerate(pairs, start=len(direct)):
+                shown += _curve(ax, [r for r in here if (r.identifier_label, r.controller) == (ident, ctrl)],
+                                k - (n_curves - 1) / 2, colors[ident], f"{ident} + {ctrl}", lw=1.0, ms=3,
+                                ls=_CONTROLLER_LINES.get(ctrl, "-"), alpha=0.85)
+            _efficiency_panel(ax, shown, all_ns, f"{plant} · training-data noise {100 * level:g} %")
+    fig.supxlabel("training samples n_train", fontsize=10)
+    fig.supylabel(_EXCESS_LABEL, fontsize=10)
+    _suptitle(fig, "direct against identified: controllers built from the data (thick) and from identified models "
+                     "(thin), median and interquartile range over seeds (∞: fell or failed)", fontsize=10)
+    _shared_legend(fig, axes, ncol=min(n_curves, 5), fontsize=8.5)
     return _save(fig, path)
 
 
