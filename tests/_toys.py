@@ -36,3 +36,11 @@ class ToyPD(Controller):
     def _solve(self, x):
         u = np.array([-self.options.kp * (x[0] - self.task.x_ref[0]) - self.options.kd * x[1]])
         return Plan(u=u[None, :], x=None, status="solved", success=True)
+
+
+class ToyDirect(ToyPD):
+    """The PD law registered as a controller built directly from data (``direct = True``, as DeePC and SPC):
+    the report tests mark its rows "direct" by this class attribute alone."""
+
+    name = "toy_direct"
+    direct = True

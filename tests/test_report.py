@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _html import html_problems
 from _markdown import md_tables
 
 from idcontrol.benchmark import RESULTS_FILE, RUN_FILE, load_results
@@ -89,6 +90,10 @@ def test_report_figures_exist_and_the_html_is_self_contained(smoke_run):
     md = (out / "report.md").read_text()
     for f in figures:
         assert f"](figures/{f.name})" in md
+
+
+def test_the_report_of_the_smoke_benchmark_is_valid_html(smoke_run):
+    assert html_problems(smoke_run / "report.html") == []
 
 
 def test_report_of_a_store_alone_and_into_another_folder(smoke_run, tmp_path):
