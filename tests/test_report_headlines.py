@@ -222,8 +222,11 @@ def test_in_the_heat_map_a_5_percent_cell_and_a_perfect_one_are_far_apart_and_sp
     from matplotlib.colors import to_rgba
     rows = ([_cell(f"d{s}", 1.0, seed=s) for s in range(3)]
             + [_cell(f"s{s}", 1.05, ident="sindyc", seed=s) for s in range(3)]
-            + [_cell(f"e{s}", math.inf, ident="edmdc", seed=s, terminated=True) for s in range(3)])
-    fig = _heatmap_figure(monkeypatch, tmp_path, rows, controllers=["mpc", "lqr"])
+            + [_cell(f"e{s}", math.inf, ident="edmdc", seed=s, terminated=True) for s in range(3)]
+            + [_cell(f"m{s}", 1.01, ident="mlp", seed=s, violation=0.5 if s == 0 else 0.0) for s in range(3)])
+    # five methods: a bar tall enough for its 5 % mark
+    fig = _heatmap_figure(monkeypatch, tmp_path, rows, controllers=["mpc", "lqr"],
+                          identifiers=["dmdc", "sindyc", "edmdc", "mlp", "residual"])
     ax = fig.axes[0]
     rgba = ax.images[0].get_array()
     cmap = plt.get_cmap(report_figures.EXCESS_CMAP)
@@ -240,8 +243,13 @@ def test_in_the_heat_map_a_5_percent_cell_and_a_perfect_one_are_far_apart_and_sp
     labels = [t.get_text() for t in bar.get_yticklabels()]
     assert labels == ["≤ 0.01 %", "0.1 %", "1 %", "5 %", "10 %", "100 %", "≥ 1000 %"]
     assert "excess cost" in bar.get_ylabel()
+    # a finite ratio whose seeds did not all succeed (MLP broke a bound in one) is outlined, not only coloured
+    assert f"{fmt_ratio(1.01)}\n2/3 ok" in texts
+    outlined = [p.get_xy() for p in ax.patches if p.get_linestyle() == "--"]
+    assert outlined == [pytest.approx((-0.45, 3 - 0.45))]
     assert {t.get_text() for t in fig.legends[0].get_texts()} == {report_figures.CELL_COLORS[k][1]
-                                                                  for k in ("∞", "n/a")}
+                                                                  for k in ("∞", "n/a")} | {
+        "dashed: not every seed succeeded (k/n ok)"}
     plt.close(fig)
 
 

@@ -198,6 +198,11 @@ def _context(results_path, fig_dir: Path) -> _Context:
 
 # --- sections ----------------------------------------------------------------------------------------
 
+def _count(n: int, word: str) -> str:
+    """``"1 task"``, ``"4 tasks"``."""
+    return f"{n} {word}" + ("" if n == 1 else "s")
+
+
 def _title(doc: Doc, c: _Context) -> None:
     """The title and one short paragraph: what was run, and what the table below it holds."""
     doc.h(1, c.grid.name or "idcontrol benchmark")
@@ -205,8 +210,9 @@ def _title(doc: Doc, c: _Context) -> None:
     seeds = len({r.seed for r in c.cells})
     run = c.run
     status = f"; run {run.status}" + (f", {run.wall_time:.0f} s" if run.wall_time else "") if run.status else ""
-    doc.p(f"{len(c.cells)} cells and {len(c.oracles)} oracle runs ({n_fail} failed): {len(c.tasks)} tasks, "
-          f"{len(c.conditions)} conditions, {seeds} seeds{status}. Per task and condition, the best identified "
+    doc.p(f"{_count(len(c.cells), 'cell')} and {_count(len(c.oracles), 'oracle run')} ({n_fail} failed): "
+          f"{_count(len(c.tasks), 'task')}, {_count(len(c.conditions), 'condition')}, {_count(seeds, 'seed')}"
+          f"{status}. Per task and condition, the best identified "
           f"model whose every seed succeeded, by its **cost ratio**: its closed-loop cost over that of the same "
           f"controller on the true model (1 is as good as knowing the plant).")
 
@@ -385,7 +391,7 @@ def _leaderboards(doc: Doc, c: _Context, figures: dict[str, Path]) -> None:
                    f"{task}: median cost ratio per identification method and controller, one panel per condition"
                    f"{c.sig_note_of(task)}. The colour is logarithmic in the excess cost |cost ratio − 1|, from "
                    f"0.01 % (dark blue) through 5 % (pale yellow) to 1000 % (dark red); black: terminated early "
-                   f"(∞), grey: failed, hatched: not in the grid.")
+                   f"(∞), grey: failed, hatched: not in the grid; dashed outline: not every seed succeeded.")
         for cond in c.conditions:
             in_cond = [r for r in c.cells if r.task == task and r.condition == cond]
             split = len({r.signal for r in in_cond}) > 1

@@ -67,6 +67,9 @@ CELL_COLORS = {
     "n/a": ("#ffffff", "n/a: not in the grid or not applicable"),
 }
 
+#: the outline of a heat-map cell whose seeds did not all succeed (a colour the colour map does not use)
+_NOT_ALL_OK = "#e7298a"
+
 #: the heat maps' colour map: dark blue at the oracle's cost, pale yellow near +5 %, dark red at +1000 % and beyond
 EXCESS_CMAP = "RdYlBu_r"
 
@@ -146,6 +149,11 @@ def heatmap(cells: list[CellResult], plant: str, conditions: list[str], identifi
                 if kind == "n/a":
                     ax.add_patch(Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, hatch="///", edgecolor="#c8c8c8",
                                            lw=0))
+                elif kind is None and "ok" in text:
+                    # a finite ratio of seeds that did not all succeed: its colour alone would read as a success
+                    used.add("not all ok")
+                    ax.add_patch(Rectangle((j - 0.45, i - 0.45), 0.9, 0.9, fill=False, edgecolor=_NOT_ALL_OK,
+                                           lw=2.0, ls="--"))
                 ax.text(j, i, text, ha="center", va="center", fontsize=8.5,
                         color="#777777" if kind == "n/a" else "white" if _luminance(color) < 0.5 else "black")
         ax.imshow(image, aspect="auto", interpolation="nearest")
@@ -163,15 +171,18 @@ def heatmap(cells: list[CellResult], plant: str, conditions: list[str], identifi
     cb = fig.colorbar(ScalarMappable(norm=Normalize(0.0, 1.0), cmap=cmap), ax=axes.ravel().tolist(), shrink=0.9,
                       pad=0.02)
     lo, hi = (math.log10(v) for v in EXCESS_SCALE)
-    # the decades, and 5 %: where a ruler of a few per cent lies
-    marks = sorted([10.0 ** k for k in range(round(lo), round(hi) + 1)] + [0.05])
+    # the decades, and 5 % (where a ruler of a few per cent lies) on a bar tall enough to keep it from 10 %
+    marks = sorted([10.0 ** k for k in range(round(lo), round(hi) + 1)] + ([0.05] if fig.get_figheight() >= 5 else []))
     cb.set_ticks([excess_position(1.0 + e) for e in marks],
                  labels=[("≤ " if e == marks[0] else "≥ " if e == marks[-1] else "") + f"{100 * e:g} %"
                          for e in marks])
     cb.ax.minorticks_off()
-    cb.set_label("excess cost over the oracle, |cost ratio − 1| (log scale)")
+    cb.set_label("excess cost over the oracle\n|cost ratio − 1|, log scale")
     legend = [Patch(facecolor=CELL_COLORS[k][0], edgecolor="#999999", hatch="///" if k == "n/a" else None,
                     label=CELL_COLORS[k][1]) for k in CELL_COLORS if k in used]
+    if "not all ok" in used:
+        legend.append(Patch(facecolor="none", edgecolor=_NOT_ALL_OK, ls="--", lw=2.0,
+                            label="dashed: not every seed succeeded (k/n ok)"))
     if legend:
         fig.legend(handles=legend, loc="outside lower center", ncol=min(2, len(legend)), fontsize=8.5,
                    frameon=False)
@@ -265,6 +276,15 @@ def _efficiency_panel(ax, shown: list[float], ns, title: str) -> None:
                 ha="center", va="center", color="grey")
 
 
+def _label_axes(fig, axes) -> None:
+    """Training length under the lowest drawn panel of each column, the excess cost once for the figure."""
+    for col in axes.T:
+        shown = [ax for ax in col if ax.get_visible()]
+        if shown:
+            shown[-1].set_xlabel("training samples n_train")
+    fig.supylabel(_EXCESS_LABEL, fontsize=10)
+
+
 def _shared_legend(fig, axes, ncol: int | None = None, fontsize: float = 9) -> None:
     """One legend below the panels with every label drawn, each once."""
     handles, labels = [], []
@@ -296,8 +316,7 @@ def data_efficiency(cells: list[CellResult], plants, controllers, identifiers, p
                         and _clean(r) and float(r.experiment.train_noise) == 0.0]
                 shown += _curve(ax, rows, ii - (len(identifiers) - 1) / 2, colors[ident], ident)
             _efficiency_panel(ax, shown, all_ns, f"{plant} · {ctrl}")
-    fig.supxlabel("training samples n_train", fontsize=10)
-    fig.supylabel(_EXCESS_LABEL, fontsize=10)
+    _label_axes(fig, axes)
     note = "" if len(all_ns) > 1 else " — this grid has a single training length"
     _suptitle(fig, f"data efficiency: median and interquartile range over seeds (noise-free data; ∞: fell or failed)"
                      f"{note}", fontsize=10)
@@ -347,8 +366,7 @@ def direct_vs_identified(cells: list[CellResult], plants, direct, path: Path) ->
                                 k - (n_curves - 1) / 2, colors[ident], f"{ident} + {ctrl}", lw=1.0, ms=3,
                                 ls=_CONTROLLER_LINES.get(ctrl, "-"), alpha=0.85)
             _efficiency_panel(ax, shown, all_ns, f"{plant} · training-data noise {100 * level:g} %")
-    fig.supxlabel("training samples n_train", fontsize=10)
-    fig.supylabel(_EXCESS_LABEL, fontsize=10)
+    _label_axes(fig, axes)
     _suptitle(fig, "direct against identified: controllers built from the data (thick) and from identified models "
                      "(thin), median and interquartile range over seeds (∞: fell or failed)", fontsize=10)
     _shared_legend(fig, axes, ncol=min(n_curves, 5), fontsize=8.5)

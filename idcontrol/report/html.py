@@ -56,7 +56,8 @@ class Doc:
 #: table columns that hold text (left-aligned); the others hold numbers (right-aligned)
 _TEXT_COLUMNS = {"identifier", "controller", "signal", "plant", "condition", "seeds", "reason", "skipped: why",
                  "library", "version", "machine", "", "setting", "value", "where", "task", "why not",
-                 "best identified", "second", "told apart", "rulers", "best direct"}
+                 "best identified", "second", "told apart", "rulers", "best direct", "oracle (true model +)",
+                 "cost change at twice the horizon"}
 
 
 def _md_escape(text: str) -> str:
