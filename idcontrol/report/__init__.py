@@ -7,11 +7,17 @@ trajectories beside them, read as :class:`~idcontrol.results.CellResult` and
 * ``report.md`` -- tables in GitHub Markdown, figures linked from ``figures/``;
 * ``report.html`` -- the same content with the figures embedded (base64 PNG), one
   file to send around;
-* ``figures/*.png`` -- cost-ratio heat maps, data-efficiency curves, open-loop fit
-  against closed-loop cost, excitation signal against cost, solve-time
+* ``figures/*.png`` -- cost-ratio heat maps, data-efficiency curves, controllers built
+  directly from data against identified models (when the grid has such controllers),
+  open-loop fit against closed-loop cost, excitation signal against cost, solve-time
   distributions, the closed-loop trajectories of the best and the worst cell, and, for
   a task with an upright rule (the swing-up), a filmstrip of the cart and the pole: the
   best successful identified model, its oracle and a model that failed.
+
+The page opens with the headline table (:func:`~idcontrol.report.tables.headline_table`:
+per task and condition the best identified model, its ratio and spread, whether it is
+told apart from the second, bounds kept, fallback steps, the rulers), the sentences of
+the headlines folded below it.
 
 The package: :mod:`.document` (the sections, put together by :func:`write_report`),
 :mod:`.tables` (leaderboards and number formats), :mod:`.figures`, :mod:`.html` (the

@@ -14,6 +14,10 @@ not terminate, kept every state bound, passed its task's rule, used a fallback i
 violations, fallback steps and why not.  A median ratio below 1 (beyond :data:`BELOW_ONE`)
 means the cell beat its oracle -- the oracle is not optimal there, or the cell broke a
 bound -- and is never called best (:func:`best_rows`).
+
+The headline table (:func:`headline_table`) has one row per task x condition, a
+:class:`Headline`, and its columns come from :data:`HEADLINE_COLUMNS`: a new column (a
+second ratio, a share of bound-keeping seeds) is one :class:`HeadlineColumn` there.
 """
 
 from __future__ import annotations
