@@ -96,3 +96,11 @@ class ForeignCartPole(gym.Env):
         self._k += 1
         terminated = bool(abs(self.state[2]) > np.radians(12.0) or abs(self.state[0]) > 2.4)
         return self.state.copy(), 1.0, terminated, bool(self._k >= self.max_steps and not terminated), {}
+
+
+class ToyDirect(ToyPD):
+    """The PD law registered as a controller built directly from data (``direct = True``, as DeePC and SPC):
+    the report tests mark its rows "direct" by this class attribute alone."""
+
+    name = "toy_direct"
+    direct = True
