@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -146,3 +147,35 @@ def test_a_run_over_the_time_limit_is_a_failure_with_its_reason():
     truth = next(r for r in result.runs if r["identifier"] == "true")
     assert "error" not in truth and 0.0 < truth["cpu_p50_ms"] <= truth["cpu_p95_ms"]
     assert result.row("true")["cpu_p50_ms"] == truth["cpu_p50_ms"]
+
+
+def _busy(seconds: float) -> None:
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        pass
+
+
+def test_a_time_limit_dropped_on_its_way_still_fails_the_run():
+    """Where the exception is dropped (a finaliser prints and drops it), the limit is kept all the same."""
+    from idcontrol.scenarios.swingup import RunTimeLimitExceeded, _time_limit
+    with pytest.raises(RunTimeLimitExceeded, match="0.02 s"):
+        with _time_limit(0.02):
+            try:
+                _busy(0.3)
+            except RunTimeLimitExceeded:
+                pass                # what a finaliser does with it
+
+
+def test_a_time_limit_lets_an_import_finish(tmp_path, monkeypatch):
+    """A limit that runs out inside an import raises after it: the module is whole for the rest of the process."""
+    import sys
+
+    from idcontrol.scenarios.swingup import RunTimeLimitExceeded, _time_limit
+    (tmp_path / "idcontrol_slow_import_toy.py").write_text("import time\ntime.sleep(0.3)\nDONE = True\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with pytest.raises(RunTimeLimitExceeded):
+        with _time_limit(0.02):
+            import idcontrol_slow_import_toy  # noqa: F401
+            _busy(0.5)
+    assert sys.modules["idcontrol_slow_import_toy"].DONE
+    del sys.modules["idcontrol_slow_import_toy"]

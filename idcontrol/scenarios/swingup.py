@@ -258,8 +258,20 @@ def _time_limit(seconds: float):
         yield
         return
 
+    message = f"over the time limit of {seconds:g} s a run"
+    expired = []
+
     def _stop(signum, frame):
-        raise RunTimeLimitExceeded(f"over the time limit of {seconds:g} s a run")
+        expired.append(True)
+        f = frame
+        while f is not None:
+            if f.f_code.co_filename.startswith("<frozen importlib"):
+                # an exception inside an import leaves the module half made for the rest of the process:
+                # raise once the import is done
+                signal.setitimer(signal.ITIMER_REAL, 0.01)
+                return
+            f = f.f_back
+        raise RunTimeLimitExceeded(message)
 
     previous = signal.signal(signal.SIGALRM, _stop)
     signal.setitimer(signal.ITIMER_REAL, float(seconds))
@@ -268,6 +280,11 @@ def _time_limit(seconds: float):
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0.0)
         signal.signal(signal.SIGALRM, previous)
+    # The handler runs wherever the main thread is when the timer fires; inside a finaliser (a CasADi
+    # object's __del__) Python prints the exception and drops it, and the run goes on to its end.  The flag
+    # keeps such a run over the limit a failure all the same.
+    if expired:
+        raise RunTimeLimitExceeded(message)
 
 
 def _run_seed(cfg: Config, seed: int) -> tuple[list[SeedRecord], list[Verdict], object, str | None]:
