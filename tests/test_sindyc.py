@@ -7,7 +7,7 @@ from _data import k_step_nrmse
 import idcontrol as ic
 from idcontrol.errors import DataError, IncompatibleError, OptionError, UnknownNameError
 from idcontrol.models.sindy_library import LIBRARIES, build_library, features_casadi, features_numpy
-from idcontrol.models.sindyc import stlsq
+from idcontrol.models.sparse_regression import stlsq
 
 # --- data: cart_prbs, pendulum_train, pendulum_val (tests/conftest.py) ------------------------------
 

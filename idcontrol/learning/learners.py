@@ -35,7 +35,7 @@ import numpy as np
 from ..data import as_trajectories, stack_transitions
 from ..errors import DataError, IncompatibleError, as_array, check_bool, check_fraction, check_int, check_positive
 from ..models.parametric import LinearFamily, ParametricModel, SINDyCFamily, as_parametric
-from ..models.sindyc import stlsq
+from ..models.sparse_regression import stlsq
 
 __all__ = ["RecursiveDMDc", "SlidingWindowSINDYc", "KnownModels", "GatedUpdate", "GateDecision",
            "prediction_error"]

@@ -30,7 +30,7 @@ from ..errors import (
 from .base import LinearModel, Model
 from .neural import MLP_DEFAULTS, MLP_OPTIONS, fit_standardized_mlp, validate_mlp_options
 from .sindy_library import build_library, check_custom_terms, features_casadi, features_numpy
-from .sindyc import _rms, stlsq
+from .sparse_regression import rms, stlsq
 from .true import TrueModel, fit_true
 
 RESIDUALS = ("sparse", "mlp")
@@ -275,7 +275,7 @@ def fit_residual(data, **options) -> ResidualModel:
                             f"{X.shape[0]} usable transitions remain; record more data or lower degree=")
         check_custom_terms(terms, X, U)
         theta = features_numpy(terms, X, U)
-        col, tgt = _rms(theta), _rms(R[:, outputs])
+        col, tgt = rms(theta), rms(R[:, outputs])
         coef = np.zeros((first.n_x, len(terms)))
         if outputs.size:
             coef[outputs] = stlsq(theta / col, R[:, outputs] / tgt, float(opts["threshold"]), float(opts["alpha"]),
